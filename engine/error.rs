@@ -1,0 +1,73 @@
+//! The crate's error type: every failure is typed and says what it is about.
+
+use thiserror::Error;
+
+/// Result with the crate's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// Everything that can go wrong in the engine.
+#[derive(Debug, Error)]
+pub enum Error {
+    /// No adapter matched the request; lists what was found.
+    #[error("no GPU adapter fits: {wanted}; adapters found: {found}")]
+    NoAdapter {
+        /// What was asked for (backends, name filter, power preference).
+        wanted: String,
+        /// Every adapter wgpu enumerated, one `name (backend, type)` each, or "none".
+        found: String,
+    },
+    /// The adapter refused to create a device.
+    #[error("could not create a device on adapter {adapter}: {source}")]
+    Device {
+        /// Adapter name.
+        adapter: String,
+        /// wgpu's error.
+        source: wgpu::RequestDeviceError,
+    },
+    /// A kernel was asked for shapes it cannot run.
+    #[error("{op}: {problem}")]
+    Shape {
+        /// The op (kernel family and role), e.g. `linear`.
+        op: String,
+        /// What is wrong, with the offending sizes.
+        problem: String,
+    },
+    /// A tensor was given data of the wrong length for its shape.
+    #[error("tensor {name}: shape {shape:?} needs {expected} values, got {got}")]
+    DataLength {
+        /// Tensor name.
+        name: String,
+        /// Declared shape.
+        shape: Vec<usize>,
+        /// Product of the shape.
+        expected: usize,
+        /// Length supplied.
+        got: usize,
+    },
+    /// The GPU reported an error (validation, out of memory, lost device) while running.
+    #[error("GPU error during {during}: {message}")]
+    Gpu {
+        /// What the engine was doing.
+        during: String,
+        /// wgpu's message.
+        message: String,
+    },
+    /// Reading a buffer back failed.
+    #[error("reading back {name} failed: {message}")]
+    Readback {
+        /// Tensor name.
+        name: String,
+        /// Why.
+        message: String,
+    },
+}
+
+impl Error {
+    /// Shorthand for a [`Error::Shape`].
+    pub fn shape(op: impl Into<String>, problem: impl Into<String>) -> Self {
+        Error::Shape {
+            op: op.into(),
+            problem: problem.into(),
+        }
+    }
+}

@@ -1,0 +1,11 @@
+//! The GPU runtime: adapter and device, tensors, the pipeline cache and the recorder of one pass.
+
+mod context;
+mod pipelines;
+mod program;
+mod tensor;
+
+pub use context::{AdapterReport, Gpu, GpuOptions};
+pub use pipelines::PipelineKey;
+pub use program::{Binding, DispatchTiming, Program, Timings};
+pub use tensor::Tensor;

@@ -1,0 +1,215 @@
+//! Tensors: f32 (or u32) data in one GPU storage buffer, with a shape.
+
+use std::sync::Arc;
+
+use wgpu::util::DeviceExt;
+
+use super::Gpu;
+use crate::error::{Error, Result};
+
+/// A dense row-major tensor living in a GPU storage buffer.
+///
+/// Cloning shares the buffer. The element type is 32-bit (f32 for activations and weights,
+/// u32 for indices); the engine only reads it back as f32 or u32 as asked.
+#[derive(Clone, Debug)]
+pub struct Tensor {
+    buffer: Arc<wgpu::Buffer>,
+    shape: Vec<usize>,
+    name: Arc<str>,
+}
+
+fn numel(shape: &[usize]) -> usize {
+    shape.iter().product()
+}
+
+const USAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
+    .union(wgpu::BufferUsages::COPY_SRC)
+    .union(wgpu::BufferUsages::COPY_DST);
+
+impl Tensor {
+    /// Upload `data` as a tensor of `shape`.
+    pub fn from_f32(gpu: &Gpu, name: &str, shape: &[usize], data: &[f32]) -> Result<Self> {
+        Self::check_len(name, shape, data.len())?;
+        Ok(Self::from_bytes(gpu, name, shape, bytemuck::cast_slice(data)))
+    }
+
+    /// Upload u32 `data` (indices such as timesteps) as a tensor of `shape`.
+    pub fn from_u32(gpu: &Gpu, name: &str, shape: &[usize], data: &[u32]) -> Result<Self> {
+        Self::check_len(name, shape, data.len())?;
+        Ok(Self::from_bytes(gpu, name, shape, bytemuck::cast_slice(data)))
+    }
+
+    fn check_len(name: &str, shape: &[usize], got: usize) -> Result<()> {
+        if numel(shape) != got {
+            return Err(Error::DataLength {
+                name: name.into(),
+                shape: shape.to_vec(),
+                expected: numel(shape),
+                got,
+            });
+        }
+        Ok(())
+    }
+
+    fn from_bytes(gpu: &Gpu, name: &str, shape: &[usize], bytes: &[u8]) -> Self {
+        // Bindings cannot be empty: a zero-sized tensor still owns 16 bytes.
+        let buffer = if bytes.len() < 16 {
+            let mut padded = [0u8; 16];
+            padded[..bytes.len()].copy_from_slice(bytes);
+            gpu.device
+                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some(name),
+                    contents: &padded,
+                    usage: USAGE,
+                })
+        } else {
+            gpu.device
+                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some(name),
+                    contents: bytes,
+                    usage: USAGE,
+                })
+        };
+        Tensor {
+            buffer: Arc::new(buffer),
+            shape: shape.to_vec(),
+            name: name.into(),
+        }
+    }
+
+    /// A zero-filled tensor.
+    pub fn zeros(gpu: &Gpu, name: &str, shape: &[usize]) -> Self {
+        let size = (numel(shape) * 4).max(16) as u64;
+        let buffer = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(name),
+            size: size.next_multiple_of(4),
+            usage: USAGE,
+            mapped_at_creation: false,
+        });
+        Tensor {
+            buffer: Arc::new(buffer),
+            shape: shape.to_vec(),
+            name: name.into(),
+        }
+    }
+
+    /// Overwrite the contents (same length as the shape).
+    pub fn write_f32(&self, gpu: &Gpu, data: &[f32]) -> Result<()> {
+        Self::check_len(&self.name, &self.shape, data.len())?;
+        gpu.queue
+            .write_buffer(&self.buffer, 0, bytemuck::cast_slice(data));
+        Ok(())
+    }
+
+    /// Overwrite the contents with u32 values.
+    pub fn write_u32(&self, gpu: &Gpu, data: &[u32]) -> Result<()> {
+        Self::check_len(&self.name, &self.shape, data.len())?;
+        gpu.queue
+            .write_buffer(&self.buffer, 0, bytemuck::cast_slice(data));
+        Ok(())
+    }
+
+    /// Fill with NaN (tests poison outputs so an unwritten element fails).
+    pub fn poison(&self, gpu: &Gpu) {
+        let nan = vec![f32::NAN; self.numel()];
+        gpu.queue.write_buffer(&self.buffer, 0, bytemuck::cast_slice(&nan));
+    }
+
+    /// The shape.
+    pub fn shape(&self) -> &[usize] {
+        &self.shape
+    }
+
+    /// The name (for errors and labels).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Number of elements.
+    pub fn numel(&self) -> usize {
+        numel(&self.shape)
+    }
+
+    /// Bytes the data occupies.
+    pub fn bytes(&self) -> u64 {
+        (self.numel() * 4) as u64
+    }
+
+    /// The GPU buffer.
+    pub fn buffer(&self) -> &wgpu::Buffer {
+        &self.buffer
+    }
+
+    /// The same buffer seen with another shape of the same element count.
+    pub fn reshaped(&self, shape: &[usize]) -> Result<Self> {
+        if numel(shape) != self.numel() {
+            return Err(Error::shape(
+                "reshape",
+                format!(
+                    "{} has shape {:?} ({} values), cannot view as {:?}",
+                    self.name,
+                    self.shape,
+                    self.numel(),
+                    shape
+                ),
+            ));
+        }
+        Ok(Tensor {
+            buffer: self.buffer.clone(),
+            shape: shape.to_vec(),
+            name: self.name.clone(),
+        })
+    }
+
+    /// Copy the contents back to the host as f32 (waits for the queue).
+    pub fn read_f32(&self, gpu: &Gpu) -> Result<Vec<f32>> {
+        let bytes = self.read_bytes(gpu)?;
+        Ok(bytemuck::cast_slice(&bytes).to_vec())
+    }
+
+    /// Copy the contents back to the host as u32 (waits for the queue).
+    pub fn read_u32(&self, gpu: &Gpu) -> Result<Vec<u32>> {
+        let bytes = self.read_bytes(gpu)?;
+        Ok(bytemuck::cast_slice(&bytes).to_vec())
+    }
+
+    fn read_bytes(&self, gpu: &Gpu) -> Result<Vec<u8>> {
+        let size = self.bytes().max(4);
+        let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("readback") });
+        enc.copy_buffer_to_buffer(&self.buffer, 0, &staging, 0, size);
+        gpu.queue.submit([enc.finish()]);
+        let slice = staging.slice(..);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        gpu.wait()?;
+        let mapped = rx.recv().map_err(|e| Error::Readback {
+            name: self.name.to_string(),
+            message: e.to_string(),
+        })?;
+        mapped.map_err(|e| Error::Readback {
+            name: self.name.to_string(),
+            message: e.to_string(),
+        })?;
+        let data = slice
+            .get_mapped_range()
+            .map_err(|e| Error::Readback {
+                name: self.name.to_string(),
+                message: e.to_string(),
+            })?
+            .to_vec();
+        staging.unmap();
+        let mut data = data;
+        data.truncate(self.bytes() as usize);
+        Ok(data)
+    }
+}

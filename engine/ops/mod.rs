@@ -1,0 +1,139 @@
+//! One launcher per kernel family in `shaders/`. Each checks the shapes of what it is given,
+//! specialises its pipeline with `override` constants, and records dispatches into a
+//! [`Program`](crate::gpu::Program). Layouts are row-major and channels-last throughout.
+
+pub mod attention;
+pub mod conv1d;
+pub mod conv3d;
+pub mod elementwise;
+pub mod embedding;
+pub mod film;
+pub mod layer_norm;
+pub mod linear;
+pub mod pool;
+pub mod probe;
+pub mod random;
+pub mod sampler;
+pub mod upsample;
+
+use crate::error::{Error, Result};
+use crate::gpu::Tensor;
+
+/// Activation fused into linear and convolution kernels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Activation {
+    /// Identity.
+    None,
+    /// max(x, 0).
+    Relu,
+    /// PyTorch's exact GELU, x·Φ(x), with erf approximated to ~1.5e-7.
+    Gelu,
+    /// GELU's tanh approximation (PyTorch `approximate="tanh"`).
+    GeluTanh,
+    /// x·σ(x).
+    Silu,
+}
+
+impl Activation {
+    pub(crate) fn code(self) -> u32 {
+        match self {
+            Activation::None => 0,
+            Activation::Relu => 1,
+            Activation::Gelu => 2,
+            Activation::GeluTanh => 3,
+            Activation::Silu => 4,
+        }
+    }
+
+    /// Parse a config name: `none`/`identity`, `relu`, `gelu`, `gelu_tanh`/`tanh`, `silu`.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Some(match name.to_ascii_lowercase().as_str() {
+            "none" | "identity" | "linear" => Activation::None,
+            "relu" => Activation::Relu,
+            "gelu" | "gelu_erf" => Activation::Gelu,
+            "gelu_tanh" | "tanh" => Activation::GeluTanh,
+            "silu" | "swish" => Activation::Silu,
+            _ => return None,
+        })
+    }
+}
+
+/// A grid of `groups` workgroups spread over x and y so no dimension exceeds 65 535; shaders
+/// flatten it back as `gid.x + gid.y · num_workgroups.x · 64`.
+pub(crate) fn grid_1d(groups: u32) -> [u32; 3] {
+    let x = groups.clamp(1, 65_535);
+    [x, groups.div_ceil(x), 1]
+}
+
+/// Workgroups of 64 that cover `n` invocations.
+pub(crate) fn groups_of_64(n: usize) -> u32 {
+    n.div_ceil(64) as u32
+}
+
+/// Check that `t` holds `n` values, whatever its shape.
+pub(crate) fn expect_numel(op: &str, role: &str, t: &Tensor, n: usize) -> Result<()> {
+    if t.numel() != n {
+        return Err(Error::shape(
+            op,
+            format!(
+                "{role} ({}) must hold {n} values, got shape {:?} ({} values)",
+                t.name(),
+                t.shape(),
+                t.numel()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Outputs must not alias inputs (a storage buffer cannot be read-only and read-write in one
+/// dispatch).
+pub(crate) fn expect_distinct(op: &str, out: &Tensor, inputs: &[&Tensor]) -> Result<()> {
+    for t in inputs {
+        if std::ptr::eq(t.buffer(), out.buffer()) {
+            return Err(Error::shape(
+                op,
+                format!(
+                    "output {} shares its buffer with input {}; use a separate output",
+                    out.name(),
+                    t.name()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Repack a PyTorch weight [N, K·taps] (output channel major) into vec4 columns:
+/// `out[(r · N4 + j) · 4 + c] = w[(4j + c) · R + r]` for r < R = K·taps, zero past N.
+pub(crate) fn repack_columns(w: &[f32], n: usize, r: usize) -> Vec<f32> {
+    let n4 = n.div_ceil(4);
+    let mut out = vec![0.0f32; r * n4 * 4];
+    for o in 0..n {
+        for i in 0..r {
+            out[(i * n4 + o / 4) * 4 + o % 4] = w[o * r + i];
+        }
+    }
+    out
+}
+
+/// A bias padded to a multiple of 4 (zeros when there is none).
+pub(crate) fn pad_bias(b: Option<&[f32]>, n: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; n.div_ceil(4) * 4];
+    if let Some(b) = b {
+        out[..n].copy_from_slice(b);
+    }
+    out
+}
+
+/// Check a host weight slice's length.
+pub(crate) fn expect_len(op: &str, role: &str, got: usize, shape: &[usize]) -> Result<()> {
+    let want: usize = shape.iter().product();
+    if got != want {
+        return Err(Error::shape(
+            op,
+            format!("{role} must have shape {shape:?} ({want} values), got {got} values"),
+        ));
+    }
+    Ok(())
+}
