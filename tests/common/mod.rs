@@ -1,0 +1,69 @@
+//! Shared by the integration tests: one GPU per test binary, fresh seeds, comparisons.
+#![allow(dead_code)]
+
+use std::sync::OnceLock;
+
+use humanflow::reference::{self, Rng};
+use humanflow::{Gpu, Tensor};
+
+/// The test binary's GPU (the adapter the environment picks; lavapipe in CI). A machine without
+/// any adapter fails the tests: a skipped test is not a pass.
+pub fn gpu() -> &'static Gpu {
+    static GPU: OnceLock<Gpu> = OnceLock::new();
+    GPU.get_or_init(|| {
+        let g = Gpu::new().unwrap_or_else(|e| panic!("tests need a GPU adapter (lavapipe will do): {e}"));
+        eprintln!("adapter: {}", g.adapter_name());
+        g
+    })
+}
+
+/// A fresh seed per run (printed, so a failure can be replayed with HUMANFLOW_TEST_SEED).
+pub fn rng(test: &str) -> Rng {
+    let seed = std::env::var("HUMANFLOW_TEST_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .unwrap()
+                .as_nanos() as u64
+        });
+    eprintln!("{test}: seed {seed} (HUMANFLOW_TEST_SEED={seed} replays it)");
+    Rng::new(seed ^ fxhash(test))
+}
+
+fn fxhash(s: &str) -> u64 {
+    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3))
+}
+
+/// Upload host data.
+pub fn upload(name: &str, shape: &[usize], data: &[f32]) -> Tensor {
+    Tensor::from_f32(gpu(), name, shape, data).unwrap()
+}
+
+/// A NaN-poisoned output tensor, so an element the kernel forgets to write fails the check.
+pub fn output(name: &str, shape: &[usize]) -> Tensor {
+    let t = Tensor::zeros(gpu(), name, shape);
+    t.poison(gpu());
+    t
+}
+
+/// Run, read back, and check every element: |got − want| ≤ tol · (|want| + rms(want)).
+pub fn check(what: &str, program: &humanflow::Program, out: &Tensor, want: &[f64], tol: f64) {
+    program.run(gpu()).unwrap();
+    let got = out.read_f32(gpu()).unwrap();
+    check_values(what, &got, want, tol);
+}
+
+/// Check host values as [`check`] does.
+pub fn check_values(what: &str, got: &[f32], want: &[f64], tol: f64) {
+    assert_eq!(got.len(), want.len(), "{what}: length");
+    let (abs, rel, i) = reference::compare(got, want);
+    eprintln!("{what}: error {rel:.2e} (max abs {abs:.2e}), tolerance {tol:.0e}");
+    assert!(
+        rel <= tol,
+        "{what}: error {rel:.3e} > tolerance {tol:.0e} (max abs {abs:.3e}); worst at {i}: got {} want {}",
+        got[i],
+        want[i]
+    );
+}
