@@ -12,8 +12,11 @@ override N: u32;
 override K: u32;
 // 0 none, 1 ReLU, 2 GELU (erf), 3 GELU (tanh), 4 SiLU.
 override ACT: u32 = 0u;
-// Rows per invocation, 1..=8.
+// `columns_in_lanes`: rows per invocation, 1..=8.
 override ROWS: u32 = 4u;
+// `rows_in_lanes`: vec4 column groups per invocation, 1..=8, and lanes per workgroup.
+override COLS4: u32 = 4u;
+override WG: u32 = 32u;
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> w4: array<vec4<f32>>;
@@ -46,7 +49,7 @@ fn activate(v: f32) -> f32 {
 }
 
 @compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn columns_in_lanes(@builtin(global_invocation_id) gid: vec3<u32>) {
     let n4_count = (N + 3u) / 4u;
     let j = gid.x;
     let m0 = gid.y * ROWS;
@@ -74,6 +77,38 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 if (n < N) {
                     y[m * N + n] = activate(acc[r][c]);
                 }
+            }
+        }
+    }
+}
+
+@compute @workgroup_size(WG)
+fn rows_in_lanes(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let n4_count = (N + 3u) / 4u;
+    let m = gid.x;
+    let j0 = gid.y * COLS4;
+    let row = min(m, M - 1u) * K;
+    var acc: array<vec4<f32>, 8>;
+    var col: array<u32, 8>;
+    for (var c = 0u; c < COLS4; c++) {
+        col[c] = min(j0 + c, n4_count - 1u);
+        acc[c] = bias4[col[c]];
+    }
+    for (var k = 0u; k < K; k++) {
+        let xv = vec4<f32>(x[row + k]);
+        let wo = k * n4_count;
+        for (var c = 0u; c < COLS4; c++) {
+            acc[c] = fma(xv, w4[wo + col[c]], acc[c]);
+        }
+    }
+    if (m >= M) {
+        return;
+    }
+    for (var c = 0u; c < COLS4; c++) {
+        for (var e = 0u; e < 4u; e++) {
+            let n = (j0 + c) * 4u + e;
+            if (n < N) {
+                y[m * N + n] = activate(acc[c][e]);
             }
         }
     }

@@ -1,10 +1,14 @@
 // Roofline probes for the benchmarks: what the adapter can do at best.
-//   fma_probe: ITER rounds of 8 independent vec4 FMA chains per invocation, no memory traffic
-//              but one store (so nothing is optimised away): 64·ITER flops per invocation.
+//   fma_probe: ITER rounds of CHAINS independent vec4 FMA chains per invocation, no memory
+//              traffic but one store (so nothing is optimised away): 8·CHAINS·ITER flops per
+//              invocation.
 //   copy:      y = x as vec4, 32 bytes moved per element.
 
 override ITER: u32 = 1024u;
 override N4: u32 = 1u;
+// Independent vec4 FMA chains per invocation, 1..=8 (enough to hide FMA latency, few enough
+// to stay in registers).
+override CHAINS: u32 = 4u;
 
 @group(0) @binding(0) var<storage, read> x: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read_write> y: array<vec4<f32>>;
@@ -13,27 +17,22 @@ override N4: u32 = 1u;
 fn fma_probe(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = gid.x + gid.y * nwg.x * 64u;
     let s = f32(i) * 1e-9;
-    var a0 = vec4<f32>(s, s + 0.1, s + 0.2, s + 0.3);
-    var a1 = a0 + 1.0;
-    var a2 = a0 + 2.0;
-    var a3 = a0 + 3.0;
-    var a4 = a0 + 4.0;
-    var a5 = a0 + 5.0;
-    var a6 = a0 + 6.0;
-    var a7 = a0 + 7.0;
-    let m = vec4<f32>(0.999999);
-    let c = vec4<f32>(1e-7);
-    for (var k = 0u; k < ITER; k++) {
-        a0 = fma(a0, m, c);
-        a1 = fma(a1, m, c);
-        a2 = fma(a2, m, c);
-        a3 = fma(a3, m, c);
-        a4 = fma(a4, m, c);
-        a5 = fma(a5, m, c);
-        a6 = fma(a6, m, c);
-        a7 = fma(a7, m, c);
+    var a: array<vec4<f32>, 8>;
+    for (var c = 0u; c < CHAINS; c++) {
+        a[c] = vec4<f32>(s, s + 0.1, s + 0.2, s + 0.3) + f32(c);
     }
-    y[i % N4] = a0 + a1 + a2 + a3 + a4 + a5 + a6 + a7;
+    let m = vec4<f32>(0.999999);
+    let k = vec4<f32>(1e-7);
+    for (var it = 0u; it < ITER; it++) {
+        for (var c = 0u; c < CHAINS; c++) {
+            a[c] = fma(a[c], m, k);
+        }
+    }
+    var sum = vec4<f32>(0.0);
+    for (var c = 0u; c < CHAINS; c++) {
+        sum += a[c];
+    }
+    y[i % N4] = sum;
 }
 
 @compute @workgroup_size(64)

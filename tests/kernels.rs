@@ -11,27 +11,33 @@ mod common;
 use common::{check, gpu, output, rng, upload};
 use humanflow::ops::{
     attention, conv1d::Conv1d, conv3d::Conv3d, elementwise, embedding, film, layer_norm::LayerNorm,
-    linear::Linear, pool, random, sampler, upsample, Activation,
+    linear::{Linear, Tiling}, pool, random, sampler, upsample, Activation,
 };
 use humanflow::reference;
 use humanflow::{Error, Program};
 
 const TOL: f64 = 1e-5;
 
-fn linear_case(m: usize, k: usize, n: usize, act: Activation, rows_per_invocation: u32, bias: bool) {
+fn linear_case(m: usize, k: usize, n: usize, act: Activation, tile: u32, bias: bool) {
+    linear_tiled(m, k, n, act, Tiling::ColumnsInLanes { rows: tile }, bias);
+    linear_tiled(m, k, n, act, Tiling::RowsInLanes { cols4: tile, lanes: 32 }, bias);
+    linear_tiled(m, k, n, act, Tiling::RowsInLanes { cols4: 9 - tile, lanes: 8 }, bias);
+}
+
+fn linear_tiled(m: usize, k: usize, n: usize, act: Activation, tiling: Tiling, bias: bool) {
     let mut r = rng(&format!("linear {m}x{k}x{n}"));
     let s = 1.0 / (k as f32).sqrt();
     let x = r.vec(m * k, -1.0, 1.0);
     let w = r.vec(n * k, -s, s);
     let b = r.vec(n, -0.5, 0.5);
     let b = bias.then_some(b.as_slice());
-    let lin = Linear::new(gpu(), "lin", &w, b, k, n, act).unwrap().with_rows_per_invocation(rows_per_invocation);
+    let lin = Linear::new(gpu(), "lin", &w, b, k, n, act).unwrap().with_tiling(tiling).unwrap();
     let xt = upload("x", &[m, k], &x);
     let yt = output("y", &[m, n]);
     let mut p = Program::new();
     lin.record(gpu(), &mut p, &xt, &yt, m).unwrap();
     let want = reference::linear(&x, &w, b, m, k, n, act);
-    check(&format!("linear {m}×{k}→{n} {act:?} rows/inv {rows_per_invocation}"), &p, &yt, &want, TOL);
+    check(&format!("linear {m}×{k}→{n} {act:?} {tiling:?}"), &p, &yt, &want, TOL);
 }
 
 #[test]

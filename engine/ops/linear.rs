@@ -12,7 +12,36 @@ pub struct Linear {
     activation: Activation,
     w4: Tensor,
     bias4: Tensor,
-    rows_per_invocation: u32,
+    tiling: Tiling,
+}
+
+/// How the linear kernel spreads its output over lanes (see `shaders/linear.wgsl`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Tiling {
+    /// Lanes over vec4 column groups, `rows` rows per invocation (1..=8): for GPUs.
+    ColumnsInLanes {
+        /// Rows per invocation.
+        rows: u32,
+    },
+    /// Lanes over rows, `cols4` vec4 column groups per invocation (1..=8), `lanes` per
+    /// workgroup: for CPU adapters (lavapipe).
+    RowsInLanes {
+        /// vec4 column groups per invocation.
+        cols4: u32,
+        /// Invocations per workgroup.
+        lanes: u32,
+    },
+}
+
+impl Tiling {
+    /// The default for an adapter: rows in lanes on CPU adapters, columns in lanes on GPUs.
+    pub fn for_adapter(gpu: &Gpu) -> Self {
+        if gpu.is_software() {
+            Tiling::RowsInLanes { cols4: 4, lanes: 32 }
+        } else {
+            Tiling::ColumnsInLanes { rows: 4 }
+        }
+    }
 }
 
 impl Linear {
@@ -42,14 +71,31 @@ impl Linear {
             activation,
             w4: Tensor::from_f32(gpu, &format!("{name}.weight"), &[w4.len()], &w4)?,
             bias4: Tensor::from_f32(gpu, &format!("{name}.bias"), &[b4.len()], &b4)?,
-            rows_per_invocation: 4,
+            tiling: Tiling::for_adapter(gpu),
         })
     }
 
-    /// Choose how many rows each invocation computes (1..=8; benchmarks tune this).
-    pub fn with_rows_per_invocation(mut self, rows: u32) -> Self {
-        self.rows_per_invocation = rows.clamp(1, 8);
-        self
+    /// Choose the tiling (tests cover both; benchmarks tune them). Errors outside 1..=8.
+    pub fn with_tiling(mut self, tiling: Tiling) -> Result<Self> {
+        let (what, v) = match tiling {
+            Tiling::ColumnsInLanes { rows } => ("rows per invocation", rows),
+            Tiling::RowsInLanes { cols4, lanes } => {
+                if !(1..=256).contains(&lanes) {
+                    return Err(Error::shape(&self.name, format!("lanes per workgroup {lanes} outside 1..=256")));
+                }
+                ("vec4 column groups per invocation", cols4)
+            }
+        };
+        if !(1..=8).contains(&v) {
+            return Err(Error::shape(&self.name, format!("{what} {v} outside 1..=8")));
+        }
+        self.tiling = tiling;
+        Ok(self)
+    }
+
+    /// The tiling in use.
+    pub fn tiling(&self) -> Tiling {
+        self.tiling
     }
 
     /// Input features.
@@ -77,15 +123,24 @@ impl Linear {
         if rows == 0 {
             return Ok(());
         }
-        let rpi = self.rows_per_invocation;
-        let key = PipelineKey::new("linear", "main")
-            .with("M", rows as u32)
-            .with("N", self.out_features as u32)
-            .with("K", self.in_features as u32)
-            .with("ACT", self.activation.code())
-            .with("ROWS", rpi);
-        let gx = (self.out_features.div_ceil(4) as u32).div_ceil(64);
-        let gy = (rows as u32).div_ceil(rpi);
+        let n4 = self.out_features.div_ceil(4) as u32;
+        let key = |entry| {
+            PipelineKey::new("linear", entry)
+                .with("M", rows as u32)
+                .with("N", self.out_features as u32)
+                .with("K", self.in_features as u32)
+                .with("ACT", self.activation.code())
+        };
+        let (key, grid) = match self.tiling {
+            Tiling::ColumnsInLanes { rows: r } => (
+                key("columns_in_lanes").with("ROWS", r),
+                [n4.div_ceil(64), (rows as u32).div_ceil(r), 1],
+            ),
+            Tiling::RowsInLanes { cols4, lanes } => (
+                key("rows_in_lanes").with("COLS4", cols4).with("WG", lanes),
+                [(rows as u32).div_ceil(lanes), n4.div_ceil(cols4), 1],
+            ),
+        };
         program.dispatch(
             gpu,
             self.name.clone(),
@@ -96,7 +151,7 @@ impl Linear {
                 Binding::Tensor(&self.bias4),
                 Binding::Tensor(y),
             ],
-            [gx, gy, 1],
+            grid,
         )
     }
 }

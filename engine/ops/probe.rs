@@ -5,15 +5,20 @@ use super::grid_1d;
 use crate::error::{Error, Result};
 use crate::gpu::{Binding, Gpu, PipelineKey, Program, Tensor};
 
-/// Record the FMA probe over `invocations` (a multiple of 64) with `iterations` rounds; `sink`
-/// must hold a multiple of 4 values. Returns the flops it performs.
-pub fn record_fma(gpu: &Gpu, program: &mut Program, sink: &Tensor, invocations: usize, iterations: u32) -> Result<f64> {
+/// Record the FMA probe over `invocations` (a multiple of 64) with `iterations` rounds of
+/// `chains` (1..=8) independent vec4 FMAs; `sink` must hold a multiple of 4 values. Returns the
+/// flops it performs.
+pub fn record_fma(gpu: &Gpu, program: &mut Program, sink: &Tensor, invocations: usize, iterations: u32, chains: u32) -> Result<f64> {
+    if !(1..=8).contains(&chains) {
+        return Err(Error::shape("fma_probe", format!("chains must be 1..=8, got {chains}")));
+    }
     if sink.numel() % 4 != 0 || sink.numel() == 0 {
         return Err(Error::shape("fma_probe", "sink must hold a non-zero multiple of 4 values"));
     }
     let key = PipelineKey::new("probe", "fma_probe")
         .with("ITER", iterations)
-        .with("N4", (sink.numel() / 4) as u32);
+        .with("N4", (sink.numel() / 4) as u32)
+        .with("CHAINS", chains);
     program.dispatch(
         gpu,
         "fma_probe",
@@ -21,7 +26,7 @@ pub fn record_fma(gpu: &Gpu, program: &mut Program, sink: &Tensor, invocations: 
         &[Binding::Unused, Binding::Tensor(sink)],
         grid_1d(invocations.div_ceil(64) as u32),
     )?;
-    Ok(invocations as f64 * iterations as f64 * 8.0 * 4.0 * 2.0)
+    Ok(invocations as f64 * iterations as f64 * chains as f64 * 4.0 * 2.0)
 }
 
 /// Record a copy of `x` into `y` (same size, a multiple of 4 values). Returns bytes moved.
