@@ -11,8 +11,13 @@
 use std::time::Instant;
 
 use humanflow::ops::{
-    attention, conv1d::Conv1d, conv3d::Conv3d, elementwise, embedding, film, layer_norm::LayerNorm,
-    linear::{Linear, Tiling}, pool, probe, random, sampler, upsample, Activation,
+    attention,
+    conv1d::Conv1d,
+    conv3d::Conv3d,
+    elementwise, embedding, film,
+    layer_norm::LayerNorm,
+    linear::{Linear, Tiling},
+    pool, probe, random, sampler, upsample, Activation,
 };
 use humanflow::reference::Rng;
 use humanflow::{Gpu, Program, Tensor};
@@ -24,6 +29,9 @@ struct Case {
     bytes: f64,
     program: Program,
 }
+
+/// Builds one benchmark case with fresh data.
+type MakeCase<'a> = Box<dyn Fn(&mut Rng) -> Case + 'a>;
 
 struct Row {
     name: String,
@@ -75,17 +83,29 @@ fn repeat(reps: usize, mut f: impl FnMut(&mut Program)) -> Program {
     p
 }
 
-fn linear_case(gpu: &Gpu, rng: &mut Rng, reps: usize, m: usize, k: usize, n: usize, act: Activation, tiling: Option<Tiling>) -> Case {
+#[allow(clippy::too_many_arguments)]
+fn linear_case(
+    gpu: &Gpu,
+    rng: &mut Rng,
+    reps: usize,
+    m: usize,
+    k: usize,
+    n: usize,
+    act: Activation,
+    tiling: Option<Tiling>,
+) -> Case {
     let w = rng.vec(n * k, -0.05, 0.05);
     let b = rng.vec(n, -0.1, 0.1);
     let mut lin = Linear::new(gpu, "linear", &w, Some(&b), k, n, act).unwrap();
     if let Some(t) = tiling {
         lin = lin.with_tiling(t).unwrap();
     }
-    let tag = match lin.tiling() {
-        Tiling::ColumnsInLanes { rows } => format!("cols/lanes r{rows}"),
-        Tiling::RowsInLanes { cols4, lanes } => format!("rows/lanes c{cols4} w{lanes}"),
-    };
+    let tag = format!(
+        "{}×{}{}",
+        lin.tiling().rows,
+        4 * lin.tiling().cols4,
+        if tiling.is_none() { " (default)" } else { "" }
+    );
     let x = t(gpu, rng, "x", &[m, k]);
     let y = Tensor::zeros(gpu, "y", &[m, n]);
     Case {
@@ -99,29 +119,57 @@ fn linear_case(gpu: &Gpu, rng: &mut Rng, reps: usize, m: usize, k: usize, n: usi
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let arg = |name: &str| args.iter().position(|a| a == name).and_then(|i| args.get(i + 1)).cloned();
+    let arg = |name: &str| {
+        args.iter()
+            .position(|a| a == name)
+            .and_then(|i| args.get(i + 1))
+            .cloned()
+    };
     let reps: usize = arg("--reps").and_then(|s| s.parse().ok()).unwrap_or(20);
     let filter = arg("--filter");
     let gpu = Gpu::new().expect("no adapter");
     let r = gpu.report();
-    println!("adapter: {} ({:?}, {} {})", r.info.name, r.info.backend, r.info.driver, r.info.driver_info);
+    println!(
+        "adapter: {} ({:?}, {} {})",
+        r.info.name, r.info.backend, r.info.driver, r.info.driver_info
+    );
     println!(
         "timing: {} ({} dispatches per kernel in one pass)\n",
-        if r.timestamps { "timestamp queries, median per dispatch" } else { "host clock / reps" },
+        if r.timestamps {
+            "timestamp queries, median per dispatch"
+        } else {
+            "host clock / reps"
+        },
         reps
     );
     let mut rng = Rng::new(7);
 
     // Probes.
     let sink = Tensor::zeros(&gpu, "sink", &[4 * 1024]);
-    let invocations = if gpu.is_software() { 64 * 64 } else { 64 * 4096 };
+    let invocations = if gpu.is_software() {
+        64 * 64
+    } else {
+        64 * 4096
+    };
     let iters = if gpu.is_software() { 2048 } else { 8192 };
     // The probe's best over chain counts is the adapter's practical FMA peak.
     let mut fma_row: Option<Row> = None;
     for chains in [1u32, 2, 3, 4, 6, 8] {
         let mut fl = 0.0;
-        let fma = repeat(reps.min(5), |p| fl = probe::record_fma(&gpu, p, &sink, invocations, iters, chains).unwrap());
-        let row = measure(&gpu, &Case { name: format!("fma probe ({chains} chains)"), shape: format!("{invocations} inv × {iters} it"), flops: fl, bytes: 0.0, program: fma }, reps);
+        let fma = repeat(reps.min(5), |p| {
+            fl = probe::record_fma(&gpu, p, &sink, invocations, iters, chains).unwrap()
+        });
+        let row = measure(
+            &gpu,
+            &Case {
+                name: format!("fma probe ({chains} chains)"),
+                shape: format!("{invocations} inv × {iters} it"),
+                flops: fl,
+                bytes: 0.0,
+                program: fma,
+            },
+            reps,
+        );
         eprintln!("  {}: {:.2} GFLOP/s", row.name, row.gflops);
         if fma_row.as_ref().is_none_or(|b| row.gflops > b.gflops) {
             fma_row = Some(row);
@@ -129,30 +177,54 @@ fn main() {
     }
     let fma_row = fma_row.unwrap();
     let n_copy = 4 << 20;
-    let (cx, cy) = (Tensor::zeros(&gpu, "cx", &[n_copy]), Tensor::zeros(&gpu, "cy", &[n_copy]));
+    let (cx, cy) = (
+        Tensor::zeros(&gpu, "cx", &[n_copy]),
+        Tensor::zeros(&gpu, "cy", &[n_copy]),
+    );
     let mut cb = 0.0;
-    let copy = repeat(reps, |p| cb = probe::record_copy(&gpu, p, &cx, &cy).unwrap());
-    let copy_row = measure(&gpu, &Case { name: "copy probe".into(), shape: format!("{} MiB", n_copy * 4 >> 20), flops: 0.0, bytes: cb, program: copy }, reps);
+    let copy = repeat(reps, |p| {
+        cb = probe::record_copy(&gpu, p, &cx, &cy).unwrap()
+    });
+    let copy_row = measure(
+        &gpu,
+        &Case {
+            name: "copy probe".into(),
+            shape: format!("{} MiB", (n_copy * 4) >> 20),
+            flops: 0.0,
+            bytes: cb,
+            program: copy,
+        },
+        reps,
+    );
     let peak_flops = fma_row.gflops;
     let peak_bw = copy_row.gbs;
 
-    let mut cases: Vec<Box<dyn Fn(&mut Rng) -> Case>> = Vec::new();
+    let mut cases: Vec<MakeCase> = Vec::new();
     let g = &gpu;
     // Denoiser linears: 10 samples × 12 tokens.
     let tilings = [
         None,
-        Some(Tiling::ColumnsInLanes { rows: 4 }),
-        Some(Tiling::RowsInLanes { cols4: 2, lanes: 32 }),
-        Some(Tiling::RowsInLanes { cols4: 4, lanes: 16 }),
-        Some(Tiling::RowsInLanes { cols4: 8, lanes: 32 }),
+        Some(Tiling { rows: 4, cols4: 1 }),
+        Some(Tiling { rows: 8, cols4: 1 }),
+        Some(Tiling { rows: 6, cols4: 2 }),
     ];
     for tiling in tilings {
-        cases.push(Box::new(move |r| linear_case(g, r, reps, 120, 256, 1024, Activation::Gelu, tiling)));
-        cases.push(Box::new(move |r| linear_case(g, r, reps, 120, 1024, 256, Activation::None, tiling)));
+        cases.push(Box::new(move |r| {
+            linear_case(g, r, reps, 120, 256, 1024, Activation::Gelu, tiling)
+        }));
+        cases.push(Box::new(move |r| {
+            linear_case(g, r, reps, 120, 1024, 256, Activation::None, tiling)
+        }));
     }
-    cases.push(Box::new(move |r| linear_case(g, r, reps, 120, 256, 768, Activation::None, None)));
-    cases.push(Box::new(move |r| linear_case(g, r, reps, 12, 256, 1024, Activation::Gelu, None)));
-    cases.push(Box::new(move |r| linear_case(g, r, reps, 12, 128, 512, Activation::Relu, None)));
+    cases.push(Box::new(move |r| {
+        linear_case(g, r, reps, 120, 256, 768, Activation::None, None)
+    }));
+    cases.push(Box::new(move |r| {
+        linear_case(g, r, reps, 12, 256, 1024, Activation::Gelu, None)
+    }));
+    cases.push(Box::new(move |r| {
+        linear_case(g, r, reps, 12, 128, 512, Activation::Relu, None)
+    }));
     cases.push(Box::new(move |r| {
         let (b, tk, h, dh) = (10, 12, 8, 32);
         let qkv = t(g, r, "qkv", &[b * tk, 3 * h * dh]);
@@ -162,12 +234,15 @@ fn main() {
             shape: format!("{b}×{h} heads×{tk}×{dh}"),
             flops: 4.0 * (b * h * tk * tk * dh) as f64,
             bytes: 4.0 * (qkv.numel() + o.numel()) as f64,
-            program: repeat(reps, |p| attention::record(g, p, "attn", &qkv, &o, b, tk, h, dh).unwrap()),
+            program: repeat(reps, |p| {
+                attention::record(g, p, "attn", &qkv, &o, b, tk, h, dh).unwrap()
+            }),
         }
     }));
     cases.push(Box::new(move |r| {
         let (rows, d) = (120, 256);
-        let ln = LayerNorm::new(g, "ln", &r.vec(d, 0.5, 1.5), &r.vec(d, -0.1, 0.1), d, 1e-5).unwrap();
+        let ln =
+            LayerNorm::new(g, "ln", &r.vec(d, 0.5, 1.5), &r.vec(d, -0.1, 0.1), d, 1e-5).unwrap();
         let x = t(g, r, "x", &[rows, d]);
         let res = t(g, r, "r", &[rows, d]);
         let y = Tensor::zeros(g, "y", &[rows, d]);
@@ -189,13 +264,30 @@ fn main() {
             shape: format!("[{b}×{tk}×{d}]"),
             flops: 2.0 * (b * tk * d) as f64,
             bytes: 4.0 * (2 * b * tk * d + 2 * b * d) as f64,
-            program: repeat(reps, |p| film::record(g, p, "film", &h, &gb, &y, b, tk, d).unwrap()),
+            program: repeat(reps, |p| {
+                film::record(g, p, "film", &h, &gb, &y, b, tk, d).unwrap()
+            }),
         }
     }));
-    for (cin, l, k, s, pad) in [(88usize, 48usize, 3usize, 2usize, 1usize), (128, 24, 3, 1, 1)] {
+    for (cin, l, k, s, pad) in [
+        (88usize, 48usize, 3usize, 2usize, 1usize),
+        (128, 24, 3, 1, 1),
+    ] {
         cases.push(Box::new(move |r| {
             let (b, cout) = (10, 128);
-            let conv = Conv1d::new(g, "conv1d", &r.vec(cout * cin * k, -0.05, 0.05), Some(&r.vec(cout, -0.1, 0.1)), cin, cout, k, s, pad, Activation::Relu).unwrap();
+            let conv = Conv1d::new(
+                g,
+                "conv1d",
+                &r.vec(cout * cin * k, -0.05, 0.05),
+                Some(&r.vec(cout, -0.1, 0.1)),
+                cin,
+                cout,
+                k,
+                s,
+                pad,
+                Activation::Relu,
+            )
+            .unwrap();
             let lo = conv.out_length(l).unwrap();
             let x = t(g, r, "x", &[b, l, cin]);
             let y = Tensor::zeros(g, "y", &[b, lo, cout]);
@@ -217,14 +309,25 @@ fn main() {
             shape: format!("{b}×{l}×{c}"),
             flops: 0.0,
             bytes: 4.0 * (x.numel() + y.numel()) as f64,
-            program: repeat(reps, |p| upsample::record(g, p, "up", &x, &y, b, l, c, 2).unwrap()),
+            program: repeat(reps, |p| {
+                upsample::record(g, p, "up", &x, &y, b, l, c, 2).unwrap()
+            }),
         }
     }));
     for (cin, cout) in [(1usize, 8usize), (8, 16), (16, 32)] {
         cases.push(Box::new(move |r| {
             let grid = [32, 32, 16];
             let v = 32 * 32 * 16;
-            let conv = Conv3d::new(g, "conv3d", &r.vec(cout * cin * 27, -0.05, 0.05), Some(&r.vec(cout, -0.1, 0.1)), cin, cout, Activation::Relu).unwrap();
+            let conv = Conv3d::new(
+                g,
+                "conv3d",
+                &r.vec(cout * cin * 27, -0.05, 0.05),
+                Some(&r.vec(cout, -0.1, 0.1)),
+                cin,
+                cout,
+                Activation::Relu,
+            )
+            .unwrap();
             let x = t(g, r, "x", &[1, v, cin]);
             let y = Tensor::zeros(g, "y", &[1, v, cout]);
             let reps3 = reps.min(5);
@@ -247,18 +350,26 @@ fn main() {
             shape: format!("{v}×{c}"),
             flops: (b * v * c) as f64,
             bytes: 4.0 * (x.numel() + y.numel()) as f64,
-            program: repeat(reps, |p| pool::record_global_average(g, p, "pool", &x, &s, &y, b, v, c).unwrap()),
+            program: repeat(reps, |p| {
+                pool::record_global_average(g, p, "pool", &x, &s, &y, b, v, c).unwrap()
+            }),
         }
     }));
     cases.push(Box::new(move |r| {
         let n = 10 * 12 * 256;
-        let (a, b2, y) = (t(g, r, "a", &[n]), t(g, r, "b", &[n]), Tensor::zeros(g, "y", &[n]));
+        let (a, b2, y) = (
+            t(g, r, "a", &[n]),
+            t(g, r, "b", &[n]),
+            Tensor::zeros(g, "y", &[n]),
+        );
         Case {
             name: "add".into(),
             shape: format!("{n}"),
             flops: n as f64,
             bytes: 12.0 * n as f64,
-            program: repeat(reps, |p| elementwise::record_add(g, p, "add", &a, &b2, &y).unwrap()),
+            program: repeat(reps, |p| {
+                elementwise::record_add(g, p, "add", &a, &b2, &y).unwrap()
+            }),
         }
     }));
     cases.push(Box::new(move |r| {
@@ -270,7 +381,9 @@ fn main() {
             shape: format!("{b}×{tk}×{d}"),
             flops: 0.0,
             bytes: 8.0 * (b * tk * d) as f64,
-            program: repeat(reps, |p| embedding::record_add_positional(g, p, "pe", &x, &y, b, tk, d).unwrap()),
+            program: repeat(reps, |p| {
+                embedding::record_add_positional(g, p, "pe", &x, &y, b, tk, d).unwrap()
+            }),
         }
     }));
     cases.push(Box::new(move |r| {
@@ -282,26 +395,38 @@ fn main() {
             shape: format!("{n}"),
             flops: 0.0,
             bytes: 4.0 * n as f64,
-            program: repeat(reps, |p| random::record_fill_normal(g, p, "rng", &y, 1, 0).unwrap()),
+            program: repeat(reps, |p| {
+                random::record_fill_normal(g, p, "rng", &y, 1, 0).unwrap()
+            }),
         }
     }));
     cases.push(Box::new(move |r| {
         let n = 10 * 12 * 128;
-        let (x0, xt, e, o) = (t(g, r, "x0", &[n]), t(g, r, "xt", &[n]), t(g, r, "e", &[n]), Tensor::zeros(g, "o", &[n]));
+        let (x0, xt, e, o) = (
+            t(g, r, "x0", &[n]),
+            t(g, r, "xt", &[n]),
+            t(g, r, "e", &[n]),
+            Tensor::zeros(g, "o", &[n]),
+        );
         let step = sampler::DdpmStep::new(0.5, 0.6, true);
         Case {
             name: "ddpm posterior".into(),
             shape: format!("{n}"),
             flops: 5.0 * n as f64,
             bytes: 16.0 * n as f64,
-            program: repeat(reps, |p| sampler::record_ddpm_posterior(g, p, "ddpm", step, &x0, &xt, &e, &o).unwrap()),
+            program: repeat(reps, |p| {
+                sampler::record_ddpm_posterior(g, p, "ddpm", step, &x0, &xt, &e, &o).unwrap()
+            }),
         }
     }));
 
     let mut rows = vec![];
     for make in &cases {
         let case = make(&mut rng);
-        if filter.as_ref().is_some_and(|f| !case.name.contains(f.as_str())) {
+        if filter
+            .as_ref()
+            .is_some_and(|f| !case.name.contains(f.as_str()))
+        {
             continue;
         }
         rows.push(measure(&gpu, &case, reps));

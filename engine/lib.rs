@@ -1,6 +1,6 @@
 //! # humanflow
 //!
-//! A GPU inference engine, written on [wgpu] with hand-written WGSL compute shaders, for
+//! A GPU inference engine, written on `[wgpu]` with hand-written WGSL compute shaders, for
 //! HumanFlow — the latent diffusion model that tracks and forecasts 3D human motion from
 //! noisy, occluded joint observations conditioned on a 3D scene — and for the flow-matching
 //! MAV policy that flies on its latents.
@@ -13,7 +13,7 @@
 //!   dispatches recorded into one compute pass and submitted at once.
 //! - [`ops`]: one launcher per kernel family in `shaders/`; each checks shapes, specialises its
 //!   pipeline with `override` constants and records dispatches into a [`gpu::Program`].
-//! - [`reference`]: plain-Rust (f64-accumulating) definitions of what every kernel computes,
+//! - [`reference`](mod@reference): plain-Rust (f64-accumulating) definitions of what every kernel computes,
 //!   used by the tests and by the self-check of `humanflow info --self-check`.
 //!
 //! Kernels know nothing of models; models know nothing of files; the CLI only wires them.

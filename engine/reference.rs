@@ -51,7 +51,15 @@ pub fn activate(a: Activation, v: f64) -> f64 {
 }
 
 /// `y[m, n] = act(Σ_k x[m, k]·w[n, k] + b[n])`.
-pub fn linear(x: &[f32], w: &[f32], b: Option<&[f32]>, m: usize, k: usize, n: usize, act: Activation) -> Vec<f64> {
+pub fn linear(
+    x: &[f32],
+    w: &[f32],
+    b: Option<&[f32]>,
+    m: usize,
+    k: usize,
+    n: usize,
+    act: Activation,
+) -> Vec<f64> {
     let mut y = vec![0.0; m * n];
     for r in 0..m {
         for o in 0..n {
@@ -66,7 +74,15 @@ pub fn linear(x: &[f32], w: &[f32], b: Option<&[f32]>, m: usize, k: usize, n: us
 }
 
 /// Layer norm of `x (+ residual)` over rows of `d`, biased variance.
-pub fn layer_norm(x: &[f32], residual: Option<&[f32]>, g: &[f32], b: &[f32], rows: usize, d: usize, eps: f64) -> Vec<f64> {
+pub fn layer_norm(
+    x: &[f32],
+    residual: Option<&[f32]>,
+    g: &[f32],
+    b: &[f32],
+    rows: usize,
+    d: usize,
+    eps: f64,
+) -> Vec<f64> {
     let mut y = vec![0.0; rows * d];
     for r in 0..rows {
         let v: Vec<f64> = (0..d)
@@ -82,7 +98,7 @@ pub fn layer_norm(x: &[f32], residual: Option<&[f32]>, g: &[f32], b: &[f32], row
     y
 }
 
-/// Multi-head self-attention core on the fused `qkv` [b·t, 3·h·dh] → [b·t, h·dh].
+/// Multi-head self-attention core on the fused `qkv` `[b·t, 3·h·dh]` → `[b·t, h·dh]`.
 pub fn attention(qkv: &[f32], batch: usize, t: usize, h: usize, dh: usize) -> Vec<f64> {
     let d = h * dh;
     let mut out = vec![0.0; batch * t * d];
@@ -94,7 +110,9 @@ pub fn attention(qkv: &[f32], batch: usize, t: usize, h: usize, dh: usize) -> Ve
                 let scores: Vec<f64> = (0..t)
                     .map(|j| {
                         (0..dh)
-                            .map(|e| at(b * t + i, head * dh + e) * at(b * t + j, d + head * dh + e))
+                            .map(|e| {
+                                at(b * t + i, head * dh + e) * at(b * t + j, d + head * dh + e)
+                            })
                             .sum::<f64>()
                             * scale
                     })
@@ -103,7 +121,9 @@ pub fn attention(qkv: &[f32], batch: usize, t: usize, h: usize, dh: usize) -> Ve
                 let p: Vec<f64> = scores.iter().map(|s| (s - mx).exp()).collect();
                 let z: f64 = p.iter().sum();
                 for e in 0..dh {
-                    let v: f64 = (0..t).map(|j| p[j] * at(b * t + j, 2 * d + head * dh + e)).sum();
+                    let v: f64 = (0..t)
+                        .map(|j| p[j] * at(b * t + j, 2 * d + head * dh + e))
+                        .sum();
                     out[(b * t + i) * d + head * dh + e] = v / z;
                 }
             }
@@ -112,7 +132,7 @@ pub fn attention(qkv: &[f32], batch: usize, t: usize, h: usize, dh: usize) -> Ve
     out
 }
 
-/// FiLM: `h ⊙ (1 + γ[b]) + β[b]` with `gamma_beta` [b, 2d].
+/// FiLM: `h ⊙ (1 + γ[b]) + β[b]` with `gamma_beta` `[b, 2d]`.
 pub fn film(h: &[f32], gamma_beta: &[f32], batch: usize, t: usize, d: usize) -> Vec<f64> {
     let mut y = vec![0.0; batch * t * d];
     for b in 0..batch {
@@ -127,7 +147,7 @@ pub fn film(h: &[f32], gamma_beta: &[f32], batch: usize, t: usize, d: usize) -> 
     y
 }
 
-/// Conv1d on [batch, len, cin] with PyTorch weight [cout, cin, k].
+/// Conv1d on `[batch, len, cin]` with PyTorch weight `[cout, cin, k]`.
 #[allow(clippy::too_many_arguments)]
 pub fn conv1d(
     x: &[f32],
@@ -154,7 +174,8 @@ pub fn conv1d(
                         continue;
                     }
                     for ci in 0..cin {
-                        s += x[(bb * len + pos as usize) * cin + ci] as f64 * w[(o * cin + ci) * k + kk] as f64;
+                        s += x[(bb * len + pos as usize) * cin + ci] as f64
+                            * w[(o * cin + ci) * k + kk] as f64;
                     }
                 }
                 y[(bb * lo + l) * cout + o] = activate(act, s);
@@ -164,7 +185,7 @@ pub fn conv1d(
     y
 }
 
-/// Nearest upsampling over time: [batch, len, c] → [batch, len·factor, c].
+/// Nearest upsampling over time: `[batch, len, c]` → `[batch, len·factor, c]`.
 pub fn upsample(x: &[f32], batch: usize, len: usize, c: usize, factor: usize) -> Vec<f64> {
     let mut y = Vec::with_capacity(batch * len * factor * c);
     for b in 0..batch {
@@ -177,8 +198,18 @@ pub fn upsample(x: &[f32], batch: usize, len: usize, c: usize, factor: usize) ->
     y
 }
 
-/// Conv3d k3 p1 on channels-last [batch, X, Y, Z, cin] with PyTorch weight [cout, cin, 3, 3, 3].
-pub fn conv3d(x: &[f32], w: &[f32], b: Option<&[f32]>, batch: usize, grid: [usize; 3], cin: usize, cout: usize, act: Activation) -> Vec<f64> {
+/// Conv3d k3 p1 on channels-last `[batch, X, Y, Z, cin]` with PyTorch weight `[cout, cin, 3, 3, 3]`.
+#[allow(clippy::too_many_arguments)]
+pub fn conv3d(
+    x: &[f32],
+    w: &[f32],
+    b: Option<&[f32]>,
+    batch: usize,
+    grid: [usize; 3],
+    cin: usize,
+    cout: usize,
+    act: Activation,
+) -> Vec<f64> {
     let [gx, gy, gz] = grid;
     let mut y = vec![0.0; batch * gx * gy * gz * cout];
     for bb in 0..batch {
@@ -195,7 +226,8 @@ pub fn conv3d(x: &[f32], w: &[f32], b: Option<&[f32]>, batch: usize, grid: [usiz
                                     if ix < 1 || iy < 1 || iz < 1 || ix > gx || iy > gy || iz > gz {
                                         continue;
                                     }
-                                    let xi = (((bb * gx + ix - 1) * gy + iy - 1) * gz + iz - 1) * cin;
+                                    let xi =
+                                        (((bb * gx + ix - 1) * gy + iy - 1) * gz + iz - 1) * cin;
                                     for ci in 0..cin {
                                         let wi = (o * cin + ci) * 27 + (dx * 3 + dy) * 3 + dz;
                                         s += x[xi + ci] as f64 * w[wi] as f64;
@@ -212,7 +244,7 @@ pub fn conv3d(x: &[f32], w: &[f32], b: Option<&[f32]>, batch: usize, grid: [usiz
     y
 }
 
-/// Global average over positions: [batch, v, c] → [batch, c].
+/// Global average over positions: `[batch, v, c]` → `[batch, c]`.
 pub fn global_average(x: &[f32], batch: usize, v: usize, c: usize) -> Vec<f64> {
     let mut y = vec![0.0; batch * c];
     for b in 0..batch {
@@ -230,14 +262,14 @@ pub fn global_average(x: &[f32], batch: usize, v: usize, c: usize) -> Vec<f64> {
 pub fn positional(t: usize, d: usize, dim: usize) -> f64 {
     let pair = (d - d % 2) as f64;
     let angle = t as f64 / 10000f64.powf(pair / dim as f64);
-    if d % 2 == 0 {
+    if d.is_multiple_of(2) {
         angle.sin()
     } else {
         angle.cos()
     }
 }
 
-/// `x + PE` over [batch, seq, dim].
+/// `x + PE` over `[batch, seq, dim]`.
 pub fn add_positional(x: &[f32], batch: usize, seq: usize, dim: usize) -> Vec<f64> {
     let mut y = Vec::with_capacity(batch * seq * dim);
     for _ in 0..batch {
@@ -262,7 +294,10 @@ pub fn philox4x32_10(counter: [u32; 4], key: [u32; 2]) -> [u32; 4] {
             (p0 >> 32) as u32 ^ c[3] ^ k[1],
             p0 as u32,
         ];
-        k = [k[0].wrapping_add(0x9E37_79B9), k[1].wrapping_add(0xBB67_AE85)];
+        k = [
+            k[0].wrapping_add(0x9E37_79B9),
+            k[1].wrapping_add(0xBB67_AE85),
+        ];
     }
     c
 }
@@ -289,25 +324,25 @@ pub fn normals(seed: u64, stream: u32, n: usize) -> Vec<f64> {
 /// Weights of one `nn.TransformerEncoderLayer` in PyTorch's layouts.
 #[derive(Debug, Clone)]
 pub struct EncoderLayerWeights {
-    /// `self_attn.in_proj_weight` [3d, d].
+    /// `self_attn.in_proj_weight` `[3d, d]`.
     pub in_proj_weight: Vec<f32>,
-    /// `self_attn.in_proj_bias` [3d].
+    /// `self_attn.in_proj_bias` `[3d]`.
     pub in_proj_bias: Vec<f32>,
-    /// `self_attn.out_proj.weight` [d, d].
+    /// `self_attn.out_proj.weight` `[d, d]`.
     pub out_proj_weight: Vec<f32>,
-    /// `self_attn.out_proj.bias` [d].
+    /// `self_attn.out_proj.bias` `[d]`.
     pub out_proj_bias: Vec<f32>,
-    /// `linear1.weight` [ff, d].
+    /// `linear1.weight` `[ff, d]`.
     pub linear1_weight: Vec<f32>,
-    /// `linear1.bias` [ff].
+    /// `linear1.bias` `[ff]`.
     pub linear1_bias: Vec<f32>,
-    /// `linear2.weight` [d, ff].
+    /// `linear2.weight` `[d, ff]`.
     pub linear2_weight: Vec<f32>,
-    /// `linear2.bias` [d].
+    /// `linear2.bias` `[d]`.
     pub linear2_bias: Vec<f32>,
-    /// `norm1.weight`, `norm1.bias` [d].
+    /// `norm1.weight`, `norm1.bias` `[d]`.
     pub norm1: (Vec<f32>, Vec<f32>),
-    /// `norm2.weight`, `norm2.bias` [d].
+    /// `norm2.weight`, `norm2.bias` `[d]`.
     pub norm2: (Vec<f32>, Vec<f32>),
 }
 
@@ -335,7 +370,7 @@ fn to_f32(v: &[f64]) -> Vec<f32> {
     v.iter().map(|&a| a as f32).collect()
 }
 
-/// `nn.TransformerEncoderLayer` (eval mode) on [batch·seq, d], PyTorch semantics:
+/// `nn.TransformerEncoderLayer` (eval mode) on `[batch·seq, d]`, PyTorch semantics:
 /// post-norm `x = LN1(x + SA(x)); x = LN2(x + FF(x))`, pre-norm
 /// `x = x + SA(LN1(x)); x = x + FF(LN2(x))`. Intermediate values are rounded to f32 between
 /// sub-layers, as the engine stores them.
@@ -354,13 +389,45 @@ pub fn encoder_layer(
 ) -> Vec<f64> {
     let rows = batch * seq;
     let sa = |inp: &[f32]| {
-        let qkv = to_f32(&linear(inp, &w.in_proj_weight, Some(&w.in_proj_bias), rows, d, 3 * d, Activation::None));
+        let qkv = to_f32(&linear(
+            inp,
+            &w.in_proj_weight,
+            Some(&w.in_proj_bias),
+            rows,
+            d,
+            3 * d,
+            Activation::None,
+        ));
         let att = to_f32(&attention(&qkv, batch, seq, heads, d / heads));
-        to_f32(&linear(&att, &w.out_proj_weight, Some(&w.out_proj_bias), rows, d, d, Activation::None))
+        to_f32(&linear(
+            &att,
+            &w.out_proj_weight,
+            Some(&w.out_proj_bias),
+            rows,
+            d,
+            d,
+            Activation::None,
+        ))
     };
     let ffn = |inp: &[f32]| {
-        let h = to_f32(&linear(inp, &w.linear1_weight, Some(&w.linear1_bias), rows, d, ff, act));
-        to_f32(&linear(&h, &w.linear2_weight, Some(&w.linear2_bias), rows, ff, d, Activation::None))
+        let h = to_f32(&linear(
+            inp,
+            &w.linear1_weight,
+            Some(&w.linear1_bias),
+            rows,
+            d,
+            ff,
+            act,
+        ));
+        to_f32(&linear(
+            &h,
+            &w.linear2_weight,
+            Some(&w.linear2_bias),
+            rows,
+            ff,
+            d,
+            Activation::None,
+        ))
     };
     let add = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(p, q)| p + q).collect::<Vec<f32>>();
     if norm_first {
@@ -369,7 +436,15 @@ pub fn encoder_layer(
         let n2 = to_f32(&layer_norm(&x1, None, &w.norm2.0, &w.norm2.1, rows, d, eps));
         add(&x1, &ffn(&n2)).iter().map(|&v| v as f64).collect()
     } else {
-        let x1 = to_f32(&layer_norm(x, Some(&sa(x)), &w.norm1.0, &w.norm1.1, rows, d, eps));
+        let x1 = to_f32(&layer_norm(
+            x,
+            Some(&sa(x)),
+            &w.norm1.0,
+            &w.norm1.1,
+            rows,
+            d,
+            eps,
+        ));
         layer_norm(&x1, Some(&ffn(&x1)), &w.norm2.0, &w.norm2.1, rows, d, eps)
     }
 }

@@ -3,7 +3,9 @@
 
 use crate::error::Result;
 use crate::gpu::{Gpu, Program, Tensor};
-use crate::ops::{attention, conv3d::Conv3d, layer_norm::LayerNorm, linear::Linear, random, Activation};
+use crate::ops::{
+    attention, conv3d::Conv3d, layer_norm::LayerNorm, linear::Linear, random, Activation,
+};
 use crate::reference::{self, Rng};
 
 /// One line of the self-check.
@@ -24,7 +26,14 @@ impl CheckResult {
     }
 }
 
-fn run_one(gpu: &Gpu, program: &Program, out: &Tensor, want: &[f64], name: &str, tolerance: f64) -> Result<CheckResult> {
+fn run_one(
+    gpu: &Gpu,
+    program: &Program,
+    out: &Tensor,
+    want: &[f64],
+    name: &str,
+    tolerance: f64,
+) -> Result<CheckResult> {
     out.poison(gpu);
     program.run(gpu)?;
     let got = out.read_f32(gpu)?;
@@ -51,7 +60,14 @@ pub fn run(gpu: &Gpu, seed: u64) -> Result<Vec<CheckResult>> {
     let mut p = Program::new();
     lin.record(gpu, &mut p, &xt, &yt, m)?;
     let want = reference::linear(&x, &w, Some(&b), m, k, n, Activation::Gelu);
-    results.push(run_one(gpu, &p, &yt, &want, "linear 13×257·257×130 + GELU", 1e-5)?);
+    results.push(run_one(
+        gpu,
+        &p,
+        &yt,
+        &want,
+        "linear 13×257·257×130 + GELU",
+        1e-5,
+    )?);
 
     let d = 250;
     let x = rng.vec(m * d, -2.0, 2.0);
@@ -65,7 +81,14 @@ pub fn run(gpu: &Gpu, seed: u64) -> Result<Vec<CheckResult>> {
     let mut p = Program::new();
     ln.record(gpu, &mut p, &xt, Some(&rt), &yt, m)?;
     let want = reference::layer_norm(&x, Some(&r), &g, &be, m, d, 1e-5);
-    results.push(run_one(gpu, &p, &yt, &want, "add + layer norm 13×250", 1e-5)?);
+    results.push(run_one(
+        gpu,
+        &p,
+        &yt,
+        &want,
+        "add + layer norm 13×250",
+        1e-5,
+    )?);
 
     let (bt, t, h, dh) = (3, 13, 8, 32);
     let qkv = rng.vec(bt * t * 3 * h * dh, -1.0, 1.0);
@@ -74,7 +97,14 @@ pub fn run(gpu: &Gpu, seed: u64) -> Result<Vec<CheckResult>> {
     let mut p = Program::new();
     attention::record(gpu, &mut p, "attention", &qt, &ot, bt, t, h, dh)?;
     let want = reference::attention(&qkv, bt, t, h, dh);
-    results.push(run_one(gpu, &p, &ot, &want, "attention 3×8 heads×13×32", 1e-5)?);
+    results.push(run_one(
+        gpu,
+        &p,
+        &ot,
+        &want,
+        "attention 3×8 heads×13×32",
+        1e-5,
+    )?);
 
     let grid = [9, 7, 5];
     let (ci, co) = (3, 10);

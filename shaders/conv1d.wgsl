@@ -22,10 +22,11 @@ override ACT: u32 = 0u;
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
 
 @compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
     let co4 = (C_OUT + 3u) / 4u;
     let j = gid.x;
-    let row = gid.y;
+    // Uniform across the workgroup (from workgroup_id), so the x loads are broadcasts.
+    let row = wid.y;
     if (j >= co4 || row >= B * L_OUT) {
         return;
     }

@@ -22,14 +22,15 @@ override ACT: u32 = 1u;
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
 
 @compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
     let voxels = X * Y * Z;
     let v = gid.x + gid.z * nwg.x * 64u;
     if (v >= B * voxels) {
         return;
     }
     let co4 = (C_OUT + 3u) / 4u;
-    let j0 = gid.y * 8u;
+    // Uniform across the workgroup (from workgroup_id), so the weight loads are broadcasts.
+    let j0 = wid.y * 8u;
     let tile = min(8u, co4 - j0);
     let b = v / voxels;
     let r = v % voxels;

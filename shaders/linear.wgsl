@@ -12,16 +12,17 @@ override N: u32;
 override K: u32;
 // 0 none, 1 ReLU, 2 GELU (erf), 3 GELU (tanh), 4 SiLU.
 override ACT: u32 = 0u;
-// `columns_in_lanes`: rows per invocation, 1..=8.
+// `columns_in_lanes`: rows per invocation, 1..=8, and vec4 column groups per lane, 1..=2.
 override ROWS: u32 = 4u;
-// `rows_in_lanes`: vec4 column groups per invocation, 1..=8, and lanes per workgroup.
-override COLS4: u32 = 4u;
-override WG: u32 = 32u;
+override COLS4: u32 = 1u;
+
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> w4: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> bias4: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
+// The same x seen as vec4 along k, for K a multiple of 4 (`columns_in_lanes_k4`).
+@group(0) @binding(4) var<storage, read> x4: array<vec4<f32>>;
 
 // erf by Abramowitz & Stegun 7.1.26 (absolute error ≤ 1.5e-7).
 fn erf_approx(v: f32) -> f32 {
@@ -49,66 +50,117 @@ fn activate(v: f32) -> f32 {
 }
 
 @compute @workgroup_size(64)
-fn columns_in_lanes(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn columns_in_lanes(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
     let n4_count = (N + 3u) / 4u;
-    let j = gid.x;
-    let m0 = gid.y * ROWS;
-    if (j >= n4_count) {
-        return;
-    }
-    var acc: array<vec4<f32>, 8>;
+    // Lane j owns vec4 column groups j, j + G, …, j + (COLS4 − 1)·G of this workgroup's span,
+    // G = 64, so neighbouring lanes still read neighbouring weights.
+    let span = 64u * COLS4;
+    let lane = gid.x % 64u;
+    let jbase = (gid.x / 64u) * span + lane;
+    // From workgroup_id, not global_invocation_id: compilers (lavapipe's NIR among them) treat
+    // every component of global_invocation_id as varying across lanes, and then a load indexed
+    // by it is a per-lane gather instead of one broadcast load.
+    let m0 = wid.y * ROWS;
+    var acc: array<vec4<f32>, 16>;
     var base: array<u32, 8>;
-    let b = bias4[j];
-    for (var r = 0u; r < ROWS; r++) {
-        acc[r] = b;
-        base[r] = min(m0 + r, M - 1u) * K;
+    var col: array<u32, 2>;
+    for (var c = 0u; c < COLS4; c++) {
+        col[c] = min(jbase + c * 64u, n4_count - 1u);
     }
-    for (var k = 0u; k < K; k++) {
-        let wv = w4[k * n4_count + j];
-        for (var r = 0u; r < ROWS; r++) {
-            acc[r] = fma(vec4<f32>(x[base[r] + k]), wv, acc[r]);
+    for (var r = 0u; r < ROWS; r++) {
+        base[r] = min(m0 + r, M - 1u) * K;
+        for (var c = 0u; c < COLS4; c++) {
+            acc[r * 2u + c] = bias4[col[c]];
         }
     }
-    for (var r = 0u; r < ROWS; r++) {
-        let m = m0 + r;
-        if (m < M) {
-            for (var c = 0u; c < 4u; c++) {
-                let n = j * 4u + c;
-                if (n < N) {
-                    y[m * N + n] = activate(acc[r][c]);
+    for (var k = 0u; k < K; k++) {
+        var wv: array<vec4<f32>, 2>;
+        for (var c = 0u; c < COLS4; c++) {
+            wv[c] = w4[k * n4_count + col[c]];
+        }
+        for (var r = 0u; r < ROWS; r++) {
+            let xv = vec4<f32>(x[base[r] + k]);
+            for (var c = 0u; c < COLS4; c++) {
+                acc[r * 2u + c] = fma(xv, wv[c], acc[r * 2u + c]);
+            }
+        }
+    }
+    for (var c = 0u; c < COLS4; c++) {
+        let j = jbase + c * 64u;
+        if (j >= n4_count) {
+            continue;
+        }
+        for (var r = 0u; r < ROWS; r++) {
+            let m = m0 + r;
+            if (m < M) {
+                for (var e = 0u; e < 4u; e++) {
+                    let n = j * 4u + e;
+                    if (n < N) {
+                        y[m * N + n] = activate(acc[r * 2u + c][e]);
+                    }
                 }
             }
         }
     }
 }
 
-@compute @workgroup_size(WG)
-fn rows_in_lanes(@builtin(global_invocation_id) gid: vec3<u32>) {
+// columns_in_lanes for K a multiple of 4: x is read as vec4 along k, one load per row per four
+// k, which on lavapipe costs about a quarter of four scalar loads.
+@compute @workgroup_size(64)
+fn columns_in_lanes_k4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
     let n4_count = (N + 3u) / 4u;
-    let m = gid.x;
-    let j0 = gid.y * COLS4;
-    let row = min(m, M - 1u) * K;
-    var acc: array<vec4<f32>, 8>;
-    var col: array<u32, 8>;
+    let span = 64u * COLS4;
+    let lane = gid.x % 64u;
+    let jbase = (gid.x / 64u) * span + lane;
+    let m0 = wid.y * ROWS;
+    let k4_count = K / 4u;
+    var acc: array<vec4<f32>, 16>;
+    var base: array<u32, 8>;
+    var col: array<u32, 2>;
     for (var c = 0u; c < COLS4; c++) {
-        col[c] = min(j0 + c, n4_count - 1u);
-        acc[c] = bias4[col[c]];
+        col[c] = min(jbase + c * 64u, n4_count - 1u);
     }
-    for (var k = 0u; k < K; k++) {
-        let xv = vec4<f32>(x[row + k]);
-        let wo = k * n4_count;
+    for (var r = 0u; r < ROWS; r++) {
+        base[r] = min(m0 + r, M - 1u) * k4_count;
         for (var c = 0u; c < COLS4; c++) {
-            acc[c] = fma(xv, w4[wo + col[c]], acc[c]);
+            acc[r * 2u + c] = bias4[col[c]];
         }
     }
-    if (m >= M) {
-        return;
+    for (var k4 = 0u; k4 < k4_count; k4++) {
+        var w: array<vec4<f32>, 8>;
+        for (var c = 0u; c < COLS4; c++) {
+            let o = 4u * k4 * n4_count + col[c];
+            w[c * 4u] = w4[o];
+            w[c * 4u + 1u] = w4[o + n4_count];
+            w[c * 4u + 2u] = w4[o + 2u * n4_count];
+            w[c * 4u + 3u] = w4[o + 3u * n4_count];
+        }
+        for (var r = 0u; r < ROWS; r++) {
+            let xv = x4[base[r] + k4];
+            for (var c = 0u; c < COLS4; c++) {
+                var a = acc[r * 2u + c];
+                a = fma(vec4<f32>(xv.x), w[c * 4u], a);
+                a = fma(vec4<f32>(xv.y), w[c * 4u + 1u], a);
+                a = fma(vec4<f32>(xv.z), w[c * 4u + 2u], a);
+                a = fma(vec4<f32>(xv.w), w[c * 4u + 3u], a);
+                acc[r * 2u + c] = a;
+            }
+        }
     }
     for (var c = 0u; c < COLS4; c++) {
-        for (var e = 0u; e < 4u; e++) {
-            let n = (j0 + c) * 4u + e;
-            if (n < N) {
-                y[m * N + n] = activate(acc[c][e]);
+        let j = jbase + c * 64u;
+        if (j >= n4_count) {
+            continue;
+        }
+        for (var r = 0u; r < ROWS; r++) {
+            let m = m0 + r;
+            if (m < M) {
+                for (var e = 0u; e < 4u; e++) {
+                    let n = j * 4u + e;
+                    if (n < N) {
+                        y[m * N + n] = activate(acc[r * 2u + c][e]);
+                    }
+                }
             }
         }
     }

@@ -13,7 +13,15 @@ use humanflow::ops::Activation;
 use humanflow::reference::{self, EncoderLayerWeights};
 use humanflow::Program;
 
-fn case(batch: usize, seq: usize, d: usize, heads: usize, ff: usize, norm_first: bool, act: Activation) {
+fn case(
+    batch: usize,
+    seq: usize,
+    d: usize,
+    heads: usize,
+    ff: usize,
+    norm_first: bool,
+    act: Activation,
+) {
     let mut r = rng("encoder layer");
     let w = EncoderLayerWeights::random(&mut r, d, ff);
     let x = r.vec(batch * seq * d, -1.0, 1.0);
@@ -32,7 +40,9 @@ fn case(batch: usize, seq: usize, d: usize, heads: usize, ff: usize, norm_first:
     layer.record(gpu(), &mut p, &xt, &out, batch, seq).unwrap();
     let want = reference::encoder_layer(&x, &w, batch, seq, d, heads, ff, norm_first, act, 1e-5);
     check(
-        &format!("encoder layer b{batch} t{seq} d{d} h{heads} ff{ff} norm_first {norm_first} {act:?}"),
+        &format!(
+            "encoder layer b{batch} t{seq} d{d} h{heads} ff{ff} norm_first {norm_first} {act:?}"
+        ),
         &p,
         &out,
         &want,
@@ -78,6 +88,11 @@ fn bad_head_count_is_a_typed_error() {
         activation: Activation::Relu,
         eps: 1e-5,
     };
-    let e = EncoderLayer::new(gpu(), "tf.layers.3", cfg, &w).err().unwrap();
-    assert!(e.to_string().contains("tf.layers.3") && e.to_string().contains("8 heads"), "{e}");
+    let e = EncoderLayer::new(gpu(), "tf.layers.3", cfg, &w)
+        .err()
+        .unwrap();
+    assert!(
+        e.to_string().contains("tf.layers.3") && e.to_string().contains("8 heads"),
+        "{e}"
+    );
 }

@@ -10,8 +10,13 @@ mod common;
 
 use common::{check, gpu, output, rng, upload};
 use humanflow::ops::{
-    attention, conv1d::Conv1d, conv3d::Conv3d, elementwise, embedding, film, layer_norm::LayerNorm,
-    linear::{Linear, Tiling}, pool, random, sampler, upsample, Activation,
+    attention,
+    conv1d::Conv1d,
+    conv3d::Conv3d,
+    elementwise, embedding, film,
+    layer_norm::LayerNorm,
+    linear::{Linear, Tiling},
+    pool, random, sampler, upsample, Activation,
 };
 use humanflow::reference;
 use humanflow::{Error, Program};
@@ -19,9 +24,28 @@ use humanflow::{Error, Program};
 const TOL: f64 = 1e-5;
 
 fn linear_case(m: usize, k: usize, n: usize, act: Activation, tile: u32, bias: bool) {
-    linear_tiled(m, k, n, act, Tiling::ColumnsInLanes { rows: tile }, bias);
-    linear_tiled(m, k, n, act, Tiling::RowsInLanes { cols4: tile, lanes: 32 }, bias);
-    linear_tiled(m, k, n, act, Tiling::RowsInLanes { cols4: 9 - tile, lanes: 8 }, bias);
+    linear_tiled(
+        m,
+        k,
+        n,
+        act,
+        Tiling {
+            rows: tile,
+            cols4: 1,
+        },
+        bias,
+    );
+    linear_tiled(
+        m,
+        k,
+        n,
+        act,
+        Tiling {
+            rows: 9 - tile,
+            cols4: 2,
+        },
+        bias,
+    );
 }
 
 fn linear_tiled(m: usize, k: usize, n: usize, act: Activation, tiling: Tiling, bias: bool) {
@@ -31,17 +55,27 @@ fn linear_tiled(m: usize, k: usize, n: usize, act: Activation, tiling: Tiling, b
     let w = r.vec(n * k, -s, s);
     let b = r.vec(n, -0.5, 0.5);
     let b = bias.then_some(b.as_slice());
-    let lin = Linear::new(gpu(), "lin", &w, b, k, n, act).unwrap().with_tiling(tiling).unwrap();
+    let lin = Linear::new(gpu(), "lin", &w, b, k, n, act)
+        .unwrap()
+        .with_tiling(tiling)
+        .unwrap();
     let xt = upload("x", &[m, k], &x);
     let yt = output("y", &[m, n]);
     let mut p = Program::new();
     lin.record(gpu(), &mut p, &xt, &yt, m).unwrap();
     let want = reference::linear(&x, &w, b, m, k, n, act);
-    check(&format!("linear {m}×{k}→{n} {act:?} {tiling:?}"), &p, &yt, &want, TOL);
+    check(
+        &format!("linear {m}×{k}→{n} {act:?} {tiling:?}"),
+        &p,
+        &yt,
+        &want,
+        TOL,
+    );
 }
 
 #[test]
 fn linear_at_model_shapes() {
+    // Each case runs the scalar-k and vec4-k kernels (K % 4) with tiles r×1 and (9−r)×2.
     // Denoiser: 10 samples × 12 tokens; in-proj, feed-forward up and down, output head.
     linear_case(120, 256, 768, Activation::None, 4, true);
     linear_case(120, 256, 1024, Activation::Gelu, 4, true);
@@ -61,12 +95,18 @@ fn linear_at_awkward_shapes() {
     linear_case(7, 61, 67, Activation::Silu, 3, true);
     linear_case(10, 104, 7, Activation::None, 8, true);
     linear_case(130, 9, 66, Activation::Relu, 1, false);
+    linear_case(9, 300, 260, Activation::None, 5, true); // K % 4 == 0, N4 not a multiple of 64
 }
 
 #[test]
 fn linear_activations_match_pytorch_definitions() {
     // Inputs spread over [−6, 6] exercise the tails of erf, tanh and the sigmoid.
-    for act in [Activation::Gelu, Activation::GeluTanh, Activation::Silu, Activation::Relu] {
+    for act in [
+        Activation::Gelu,
+        Activation::GeluTanh,
+        Activation::Silu,
+        Activation::Relu,
+    ] {
         let n = 1001;
         let mut r = rng("activations");
         let x = r.vec(n, -6.0, 6.0);
@@ -84,17 +124,31 @@ fn linear_activations_match_pytorch_definitions() {
 #[test]
 fn linear_rejects_wrong_shapes() {
     let w = vec![0.0; 6];
-    let e = Linear::new(gpu(), "enc.fc", &w, None, 4, 2, Activation::None).err().unwrap();
+    let e = Linear::new(gpu(), "enc.fc", &w, None, 4, 2, Activation::None)
+        .err()
+        .unwrap();
     assert!(matches!(e, Error::Shape { .. }), "{e}");
-    assert!(e.to_string().contains("enc.fc") && e.to_string().contains("[2, 4]"), "{e}");
+    assert!(
+        e.to_string().contains("enc.fc") && e.to_string().contains("[2, 4]"),
+        "{e}"
+    );
     let lin = Linear::new(gpu(), "enc.fc", &[0.0; 8], None, 4, 2, Activation::None).unwrap();
     let x = upload("x", &[3, 5], &[0.0; 15]);
     let y = output("y", &[3, 2]);
-    let e = lin.record(gpu(), &mut Program::new(), &x, &y, 3).err().unwrap();
-    assert!(e.to_string().contains("input (x) must hold 12 values"), "{e}");
+    let e = lin
+        .record(gpu(), &mut Program::new(), &x, &y, 3)
+        .err()
+        .unwrap();
+    assert!(
+        e.to_string().contains("input (x) must hold 12 values"),
+        "{e}"
+    );
     let square = Linear::new(gpu(), "enc.sq", &[0.0; 16], None, 4, 4, Activation::None).unwrap();
     let x = upload("x", &[2, 4], &[0.0; 8]);
-    let e = square.record(gpu(), &mut Program::new(), &x, &x, 2).err().unwrap();
+    let e = square
+        .record(gpu(), &mut Program::new(), &x, &x, 2)
+        .err()
+        .unwrap();
     assert!(e.to_string().contains("shares its buffer"), "{e}");
 }
 
@@ -109,9 +163,16 @@ fn layer_norm_case(rows: usize, d: usize, residual: bool) {
     let rt = upload("r", &[rows, d], &res);
     let yt = output("y", &[rows, d]);
     let mut p = Program::new();
-    ln.record(gpu(), &mut p, &xt, residual.then_some(&rt), &yt, rows).unwrap();
+    ln.record(gpu(), &mut p, &xt, residual.then_some(&rt), &yt, rows)
+        .unwrap();
     let want = reference::layer_norm(&x, residual.then_some(&res), &g, &b, rows, d, 1e-5);
-    check(&format!("layer norm {rows}×{d} residual {residual}"), &p, &yt, &want, TOL);
+    check(
+        &format!("layer norm {rows}×{d} residual {residual}"),
+        &p,
+        &yt,
+        &want,
+        TOL,
+    );
 }
 
 #[test]
@@ -130,7 +191,13 @@ fn attention_case(batch: usize, t: usize, h: usize, dh: usize) {
     let mut p = Program::new();
     attention::record(gpu(), &mut p, "attn", &qt, &ot, batch, t, h, dh).unwrap();
     let want = reference::attention(&qkv, batch, t, h, dh);
-    check(&format!("attention {batch}×{h}×{t}×{dh}"), &p, &ot, &want, TOL);
+    check(
+        &format!("attention {batch}×{h}×{t}×{dh}"),
+        &p,
+        &ot,
+        &want,
+        TOL,
+    );
 }
 
 #[test]
@@ -147,7 +214,9 @@ fn attention_at_model_and_awkward_shapes() {
 fn attention_rejects_head_dim_over_limit() {
     let t = upload("qkv", &[1, 3 * 129], &vec![0.0; 3 * 129]);
     let o = output("o", &[1, 129]);
-    let e = attention::record(gpu(), &mut Program::new(), "attn", &t, &o, 1, 1, 1, 129).err().unwrap();
+    let e = attention::record(gpu(), &mut Program::new(), "attn", &t, &o, 1, 1, 1, 129)
+        .err()
+        .unwrap();
     assert!(e.to_string().contains("head dimension 129"), "{e}");
 }
 
@@ -162,12 +231,27 @@ fn film_broadcasts_per_sample() {
         let yt = output("y", &[b, t, d]);
         let mut p = Program::new();
         film::record(gpu(), &mut p, "film", &ht, &gt, &yt, b, t, d).unwrap();
-        check(&format!("film {b}×{t}×{d}"), &p, &yt, &reference::film(&h, &gb, b, t, d), TOL);
+        check(
+            &format!("film {b}×{t}×{d}"),
+            &p,
+            &yt,
+            &reference::film(&h, &gb, b, t, d),
+            TOL,
+        );
     }
 }
 
 #[allow(clippy::too_many_arguments)]
-fn conv1d_case(b: usize, l: usize, cin: usize, cout: usize, k: usize, s: usize, pad: usize, act: Activation) {
+fn conv1d_case(
+    b: usize,
+    l: usize,
+    cin: usize,
+    cout: usize,
+    k: usize,
+    s: usize,
+    pad: usize,
+    act: Activation,
+) {
     let mut r = rng("conv1d");
     let sc = 1.0 / ((cin * k) as f32).sqrt();
     let x = r.vec(b * l * cin, -1.0, 1.0);
@@ -180,7 +264,13 @@ fn conv1d_case(b: usize, l: usize, cin: usize, cout: usize, k: usize, s: usize, 
     let mut p = Program::new();
     conv.record(gpu(), &mut p, &xt, &yt, b, l).unwrap();
     let want = reference::conv1d(&x, &w, Some(&bias), b, l, cin, cout, k, s, pad, act);
-    check(&format!("conv1d {b}×{l}×{cin}→{cout} k{k} s{s} p{pad}"), &p, &yt, &want, TOL);
+    check(
+        &format!("conv1d {b}×{l}×{cin}→{cout} k{k} s{s} p{pad}"),
+        &p,
+        &yt,
+        &want,
+        TOL,
+    );
 }
 
 #[test]
@@ -197,11 +287,29 @@ fn conv1d_at_model_and_awkward_shapes() {
 
 #[test]
 fn conv1d_rejects_input_shorter_than_kernel() {
-    let conv = Conv1d::new(gpu(), "down.0.c1", &[0.0; 2 * 3 * 5], None, 3, 2, 5, 1, 0, Activation::None).unwrap();
+    let conv = Conv1d::new(
+        gpu(),
+        "down.0.c1",
+        &[0.0; 2 * 3 * 5],
+        None,
+        3,
+        2,
+        5,
+        1,
+        0,
+        Activation::None,
+    )
+    .unwrap();
     let x = upload("x", &[1, 3, 3], &[0.0; 9]);
     let y = output("y", &[1, 1, 2]);
-    let e = conv.record(gpu(), &mut Program::new(), &x, &y, 1, 3).err().unwrap();
-    assert!(e.to_string().contains("down.0.c1") && e.to_string().contains("shorter than the kernel"), "{e}");
+    let e = conv
+        .record(gpu(), &mut Program::new(), &x, &y, 1, 3)
+        .err()
+        .unwrap();
+    assert!(
+        e.to_string().contains("down.0.c1") && e.to_string().contains("shorter than the kernel"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -213,7 +321,13 @@ fn upsample_nearest() {
         let yt = output("y", &[b, l * f, c]);
         let mut p = Program::new();
         upsample::record(gpu(), &mut p, "up", &xt, &yt, b, l, c, f).unwrap();
-        check(&format!("upsample {b}×{l}×{c} ×{f}"), &p, &yt, &reference::upsample(&x, b, l, c, f), 0.0);
+        check(
+            &format!("upsample {b}×{l}×{c} ×{f}"),
+            &p,
+            &yt,
+            &reference::upsample(&x, b, l, c, f),
+            0.0,
+        );
     }
 }
 
@@ -223,7 +337,9 @@ fn conv3d_case(b: usize, grid: [usize; 3], cin: usize, cout: usize, act: Activat
     let sc = 1.0 / ((cin * 27) as f32).sqrt();
     // Occupancy-like input for one channel (−1 free, 0 unknown, +1 occupied), dense otherwise.
     let x: Vec<f32> = if cin == 1 {
-        (0..b * vox).map(|_| (r.uniform(0.0, 3.0).floor() - 1.0)).collect()
+        (0..b * vox)
+            .map(|_| r.uniform(0.0, 3.0).floor() - 1.0)
+            .collect()
     } else {
         r.vec(b * vox * cin, 0.0, 1.0)
     };
@@ -235,7 +351,13 @@ fn conv3d_case(b: usize, grid: [usize; 3], cin: usize, cout: usize, act: Activat
     let mut p = Program::new();
     conv.record(gpu(), &mut p, &xt, &yt, b, grid).unwrap();
     let want = reference::conv3d(&x, &w, Some(&bias), b, grid, cin, cout, act);
-    check(&format!("conv3d {b}×{grid:?} {cin}→{cout}"), &p, &yt, &want, TOL);
+    check(
+        &format!("conv3d {b}×{grid:?} {cin}→{cout}"),
+        &p,
+        &yt,
+        &want,
+        TOL,
+    );
 }
 
 #[test]
@@ -262,7 +384,13 @@ fn global_average_pool() {
         let yt = output("y", &[b, c]);
         let mut p = Program::new();
         pool::record_global_average(gpu(), &mut p, "pool", &xt, &st, &yt, b, v, c).unwrap();
-        check(&format!("pool {b}×{v}×{c}"), &p, &yt, &reference::global_average(&x, b, v, c), TOL);
+        check(
+            &format!("pool {b}×{v}×{c}"),
+            &p,
+            &yt,
+            &reference::global_average(&x, b, v, c),
+            TOL,
+        );
     }
 }
 
@@ -272,7 +400,12 @@ fn elementwise_add_scale_broadcast() {
     for n in [1, 1001, 120 * 256] {
         let a = r.vec(n, -1.0, 1.0);
         let b = r.vec(n, -1.0, 1.0);
-        let (at, bt, yt, st) = (upload("a", &[n], &a), upload("b", &[n], &b), output("y", &[n]), output("s", &[n]));
+        let (at, bt, yt, st) = (
+            upload("a", &[n], &a),
+            upload("b", &[n], &b),
+            output("y", &[n]),
+            output("s", &[n]),
+        );
         let mut p = Program::new();
         elementwise::record_add(gpu(), &mut p, "add", &at, &bt, &yt).unwrap();
         let want: Vec<f64> = a.iter().zip(&b).map(|(x, y)| (*x + *y) as f64).collect();
@@ -285,11 +418,24 @@ fn elementwise_add_scale_broadcast() {
     for (rows, cols, group) in [(120, 256, 12), (13, 7, 13), (6, 5, 1)] {
         let a = r.vec(rows * cols, -1.0, 1.0);
         let b = r.vec(rows / group * cols, -1.0, 1.0);
-        let (at, bt, yt) = (upload("a", &[rows, cols], &a), upload("b", &[rows / group, cols], &b), output("y", &[rows, cols]));
+        let (at, bt, yt) = (
+            upload("a", &[rows, cols], &a),
+            upload("b", &[rows / group, cols], &b),
+            output("y", &[rows, cols]),
+        );
         let mut p = Program::new();
-        elementwise::record_add_broadcast(gpu(), &mut p, "bcast", &at, &bt, &yt, rows, cols, group).unwrap();
-        let want: Vec<f64> = (0..rows * cols).map(|i| (a[i] + b[(i / cols / group) * cols + i % cols]) as f64).collect();
-        check(&format!("add_broadcast {rows}×{cols}/{group}"), &p, &yt, &want, 0.0);
+        elementwise::record_add_broadcast(gpu(), &mut p, "bcast", &at, &bt, &yt, rows, cols, group)
+            .unwrap();
+        let want: Vec<f64> = (0..rows * cols)
+            .map(|i| (a[i] + b[(i / cols / group) * cols + i % cols]) as f64)
+            .collect();
+        check(
+            &format!("add_broadcast {rows}×{cols}/{group}"),
+            &p,
+            &yt,
+            &want,
+            0.0,
+        );
     }
 }
 
@@ -303,7 +449,13 @@ fn positional_encoding() {
         let yt = output("y", &[b, t, d]);
         let mut p = Program::new();
         embedding::record_add_positional(gpu(), &mut p, "pe", &xt, &yt, b, t, d).unwrap();
-        check(&format!("positional {b}×{t}×{d}"), &p, &yt, &reference::add_positional(&x, b, t, d), TOL);
+        check(
+            &format!("positional {b}×{t}×{d}"),
+            &p,
+            &yt,
+            &reference::add_positional(&x, b, t, d),
+            TOL,
+        );
     }
 }
 
@@ -318,10 +470,18 @@ fn timestep_embedding_lookup() {
     let yt = output("y", &[idx.len(), d]);
     let mut p = Program::new();
     embedding::record_gather_rows(gpu(), &mut p, "t_emb", &tt, &it, &yt, rows, d).unwrap();
-    let want: Vec<f64> = idx.iter().flat_map(|&i| table[i as usize * d..(i as usize + 1) * d].iter().map(|&v| v as f64)).collect();
+    let want: Vec<f64> = idx
+        .iter()
+        .flat_map(|&i| {
+            table[i as usize * d..(i as usize + 1) * d]
+                .iter()
+                .map(|&v| v as f64)
+        })
+        .collect();
     check("gather rows", &p, &yt, &want, 0.0);
     // An index past the table is loud (NaN), never clamped to the last row.
-    it.write_u32(gpu(), &[100, 0, 0, 0, 0, 0, 0, 0, 0, 0]).unwrap();
+    it.write_u32(gpu(), &[100, 0, 0, 0, 0, 0, 0, 0, 0, 0])
+        .unwrap();
     p.run(gpu()).unwrap();
     let got = yt.read_f32(gpu()).unwrap();
     assert!(got[..d].iter().all(|v| v.is_nan()));
@@ -335,9 +495,18 @@ fn ddpm_and_euler_updates() {
     let x0 = r.vec(n, -2.0, 2.0);
     let xt = r.vec(n, -2.0, 2.0);
     let eps = r.vec(n, -3.0, 3.0);
-    let (x0t, xtt, et, out) = (upload("x0", &[n], &x0), upload("xt", &[n], &xt), upload("eps", &[n], &eps), output("out", &[n]));
+    let (x0t, xtt, et, out) = (
+        upload("x0", &[n], &x0),
+        upload("xt", &[n], &xt),
+        upload("eps", &[n], &eps),
+        output("out", &[n]),
+    );
     // ᾱ of the paper's schedule at t = 50 and s = 40.
-    let abar = |t: usize| (0..=t).map(|i| 1.0 - (1e-4 + (2e-2 - 1e-4) * i as f64 / 99.0)).product::<f64>();
+    let abar = |t: usize| {
+        (0..=t)
+            .map(|i| 1.0 - (1e-4 + (2e-2 - 1e-4) * i as f64 / 99.0))
+            .product::<f64>()
+    };
     for (t, s, noise) in [(50usize, 40isize, true), (0, -1, false)] {
         let (at, as_) = (abar(t), if s < 0 { 1.0 } else { abar(s as usize) });
         let step = sampler::DdpmStep::new(at, as_, noise);
@@ -345,16 +514,26 @@ fn ddpm_and_euler_updates() {
         sampler::record_ddpm_posterior(gpu(), &mut p, "ddpm", step, &x0t, &xtt, &et, &out).unwrap();
         let alpha = at / as_;
         let beta = 1.0 - alpha;
-        let sigma = if noise { ((1.0 - as_) / (1.0 - at) * beta).sqrt() } else { 0.0 };
+        let sigma = if noise {
+            ((1.0 - as_) / (1.0 - at) * beta).sqrt()
+        } else {
+            0.0
+        };
         let want: Vec<f64> = (0..n)
-            .map(|i| as_.sqrt() * beta / (1.0 - at) * x0[i] as f64 + alpha.sqrt() * (1.0 - as_) / (1.0 - at) * xt[i] as f64 + sigma * eps[i] as f64)
+            .map(|i| {
+                as_.sqrt() * beta / (1.0 - at) * x0[i] as f64
+                    + alpha.sqrt() * (1.0 - as_) / (1.0 - at) * xt[i] as f64
+                    + sigma * eps[i] as f64
+            })
             .collect();
         check(&format!("ddpm {t}→{s}"), &p, &out, &want, TOL);
     }
     let a90 = abar(90);
     let mut p = Program::new();
     sampler::record_ddpm_start(gpu(), &mut p, "start", a90, &x0t, &et, &out).unwrap();
-    let want: Vec<f64> = (0..n).map(|i| a90.sqrt() * x0[i] as f64 + (1.0 - a90).sqrt() * eps[i] as f64).collect();
+    let want: Vec<f64> = (0..n)
+        .map(|i| a90.sqrt() * x0[i] as f64 + (1.0 - a90).sqrt() * eps[i] as f64)
+        .collect();
     check("ddpm start", &p, &out, &want, TOL);
     let mut p = Program::new();
     sampler::record_euler_step(gpu(), &mut p, "euler", 0.1, &x0t, &xtt, &out).unwrap();
@@ -365,13 +544,19 @@ fn ddpm_and_euler_updates() {
 #[test]
 fn philox_known_answers() {
     // Random123's published test vectors for philox4x32-10.
-    assert_eq!(reference::philox4x32_10([0; 4], [0; 2]), [0x6627e8d5, 0xe169c58d, 0xbc57ac4c, 0x9b00dbd8]);
+    assert_eq!(
+        reference::philox4x32_10([0; 4], [0; 2]),
+        [0x6627e8d5, 0xe169c58d, 0xbc57ac4c, 0x9b00dbd8]
+    );
     assert_eq!(
         reference::philox4x32_10([0xffffffff; 4], [0xffffffff; 2]),
         [0x408f276d, 0x41c83b0e, 0xa20bc7c6, 0x6d5451fd]
     );
     assert_eq!(
-        reference::philox4x32_10([0x243f6a88, 0x85a308d3, 0x13198a2e, 0x03707344], [0xa4093822, 0x299f31d0]),
+        reference::philox4x32_10(
+            [0x243f6a88, 0x85a308d3, 0x13198a2e, 0x03707344],
+            [0xa4093822, 0x299f31d0]
+        ),
         [0xd16cfe09, 0x94fdcceb, 0x5001e420, 0x24126ea1]
     );
 }
@@ -392,7 +577,10 @@ fn normal_generator_matches_reference_and_statistics() {
     assert!(mean.abs() < 0.013, "mean {mean}");
     assert!((var - 1.0).abs() < 0.018, "variance {var}");
     let tail = got.iter().filter(|v| v.abs() > 1.959_964).count() as f64 / n as f64;
-    assert!((tail - 0.05).abs() < 0.003, "two-sided 5% tail holds {tail}");
+    assert!(
+        (tail - 0.05).abs() < 0.003,
+        "two-sided 5% tail holds {tail}"
+    );
     // Another stream gives other numbers; the same (seed, stream) gives the same ones.
     let other = output("noise2", &[n]);
     let mut p2 = Program::new();

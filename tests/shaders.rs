@@ -9,11 +9,18 @@ fn every_shader_file_is_registered() {
         .unwrap()
         .filter_map(|e| {
             let p = e.unwrap().path();
-            (p.extension()? == "wgsl").then(|| p.file_stem().unwrap().to_string_lossy().into_owned())
+            (p.extension()? == "wgsl")
+                .then(|| p.file_stem().unwrap().to_string_lossy().into_owned())
         })
         .collect();
-    let registered: BTreeSet<String> = humanflow::shaders::ALL.iter().map(|(n, _)| n.to_string()).collect();
-    assert_eq!(on_disk, registered, "shaders/ and engine/shaders.rs disagree");
+    let registered: BTreeSet<String> = humanflow::shaders::ALL
+        .iter()
+        .map(|(n, _)| n.to_string())
+        .collect();
+    assert_eq!(
+        on_disk, registered,
+        "shaders/ and engine/shaders.rs disagree"
+    );
     assert!(on_disk.len() >= 12);
 }
 
@@ -28,12 +35,21 @@ fn naga_parses_and_validates_every_shader() {
                 continue;
             }
         };
-        let mut validator = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::default());
+        let mut validator = naga::valid::Validator::new(
+            naga::valid::ValidationFlags::all(),
+            naga::valid::Capabilities::default(),
+        );
         if let Err(e) = validator.validate(&module) {
-            failures.push(format!("{name}.wgsl: validate: {}", e.emit_to_string(source)));
+            failures.push(format!(
+                "{name}.wgsl: validate: {}",
+                e.emit_to_string(source)
+            ));
             continue;
         }
-        assert!(!module.entry_points.is_empty(), "{name}.wgsl has no entry point");
+        assert!(
+            !module.entry_points.is_empty(),
+            "{name}.wgsl has no entry point"
+        );
         for ep in &module.entry_points {
             assert_eq!(ep.stage, naga::ShaderStage::Compute, "{name}::{}", ep.name);
         }

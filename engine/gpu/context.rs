@@ -80,7 +80,11 @@ impl std::fmt::Display for AdapterReport {
             "max storage buffer binding  {} MiB",
             l.max_storage_buffer_binding_size / (1 << 20)
         )?;
-        writeln!(f, "max buffer size             {} MiB", l.max_buffer_size / (1 << 20))?;
+        writeln!(
+            f,
+            "max buffer size             {} MiB",
+            l.max_buffer_size / (1 << 20)
+        )?;
         writeln!(
             f,
             "max storage buffers/stage   {}",

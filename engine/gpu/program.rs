@@ -181,7 +181,9 @@ impl Program {
     pub fn submit(&self, gpu: &Gpu) {
         let mut enc = gpu
             .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("program") });
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("program"),
+            });
         self.encode(&mut enc);
         gpu.queue.submit([enc.finish()]);
     }

@@ -30,13 +30,23 @@ impl Tensor {
     /// Upload `data` as a tensor of `shape`.
     pub fn from_f32(gpu: &Gpu, name: &str, shape: &[usize], data: &[f32]) -> Result<Self> {
         Self::check_len(name, shape, data.len())?;
-        Ok(Self::from_bytes(gpu, name, shape, bytemuck::cast_slice(data)))
+        Ok(Self::from_bytes(
+            gpu,
+            name,
+            shape,
+            bytemuck::cast_slice(data),
+        ))
     }
 
     /// Upload u32 `data` (indices such as timesteps) as a tensor of `shape`.
     pub fn from_u32(gpu: &Gpu, name: &str, shape: &[usize], data: &[u32]) -> Result<Self> {
         Self::check_len(name, shape, data.len())?;
-        Ok(Self::from_bytes(gpu, name, shape, bytemuck::cast_slice(data)))
+        Ok(Self::from_bytes(
+            gpu,
+            name,
+            shape,
+            bytemuck::cast_slice(data),
+        ))
     }
 
     fn check_len(name: &str, shape: &[usize], got: usize) -> Result<()> {
@@ -112,7 +122,8 @@ impl Tensor {
     /// Fill with NaN (tests poison outputs so an unwritten element fails).
     pub fn poison(&self, gpu: &Gpu) {
         let nan = vec![f32::NAN; self.numel()];
-        gpu.queue.write_buffer(&self.buffer, 0, bytemuck::cast_slice(&nan));
+        gpu.queue
+            .write_buffer(&self.buffer, 0, bytemuck::cast_slice(&nan));
     }
 
     /// The shape.
@@ -183,7 +194,9 @@ impl Tensor {
         });
         let mut enc = gpu
             .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("readback") });
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("readback"),
+            });
         enc.copy_buffer_to_buffer(&self.buffer, 0, &staging, 0, size);
         gpu.queue.submit([enc.finish()]);
         let slice = staging.slice(..);

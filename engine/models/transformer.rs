@@ -37,9 +37,14 @@ pub struct EncoderLayer {
 
 impl EncoderLayer {
     /// Upload a layer's weights.
-    pub fn new(gpu: &Gpu, name: &str, cfg: EncoderLayerConfig, w: &EncoderLayerWeights) -> Result<Self> {
+    pub fn new(
+        gpu: &Gpu,
+        name: &str,
+        cfg: EncoderLayerConfig,
+        w: &EncoderLayerWeights,
+    ) -> Result<Self> {
         let d = cfg.d_model;
-        if cfg.heads == 0 || d % cfg.heads != 0 {
+        if cfg.heads == 0 || !d.is_multiple_of(cfg.heads) {
             return Err(Error::shape(
                 name,
                 format!("d_model {d} does not divide into {} heads", cfg.heads),
@@ -49,10 +54,42 @@ impl EncoderLayer {
         Ok(EncoderLayer {
             name: name.into(),
             cfg,
-            in_proj: Linear::new(gpu, &p("self_attn.in_proj"), &w.in_proj_weight, Some(&w.in_proj_bias), d, 3 * d, Activation::None)?,
-            out_proj: Linear::new(gpu, &p("self_attn.out_proj"), &w.out_proj_weight, Some(&w.out_proj_bias), d, d, Activation::None)?,
-            linear1: Linear::new(gpu, &p("linear1"), &w.linear1_weight, Some(&w.linear1_bias), d, cfg.ff, cfg.activation)?,
-            linear2: Linear::new(gpu, &p("linear2"), &w.linear2_weight, Some(&w.linear2_bias), cfg.ff, d, Activation::None)?,
+            in_proj: Linear::new(
+                gpu,
+                &p("self_attn.in_proj"),
+                &w.in_proj_weight,
+                Some(&w.in_proj_bias),
+                d,
+                3 * d,
+                Activation::None,
+            )?,
+            out_proj: Linear::new(
+                gpu,
+                &p("self_attn.out_proj"),
+                &w.out_proj_weight,
+                Some(&w.out_proj_bias),
+                d,
+                d,
+                Activation::None,
+            )?,
+            linear1: Linear::new(
+                gpu,
+                &p("linear1"),
+                &w.linear1_weight,
+                Some(&w.linear1_bias),
+                d,
+                cfg.ff,
+                cfg.activation,
+            )?,
+            linear2: Linear::new(
+                gpu,
+                &p("linear2"),
+                &w.linear2_weight,
+                Some(&w.linear2_bias),
+                cfg.ff,
+                d,
+                Activation::None,
+            )?,
             norm1: LayerNorm::new(gpu, &p("norm1"), &w.norm1.0, &w.norm1.1, d, cfg.eps)?,
             norm2: LayerNorm::new(gpu, &p("norm2"), &w.norm2.0, &w.norm2.1, d, cfg.eps)?,
         })
@@ -63,12 +100,21 @@ impl EncoderLayer {
         &self.cfg
     }
 
-    /// Record the layer on `x` [batch·seq, d] into `out`. Intermediates are allocated here, once,
+    /// Record the layer on `x` `[batch·seq, d]` into `out`. Intermediates are allocated here, once,
     /// when the program is planned.
-    pub fn record(&self, gpu: &Gpu, program: &mut Program, x: &Tensor, out: &Tensor, batch: usize, seq: usize) -> Result<()> {
+    pub fn record(
+        &self,
+        gpu: &Gpu,
+        program: &mut Program,
+        x: &Tensor,
+        out: &Tensor,
+        batch: usize,
+        seq: usize,
+    ) -> Result<()> {
         let c = &self.cfg;
         let (d, rows) = (c.d_model, batch * seq);
-        let t = |s: &str, cols: usize| Tensor::zeros(gpu, &format!("{}.{s}", self.name), &[rows, cols]);
+        let t =
+            |s: &str, cols: usize| Tensor::zeros(gpu, &format!("{}.{s}", self.name), &[rows, cols]);
         let qkv = t("qkv", 3 * d);
         let att = t("attention", d);
         let sa = t("self_attention", d);
@@ -81,16 +127,50 @@ impl EncoderLayer {
             let n2 = t("norm2_out", d);
             self.norm1.record(gpu, program, x, None, &n1, rows)?;
             self.in_proj.record(gpu, program, &n1, &qkv, rows)?;
-            attention::record(gpu, program, &label, &qkv, &att, batch, seq, c.heads, d / c.heads)?;
+            attention::record(
+                gpu,
+                program,
+                &label,
+                &qkv,
+                &att,
+                batch,
+                seq,
+                c.heads,
+                d / c.heads,
+            )?;
             self.out_proj.record(gpu, program, &att, &sa, rows)?;
-            elementwise::record_add(gpu, program, &format!("{}.residual1", self.name), x, &sa, &x1)?;
+            elementwise::record_add(
+                gpu,
+                program,
+                &format!("{}.residual1", self.name),
+                x,
+                &sa,
+                &x1,
+            )?;
             self.norm2.record(gpu, program, &x1, None, &n2, rows)?;
             self.linear1.record(gpu, program, &n2, &hidden, rows)?;
             self.linear2.record(gpu, program, &hidden, &ffo, rows)?;
-            elementwise::record_add(gpu, program, &format!("{}.residual2", self.name), &x1, &ffo, out)
+            elementwise::record_add(
+                gpu,
+                program,
+                &format!("{}.residual2", self.name),
+                &x1,
+                &ffo,
+                out,
+            )
         } else {
             self.in_proj.record(gpu, program, x, &qkv, rows)?;
-            attention::record(gpu, program, &label, &qkv, &att, batch, seq, c.heads, d / c.heads)?;
+            attention::record(
+                gpu,
+                program,
+                &label,
+                &qkv,
+                &att,
+                batch,
+                seq,
+                c.heads,
+                d / c.heads,
+            )?;
             self.out_proj.record(gpu, program, &att, &sa, rows)?;
             self.norm1.record(gpu, program, &sa, Some(x), &x1, rows)?;
             self.linear1.record(gpu, program, &x1, &hidden, rows)?;

@@ -8,7 +8,7 @@ use crate::gpu::{Binding, Gpu, PipelineKey, Program, Tensor};
 pub const MAX_HEAD_DIM: usize = 128;
 
 /// Record softmax(q kᵀ/√dh) v for every (batch, head, query): `qkv` is the fused in-projection
-/// [batch·seq, 3·heads·head_dim] (q | k | v), `out` is [batch·seq, heads·head_dim].
+/// `[batch·seq, 3·heads·head_dim]` (q | k | v), `out` is `[batch·seq, heads·head_dim]`.
 #[allow(clippy::too_many_arguments)]
 pub fn record(
     gpu: &Gpu,

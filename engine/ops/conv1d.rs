@@ -4,7 +4,7 @@ use super::{expect_distinct, expect_len, expect_numel, pad_bias, repack_columns,
 use crate::error::{Error, Result};
 use crate::gpu::{Binding, Gpu, PipelineKey, Program, Tensor};
 
-/// A Conv1d layer with PyTorch's weight [out, in, kernel], applied to [batch, length, in].
+/// A Conv1d layer with PyTorch's weight `[out, in, kernel]`, applied to `[batch, length, in]`.
 pub struct Conv1d {
     name: String,
     in_channels: usize,
@@ -32,12 +32,20 @@ impl Conv1d {
         padding: usize,
         activation: Activation,
     ) -> Result<Self> {
-        expect_len(name, "weight", weight.len(), &[out_channels, in_channels, kernel])?;
+        expect_len(
+            name,
+            "weight",
+            weight.len(),
+            &[out_channels, in_channels, kernel],
+        )?;
         if let Some(b) = bias {
             expect_len(name, "bias", b.len(), &[out_channels])?;
         }
         if !matches!(activation, Activation::None | Activation::Relu) {
-            return Err(Error::shape(name, format!("conv1d fuses none or ReLU, not {activation:?}")));
+            return Err(Error::shape(
+                name,
+                format!("conv1d fuses none or ReLU, not {activation:?}"),
+            ));
         }
         if kernel == 0 || stride == 0 {
             return Err(Error::shape(name, "kernel and stride must be ≥ 1"));
@@ -78,7 +86,7 @@ impl Conv1d {
         self.out_channels
     }
 
-    /// Record the convolution of `x` [batch, length, in] into `y` [batch, out_length, out].
+    /// Record the convolution of `x` `[batch, length, in]` into `y` `[batch, out_length, out]`.
     pub fn record(
         &self,
         gpu: &Gpu,
@@ -91,7 +99,10 @@ impl Conv1d {
         let lo = self.out_length(length).ok_or_else(|| {
             Error::shape(
                 &self.name,
-                format!("input length {length} is shorter than the kernel {}", self.kernel),
+                format!(
+                    "input length {length} is shorter than the kernel {}",
+                    self.kernel
+                ),
             )
         })?;
         expect_numel(&self.name, "input", x, batch * length * self.in_channels)?;

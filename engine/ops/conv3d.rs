@@ -1,12 +1,14 @@
 //! 3-D convolution (kernel 3, padding 1), channels last, fused bias and ReLU
 //! (`shaders/conv3d.wgsl`).
 
-use super::{expect_distinct, expect_len, expect_numel, groups_of_64, pad_bias, repack_columns, Activation};
+use super::{
+    expect_distinct, expect_len, expect_numel, groups_of_64, pad_bias, repack_columns, Activation,
+};
 use crate::error::{Error, Result};
 use crate::gpu::{Binding, Gpu, PipelineKey, Program, Tensor};
 
-/// A Conv3d(k=3, p=1, s=1) with PyTorch's weight [out, in, 3, 3, 3], applied to
-/// channels-last grids [batch, X, Y, Z, in].
+/// A Conv3d(k=3, p=1, s=1) with PyTorch's weight `[out, in, 3, 3, 3]`, applied to
+/// channels-last grids `[batch, X, Y, Z, in]`.
 pub struct Conv3d {
     name: String,
     in_channels: usize,
@@ -27,12 +29,20 @@ impl Conv3d {
         out_channels: usize,
         activation: Activation,
     ) -> Result<Self> {
-        expect_len(name, "weight", weight.len(), &[out_channels, in_channels, 3, 3, 3])?;
+        expect_len(
+            name,
+            "weight",
+            weight.len(),
+            &[out_channels, in_channels, 3, 3, 3],
+        )?;
         if let Some(b) = bias {
             expect_len(name, "bias", b.len(), &[out_channels])?;
         }
         if !matches!(activation, Activation::None | Activation::Relu) {
-            return Err(Error::shape(name, format!("conv3d fuses none or ReLU, not {activation:?}")));
+            return Err(Error::shape(
+                name,
+                format!("conv3d fuses none or ReLU, not {activation:?}"),
+            ));
         }
         // [out, in, 27] → rows r = tap·in + ci.
         let mut by_tap = vec![0.0f32; weight.len()];
@@ -61,7 +71,7 @@ impl Conv3d {
         self.out_channels
     }
 
-    /// Record the convolution of `x` [batch, X, Y, Z, in] into `y` [batch, X, Y, Z, out].
+    /// Record the convolution of `x` `[batch, X, Y, Z, in]` into `y` `[batch, X, Y, Z, out]`.
     pub fn record(
         &self,
         gpu: &Gpu,

@@ -5,7 +5,14 @@ use crate::error::{Error, Result};
 use crate::gpu::{Binding, Gpu, PipelineKey, Program, Tensor};
 
 /// Record `y = a + b` (same number of values).
-pub fn record_add(gpu: &Gpu, program: &mut Program, label: &str, a: &Tensor, b: &Tensor, y: &Tensor) -> Result<()> {
+pub fn record_add(
+    gpu: &Gpu,
+    program: &mut Program,
+    label: &str,
+    a: &Tensor,
+    b: &Tensor,
+    y: &Tensor,
+) -> Result<()> {
     let n = a.numel();
     expect_numel(label, "b", b, n)?;
     expect_numel(label, "output", y, n)?;
@@ -21,11 +28,20 @@ pub fn record_add(gpu: &Gpu, program: &mut Program, label: &str, a: &Tensor, b: 
 }
 
 /// Record `y = a · scale`.
-pub fn record_scale(gpu: &Gpu, program: &mut Program, label: &str, a: &Tensor, scale: f32, y: &Tensor) -> Result<()> {
+pub fn record_scale(
+    gpu: &Gpu,
+    program: &mut Program,
+    label: &str,
+    a: &Tensor,
+    scale: f32,
+    y: &Tensor,
+) -> Result<()> {
     let n = a.numel();
     expect_numel(label, "output", y, n)?;
     expect_distinct(label, y, &[a])?;
-    let key = PipelineKey::new("elementwise", "scale").with("N", n as u32).with("SCALE", scale);
+    let key = PipelineKey::new("elementwise", "scale")
+        .with("N", n as u32)
+        .with("SCALE", scale);
     program.dispatch(
         gpu,
         label,
@@ -35,8 +51,8 @@ pub fn record_scale(gpu: &Gpu, program: &mut Program, label: &str, a: &Tensor, s
     )
 }
 
-/// Record `y[r, c] = a[r, c] + b[r / group, c]` for `a` of [rows, cols] and `b` of
-/// [rows / group, cols]: a row vector per group of rows (e.g. per sample, over its tokens).
+/// Record `y[r, c] = a[r, c] + b[r / group, c]` for `a` of `[rows, cols]` and `b` of
+/// `[rows / group, cols]`: a row vector per group of rows (e.g. per sample, over its tokens).
 #[allow(clippy::too_many_arguments)]
 pub fn record_add_broadcast(
     gpu: &Gpu,
@@ -49,8 +65,11 @@ pub fn record_add_broadcast(
     cols: usize,
     group: usize,
 ) -> Result<()> {
-    if group == 0 || rows % group != 0 {
-        return Err(Error::shape(label, format!("{rows} rows do not split into groups of {group}")));
+    if group == 0 || !rows.is_multiple_of(group) {
+        return Err(Error::shape(
+            label,
+            format!("{rows} rows do not split into groups of {group}"),
+        ));
     }
     expect_numel(label, "a", a, rows * cols)?;
     expect_numel(label, "b", b, rows / group * cols)?;

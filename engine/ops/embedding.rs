@@ -4,7 +4,7 @@ use super::{expect_distinct, expect_numel, grid_1d, groups_of_64};
 use crate::error::Result;
 use crate::gpu::{Binding, Gpu, PipelineKey, Program, Tensor};
 
-/// Record `y[b, t, d] = x[b, t, d] + PE(t, d)` over [batch, seq, dim].
+/// Record `y[b, t, d] = x[b, t, d] + PE(t, d)` over `[batch, seq, dim]`.
 #[allow(clippy::too_many_arguments)]
 pub fn record_add_positional(
     gpu: &Gpu,
@@ -32,8 +32,8 @@ pub fn record_add_positional(
     )
 }
 
-/// Record `y[r, :] = table[index[r], :]` for `index` (u32) of [rows] into a table of
-/// [table_rows, dim]. An index past the table yields NaN rows (callers validate indices when
+/// Record `y[r, :] = table[index[r], :]` for `index` (u32) of `[rows]` into a table of
+/// `[table_rows, dim]`. An index past the table yields NaN rows (callers validate indices when
 /// they write them; the kernel never clamps).
 #[allow(clippy::too_many_arguments)]
 pub fn record_gather_rows(
@@ -58,7 +58,12 @@ pub fn record_gather_rows(
         gpu,
         label,
         key,
-        &[Binding::Unused, Binding::Tensor(y), Binding::Tensor(table), Binding::Tensor(index)],
+        &[
+            Binding::Unused,
+            Binding::Tensor(y),
+            Binding::Tensor(table),
+            Binding::Tensor(index),
+        ],
         grid_1d(groups_of_64(rows * dim)),
     )
 }

@@ -4,7 +4,7 @@ use super::{expect_distinct, expect_numel, grid_1d, groups_of_64};
 use crate::error::Result;
 use crate::gpu::{Binding, Gpu, PipelineKey, Program, Tensor};
 
-/// Record `y[b,t,:] = h[b,t,:] ⊙ (1 + γ[b]) + β[b]` where `gamma_beta[b] = [γ | β]` ([batch, 2·dim]).
+/// Record `y[b,t,:] = h[b,t,:] ⊙ (1 + γ[b]) + β[b]` where `gamma_beta[b] = [γ | β]` (`[batch, 2·dim]`).
 #[allow(clippy::too_many_arguments)]
 pub fn record(
     gpu: &Gpu,
@@ -29,7 +29,11 @@ pub fn record(
         gpu,
         label,
         key,
-        &[Binding::Tensor(h), Binding::Tensor(gamma_beta), Binding::Tensor(y)],
+        &[
+            Binding::Tensor(h),
+            Binding::Tensor(gamma_beta),
+            Binding::Tensor(y),
+        ],
         grid_1d(groups_of_64(batch * seq * dim)),
     )
 }

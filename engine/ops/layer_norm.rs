@@ -15,8 +15,15 @@ pub struct LayerNorm {
 }
 
 impl LayerNorm {
-    /// Upload the affine parameters (`weight`, `bias`, each [dim]).
-    pub fn new(gpu: &Gpu, name: &str, weight: &[f32], bias: &[f32], dim: usize, eps: f32) -> Result<Self> {
+    /// Upload the affine parameters (`weight`, `bias`, each `[dim]`).
+    pub fn new(
+        gpu: &Gpu,
+        name: &str,
+        weight: &[f32],
+        bias: &[f32],
+        dim: usize,
+        eps: f32,
+    ) -> Result<Self> {
         expect_len(name, "weight", weight.len(), &[dim])?;
         expect_len(name, "bias", bias.len(), &[dim])?;
         Ok(LayerNorm {
@@ -46,7 +53,11 @@ impl LayerNorm {
             expect_numel(&self.name, "residual", r, n)?;
             expect_distinct(&self.name, y, &[r])?;
         }
-        let entry = if residual.is_some() { "add_layer_norm" } else { "layer_norm" };
+        let entry = if residual.is_some() {
+            "add_layer_norm"
+        } else {
+            "layer_norm"
+        };
         let key = PipelineKey::new("layer_norm", entry)
             .with("ROWS", rows as u32)
             .with("D", self.dim as u32)
@@ -60,6 +71,12 @@ impl LayerNorm {
         if let Some(r) = residual {
             bindings.push(Binding::Tensor(r));
         }
-        program.dispatch(gpu, self.name.clone(), key, &bindings, grid_1d(groups_of_64(rows)))
+        program.dispatch(
+            gpu,
+            self.name.clone(),
+            key,
+            &bindings,
+            grid_1d(groups_of_64(rows)),
+        )
     }
 }

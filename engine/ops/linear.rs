@@ -4,7 +4,7 @@ use super::{expect_distinct, expect_len, expect_numel, pad_bias, repack_columns,
 use crate::error::{Error, Result};
 use crate::gpu::{Binding, Gpu, PipelineKey, Program, Tensor};
 
-/// `y = act(x · Wᵀ + b)` with W [out, in] as in PyTorch, repacked at load for vec4 access.
+/// `y = act(x · Wᵀ + b)` with W `[out, in]` as in PyTorch, repacked at load for vec4 access.
 pub struct Linear {
     name: String,
     in_features: usize,
@@ -15,37 +15,33 @@ pub struct Linear {
     tiling: Tiling,
 }
 
-/// How the linear kernel spreads its output over lanes (see `shaders/linear.wgsl`).
+/// The register tile of one invocation of the linear kernel (see `shaders/linear.wgsl`):
+/// `rows` rows (1..=8) × `cols4` vec4 column groups (1..=2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Tiling {
-    /// Lanes over vec4 column groups, `rows` rows per invocation (1..=8): for GPUs.
-    ColumnsInLanes {
-        /// Rows per invocation.
-        rows: u32,
-    },
-    /// Lanes over rows, `cols4` vec4 column groups per invocation (1..=8), `lanes` per
-    /// workgroup: for CPU adapters (lavapipe).
-    RowsInLanes {
-        /// vec4 column groups per invocation.
-        cols4: u32,
-        /// Invocations per workgroup.
-        lanes: u32,
-    },
+pub struct Tiling {
+    /// Rows per invocation.
+    pub rows: u32,
+    /// vec4 column groups per invocation.
+    pub cols4: u32,
 }
 
 impl Tiling {
-    /// The default for an adapter: rows in lanes on CPU adapters, columns in lanes on GPUs.
-    pub fn for_adapter(gpu: &Gpu) -> Self {
+    /// The tile for a layer of `out_features` on an adapter: 4×4 on GPUs; 8×4 on CPU adapters
+    /// (lavapipe), where loads dominate and more rows per loaded weight pay (measured with
+    /// `cargo bench --bench kernels`: 8×4 ran 1.2–1.3× faster than 4×4 and than 6×8 at the
+    /// denoiser's shapes). `out_features` is there for tiles that depend on the layer's width.
+    pub fn for_layer(gpu: &Gpu, out_features: usize) -> Self {
+        let _ = out_features;
         if gpu.is_software() {
-            Tiling::RowsInLanes { cols4: 4, lanes: 32 }
+            Tiling { rows: 8, cols4: 1 }
         } else {
-            Tiling::ColumnsInLanes { rows: 4 }
+            Tiling { rows: 4, cols4: 1 }
         }
     }
 }
 
 impl Linear {
-    /// Upload a layer. `weight` is PyTorch's [out, in], `bias` [out] or none.
+    /// Upload a layer. `weight` is PyTorch's `[out, in]`, `bias` `[out]` or none.
     pub fn new(
         gpu: &Gpu,
         name: &str,
@@ -60,7 +56,10 @@ impl Linear {
             expect_len(name, "bias", b.len(), &[out_features])?;
         }
         if in_features == 0 || out_features == 0 {
-            return Err(Error::shape(name, "a linear layer needs in and out features ≥ 1"));
+            return Err(Error::shape(
+                name,
+                "a linear layer needs in and out features ≥ 1",
+            ));
         }
         let w4 = repack_columns(weight, out_features, in_features);
         let b4 = pad_bias(bias, out_features);
@@ -71,29 +70,23 @@ impl Linear {
             activation,
             w4: Tensor::from_f32(gpu, &format!("{name}.weight"), &[w4.len()], &w4)?,
             bias4: Tensor::from_f32(gpu, &format!("{name}.bias"), &[b4.len()], &b4)?,
-            tiling: Tiling::for_adapter(gpu),
+            tiling: Tiling::for_layer(gpu, out_features),
         })
     }
 
-    /// Choose the tiling (tests cover both; benchmarks tune them). Errors outside 1..=8.
+    /// Choose the tile (tests cover several; benchmarks tune them).
     pub fn with_tiling(mut self, tiling: Tiling) -> Result<Self> {
-        let (what, v) = match tiling {
-            Tiling::ColumnsInLanes { rows } => ("rows per invocation", rows),
-            Tiling::RowsInLanes { cols4, lanes } => {
-                if !(1..=256).contains(&lanes) {
-                    return Err(Error::shape(&self.name, format!("lanes per workgroup {lanes} outside 1..=256")));
-                }
-                ("vec4 column groups per invocation", cols4)
-            }
-        };
-        if !(1..=8).contains(&v) {
-            return Err(Error::shape(&self.name, format!("{what} {v} outside 1..=8")));
+        if !(1..=8).contains(&tiling.rows) || !(1..=2).contains(&tiling.cols4) {
+            return Err(Error::shape(
+                &self.name,
+                format!("tile {tiling:?} outside rows 1..=8, cols4 1..=2"),
+            ));
         }
         self.tiling = tiling;
         Ok(self)
     }
 
-    /// The tiling in use.
+    /// The tile in use.
     pub fn tiling(&self) -> Tiling {
         self.tiling
     }
@@ -124,6 +117,7 @@ impl Linear {
             return Ok(());
         }
         let n4 = self.out_features.div_ceil(4) as u32;
+        let k4 = self.in_features.is_multiple_of(4);
         let key = |entry| {
             PipelineKey::new("linear", entry)
                 .with("M", rows as u32)
@@ -131,26 +125,36 @@ impl Linear {
                 .with("K", self.in_features as u32)
                 .with("ACT", self.activation.code())
         };
-        let (key, grid) = match self.tiling {
-            Tiling::ColumnsInLanes { rows: r } => (
-                key("columns_in_lanes").with("ROWS", r),
-                [n4.div_ceil(64), (rows as u32).div_ceil(r), 1],
-            ),
-            Tiling::RowsInLanes { cols4, lanes } => (
-                key("rows_in_lanes").with("COLS4", cols4).with("WG", lanes),
-                [(rows as u32).div_ceil(lanes), n4.div_ceil(cols4), 1],
-            ),
-        };
+        let Tiling { rows: r, cols4 } = self.tiling;
+        let key = key(if k4 {
+            "columns_in_lanes_k4"
+        } else {
+            "columns_in_lanes"
+        })
+        .with("ROWS", r)
+        .with("COLS4", cols4);
+        let grid = [n4.div_ceil(64 * cols4), (rows as u32).div_ceil(r), 1];
         program.dispatch(
             gpu,
             self.name.clone(),
             key,
-            &[
-                Binding::Tensor(x),
-                Binding::Tensor(&self.w4),
-                Binding::Tensor(&self.bias4),
-                Binding::Tensor(y),
-            ],
+            &if k4 {
+                [
+                    Binding::Unused,
+                    Binding::Tensor(&self.w4),
+                    Binding::Tensor(&self.bias4),
+                    Binding::Tensor(y),
+                    Binding::Tensor(x),
+                ]
+            } else {
+                [
+                    Binding::Tensor(x),
+                    Binding::Tensor(&self.w4),
+                    Binding::Tensor(&self.bias4),
+                    Binding::Tensor(y),
+                    Binding::Unused,
+                ]
+            },
             grid,
         )
     }

@@ -104,7 +104,7 @@ pub(crate) fn expect_distinct(op: &str, out: &Tensor, inputs: &[&Tensor]) -> Res
     Ok(())
 }
 
-/// Repack a PyTorch weight [N, K·taps] (output channel major) into vec4 columns:
+/// Repack a PyTorch weight `[N, K·taps]` (output channel major) into vec4 columns:
 /// `out[(r · N4 + j) · 4 + c] = w[(4j + c) · R + r]` for r < R = K·taps, zero past N.
 pub(crate) fn repack_columns(w: &[f32], n: usize, r: usize) -> Vec<f32> {
     let n4 = n.div_ceil(4);

@@ -7,7 +7,7 @@ use crate::gpu::{Binding, Gpu, PipelineKey, Program, Tensor};
 /// Voxels summed by one invocation of the first stage.
 pub const CHUNK: usize = 256;
 
-/// Scratch the pooling of [batch, positions, channels] needs: [batch, chunks, channels].
+/// Scratch the pooling of `[batch, positions, channels]` needs: `[batch, chunks, channels]`.
 pub fn scratch_len(batch: usize, positions: usize, channels: usize) -> usize {
     batch * positions.div_ceil(CHUNK) * channels
 }
@@ -29,7 +29,12 @@ pub fn record_global_average(
         return Err(Error::shape(label, "cannot average over zero positions"));
     }
     expect_numel(label, "input", x, batch * positions * channels)?;
-    expect_numel(label, "scratch", scratch, scratch_len(batch, positions, channels))?;
+    expect_numel(
+        label,
+        "scratch",
+        scratch,
+        scratch_len(batch, positions, channels),
+    )?;
     expect_numel(label, "output", y, batch * channels)?;
     expect_distinct(label, y, &[x, scratch])?;
     expect_distinct(label, scratch, &[x])?;
@@ -51,7 +56,12 @@ pub fn record_global_average(
         gpu,
         format!("{label}.finish"),
         key("finish"),
-        &[Binding::Unused, Binding::Unused, Binding::Tensor(scratch), Binding::Tensor(y)],
+        &[
+            Binding::Unused,
+            Binding::Unused,
+            Binding::Tensor(scratch),
+            Binding::Tensor(y),
+        ],
         [groups_of_64(batch * channels), 1, 1],
     )
 }

@@ -8,12 +8,25 @@ use crate::gpu::{Binding, Gpu, PipelineKey, Program, Tensor};
 /// Record the FMA probe over `invocations` (a multiple of 64) with `iterations` rounds of
 /// `chains` (1..=8) independent vec4 FMAs; `sink` must hold a multiple of 4 values. Returns the
 /// flops it performs.
-pub fn record_fma(gpu: &Gpu, program: &mut Program, sink: &Tensor, invocations: usize, iterations: u32, chains: u32) -> Result<f64> {
+pub fn record_fma(
+    gpu: &Gpu,
+    program: &mut Program,
+    sink: &Tensor,
+    invocations: usize,
+    iterations: u32,
+    chains: u32,
+) -> Result<f64> {
     if !(1..=8).contains(&chains) {
-        return Err(Error::shape("fma_probe", format!("chains must be 1..=8, got {chains}")));
+        return Err(Error::shape(
+            "fma_probe",
+            format!("chains must be 1..=8, got {chains}"),
+        ));
     }
-    if sink.numel() % 4 != 0 || sink.numel() == 0 {
-        return Err(Error::shape("fma_probe", "sink must hold a non-zero multiple of 4 values"));
+    if !sink.numel().is_multiple_of(4) || sink.numel() == 0 {
+        return Err(Error::shape(
+            "fma_probe",
+            "sink must hold a non-zero multiple of 4 values",
+        ));
     }
     let key = PipelineKey::new("probe", "fma_probe")
         .with("ITER", iterations)
@@ -31,8 +44,11 @@ pub fn record_fma(gpu: &Gpu, program: &mut Program, sink: &Tensor, invocations: 
 
 /// Record a copy of `x` into `y` (same size, a multiple of 4 values). Returns bytes moved.
 pub fn record_copy(gpu: &Gpu, program: &mut Program, x: &Tensor, y: &Tensor) -> Result<f64> {
-    if x.numel() != y.numel() || x.numel() % 4 != 0 {
-        return Err(Error::shape("copy", "x and y must hold the same multiple of 4 values"));
+    if x.numel() != y.numel() || !x.numel().is_multiple_of(4) {
+        return Err(Error::shape(
+            "copy",
+            "x and y must hold the same multiple of 4 values",
+        ));
     }
     let n4 = x.numel() / 4;
     let key = PipelineKey::new("probe", "copy").with("N4", n4 as u32);

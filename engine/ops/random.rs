@@ -17,7 +17,14 @@ struct Params {
 /// Record a fill of `y` with standard normals from (`seed`, `stream`): element i is a pure
 /// function of (seed, stream, i), so every step of a sampler can use its own stream without any
 /// upload.
-pub fn record_fill_normal(gpu: &Gpu, program: &mut Program, label: &str, y: &Tensor, seed: u64, stream: u32) -> Result<()> {
+pub fn record_fill_normal(
+    gpu: &Gpu,
+    program: &mut Program,
+    label: &str,
+    y: &Tensor,
+    seed: u64,
+    stream: u32,
+) -> Result<()> {
     let n = y.numel();
     let params = Params {
         seed_lo: seed as u32,
@@ -29,7 +36,10 @@ pub fn record_fill_normal(gpu: &Gpu, program: &mut Program, label: &str, y: &Ten
         gpu,
         label,
         PipelineKey::new("random", "fill_normal"),
-        &[Binding::Uniform(bytemuck::bytes_of(&params)), Binding::Tensor(y)],
+        &[
+            Binding::Uniform(bytemuck::bytes_of(&params)),
+            Binding::Tensor(y),
+        ],
         grid_1d(groups_of_64(n.div_ceil(4))),
     )
 }

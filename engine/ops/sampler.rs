@@ -37,7 +37,11 @@ impl DdpmStep {
         DdpmStep {
             c_x0: c_x0 as f32,
             c_xt: c_xt as f32,
-            sigma: if add_noise { var.max(0.0).sqrt() as f32 } else { 0.0 },
+            sigma: if add_noise {
+                var.max(0.0).sqrt() as f32
+            } else {
+                0.0
+            },
         }
     }
 }

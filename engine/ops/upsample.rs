@@ -4,7 +4,7 @@ use super::{expect_distinct, expect_numel, grid_1d, groups_of_64};
 use crate::error::{Error, Result};
 use crate::gpu::{Binding, Gpu, PipelineKey, Program, Tensor};
 
-/// Record `y[b, l, c] = x[b, l / factor, c]`: [batch, length, channels] → [batch, length·factor, channels].
+/// Record `y[b, l, c] = x[b, l / factor, c]`: `[batch, length, channels]` → `[batch, length·factor, channels]`.
 #[allow(clippy::too_many_arguments)]
 pub fn record(
     gpu: &Gpu,

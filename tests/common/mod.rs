@@ -11,7 +11,8 @@ use humanflow::{Gpu, Tensor};
 pub fn gpu() -> &'static Gpu {
     static GPU: OnceLock<Gpu> = OnceLock::new();
     GPU.get_or_init(|| {
-        let g = Gpu::new().unwrap_or_else(|e| panic!("tests need a GPU adapter (lavapipe will do): {e}"));
+        let g = Gpu::new()
+            .unwrap_or_else(|e| panic!("tests need a GPU adapter (lavapipe will do): {e}"));
         eprintln!("adapter: {}", g.adapter_name());
         g
     })
@@ -33,7 +34,9 @@ pub fn rng(test: &str) -> Rng {
 }
 
 fn fxhash(s: &str) -> u64 {
-    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3))
+    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
+    })
 }
 
 /// Upload host data.
