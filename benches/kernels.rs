@@ -389,14 +389,14 @@ fn main() {
     cases.push(Box::new(move |r| {
         let n = 10 * 12 * 128;
         let y = Tensor::zeros(g, "noise", &[n]);
-        let _ = r;
+        let seed = random::seed_tensor(g, r.next_u64());
         Case {
             name: "philox normals".into(),
             shape: format!("{n}"),
             flops: 0.0,
             bytes: 4.0 * n as f64,
             program: repeat(reps, |p| {
-                random::record_fill_normal(g, p, "rng", &y, 1, 0).unwrap()
+                random::record_fill_normal(g, p, "rng", &y, &seed, 0).unwrap()
             }),
         }
     }));

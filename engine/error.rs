@@ -52,6 +52,30 @@ pub enum Error {
         /// wgpu's message.
         message: String,
     },
+    /// A weights (or golden) file has problems; every one is listed.
+    #[error("{file}: {} problem(s):{}", problems.len(), problems.iter().map(|p| format!("\n  - {p}")).collect::<String>())]
+    Weights {
+        /// The file.
+        file: String,
+        /// Each problem, naming the tensor, shape or key.
+        problems: Vec<String>,
+    },
+    /// A file could not be read or written.
+    #[error("{file}: {source}")]
+    Io {
+        /// The file.
+        file: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// Inputs given to a model call are inconsistent.
+    #[error("{call}: {problem}")]
+    Input {
+        /// The call, e.g. `encode_noisy`.
+        call: String,
+        /// What is wrong.
+        problem: String,
+    },
     /// Reading a buffer back failed.
     #[error("reading back {name} failed: {message}")]
     Readback {

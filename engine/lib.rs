@@ -25,6 +25,7 @@ pub mod ops;
 pub mod reference;
 pub mod selfcheck;
 pub mod shaders;
+pub mod weights;
 
 pub use error::{Error, Result};
 pub use gpu::{Gpu, Program, Tensor};

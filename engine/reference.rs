@@ -304,7 +304,7 @@ pub fn philox4x32_10(counter: [u32; 4], key: [u32; 2]) -> [u32; 4] {
 
 /// The `n` normals the GPU generator writes for (seed, stream), computed in f64.
 pub fn normals(seed: u64, stream: u32, n: usize) -> Vec<f64> {
-    let unit = |u: u32| ((u >> 8) as f64 + 0.5) / 16_777_216.0;
+    let unit = |u: u32| ((u >> 9) as f64 + 0.5) / 8_388_608.0;
     let mut out = Vec::with_capacity(n);
     let mut block = 0u32;
     while out.len() < n {

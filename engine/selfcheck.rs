@@ -122,8 +122,9 @@ pub fn run(gpu: &Gpu, seed: u64) -> Result<Vec<CheckResult>> {
 
     let yt = Tensor::zeros(gpu, "noise", &[1001]);
     let mut p = Program::new();
-    random::record_fill_normal(gpu, &mut p, "normal", &yt, seed, 7)?;
+    let st = random::seed_tensor(gpu, seed);
+    random::record_fill_normal(gpu, &mut p, "normal", &yt, &st, 7)?;
     let want = reference::normals(seed, 7, 1001);
-    results.push(run_one(gpu, &p, &yt, &want, "philox normals ×1001", 2e-5)?);
+    results.push(run_one(gpu, &p, &yt, &want, "philox normals ×1001", 5e-6)?);
     Ok(results)
 }

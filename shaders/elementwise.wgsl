@@ -3,6 +3,7 @@
 //   scale:          y = a · SCALE
 //   add_broadcast:  y[r, c] = a[r, c] + b[r / GROUP, c]  (a row vector per group of GROUP rows,
 //                   e.g. one timestep embedding per sample added to each of its tokens)
+//   repeat:         y[i] = a[i % C] for i < N (one sample's tensor copied to every sample)
 
 override N: u32;
 override SCALE: f32 = 1.0;
@@ -40,5 +41,13 @@ fn add_broadcast(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
         let c = i % C;
         let r = i / C;
         y[i] = a[i] + b[(r / GROUP) * C + c];
+    }
+}
+
+@compute @workgroup_size(64)
+fn repeat(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = index(gid, nwg);
+    if (i < N) {
+        y[i] = a[i % C];
     }
 }

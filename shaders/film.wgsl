@@ -4,6 +4,8 @@
 override B: u32;
 override T: u32;
 override D: u32;
+// Rows of gamma_beta: B (one per sample) or 1 (one conditioning shared by all samples).
+override GB_ROWS: u32;
 
 @group(0) @binding(0) var<storage, read> h: array<f32>;
 @group(0) @binding(1) var<storage, read> gamma_beta: array<f32>;
@@ -16,7 +18,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         return;
     }
     let c = i % D;
-    let b = i / (T * D);
+    let b = select(i / (T * D), 0u, GB_ROWS == 1u);
     let g = gamma_beta[b * 2u * D + c];
     let be = gamma_beta[b * 2u * D + D + c];
     y[i] = fma(h[i], 1.0 + g, be);

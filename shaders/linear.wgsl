@@ -23,6 +23,10 @@ override COLS4: u32 = 1u;
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
 // The same x seen as vec4 along k, for K a multiple of 4 (`columns_in_lanes_k4`).
 @group(0) @binding(4) var<storage, read> x4: array<vec4<f32>>;
+// With HAS_ADDEND, y = act(x · Wᵀ + b + addend) for addend [M, N] (a residual, or a
+// precomputed part of the input); without it the binding holds any small read-only buffer.
+@group(0) @binding(5) var<storage, read> addend: array<f32>;
+override HAS_ADDEND: bool = false;
 
 // erf by Abramowitz & Stegun 7.1.26 (absolute error ≤ 1.5e-7).
 fn erf_approx(v: f32) -> f32 {
@@ -96,7 +100,11 @@ fn columns_in_lanes(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(work
                 for (var e = 0u; e < 4u; e++) {
                     let n = j * 4u + e;
                     if (n < N) {
-                        y[m * N + n] = activate(acc[r * 2u + c][e]);
+                        var v = acc[r * 2u + c][e];
+                        if (HAS_ADDEND) {
+                            v += addend[m * N + n];
+                        }
+                        y[m * N + n] = activate(v);
                     }
                 }
             }
@@ -158,7 +166,11 @@ fn columns_in_lanes_k4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(w
                 for (var e = 0u; e < 4u; e++) {
                     let n = j * 4u + e;
                     if (n < N) {
-                        y[m * N + n] = activate(acc[r * 2u + c][e]);
+                        var v = acc[r * 2u + c][e];
+                        if (HAS_ADDEND) {
+                            v += addend[m * N + n];
+                        }
+                        y[m * N + n] = activate(v);
                     }
                 }
             }

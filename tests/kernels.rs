@@ -4,7 +4,8 @@
 //!
 //! Error measure: |got − ref| / (|ref| + rms(ref)), per element, maximum over the output.
 //! Tolerances: 1e-5 for every f32 kernel whose reductions are a few thousand terms or less;
-//! 2e-5 for the normal generator (f32 log/cos in Box–Muller); exact for data movement.
+//! 5e-6 for the normal generator (its own log and turn polynomials, ~4e-7 measured); exact for
+//! data movement.
 
 mod common;
 
@@ -567,9 +568,10 @@ fn normal_generator_matches_reference_and_statistics() {
     let seed = 0x1234_5678_9abc_def0u64 ^ rng("normals").next_u64();
     let yt = output("noise", &[n]);
     let mut p = Program::new();
-    random::record_fill_normal(gpu(), &mut p, "normal", &yt, seed, 3).unwrap();
+    let st = random::seed_tensor(gpu(), seed);
+    random::record_fill_normal(gpu(), &mut p, "normal", &yt, &st, 3).unwrap();
     let want = reference::normals(seed, 3, n);
-    check("philox normals", &p, &yt, &want, 2e-5);
+    check("philox normals", &p, &yt, &want, 5e-6);
     let got = yt.read_f32(gpu()).unwrap();
     let mean = got.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
     let var = got.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n as f64;
@@ -584,11 +586,21 @@ fn normal_generator_matches_reference_and_statistics() {
     // Another stream gives other numbers; the same (seed, stream) gives the same ones.
     let other = output("noise2", &[n]);
     let mut p2 = Program::new();
-    random::record_fill_normal(gpu(), &mut p2, "normal", &other, seed, 4).unwrap();
+    random::record_fill_normal(gpu(), &mut p2, "normal", &other, &st, 4).unwrap();
     p2.run(gpu()).unwrap();
     let o = other.read_f32(gpu()).unwrap();
     let same = got.iter().zip(&o).filter(|(a, b)| a == b).count();
     assert!(same < 5, "streams 3 and 4 share {same} values");
     p.run(gpu()).unwrap();
     assert_eq!(yt.read_f32(gpu()).unwrap(), got);
+    // A new seed written into the planned program's seed buffer gives the reference's numbers
+    // for that seed.
+    random::set_seed(gpu(), &st, seed ^ 0xdead_beef).unwrap();
+    check(
+        "philox normals, reseeded",
+        &p,
+        &yt,
+        &reference::normals(seed ^ 0xdead_beef, 3, n),
+        5e-6,
+    );
 }

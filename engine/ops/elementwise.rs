@@ -87,3 +87,27 @@ pub fn record_add_broadcast(
         grid_1d(groups_of_64(rows * cols)),
     )
 }
+
+/// Record `y = [a, a, …, a]` (`copies` times): one sample's tensor repeated over a batch.
+pub fn record_repeat(
+    gpu: &Gpu,
+    program: &mut Program,
+    label: &str,
+    a: &Tensor,
+    copies: usize,
+    y: &Tensor,
+) -> Result<()> {
+    let n = a.numel();
+    expect_numel(label, "output", y, n * copies)?;
+    expect_distinct(label, y, &[a])?;
+    let key = PipelineKey::new("elementwise", "repeat")
+        .with("N", (n * copies) as u32)
+        .with("C", n as u32);
+    program.dispatch(
+        gpu,
+        label,
+        key,
+        &[Binding::Tensor(a), Binding::Unused, Binding::Tensor(y)],
+        grid_1d(groups_of_64(n * copies)),
+    )
+}

@@ -4,7 +4,8 @@ use super::{expect_distinct, expect_numel, grid_1d, groups_of_64};
 use crate::error::Result;
 use crate::gpu::{Binding, Gpu, PipelineKey, Program, Tensor};
 
-/// Record `y[b,t,:] = h[b,t,:] ⊙ (1 + γ[b]) + β[b]` where `gamma_beta[b] = [γ | β]` (`[batch, 2·dim]`).
+/// Record `y[b,t,:] = h[b,t,:] ⊙ (1 + γ[b]) + β[b]` where `gamma_beta[b] = [γ | β]`, either
+/// `[batch, 2·dim]` or `[1, 2·dim]` (one conditioning for every sample).
 #[allow(clippy::too_many_arguments)]
 pub fn record(
     gpu: &Gpu,
@@ -18,13 +19,19 @@ pub fn record(
     dim: usize,
 ) -> Result<()> {
     expect_numel(label, "input", h, batch * seq * dim)?;
-    expect_numel(label, "gamma_beta", gamma_beta, batch * 2 * dim)?;
+    let gb_rows = if gamma_beta.numel() == 2 * dim {
+        1
+    } else {
+        batch
+    };
+    expect_numel(label, "gamma_beta", gamma_beta, gb_rows * 2 * dim)?;
     expect_numel(label, "output", y, batch * seq * dim)?;
     expect_distinct(label, y, &[h, gamma_beta])?;
     let key = PipelineKey::new("film", "main")
         .with("B", batch as u32)
         .with("T", seq as u32)
-        .with("D", dim as u32);
+        .with("D", dim as u32)
+        .with("GB_ROWS", gb_rows as u32);
     program.dispatch(
         gpu,
         label,

@@ -110,9 +110,27 @@ impl Linear {
         y: &Tensor,
         rows: usize,
     ) -> Result<()> {
+        self.record_with_addend(gpu, program, x, None, y, rows)
+    }
+
+    /// Record `y = act(x · Wᵀ + b + addend)`, the addend [rows, out] added before the
+    /// activation (a residual, or a precomputed part of a concatenated input).
+    pub fn record_with_addend(
+        &self,
+        gpu: &Gpu,
+        program: &mut Program,
+        x: &Tensor,
+        addend: Option<&Tensor>,
+        y: &Tensor,
+        rows: usize,
+    ) -> Result<()> {
         expect_numel(&self.name, "input", x, rows * self.in_features)?;
         expect_numel(&self.name, "output", y, rows * self.out_features)?;
         expect_distinct(&self.name, y, &[x])?;
+        if let Some(a) = addend {
+            expect_numel(&self.name, "addend", a, rows * self.out_features)?;
+            expect_distinct(&self.name, y, &[a])?;
+        }
         if rows == 0 {
             return Ok(());
         }
@@ -132,7 +150,9 @@ impl Linear {
             "columns_in_lanes"
         })
         .with("ROWS", r)
-        .with("COLS4", cols4);
+        .with("COLS4", cols4)
+        .with("HAS_ADDEND", addend.is_some());
+        let addend = Binding::Tensor(addend.unwrap_or(&self.bias4));
         let grid = [n4.div_ceil(64 * cols4), (rows as u32).div_ceil(r), 1];
         program.dispatch(
             gpu,
@@ -145,6 +165,7 @@ impl Linear {
                     Binding::Tensor(&self.bias4),
                     Binding::Tensor(y),
                     Binding::Tensor(x),
+                    addend,
                 ]
             } else {
                 [
@@ -153,6 +174,7 @@ impl Linear {
                     Binding::Tensor(&self.bias4),
                     Binding::Tensor(y),
                     Binding::Unused,
+                    addend,
                 ]
             },
             grid,

@@ -1,0 +1,477 @@
+//! The model configuration stored in every weights file (`config` metadata, JSON), mirroring
+//! `tools/humanflow_ref/config.py`. Unknown keys are refused, so a file written by a newer
+//! training side with a changed decision fails loudly instead of running with the old one.
+
+use serde::Deserialize;
+
+use crate::ops::Activation;
+
+/// The version of the file layout this engine reads.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// The whole configuration: the motion model, the policy, or both.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Must be [`FORMAT_VERSION`].
+    pub format_version: u32,
+    /// Names of the joints, in order (SPEC §1).
+    pub joint_order: Vec<String>,
+    /// E, E_B, D, E_S, the denoiser and the sampler.
+    pub motion: Option<MotionConfig>,
+    /// The MAV policy.
+    pub policy: Option<PolicyConfig>,
+}
+
+/// One transformer stack (`nn.TransformerEncoder` of identical layers).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct TransformerConfig {
+    /// Width.
+    pub d_model: usize,
+    /// Number of layers.
+    pub layers: usize,
+    /// Attention heads.
+    pub heads: usize,
+    /// Feed-forward width.
+    pub ff: usize,
+    /// `relu`, `gelu` (exact, erf) or `gelu_tanh`.
+    pub activation: String,
+    /// Pre-norm (`true`) or post-norm.
+    pub norm_first: bool,
+    /// Layer-norm epsilon.
+    pub layer_norm_eps: f64,
+    /// Training-time dropout (unused at inference).
+    pub dropout: f64,
+}
+
+/// E or E_B.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct EncoderConfig {
+    /// Input features per frame (66 for E, 88 for E_B).
+    pub in_features: usize,
+    /// Stride-2 conv blocks (each halves the time axis).
+    pub down_blocks: usize,
+    /// The transformer.
+    pub transformer: TransformerConfig,
+}
+
+/// D.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DecoderConfig {
+    /// Output features per frame (66).
+    pub out_features: usize,
+    /// Upsampling blocks (each doubles the time axis).
+    pub up_blocks: usize,
+    /// The transformer.
+    pub transformer: TransformerConfig,
+}
+
+/// Values of the three occupancy states in the scene grid.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct OccupancyValues {
+    /// Occupied voxels.
+    pub occupied: f32,
+    /// Unknown voxels.
+    pub unknown: f32,
+    /// Free voxels.
+    pub free: f32,
+}
+
+/// E_S and its grid.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SceneConfig {
+    /// Voxels along x, y, z.
+    pub grid: [usize; 3],
+    /// Edge of a voxel in metres.
+    pub voxel_size: f64,
+    /// Canonical-frame position of the grid's lower corner.
+    pub origin: [f64; 3],
+    /// Output channels of the three Conv3d layers.
+    pub channels: Vec<usize>,
+    /// Width of z_S.
+    pub out_features: usize,
+    /// Encoding of the occupancy states.
+    pub values: OccupancyValues,
+}
+
+/// The denoiser.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DenoiserConfig {
+    /// Width of the learned timestep embedding.
+    pub t_embed_dim: usize,
+    /// The transformer.
+    pub transformer: TransformerConfig,
+    /// FiLM from z_S after each layer.
+    pub film: bool,
+}
+
+/// The diffusion schedule and sampler.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DiffusionConfig {
+    /// Training steps (rows of the timestep embedding and of ᾱ).
+    pub train_steps: usize,
+    /// `linear`.
+    pub beta_schedule: String,
+    /// First β.
+    pub beta_start: f64,
+    /// Last β.
+    pub beta_end: f64,
+    /// `x0`.
+    pub prediction: String,
+    /// Whether x̂0 is clipped (the engine supports `false`).
+    pub clip_x0: bool,
+    /// Inference timesteps, decreasing (e.g. 90, 80, …, 0).
+    pub inference_timesteps: Vec<usize>,
+    /// `noisy_latent` (√ᾱ·z_noisy + √(1−ᾱ)·ε) or `pure_noise` (ε).
+    pub start: String,
+}
+
+/// The motion model.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct MotionConfig {
+    /// Joints J.
+    pub joints: usize,
+    /// Frames per window T.
+    pub window: usize,
+    /// Latent width d.
+    pub latent_dim: usize,
+    /// Latent tokens T'.
+    pub latent_tokens: usize,
+    /// E.
+    pub encoder: EncoderConfig,
+    /// E_B.
+    pub noisy_encoder: EncoderConfig,
+    /// D.
+    pub decoder: DecoderConfig,
+    /// E_S.
+    pub scene_encoder: SceneConfig,
+    /// The denoiser.
+    pub denoiser: DenoiserConfig,
+    /// Schedule and sampler.
+    pub diffusion: DiffusionConfig,
+}
+
+/// The policy.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PolicyConfig {
+    /// Width of the latent tokens it reads.
+    pub latent_dim: usize,
+    /// Number of z_noisy tokens.
+    pub latent_tokens: usize,
+    /// Control horizon T.
+    pub horizon: usize,
+    /// Controls per step (3: thrust, pitch and roll references).
+    pub controls: usize,
+    /// Widths of the shared token MLP.
+    pub token_mlp: Vec<usize>,
+    /// Whether the token MLP's last layer has a ReLU.
+    pub token_mlp_final_relu: bool,
+    /// Hidden widths of the velocity MLP.
+    pub hidden: Vec<usize>,
+    /// Euler steps from t = 0 to 1.
+    pub euler_steps: usize,
+}
+
+impl PolicyConfig {
+    /// Length of the flow state y (controls × horizon).
+    pub fn y_len(&self) -> usize {
+        self.controls * self.horizon
+    }
+
+    /// Width of the token MLP's output.
+    pub fn token_out(&self) -> usize {
+        *self.token_mlp.last().unwrap_or(&0)
+    }
+
+    /// Width of the velocity MLP's input: [cm(z_noisy) flat, cs(z_S), goal 3, velocity 3,
+    /// pitch, roll, y, t] (SPEC §8).
+    pub fn input_features(&self) -> usize {
+        self.latent_tokens * self.token_out() + self.token_out() + 8 + self.y_len() + 1
+    }
+}
+
+/// Parse an activation name of the config.
+pub fn activation(name: &str) -> Option<Activation> {
+    match name {
+        "relu" => Some(Activation::Relu),
+        "gelu" => Some(Activation::Gelu),
+        "gelu_tanh" => Some(Activation::GeluTanh),
+        _ => None,
+    }
+}
+
+fn check_transformer(problems: &mut Vec<String>, at: &str, t: &TransformerConfig) {
+    if t.heads == 0 || t.d_model % t.heads != 0 {
+        problems.push(format!(
+            "{at}: d_model {} does not divide into {} heads",
+            t.d_model, t.heads
+        ));
+    } else if t.d_model / t.heads > crate::ops::attention::MAX_HEAD_DIM {
+        problems.push(format!(
+            "{at}: head dimension {} exceeds the engine's {}",
+            t.d_model / t.heads,
+            crate::ops::attention::MAX_HEAD_DIM
+        ));
+    }
+    if activation(&t.activation).is_none() {
+        problems.push(format!(
+            "{at}: unknown activation {:?} (relu, gelu, gelu_tanh)",
+            t.activation
+        ));
+    }
+    if t.layers == 0 || t.ff == 0 {
+        problems.push(format!("{at}: layers and ff must be ≥ 1"));
+    }
+}
+
+impl Config {
+    /// Every inconsistency of the configuration, or none.
+    pub fn problems(&self) -> Vec<String> {
+        let mut p = Vec::new();
+        if self.format_version != FORMAT_VERSION {
+            p.push(format!(
+                "config format_version {} is not the {FORMAT_VERSION} this engine reads",
+                self.format_version
+            ));
+        }
+        if self.motion.is_none() && self.policy.is_none() {
+            p.push("config has neither `motion` nor `policy`".into());
+        }
+        if let Some(m) = &self.motion {
+            if self.joint_order.len() != m.joints {
+                p.push(format!(
+                    "joint_order names {} joints, motion.joints is {}",
+                    self.joint_order.len(),
+                    m.joints
+                ));
+            }
+            for (name, e) in [
+                ("motion.encoder", &m.encoder),
+                ("motion.noisy_encoder", &m.noisy_encoder),
+            ] {
+                check_transformer(&mut p, &format!("{name}.transformer"), &e.transformer);
+                if e.transformer.d_model != m.latent_dim {
+                    p.push(format!(
+                        "{name}: d_model {} differs from latent_dim {}",
+                        e.transformer.d_model, m.latent_dim
+                    ));
+                }
+                if m.window >> e.down_blocks != m.latent_tokens
+                    || m.window % (1 << e.down_blocks) != 0
+                {
+                    p.push(format!(
+                        "{name}: {} down blocks take {} frames to {}, not latent_tokens {}",
+                        e.down_blocks,
+                        m.window,
+                        m.window as f64 / (1u64 << e.down_blocks) as f64,
+                        m.latent_tokens
+                    ));
+                }
+            }
+            check_transformer(&mut p, "motion.decoder.transformer", &m.decoder.transformer);
+            if m.decoder.transformer.d_model != m.latent_dim {
+                p.push(format!(
+                    "motion.decoder: d_model {} differs from latent_dim {}",
+                    m.decoder.transformer.d_model, m.latent_dim
+                ));
+            }
+            if m.latent_tokens << m.decoder.up_blocks != m.window {
+                p.push(format!(
+                    "motion.decoder: {} up blocks take {} tokens to {} frames, not window {}",
+                    m.decoder.up_blocks,
+                    m.latent_tokens,
+                    m.latent_tokens << m.decoder.up_blocks,
+                    m.window
+                ));
+            }
+            let s = &m.scene_encoder;
+            if s.channels.is_empty() || s.grid.contains(&0) {
+                p.push("motion.scene_encoder: needs ≥ 1 conv layer and a non-empty grid".into());
+            }
+            check_transformer(
+                &mut p,
+                "motion.denoiser.transformer",
+                &m.denoiser.transformer,
+            );
+            let d = &m.diffusion;
+            if d.prediction != "x0" {
+                p.push(format!(
+                    "motion.diffusion.prediction {:?}: the engine runs x0-prediction",
+                    d.prediction
+                ));
+            }
+            if d.clip_x0 {
+                p.push("motion.diffusion.clip_x0 is true: the engine does not clip".into());
+            }
+            if d.start != "noisy_latent" && d.start != "pure_noise" {
+                p.push(format!(
+                    "motion.diffusion.start {:?}: noisy_latent or pure_noise",
+                    d.start
+                ));
+            }
+            if d.inference_timesteps.is_empty() {
+                p.push("motion.diffusion.inference_timesteps is empty".into());
+            }
+            if d.inference_timesteps.windows(2).any(|w| w[1] >= w[0]) {
+                p.push(format!(
+                    "motion.diffusion.inference_timesteps {:?} are not decreasing",
+                    d.inference_timesteps
+                ));
+            }
+            if let Some(t) = d.inference_timesteps.iter().find(|&&t| t >= d.train_steps) {
+                p.push(format!(
+                    "motion.diffusion.inference_timesteps holds {t} ≥ train_steps {}",
+                    d.train_steps
+                ));
+            }
+        }
+        if let Some(pc) = &self.policy {
+            if pc.token_mlp.is_empty()
+                || pc.hidden.is_empty()
+                || pc.euler_steps == 0
+                || pc.y_len() == 0
+            {
+                p.push("policy: token_mlp, hidden, euler_steps and horizon × controls must be non-empty".into());
+            }
+            if let Some(m) = &self.motion {
+                if pc.latent_dim != m.latent_dim || pc.latent_tokens != m.latent_tokens {
+                    p.push(format!(
+                        "policy reads {}×{} latents, the motion model makes {}×{}",
+                        pc.latent_tokens, pc.latent_dim, m.latent_tokens, m.latent_dim
+                    ));
+                }
+            }
+        }
+        p
+    }
+
+    /// name → shape of every tensor the file must hold (SPEC §8), in a stable order.
+    pub fn expected_tensors(&self) -> Vec<(String, Vec<usize>)> {
+        let mut out: Vec<(String, Vec<usize>)> = Vec::new();
+        let mut put = |n: String, s: Vec<usize>| out.push((n, s));
+        fn layer(put: &mut dyn FnMut(String, Vec<usize>), prefix: &str, t: &TransformerConfig) {
+            let (d, ff) = (t.d_model, t.ff);
+            for (n, s) in [
+                ("self_attn.in_proj_weight", vec![3 * d, d]),
+                ("self_attn.in_proj_bias", vec![3 * d]),
+                ("self_attn.out_proj.weight", vec![d, d]),
+                ("self_attn.out_proj.bias", vec![d]),
+                ("linear1.weight", vec![ff, d]),
+                ("linear1.bias", vec![ff]),
+                ("linear2.weight", vec![d, ff]),
+                ("linear2.bias", vec![d]),
+                ("norm1.weight", vec![d]),
+                ("norm1.bias", vec![d]),
+                ("norm2.weight", vec![d]),
+                ("norm2.bias", vec![d]),
+            ] {
+                put(format!("{prefix}{n}"), s);
+            }
+        }
+        fn linear(put: &mut dyn FnMut(String, Vec<usize>), name: &str, i: usize, o: usize) {
+            put(format!("{name}.weight"), vec![o, i]);
+            put(format!("{name}.bias"), vec![o]);
+        }
+        fn conv1d(
+            put: &mut dyn FnMut(String, Vec<usize>),
+            name: &str,
+            i: usize,
+            o: usize,
+            k: usize,
+        ) {
+            put(format!("{name}.weight"), vec![o, i, k]);
+            put(format!("{name}.bias"), vec![o]);
+        }
+        if let Some(m) = &self.motion {
+            let d = m.latent_dim;
+            for (part, e) in [("encoder", &m.encoder), ("noisy_encoder", &m.noisy_encoder)] {
+                let mut i = e.in_features;
+                for b in 0..e.down_blocks {
+                    conv1d(&mut put, &format!("{part}.down.{b}.c1"), i, d, 3);
+                    conv1d(&mut put, &format!("{part}.down.{b}.c2"), d, d, 1);
+                    i = d;
+                }
+                for l in 0..e.transformer.layers {
+                    layer(&mut put, &format!("{part}.tf.layers.{l}."), &e.transformer);
+                }
+            }
+            for l in 0..m.decoder.transformer.layers {
+                layer(
+                    &mut put,
+                    &format!("decoder.tf.layers.{l}."),
+                    &m.decoder.transformer,
+                );
+            }
+            for b in 0..m.decoder.up_blocks {
+                conv1d(&mut put, &format!("decoder.up.{b}.c1"), d, d, 3);
+                conv1d(&mut put, &format!("decoder.up.{b}.c2"), d, d, 1);
+            }
+            conv1d(&mut put, "decoder.proj", d, m.decoder.out_features, 1);
+            let s = &m.scene_encoder;
+            let mut i = 1;
+            for (n, &c) in s.channels.iter().enumerate() {
+                put(
+                    format!("scene_encoder.net.{}.weight", 2 * n),
+                    vec![c, i, 3, 3, 3],
+                );
+                put(format!("scene_encoder.net.{}.bias", 2 * n), vec![c]);
+                i = c;
+            }
+            linear(&mut put, "scene_encoder.fc", i, s.out_features);
+            let den = &m.denoiser;
+            let dm = den.transformer.d_model;
+            let steps = m.diffusion.train_steps;
+            linear(&mut put, "denoiser.inp", 2 * d, dm);
+            put("denoiser.t_emb.weight".into(), vec![steps, den.t_embed_dim]);
+            linear(&mut put, "denoiser.t_mlp.0", den.t_embed_dim, dm);
+            linear(&mut put, "denoiser.t_mlp.2", dm, dm);
+            for l in 0..den.transformer.layers {
+                layer(&mut put, &format!("denoiser.layers.{l}."), &den.transformer);
+            }
+            if den.film {
+                for l in 0..den.transformer.layers {
+                    linear(
+                        &mut put,
+                        &format!("denoiser.film.{l}"),
+                        s.out_features,
+                        2 * dm,
+                    );
+                }
+            }
+            linear(&mut put, "denoiser.out", dm, d);
+            put("schedule.alphas_cumprod".into(), vec![steps]);
+            put("mean_pose".into(), vec![m.joints, 3]);
+        }
+        if let Some(p) = &self.policy {
+            for mlp in ["policy.cm", "policy.cs"] {
+                let mut i = p.latent_dim;
+                for (n, &o) in p.token_mlp.iter().enumerate() {
+                    linear(&mut put, &format!("{mlp}.{}", 2 * n), i, o);
+                    i = o;
+                }
+            }
+            let mut i = p.input_features();
+            for (n, &o) in p
+                .hidden
+                .iter()
+                .chain(std::iter::once(&p.y_len()))
+                .enumerate()
+            {
+                linear(&mut put, &format!("policy.net.{}", 2 * n), i, o);
+                i = o;
+            }
+            put("policy_norm.y_mean".into(), vec![p.y_len()]);
+            put("policy_norm.y_std".into(), vec![p.y_len()]);
+        }
+        out
+    }
+}

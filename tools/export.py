@@ -1,0 +1,192 @@
+#!/usr/bin/env python3
+"""Turn a training checkpoint into a humanflow engine file, and optionally a golden file.
+
+    python tools/export.py CKPT -o MODEL.safetensors [--golden GOLDEN.safetensors]
+
+CKPT is a `torch.save`d dict with `state_dict` and `config` (SPEC §8); a PyTorch Lightning
+checkpoint (keys under a prefix such as `model.`, config under `hyper_parameters`) is accepted
+too. Every unknown, missing or mis-shaped entry is reported at once, by name, and nothing is
+written then (exit status 2).
+
+The engine file is safetensors: every tensor as float32 under its SPEC §8 name, and in the
+metadata `format` = "humanflow", `format_version`, and `config` (JSON).
+
+With --golden, the reference model runs on seeded random inputs and the inputs and outputs are
+written as the golden file of SPEC §8 that `humanflow verify MODEL GOLDEN` checks.
+"""
+
+import argparse
+import json
+import os
+import sys
+from collections import Counter
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import torch  # noqa: E402
+from safetensors.torch import save_file  # noqa: E402
+
+from humanflow_ref import HumanFlow, expected_tensors, policy_act, sample_latent  # noqa: E402
+from humanflow_ref.config import FORMAT_VERSION  # noqa: E402
+
+ROOTS = {"encoder", "noisy_encoder", "decoder", "scene_encoder", "denoiser", "schedule",
+         "mean_pose", "policy", "policy_norm"}
+
+
+class ExportError(Exception):
+    def __init__(self, path, problems):
+        self.path, self.problems = path, problems
+        super().__init__(f"{path}: {len(problems)} problem(s):\n" + "\n".join(f"  - {p}" for p in problems))
+
+
+def _strip(key):
+    """(prefix, name) with name starting at a known root, or (None, key)."""
+    parts = key.split(".")
+    for i in range(len(parts)):
+        if parts[i] in ROOTS:
+            return ".".join(parts[:i]), ".".join(parts[i:])
+    return None, key
+
+
+def read_checkpoint(path):
+    """(state_dict with SPEC names, config); raises ExportError listing every problem."""
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - report any unreadable file the same way
+        raise ExportError(path, [f"cannot read checkpoint: {e}"])
+    problems = []
+    if not isinstance(ckpt, dict):
+        raise ExportError(path, [f"checkpoint is a {type(ckpt).__name__}, expected a dict with state_dict and config"])
+    state = ckpt.get("state_dict")
+    if state is None:
+        problems.append("no `state_dict` entry")
+        state = {}
+    config = ckpt.get("config")
+    if config is None and isinstance(ckpt.get("hyper_parameters"), dict):
+        hp = ckpt["hyper_parameters"]
+        config = hp.get("config", hp if "motion" in hp or "policy" in hp else None)
+    if not isinstance(config, dict):
+        problems.append("no `config` dict (nor hyper_parameters.config)")
+        config = {}
+    if config and config.get("format_version") != FORMAT_VERSION:
+        problems.append(f"config format_version {config.get('format_version')!r}, this exporter writes {FORMAT_VERSION}")
+    if config and "motion" not in config and "policy" not in config:
+        problems.append("config has neither `motion` nor `policy`")
+
+    prefixes = Counter(_strip(k)[0] for k in state)
+    prefixes.pop(None, None)
+    prefix = prefixes.most_common(1)[0][0] if prefixes else ""
+    mapped = {}
+    for key, value in state.items():
+        p, name = _strip(key)
+        if p is None or p != prefix:
+            problems.append(f"unexpected entry {key!r}")
+            continue
+        if not torch.is_tensor(value):
+            problems.append(f"entry {key!r} is a {type(value).__name__}, not a tensor")
+            continue
+        mapped[name] = value
+
+    if config:
+        try:
+            expected = expected_tensors(config)
+        except (KeyError, TypeError) as e:
+            problems.append(f"config is missing {e}")
+            expected = {}
+        for name, shape in expected.items():
+            if name not in mapped:
+                problems.append(f"missing tensor {name} {shape}")
+            elif list(mapped[name].shape) != shape:
+                problems.append(f"shape mismatch for {name}: expected {shape}, got {list(mapped[name].shape)}")
+            elif not mapped[name].is_floating_point():
+                problems.append(f"{name} has dtype {mapped[name].dtype}, expected a float type")
+        for name in mapped:
+            if expected and name not in expected:
+                problems.append(f"unexpected entry {(prefix + '.' if prefix else '') + name!r}")
+    if problems:
+        raise ExportError(path, problems)
+    return mapped, config
+
+
+def write_engine_file(state, config, out):
+    tensors = {k: v.detach().to(torch.float32).contiguous() for k, v in state.items()}
+    meta = {"format": "humanflow", "format_version": str(FORMAT_VERSION), "config": json.dumps(config)}
+    save_file(tensors, out, metadata=meta)
+
+
+def build_model(state, config):
+    model = HumanFlow(config)
+    model.load_state_dict({k: v.to(torch.float32) for k, v in state.items()}, strict=True)
+    return model.eval()
+
+
+@torch.no_grad()
+def golden(model, config, seed=0, batch=2, samples=4):
+    """Seeded inputs and the reference's outputs for every group the model has (SPEC §8)."""
+    g = torch.Generator().manual_seed(seed)
+
+    def randn(*shape):
+        return torch.randn(*shape, generator=g)
+
+    out = {}
+    if "motion" in config:
+        m = config["motion"]
+        T, d, tok = m["window"], m["latent_dim"], m["latent_tokens"]
+        x = randn(batch, T, m["encoder"]["in_features"])
+        out["encoder.input"], out["encoder.output"] = x, model.encoder(x)
+        x = randn(batch, T, m["noisy_encoder"]["in_features"])
+        out["noisy_encoder.input"], out["noisy_encoder.output"] = x, model.noisy_encoder(x)
+        z = randn(batch, tok, d)
+        out["decoder.input"], out["decoder.output"] = z, model.decoder(z)
+        gx, gy, gz = m["scene_encoder"]["grid"]
+        grid = torch.randint(-1, 2, (batch, 1, gx, gy, gz), generator=g).to(torch.float32)
+        out["scene_encoder.input"], out["scene_encoder.output"] = grid, model.scene_encoder(grid)
+        xt, zn = randn(batch, tok, d), randn(batch, tok, d)
+        t = torch.randint(0, m["diffusion"]["train_steps"], (batch,), generator=g)
+        zs = randn(batch, m["scene_encoder"]["out_features"])
+        out.update({"denoiser.x_t": xt, "denoiser.z_noisy": zn, "denoiser.t": t, "denoiser.z_scene": zs,
+                    "denoiser.output": model.denoiser(xt, zn, t, zs)})
+        steps = len(m["diffusion"]["inference_timesteps"])
+        zn, zs = randn(samples, tok, d), randn(samples, m["scene_encoder"]["out_features"])
+        noise = randn(steps, samples, tok, d)
+        latent = sample_latent(model, zn, zs, noise)
+        out.update({"sample.z_noisy": zn, "sample.z_scene": zs, "sample.noise": noise,
+                    "sample.latent": latent, "sample.motion": model.decoder(latent)})
+    if "policy" in config:
+        p = config["policy"]
+        zn, zs = randn(batch, p["latent_tokens"], p["latent_dim"]), randn(batch, p["latent_dim"])
+        goal, vel = randn(batch, 3), randn(batch, 3)
+        pitch, roll = 0.2 * randn(batch), 0.2 * randn(batch)
+        y0 = randn(batch, p["controls"] * p["horizon"])
+        out.update({"policy.z_noisy": zn, "policy.z_scene": zs, "policy.goal": goal, "policy.velocity": vel,
+                    "policy.pitch": pitch, "policy.roll": roll, "policy.y0": y0,
+                    "policy.output": policy_act(model, zn, zs, goal, vel, pitch, roll, y0)})
+    return {k: (v.to(torch.int64) if k == "denoiser.t" else v.to(torch.float32)).contiguous() for k, v in out.items()}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("checkpoint")
+    ap.add_argument("-o", "--output", required=True, help="engine file to write (.safetensors)")
+    ap.add_argument("--golden", help="also write a golden file for `humanflow verify`")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the golden inputs")
+    ap.add_argument("--batch", type=int, default=2, help="batch of the golden per-module groups")
+    ap.add_argument("--samples", type=int, default=4, help="samples S of the golden sampling run")
+    args = ap.parse_args(argv)
+    try:
+        state, config = read_checkpoint(args.checkpoint)
+    except ExportError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    write_engine_file(state, config, args.output)
+    print(f"wrote {args.output}: {len(state)} tensors, {sum(v.numel() for v in state.values()):,} values")
+    if args.golden:
+        torch.set_num_threads(max(1, torch.get_num_threads()))
+        g = golden(build_model(state, config), config, args.seed, args.batch, args.samples)
+        save_file(g, args.golden, metadata={"format": "humanflow-golden", "seed": str(args.seed)})
+        print(f"wrote {args.golden}: groups {sorted({k.split('.')[0] for k in g})}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,211 @@
+"""The model configuration: a plain dict, stored in checkpoints and engine files.
+
+Every dimension lives here; the engine reads the same dict from the weights file and refuses a
+file whose tensors disagree with it.
+"""
+
+import copy
+
+SMPL_JOINTS = [
+    "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
+    "left_ankle", "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar",
+    "right_collar", "head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow",
+    "left_wrist", "right_wrist",
+]
+
+FORMAT_VERSION = 1
+
+
+def _transformer(d_model, layers, heads, ff, activation):
+    return {
+        "d_model": d_model,
+        "layers": layers,
+        "heads": heads,
+        "ff": ff,
+        "activation": activation,  # "relu" | "gelu" (erf) | "gelu_tanh"
+        "norm_first": False,  # PyTorch's default post-norm
+        "layer_norm_eps": 1e-5,
+        "dropout": 0.1,  # training only
+    }
+
+
+def default_config():
+    """The paper's sizes (supplementary §I) with the SPEC's decisions."""
+    joints, window, latent = 22, 48, 128
+    steps = 100
+    return {
+        "format_version": FORMAT_VERSION,
+        "joint_order": list(SMPL_JOINTS),
+        "motion": {
+            "joints": joints,
+            "window": window,
+            "latent_dim": latent,
+            "latent_tokens": window // 4,
+            # E: clean joints; E_B: filled joints ++ per-joint visibility mask (SPEC §2).
+            "encoder": {"in_features": 3 * joints, "down_blocks": 2,
+                        "transformer": _transformer(latent, 6, 8, 4 * latent, "relu")},
+            "noisy_encoder": {"in_features": 3 * joints + joints, "down_blocks": 2,
+                              "transformer": _transformer(latent, 6, 8, 4 * latent, "relu")},
+            "decoder": {"out_features": 3 * joints, "up_blocks": 2,
+                        "transformer": _transformer(latent, 6, 8, 4 * latent, "relu")},
+            "scene_encoder": {
+                "grid": [32, 32, 16],
+                "voxel_size": 0.125,
+                "origin": [-2.0, -2.0, 0.0],
+                "channels": [8, 16, 32],
+                "out_features": latent,
+                "values": {"occupied": 1.0, "unknown": 0.0, "free": -1.0},
+            },
+            "denoiser": {
+                "t_embed_dim": 256,
+                "transformer": _transformer(256, 10, 8, 1024, "gelu"),
+                "film": True,
+            },
+            "diffusion": {
+                "train_steps": steps,
+                "beta_schedule": "linear",
+                "beta_start": 1e-4,
+                "beta_end": 2e-2,
+                "prediction": "x0",
+                "clip_x0": False,
+                "inference_timesteps": list(range(90, -1, -10)),
+                # x_start = √ᾱ_t0·z_noisy + √(1−ᾱ_t0)·ε ("noisy_latent") or ε ("pure_noise").
+                "start": "noisy_latent",
+            },
+        },
+        "policy": {
+            "latent_dim": latent,
+            "latent_tokens": window // 4,
+            "horizon": 20,
+            "controls": 3,  # [thrust, pitch ref, roll ref]
+            "token_mlp": [64, 32, 8],
+            "token_mlp_final_relu": True,
+            "hidden": [256, 128, 64],
+            "euler_steps": 10,
+        },
+    }
+
+
+def small_config():
+    """A smaller model of other sizes (every dimension differs) for fast tests."""
+    cfg = default_config()
+    m = cfg["motion"]
+    m["latent_dim"] = 64
+    for part, heads, layers in (("encoder", 4, 2), ("noisy_encoder", 4, 2), ("decoder", 2, 1)):
+        m[part]["transformer"] = _transformer(64, layers, heads, 96, "relu")
+    m["decoder"]["transformer"]["norm_first"] = True
+    m["scene_encoder"].update({"grid": [12, 10, 6], "voxel_size": 0.25, "origin": [-1.5, -1.25, 0.0],
+                               "channels": [4, 6, 10], "out_features": 64})
+    m["denoiser"] = {"t_embed_dim": 40, "transformer": _transformer(96, 3, 6, 200, "gelu"), "film": True}
+    m["denoiser"]["transformer"]["norm_first"] = True
+    m["diffusion"]["train_steps"] = 50
+    m["diffusion"]["inference_timesteps"] = [45, 30, 15, 0]
+    cfg["policy"].update({"latent_dim": 64, "horizon": 8, "token_mlp": [24, 12, 5],
+                          "token_mlp_final_relu": False, "hidden": [48, 40, 20], "euler_steps": 6})
+    return cfg
+
+
+def transformer_layer_tensors(prefix, t):
+    d, ff = t["d_model"], t["ff"]
+    return {
+        f"{prefix}self_attn.in_proj_weight": [3 * d, d],
+        f"{prefix}self_attn.in_proj_bias": [3 * d],
+        f"{prefix}self_attn.out_proj.weight": [d, d],
+        f"{prefix}self_attn.out_proj.bias": [d],
+        f"{prefix}linear1.weight": [ff, d],
+        f"{prefix}linear1.bias": [ff],
+        f"{prefix}linear2.weight": [d, ff],
+        f"{prefix}linear2.bias": [d],
+        f"{prefix}norm1.weight": [d],
+        f"{prefix}norm1.bias": [d],
+        f"{prefix}norm2.weight": [d],
+        f"{prefix}norm2.bias": [d],
+    }
+
+
+def _linear(name, i, o, bias=True):
+    out = {f"{name}.weight": [o, i]}
+    if bias:
+        out[f"{name}.bias"] = [o]
+    return out
+
+
+def _conv1d(name, i, o, k):
+    return {f"{name}.weight": [o, i, k], f"{name}.bias": [o]}
+
+
+def _token_mlp(name, i, dims):
+    out = {}
+    for n, o in enumerate(dims):
+        out.update(_linear(f"{name}.{2 * n}", i, o))
+        i = o
+    return out
+
+
+def expected_tensors(cfg):
+    """name → shape of every tensor a checkpoint of `cfg` holds (SPEC §8), in a stable order."""
+    out = {}
+    if "motion" in cfg:
+        m = cfg["motion"]
+        d = m["latent_dim"]
+        for part in ("encoder", "noisy_encoder"):
+            e = m[part]
+            i = e["in_features"]
+            for b in range(e["down_blocks"]):
+                out.update(_conv1d(f"{part}.down.{b}.c1", i, d, 3))
+                out.update(_conv1d(f"{part}.down.{b}.c2", d, d, 1))
+                i = d
+            for layer in range(e["transformer"]["layers"]):
+                out.update(transformer_layer_tensors(f"{part}.tf.layers.{layer}.", e["transformer"]))
+        dec = m["decoder"]
+        for layer in range(dec["transformer"]["layers"]):
+            out.update(transformer_layer_tensors(f"decoder.tf.layers.{layer}.", dec["transformer"]))
+        for b in range(dec["up_blocks"]):
+            out.update(_conv1d(f"decoder.up.{b}.c1", d, d, 3))
+            out.update(_conv1d(f"decoder.up.{b}.c2", d, d, 1))
+        out.update(_conv1d("decoder.proj", d, dec["out_features"], 1))
+        s = m["scene_encoder"]
+        i = 1
+        for n, c in enumerate(s["channels"]):
+            out[f"scene_encoder.net.{2 * n}.weight"] = [c, i, 3, 3, 3]
+            out[f"scene_encoder.net.{2 * n}.bias"] = [c]
+            i = c
+        out.update(_linear("scene_encoder.fc", i, s["out_features"]))
+        den = m["denoiser"]
+        t = den["transformer"]
+        dm = t["d_model"]
+        steps = m["diffusion"]["train_steps"]
+        out.update(_linear("denoiser.inp", 2 * d, dm))
+        out["denoiser.t_emb.weight"] = [steps, den["t_embed_dim"]]
+        out.update(_linear("denoiser.t_mlp.0", den["t_embed_dim"], dm))
+        out.update(_linear("denoiser.t_mlp.2", dm, dm))
+        for layer in range(t["layers"]):
+            out.update(transformer_layer_tensors(f"denoiser.layers.{layer}.", t))
+        if den.get("film", True):
+            for layer in range(t["layers"]):
+                out.update(_linear(f"denoiser.film.{layer}", s["out_features"], 2 * dm))
+        out.update(_linear("denoiser.out", dm, d))
+        out["schedule.alphas_cumprod"] = [steps]
+        out["mean_pose"] = [m["joints"], 3]
+    if "policy" in cfg:
+        p = cfg["policy"]
+        out.update(_token_mlp("policy.cm", p["latent_dim"], p["token_mlp"]))
+        out.update(_token_mlp("policy.cs", p["latent_dim"], p["token_mlp"]))
+        y = p["controls"] * p["horizon"]
+        i = policy_input_features(p)
+        for n, o in enumerate(p["hidden"] + [y]):
+            out.update(_linear(f"policy.net.{2 * n}", i, o))
+            i = o
+        out["policy_norm.y_mean"] = [y]
+        out["policy_norm.y_std"] = [y]
+    return out
+
+
+def policy_input_features(p):
+    """[cm(z_noisy) flattened, cs(z_S), goal 3, velocity 3, pitch, roll, y, t] (SPEC §8)."""
+    tok = p["token_mlp"][-1]
+    return p["latent_tokens"] * tok + tok + 3 + 3 + 1 + 1 + p["controls"] * p["horizon"] + 1
+
+
+def copy_config(cfg):
+    return copy.deepcopy(cfg)
