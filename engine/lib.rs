@@ -23,8 +23,10 @@ pub mod gpu;
 pub mod models;
 pub mod ops;
 pub mod reference;
+pub mod sampling;
 pub mod selfcheck;
 pub mod shaders;
+pub mod verify;
 pub mod weights;
 
 pub use error::{Error, Result};

@@ -26,12 +26,57 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
+    /// Check the engine against a golden file written by `tools/export.py --golden` (or by your
+    /// own reference): runs every group the file holds and prints the max abs and relative
+    /// error of each output; exits non-zero above the tolerance.
+    Verify {
+        /// Engine weights file (.safetensors from tools/export.py).
+        weights: std::path::PathBuf,
+        /// Golden file (.safetensors).
+        golden: std::path::PathBuf,
+        /// Largest relative error allowed: max |engine − reference| / max |reference|.
+        #[arg(long, default_value_t = 1e-4)]
+        tolerance: f64,
+    },
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Info { self_check, seed } => info(self_check, seed),
+        Command::Verify { weights, golden, tolerance } => verify(&weights, &golden, tolerance),
+    }
+}
+
+fn verify(weights: &std::path::Path, golden: &std::path::Path, tolerance: f64) -> ExitCode {
+    let run = || -> humanflow::Result<bool> {
+        let gpu = Gpu::new()?;
+        let w = humanflow::weights::Weights::load(weights)?;
+        let g = humanflow::verify::Golden::load(golden)?;
+        println!("adapter {}; weights {} ({} tensors); golden groups: {}", gpu.adapter_name(), weights.display(), w.len(), g.groups().join(", "));
+        let t0 = std::time::Instant::now();
+        let model = humanflow::models::humanflow::HumanFlow::load(&gpu, &w)?;
+        let results = humanflow::verify::verify(&gpu, &model, &g)?;
+        println!("{:<24} {:>10} {:>12} {:>12}  ", "output", "values", "max abs", "relative");
+        let mut ok = true;
+        for r in &results {
+            let pass = r.relative <= tolerance;
+            ok &= pass;
+            println!("{:<24} {:>10} {:>12.3e} {:>12.3e}  {}", r.output, r.values, r.max_abs, r.relative, if pass { "ok" } else { "FAIL" });
+        }
+        println!("relative = max |engine − reference| / max |reference|; tolerance {tolerance:.0e}; {:.1} s", t0.elapsed().as_secs_f64());
+        Ok(ok)
+    };
+    match run() {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => {
+            println!("verify FAILED");
+            ExitCode::FAILURE
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
     }
 }
 

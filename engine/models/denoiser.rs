@@ -1,0 +1,150 @@
+//! The denoiser (SPEC §2): x̂0 = out(FiLM-conditioned transformer(inp([x_t ‖ z_noisy]) + t
+//! embedding + positional encoding)).
+//!
+//! The input projection of the concatenation is split by columns, inp([x ‖ z]) = W_x·x + W_z·z
+//! + b, so the z_noisy half (and FiLM's γ, β from z_S) is computed once per sampling run, not
+//! once per step.
+
+use crate::error::{Error, Result};
+use crate::gpu::{Gpu, Program, Tensor};
+use crate::models::autoencoder::record_stack;
+use crate::models::scope::Scope;
+use crate::models::transformer::EncoderLayer;
+use crate::ops::{elementwise, embedding, film, linear::Linear, Activation};
+use crate::weights::MotionConfig;
+
+/// The denoiser's weights on the GPU.
+pub struct Denoiser {
+    latent_dim: usize,
+    d_model: usize,
+    train_steps: usize,
+    inp_x: Linear,
+    inp_z: Linear,
+    t_emb: Tensor,
+    t_embed_dim: usize,
+    t_mlp0: Linear,
+    t_mlp2: Linear,
+    layers: Vec<EncoderLayer>,
+    film: Vec<Linear>,
+    out: Linear,
+}
+
+/// What a sampling run computes once: W_z·z_noisy + b [batch·tokens, d_model] and each layer's
+/// FiLM [γ | β] [scene rows, 2·d_model].
+pub struct Conditioning {
+    z_proj: Tensor,
+    gamma_beta: Vec<Tensor>,
+}
+
+fn columns(w: &[f32], rows: usize, cols: usize, from: usize, to: usize) -> Vec<f32> {
+    (0..rows).flat_map(|r| w[r * cols + from..r * cols + to].iter().copied()).collect()
+}
+
+impl Denoiser {
+    /// Load `denoiser`.
+    pub fn load(gpu: &Gpu, scope: &Scope, m: &MotionConfig) -> Result<Self> {
+        let den = &m.denoiser;
+        let (d, dm) = (m.latent_dim, den.transformer.d_model);
+        let w = scope.get("inp.weight")?;
+        let b = scope.get("inp.bias")?;
+        let inp_x = Linear::new(gpu, "denoiser.inp[x_t]", &columns(w, dm, 2 * d, 0, d), None, d, dm, Activation::None)?;
+        let inp_z = Linear::new(gpu, "denoiser.inp[z_noisy]", &columns(w, dm, 2 * d, d, 2 * d), Some(b), d, dm, Activation::None)?;
+        let film = if den.film {
+            (0..den.transformer.layers)
+                .map(|i| scope.linear(gpu, &format!("film.{i}"), m.scene_encoder.out_features, 2 * dm, Activation::None))
+                .collect::<Result<_>>()?
+        } else {
+            Vec::new()
+        };
+        let steps = m.diffusion.train_steps;
+        Ok(Denoiser {
+            latent_dim: d,
+            d_model: dm,
+            train_steps: steps,
+            inp_x,
+            inp_z,
+            t_emb: Tensor::from_f32(gpu, "denoiser.t_emb.weight", &[steps, den.t_embed_dim], scope.get("t_emb.weight")?)?,
+            t_embed_dim: den.t_embed_dim,
+            t_mlp0: scope.linear(gpu, "t_mlp.0", den.t_embed_dim, dm, Activation::Silu)?,
+            t_mlp2: scope.linear(gpu, "t_mlp.2", dm, dm, Activation::None)?,
+            layers: scope.transformer(gpu, "layers", &den.transformer)?,
+            film,
+            out: scope.linear(gpu, "out", dm, d, Activation::None)?,
+        })
+    }
+
+    /// Rows of the timestep embedding (training steps).
+    pub fn train_steps(&self) -> usize {
+        self.train_steps
+    }
+
+    /// Record the per-run conditioning from z_noisy [batch, tokens, d] and z_S [batch or 1, d_S].
+    pub fn record_conditioning(
+        &self,
+        gpu: &Gpu,
+        program: &mut Program,
+        z_noisy: &Tensor,
+        z_scene: &Tensor,
+        batch: usize,
+        tokens: usize,
+    ) -> Result<Conditioning> {
+        let z_proj = Tensor::zeros(gpu, "denoiser.z_proj", &[batch * tokens, self.d_model]);
+        self.inp_z.record(gpu, program, z_noisy, &z_proj, batch * tokens)?;
+        let scene_rows = z_scene.shape()[0];
+        if scene_rows != 1 && scene_rows != batch {
+            return Err(Error::shape("denoiser", format!("z_scene has {scene_rows} rows for a batch of {batch}")));
+        }
+        let mut gamma_beta = Vec::new();
+        for f in &self.film {
+            let gb = Tensor::zeros(gpu, "denoiser.film", &[scene_rows, 2 * self.d_model]);
+            f.record(gpu, program, z_scene, &gb, scene_rows)?;
+            gamma_beta.push(gb);
+        }
+        Ok(Conditioning { z_proj, gamma_beta })
+    }
+
+    /// Record one denoiser evaluation x̂0 = f(x_t, t) [batch, tokens, d] with the conditioning of
+    /// [`Denoiser::record_conditioning`]; `t` holds one u32 timestep per sample.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record_step(
+        &self,
+        gpu: &Gpu,
+        program: &mut Program,
+        cond: &Conditioning,
+        x_t: &Tensor,
+        t: &Tensor,
+        batch: usize,
+        tokens: usize,
+    ) -> Result<Tensor> {
+        let (dm, rows) = (self.d_model, batch * tokens);
+        if t.numel() != batch {
+            return Err(Error::shape("denoiser", format!("{} timesteps for a batch of {batch}", t.numel())));
+        }
+        let te = Tensor::zeros(gpu, "denoiser.t_emb", &[batch, self.t_embed_dim]);
+        embedding::record_gather_rows(gpu, program, "denoiser.t_emb", &self.t_emb, t, &te, self.train_steps, self.t_embed_dim)?;
+        let t1 = Tensor::zeros(gpu, "denoiser.t_mlp.0", &[batch, dm]);
+        self.t_mlp0.record(gpu, program, &te, &t1, batch)?;
+        let t2 = Tensor::zeros(gpu, "denoiser.t_mlp.2", &[batch, dm]);
+        self.t_mlp2.record(gpu, program, &t1, &t2, batch)?;
+        let c1 = Tensor::zeros(gpu, "denoiser.cond", &[rows, dm]);
+        elementwise::record_add_broadcast(gpu, program, "denoiser.add_t", &cond.z_proj, &t2, &c1, rows, dm, tokens)?;
+        let c2 = Tensor::zeros(gpu, "denoiser.cond_pe", &[rows, dm]);
+        embedding::record_add_positional(gpu, program, "denoiser.pe", &c1, &c2, batch, tokens, dm)?;
+        let mut h = Tensor::zeros(gpu, "denoiser.h", &[rows, dm]);
+        self.inp_x.record_with_addend(gpu, program, x_t, Some(&c2), &h, rows)?;
+        for (i, layer) in self.layers.iter().enumerate() {
+            let out = record_stack(gpu, program, std::slice::from_ref(layer), &h, batch, tokens, &format!("denoiser.layers.{i}"))?;
+            h = match cond.gamma_beta.get(i) {
+                Some(gb) => {
+                    let y = Tensor::zeros(gpu, "denoiser.film_out", &[rows, dm]);
+                    film::record(gpu, program, &format!("denoiser.film.{i}"), &out, gb, &y, batch, tokens, dm)?;
+                    y
+                }
+                None => out,
+            };
+        }
+        let x0 = Tensor::zeros(gpu, "denoiser.x0", &[batch, tokens, self.latent_dim]);
+        self.out.record(gpu, program, &h, &x0, rows)?;
+        Ok(x0)
+    }
+}

@@ -1,0 +1,151 @@
+//! The flow-matching MAV policy (SPEC §4): token MLPs on z_noisy and z_S, then a velocity MLP
+//! on [cm(z_noisy), cs(z_S), goal, velocity, pitch, roll, y, t], integrated by Euler steps.
+//!
+//! The first layer of the velocity MLP is split by input columns: the conditioning part
+//! (latents and state) is computed once per act(), the t part is a constant row per step
+//! (t_k = k/n is known at load), and only the y part runs every step.
+
+use crate::error::{Error, Result};
+use crate::gpu::{Gpu, Program, Tensor};
+use crate::models::scope::Scope;
+use crate::ops::{elementwise, film, linear::Linear, sampler, Activation};
+use crate::weights::PolicyConfig;
+
+/// The policy's weights on the GPU.
+pub struct Policy {
+    cfg: PolicyConfig,
+    cm: Vec<Linear>,
+    cs: Vec<Linear>,
+    first_latents: Linear,
+    first_scene: Linear,
+    first_state: Linear,
+    first_y: Linear,
+    t_rows: Vec<Tensor>,
+    rest: Vec<Linear>,
+    denormalise: Tensor,
+}
+
+fn columns(w: &[f32], rows: usize, cols: usize, from: usize, to: usize) -> Vec<f32> {
+    (0..rows).flat_map(|r| w[r * cols + from..r * cols + to].iter().copied()).collect()
+}
+
+fn token_mlp(gpu: &Gpu, scope: &Scope, name: &str, p: &PolicyConfig) -> Result<Vec<Linear>> {
+    let mut i = p.latent_dim;
+    let n = p.token_mlp.len();
+    p.token_mlp
+        .iter()
+        .enumerate()
+        .map(|(k, &o)| {
+            let act = if k + 1 < n || p.token_mlp_final_relu { Activation::Relu } else { Activation::None };
+            let l = scope.linear(gpu, &format!("{name}.{}", 2 * k), i, o, act);
+            i = o;
+            l
+        })
+        .collect()
+}
+
+impl Policy {
+    /// Load `policy` and `policy_norm`.
+    pub fn load(gpu: &Gpu, scope: &Scope, norm: &Scope, p: &PolicyConfig) -> Result<Self> {
+        let tok = p.token_out();
+        let h = p.hidden[0];
+        let cols = p.input_features();
+        let w = scope.get("net.0.weight")?;
+        let b = scope.get("net.0.bias")?;
+        let (a0, a1, a2, a3) = (p.latent_tokens * tok, p.latent_tokens * tok + tok, p.latent_tokens * tok + tok + 8, cols - 1);
+        let first_latents = Linear::new(gpu, "policy.net.0[cm]", &columns(w, h, cols, 0, a0), Some(b), a0, h, Activation::None)?;
+        let first_scene = Linear::new(gpu, "policy.net.0[cs]", &columns(w, h, cols, a0, a1), None, tok, h, Activation::None)?;
+        let first_state = Linear::new(gpu, "policy.net.0[state]", &columns(w, h, cols, a1, a2), None, 8, h, Activation::None)?;
+        let first_y = Linear::new(gpu, "policy.net.0[y]", &columns(w, h, cols, a2, a3), None, p.y_len(), h, Activation::Relu)?;
+        let w_t = columns(w, h, cols, a3, cols);
+        let n = p.euler_steps;
+        let t_rows = (0..n)
+            .map(|k| {
+                let t = k as f32 / n as f32;
+                let row: Vec<f32> = w_t.iter().map(|v| v * t).collect();
+                Tensor::from_f32(gpu, "policy.net.0[t]", &[1, h], &row)
+            })
+            .collect::<Result<_>>()?;
+        let mut rest = Vec::new();
+        let dims: Vec<usize> = p.hidden.iter().copied().chain(std::iter::once(p.y_len())).collect();
+        for k in 1..dims.len() {
+            let act = if k + 1 < dims.len() { Activation::Relu } else { Activation::None };
+            rest.push(scope.linear(gpu, &format!("net.{}", 2 * k), dims[k - 1], dims[k], act)?);
+        }
+        // y·std + mean as FiLM with γ = std − 1, β = mean.
+        let std = norm.get("y_std")?;
+        let mean = norm.get("y_mean")?;
+        let gb: Vec<f32> = std.iter().map(|s| s - 1.0).chain(mean.iter().copied()).collect();
+        Ok(Policy {
+            cfg: p.clone(),
+            cm: token_mlp(gpu, scope, "cm", p)?,
+            cs: token_mlp(gpu, scope, "cs", p)?,
+            first_latents,
+            first_scene,
+            first_state,
+            first_y,
+            t_rows,
+            rest,
+            denormalise: Tensor::from_f32(gpu, "policy_norm", &[1, 2 * p.y_len()], &gb)?,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &PolicyConfig {
+        &self.cfg
+    }
+
+    fn record_mlp(gpu: &Gpu, program: &mut Program, layers: &[Linear], x: &Tensor, rows: usize) -> Result<Tensor> {
+        let mut h = x.clone();
+        for l in layers {
+            let out = Tensor::zeros(gpu, "policy.mlp", &[rows, l.out_features()]);
+            l.record(gpu, program, &h, &out, rows)?;
+            h = out;
+        }
+        Ok(h)
+    }
+
+    /// Record a whole act(): z_noisy [batch, tokens, d], z_S [batch, d], state [batch, 8] =
+    /// [goal (3), velocity (3), pitch, roll] in the body frame, y0 [batch, horizon·controls];
+    /// returns the de-normalised controls [batch, horizon, controls].
+    #[allow(clippy::too_many_arguments)]
+    pub fn record_act(
+        &self,
+        gpu: &Gpu,
+        program: &mut Program,
+        z_noisy: &Tensor,
+        z_scene: &Tensor,
+        state: &Tensor,
+        y0: &Tensor,
+        batch: usize,
+    ) -> Result<Tensor> {
+        let p = &self.cfg;
+        let (h, ylen) = (p.hidden[0], p.y_len());
+        if state.numel() != 8 * batch {
+            return Err(Error::shape("policy", format!("state must be [{batch}, 8], got {:?}", state.shape())));
+        }
+        let cm = Self::record_mlp(gpu, program, &self.cm, z_noisy, batch * p.latent_tokens)?;
+        let cs = Self::record_mlp(gpu, program, &self.cs, z_scene, batch)?;
+        let c0 = Tensor::zeros(gpu, "policy.cond0", &[batch, h]);
+        self.first_latents.record(gpu, program, &cm, &c0, batch)?;
+        let c1 = Tensor::zeros(gpu, "policy.cond1", &[batch, h]);
+        self.first_scene.record_with_addend(gpu, program, &cs, Some(&c0), &c1, batch)?;
+        let cond = Tensor::zeros(gpu, "policy.cond", &[batch, h]);
+        self.first_state.record_with_addend(gpu, program, state, Some(&c1), &cond, batch)?;
+        let dt = 1.0 / p.euler_steps as f32;
+        let mut y = y0.clone();
+        for (k, t_row) in self.t_rows.iter().enumerate() {
+            let ck = Tensor::zeros(gpu, "policy.cond_t", &[batch, h]);
+            elementwise::record_add_broadcast(gpu, program, &format!("policy.step{k}.t"), &cond, t_row, &ck, batch, h, batch)?;
+            let h1 = Tensor::zeros(gpu, "policy.h1", &[batch, h]);
+            self.first_y.record_with_addend(gpu, program, &y, Some(&ck), &h1, batch)?;
+            let v = Self::record_mlp(gpu, program, &self.rest, &h1, batch)?;
+            let next = Tensor::zeros(gpu, "policy.y", &[batch, ylen]);
+            sampler::record_euler_step(gpu, program, &format!("policy.step{k}.euler"), dt, &v, &y, &next)?;
+            y = next;
+        }
+        let out = Tensor::zeros(gpu, "policy.controls", &[batch, p.horizon, p.controls]);
+        film::record(gpu, program, "policy.denormalise", &y, &self.denormalise, &out, batch, 1, ylen)?;
+        Ok(out)
+    }
+}

@@ -1,0 +1,73 @@
+//! The policy's act(): 10 Euler steps of the flow in one submission (SPEC §4).
+
+use crate::error::{Error, Result};
+use crate::gpu::{Gpu, Program, Tensor};
+use crate::models::policy::Policy;
+use crate::ops::random;
+
+/// act() for a batch of B observations, planned once.
+pub struct ActPlan {
+    program: Program,
+    batch: usize,
+    z_noisy: Tensor,
+    z_scene: Tensor,
+    state: Tensor,
+    y0: Tensor,
+    seed: Option<Tensor>,
+    controls: Tensor,
+}
+
+impl ActPlan {
+    /// Plan for `batch` observations; y(0) from the in-shader generator (`generated`) or
+    /// written by the caller.
+    pub fn new(gpu: &Gpu, policy: &Policy, batch: usize, generated: bool) -> Result<Self> {
+        if batch == 0 {
+            return Err(Error::Input { call: "act".into(), problem: "needs a batch ≥ 1".into() });
+        }
+        let p = policy.config();
+        let mut program = Program::new();
+        let z_noisy = Tensor::zeros(gpu, "policy.z_noisy", &[batch, p.latent_tokens, p.latent_dim]);
+        let z_scene = Tensor::zeros(gpu, "policy.z_scene", &[batch, p.latent_dim]);
+        let state = Tensor::zeros(gpu, "policy.state", &[batch, 8]);
+        let y0 = Tensor::zeros(gpu, "policy.y0", &[batch, p.y_len()]);
+        let seed = if generated {
+            let s = random::seed_tensor(gpu, 0);
+            random::record_fill_normal(gpu, &mut program, "policy.y0", &y0, &s, 0)?;
+            Some(s)
+        } else {
+            None
+        };
+        let controls = policy.record_act(gpu, &mut program, &z_noisy, &z_scene, &state, &y0, batch)?;
+        Ok(ActPlan { program, batch, z_noisy, z_scene, state, y0, seed, controls })
+    }
+
+    /// The planned program.
+    pub fn program(&self) -> &Program {
+        &self.program
+    }
+
+    /// Batch size.
+    pub fn batch(&self) -> usize {
+        self.batch
+    }
+
+    /// Write one call's inputs: z_noisy [B·T'·d], z_S [B·d], state [B·8] = [goal, velocity,
+    /// pitch, roll] per row, and y(0) [B·3T] when planned without the generator (else `seed`).
+    pub fn write_inputs(&self, gpu: &Gpu, z_noisy: &[f32], z_scene: &[f32], state: &[f32], y0: Option<&[f32]>, seed: u64) -> Result<()> {
+        self.z_noisy.write_f32(gpu, z_noisy)?;
+        self.z_scene.write_f32(gpu, z_scene)?;
+        self.state.write_f32(gpu, state)?;
+        match (&self.seed, y0) {
+            (Some(s), None) => random::set_seed(gpu, s, seed),
+            (None, Some(y)) => self.y0.write_f32(gpu, y),
+            (Some(_), Some(_)) => Err(Error::Input { call: "act".into(), problem: "planned with generated y(0), given y0".into() }),
+            (None, None) => Err(Error::Input { call: "act".into(), problem: "planned for a given y(0), given none".into() }),
+        }
+    }
+
+    /// Run once; returns the controls [B, horizon, controls].
+    pub fn run(&self, gpu: &Gpu) -> Result<Vec<f32>> {
+        self.program.run(gpu)?;
+        self.controls.read_f32(gpu)
+    }
+}
