@@ -42,14 +42,43 @@ pub struct Comparison {
 
 const GROUPS: &[(&str, &[&str], &[&str])] = &[
     ("encoder", &["encoder.input"], &["encoder.output"]),
-    ("noisy_encoder", &["noisy_encoder.input"], &["noisy_encoder.output"]),
+    (
+        "noisy_encoder",
+        &["noisy_encoder.input"],
+        &["noisy_encoder.output"],
+    ),
     ("decoder", &["decoder.input"], &["decoder.output"]),
-    ("scene_encoder", &["scene_encoder.input"], &["scene_encoder.output"]),
-    ("denoiser", &["denoiser.x_t", "denoiser.z_noisy", "denoiser.t", "denoiser.z_scene"], &["denoiser.output"]),
-    ("sample", &["sample.z_noisy", "sample.z_scene", "sample.noise"], &["sample.latent", "sample.motion"]),
+    (
+        "scene_encoder",
+        &["scene_encoder.input"],
+        &["scene_encoder.output"],
+    ),
+    (
+        "denoiser",
+        &[
+            "denoiser.x_t",
+            "denoiser.z_noisy",
+            "denoiser.t",
+            "denoiser.z_scene",
+        ],
+        &["denoiser.output"],
+    ),
+    (
+        "sample",
+        &["sample.z_noisy", "sample.z_scene", "sample.noise"],
+        &["sample.latent", "sample.motion"],
+    ),
     (
         "policy",
-        &["policy.z_noisy", "policy.z_scene", "policy.goal", "policy.velocity", "policy.pitch", "policy.roll", "policy.y0"],
+        &[
+            "policy.z_noisy",
+            "policy.z_scene",
+            "policy.goal",
+            "policy.velocity",
+            "policy.pitch",
+            "policy.roll",
+            "policy.y0",
+        ],
         &["policy.output"],
     ),
 ];
@@ -59,34 +88,68 @@ impl Golden {
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
         let file = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|source| Error::Io { file: file.clone(), source })?;
-        let fail = |p: Vec<String>| Error::Weights { file: file.clone(), problems: p };
-        let st = SafeTensors::deserialize(&bytes).map_err(|e| fail(vec![format!("not a safetensors file: {e}")]))?;
+        let bytes = std::fs::read(path).map_err(|source| Error::Io {
+            file: file.clone(),
+            source,
+        })?;
+        let fail = |p: Vec<String>| Error::Weights {
+            file: file.clone(),
+            problems: p,
+        };
+        let st = SafeTensors::deserialize(&bytes)
+            .map_err(|e| fail(vec![format!("not a safetensors file: {e}")]))?;
         let mut problems = Vec::new();
         let mut tensors = BTreeMap::new();
         for (name, view) in st.tensors() {
             let shape = view.shape().to_vec();
             let data = match view.dtype() {
-                Dtype::F32 => GoldenData::F32(view.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()),
-                Dtype::I64 => GoldenData::I64(view.data().chunks_exact(8).map(|c| i64::from_le_bytes(c.try_into().unwrap())).collect()),
+                Dtype::F32 => GoldenData::F32(
+                    view.data()
+                        .chunks_exact(4)
+                        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                        .collect(),
+                ),
+                Dtype::I64 => GoldenData::I64(
+                    view.data()
+                        .chunks_exact(8)
+                        .map(|c| i64::from_le_bytes(c.try_into().unwrap()))
+                        .collect(),
+                ),
                 other => {
-                    problems.push(format!("{name} has dtype {other:?}; golden tensors are F32 (timesteps I64)"));
+                    problems.push(format!(
+                        "{name} has dtype {other:?}; golden tensors are F32 (timesteps I64)"
+                    ));
                     continue;
                 }
             };
             tensors.insert(name, (shape, data));
         }
-        let known: Vec<&str> = GROUPS.iter().flat_map(|(_, i, o)| i.iter().chain(o.iter()).copied()).collect();
+        let known: Vec<&str> = GROUPS
+            .iter()
+            .flat_map(|(_, i, o)| i.iter().chain(o.iter()).copied())
+            .collect();
         for name in tensors.keys() {
             if !known.contains(&name.as_str()) {
                 problems.push(format!("unknown golden tensor {name}"));
             }
         }
         for (group, ins, outs) in GROUPS {
-            let present: Vec<&&str> = ins.iter().chain(outs.iter()).filter(|n| tensors.contains_key(**n)).collect();
+            let present: Vec<&&str> = ins
+                .iter()
+                .chain(outs.iter())
+                .filter(|n| tensors.contains_key(**n))
+                .collect();
             if !present.is_empty() && present.len() != ins.len() + outs.len() {
-                let missing: Vec<&str> = ins.iter().chain(outs.iter()).filter(|n| !tensors.contains_key(**n)).copied().collect();
-                problems.push(format!("group {group} is incomplete: missing {}", missing.join(", ")));
+                let missing: Vec<&str> = ins
+                    .iter()
+                    .chain(outs.iter())
+                    .filter(|n| !tensors.contains_key(**n))
+                    .copied()
+                    .collect();
+                problems.push(format!(
+                    "group {group} is incomplete: missing {}",
+                    missing.join(", ")
+                ));
             }
         }
         if !problems.is_empty() {
@@ -97,27 +160,44 @@ impl Golden {
 
     /// Groups the file holds, in SPEC order.
     pub fn groups(&self) -> Vec<&'static str> {
-        GROUPS.iter().filter(|(_, ins, _)| self.tensors.contains_key(ins[0])).map(|(g, _, _)| *g).collect()
+        GROUPS
+            .iter()
+            .filter(|(_, ins, _)| self.tensors.contains_key(ins[0]))
+            .map(|(g, _, _)| *g)
+            .collect()
     }
 
     fn f32(&self, name: &str) -> Result<(&[usize], &[f32])> {
         match self.tensors.get(name) {
             Some((s, GoldenData::F32(v))) => Ok((s, v)),
-            _ => Err(Error::Weights { file: self.file.clone(), problems: vec![format!("{name} must be an F32 tensor")] }),
+            _ => Err(Error::Weights {
+                file: self.file.clone(),
+                problems: vec![format!("{name} must be an F32 tensor")],
+            }),
         }
     }
 
     fn i64(&self, name: &str) -> Result<&[i64]> {
         match self.tensors.get(name) {
             Some((_, GoldenData::I64(v))) => Ok(v),
-            _ => Err(Error::Weights { file: self.file.clone(), problems: vec![format!("{name} must be an I64 tensor")] }),
+            _ => Err(Error::Weights {
+                file: self.file.clone(),
+                problems: vec![format!("{name} must be an I64 tensor")],
+            }),
         }
     }
 }
 
 fn compare(output: &str, got: &[f32], want: &[f32]) -> Result<Comparison> {
     if got.len() != want.len() {
-        return Err(Error::Input { call: "verify".into(), problem: format!("{output}: engine gave {} values, golden has {}", got.len(), want.len()) });
+        return Err(Error::Input {
+            call: "verify".into(),
+            problem: format!(
+                "{output}: engine gave {} values, golden has {}",
+                got.len(),
+                want.len()
+            ),
+        });
     }
     let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs() as f64));
     let max_abs = got.iter().zip(want).fold(0.0f64, |m, (g, w)| {
@@ -128,7 +208,16 @@ fn compare(output: &str, got: &[f32], want: &[f32]) -> Result<Comparison> {
             m.max(e)
         }
     });
-    Ok(Comparison { output: output.into(), max_abs, relative: if scale > 0.0 { max_abs / scale } else { max_abs }, values: want.len() })
+    Ok(Comparison {
+        output: output.into(),
+        max_abs,
+        relative: if scale > 0.0 {
+            max_abs / scale
+        } else {
+            max_abs
+        },
+        values: want.len(),
+    })
 }
 
 /// Run every group of `golden` on `model` and compare each output.
@@ -144,13 +233,22 @@ pub fn verify(gpu: &Gpu, model: &HumanFlow, golden: &Golden) -> Result<Vec<Compa
                     "decoder" => model.decode(gpu, x)?,
                     _ => model.encode_scene(gpu, x)?,
                 };
-                out.push(compare(&format!("{group}.output"), &got, golden.f32(&format!("{group}.output"))?.1)?);
+                out.push(compare(
+                    &format!("{group}.output"),
+                    &got,
+                    golden.f32(&format!("{group}.output"))?.1,
+                )?);
             }
             "denoiser" => {
                 let t: Vec<u32> = golden
                     .i64("denoiser.t")?
                     .iter()
-                    .map(|&v| u32::try_from(v).map_err(|_| Error::Input { call: "verify".into(), problem: format!("denoiser.t holds {v}") }))
+                    .map(|&v| {
+                        u32::try_from(v).map_err(|_| Error::Input {
+                            call: "verify".into(),
+                            problem: format!("denoiser.t holds {v}"),
+                        })
+                    })
                     .collect::<Result<_>>()?;
                 let got = model.denoise_step(
                     gpu,
@@ -159,7 +257,11 @@ pub fn verify(gpu: &Gpu, model: &HumanFlow, golden: &Golden) -> Result<Vec<Compa
                     &t,
                     golden.f32("denoiser.z_scene")?.1,
                 )?;
-                out.push(compare("denoiser.output", &got, golden.f32("denoiser.output")?.1)?);
+                out.push(compare(
+                    "denoiser.output",
+                    &got,
+                    golden.f32("denoiser.output")?.1,
+                )?);
             }
             "sample" => {
                 let (latent, motion) = model.sample(
@@ -169,8 +271,16 @@ pub fn verify(gpu: &Gpu, model: &HumanFlow, golden: &Golden) -> Result<Vec<Compa
                     Some(golden.f32("sample.noise")?.1),
                     0,
                 )?;
-                out.push(compare("sample.latent", &latent, golden.f32("sample.latent")?.1)?);
-                out.push(compare("sample.motion", &motion, golden.f32("sample.motion")?.1)?);
+                out.push(compare(
+                    "sample.latent",
+                    &latent,
+                    golden.f32("sample.latent")?.1,
+                )?);
+                out.push(compare(
+                    "sample.motion",
+                    &motion,
+                    golden.f32("sample.motion")?.1,
+                )?);
             }
             "policy" => {
                 let (gs, goal) = golden.f32("policy.goal")?;
@@ -185,8 +295,19 @@ pub fn verify(gpu: &Gpu, model: &HumanFlow, golden: &Golden) -> Result<Vec<Compa
                     state.push(pitch[i]);
                     state.push(roll[i]);
                 }
-                let got = model.act(gpu, golden.f32("policy.z_noisy")?.1, golden.f32("policy.z_scene")?.1, &state, Some(golden.f32("policy.y0")?.1), 0)?;
-                out.push(compare("policy.output", &got, golden.f32("policy.output")?.1)?);
+                let got = model.act(
+                    gpu,
+                    golden.f32("policy.z_noisy")?.1,
+                    golden.f32("policy.z_scene")?.1,
+                    &state,
+                    Some(golden.f32("policy.y0")?.1),
+                    0,
+                )?;
+                out.push(compare(
+                    "policy.output",
+                    &got,
+                    golden.f32("policy.output")?.1,
+                )?);
             }
             _ => unreachable!("groups() only returns known groups"),
         }

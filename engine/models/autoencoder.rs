@@ -7,8 +7,16 @@ use crate::models::transformer::EncoderLayer;
 use crate::ops::{conv1d::Conv1d, embedding, upsample, Activation};
 use crate::weights::config::{DecoderConfig, EncoderConfig};
 
-/// Run a stack of encoder layers on `x` [rows, d]; returns the last output.
-pub(crate) fn record_stack(gpu: &Gpu, program: &mut Program, layers: &[EncoderLayer], x: &Tensor, batch: usize, seq: usize, name: &str) -> Result<Tensor> {
+/// Run a stack of encoder layers on `x` `[rows, d]`; returns the last output.
+pub(crate) fn record_stack(
+    gpu: &Gpu,
+    program: &mut Program,
+    layers: &[EncoderLayer],
+    x: &Tensor,
+    batch: usize,
+    seq: usize,
+    name: &str,
+) -> Result<Tensor> {
     let mut h = x.clone();
     for (i, layer) in layers.iter().enumerate() {
         let out = Tensor::zeros(gpu, &format!("{name}.{i}.out"), h.shape());
@@ -54,22 +62,58 @@ impl MotionEncoder {
         self.in_features
     }
 
-    /// Record `z = E(x)` for x [batch, frames, in_features]; returns z [batch, tokens, d].
-    pub fn record(&self, gpu: &Gpu, program: &mut Program, x: &Tensor, batch: usize, frames: usize) -> Result<Tensor> {
+    /// Record `z = E(x)` for x `[batch, frames, in_features]`; returns z `[batch, tokens, d]`.
+    pub fn record(
+        &self,
+        gpu: &Gpu,
+        program: &mut Program,
+        x: &Tensor,
+        batch: usize,
+        frames: usize,
+    ) -> Result<Tensor> {
         let mut h = x.clone();
         let mut len = frames;
         for (c1, c2) in &self.blocks {
             let l1 = c1.out_length(len).unwrap_or(0);
-            let a = Tensor::zeros(gpu, &format!("{}c1", self.name), &[batch, l1, self.latent_dim]);
+            let a = Tensor::zeros(
+                gpu,
+                &format!("{}c1", self.name),
+                &[batch, l1, self.latent_dim],
+            );
             c1.record(gpu, program, &h, &a, batch, len)?;
-            let b = Tensor::zeros(gpu, &format!("{}c2", self.name), &[batch, l1, self.latent_dim]);
+            let b = Tensor::zeros(
+                gpu,
+                &format!("{}c2", self.name),
+                &[batch, l1, self.latent_dim],
+            );
             c2.record(gpu, program, &a, &b, batch, l1)?;
             h = b;
             len = l1;
         }
-        let pe = Tensor::zeros(gpu, &format!("{}pe", self.name), &[batch * len, self.latent_dim]);
-        embedding::record_add_positional(gpu, program, &format!("{}pe", self.name), &h, &pe, batch, len, self.latent_dim)?;
-        let z = record_stack(gpu, program, &self.layers, &pe, batch, len, &format!("{}tf", self.name))?;
+        let pe = Tensor::zeros(
+            gpu,
+            &format!("{}pe", self.name),
+            &[batch * len, self.latent_dim],
+        );
+        embedding::record_add_positional(
+            gpu,
+            program,
+            &format!("{}pe", self.name),
+            &h,
+            &pe,
+            batch,
+            len,
+            self.latent_dim,
+        )?;
+        let z = record_stack(
+            gpu,
+            program,
+            &self.layers,
+            &pe,
+            batch,
+            len,
+            &format!("{}tf", self.name),
+        )?;
         z.reshaped(&[batch, len, self.latent_dim])
     }
 }
@@ -100,12 +144,28 @@ impl MotionDecoder {
             out_features: cfg.out_features,
             layers: scope.transformer(gpu, "tf.layers", &cfg.transformer)?,
             blocks,
-            proj: scope.conv1d(gpu, "proj", latent_dim, cfg.out_features, 1, 1, 0, Activation::None)?,
+            proj: scope.conv1d(
+                gpu,
+                "proj",
+                latent_dim,
+                cfg.out_features,
+                1,
+                1,
+                0,
+                Activation::None,
+            )?,
         })
     }
 
-    /// Record `h = D(z)` for z [batch, tokens, d]; returns h [batch, frames, out_features].
-    pub fn record(&self, gpu: &Gpu, program: &mut Program, z: &Tensor, batch: usize, tokens: usize) -> Result<Tensor> {
+    /// Record `h = D(z)` for z `[batch, tokens, d]`; returns h `[batch, frames, out_features]`.
+    pub fn record(
+        &self,
+        gpu: &Gpu,
+        program: &mut Program,
+        z: &Tensor,
+        batch: usize,
+        tokens: usize,
+    ) -> Result<Tensor> {
         let d = self.latent_dim;
         let pe = Tensor::zeros(gpu, "decoder.pe", &[batch * tokens, d]);
         embedding::record_add_positional(gpu, program, "decoder.pe", z, &pe, batch, tokens, d)?;
@@ -113,7 +173,17 @@ impl MotionDecoder {
         let mut len = tokens;
         for (i, (c1, c2)) in self.blocks.iter().enumerate() {
             let up = Tensor::zeros(gpu, "decoder.up", &[batch, 2 * len, d]);
-            upsample::record(gpu, program, &format!("decoder.up.{i}.upsample"), &h, &up, batch, len, d, 2)?;
+            upsample::record(
+                gpu,
+                program,
+                &format!("decoder.up.{i}.upsample"),
+                &h,
+                &up,
+                batch,
+                len,
+                d,
+                2,
+            )?;
             len *= 2;
             let a = Tensor::zeros(gpu, "decoder.up.c1", &[batch, len, d]);
             c1.record(gpu, program, &up, &a, batch, len)?;

@@ -1,9 +1,9 @@
-//! The denoiser (SPEC §2): x̂0 = out(FiLM-conditioned transformer(inp([x_t ‖ z_noisy]) + t
+//! The denoiser (SPEC §2): x̂0 = out(FiLM-conditioned transformer(inp(`[x_t ‖ z_noisy]`) + t
 //! embedding + positional encoding)).
 //!
-//! The input projection of the concatenation is split by columns, inp([x ‖ z]) = W_x·x + W_z·z
-//! + b, so the z_noisy half (and FiLM's γ, β from z_S) is computed once per sampling run, not
-//! once per step.
+//! The input projection of the concatenation is split by columns, inp(`[x ‖ z]`) equals
+//! W_x·x plus W_z·z plus b, so the z_noisy half (and FiLM's γ, β from z_S) is computed once per
+//! sampling run, not once per step.
 
 use crate::error::{Error, Result};
 use crate::gpu::{Gpu, Program, Tensor};
@@ -29,15 +29,17 @@ pub struct Denoiser {
     out: Linear,
 }
 
-/// What a sampling run computes once: W_z·z_noisy + b [batch·tokens, d_model] and each layer's
-/// FiLM [γ | β] [scene rows, 2·d_model].
+/// What a sampling run computes once: W_z·z_noisy + b `[batch·tokens, d_model]` and each layer's
+/// FiLM `[γ | β]` `[scene rows, 2·d_model]`.
 pub struct Conditioning {
     z_proj: Tensor,
     gamma_beta: Vec<Tensor>,
 }
 
 fn columns(w: &[f32], rows: usize, cols: usize, from: usize, to: usize) -> Vec<f32> {
-    (0..rows).flat_map(|r| w[r * cols + from..r * cols + to].iter().copied()).collect()
+    (0..rows)
+        .flat_map(|r| w[r * cols + from..r * cols + to].iter().copied())
+        .collect()
 }
 
 impl Denoiser {
@@ -47,11 +49,35 @@ impl Denoiser {
         let (d, dm) = (m.latent_dim, den.transformer.d_model);
         let w = scope.get("inp.weight")?;
         let b = scope.get("inp.bias")?;
-        let inp_x = Linear::new(gpu, "denoiser.inp[x_t]", &columns(w, dm, 2 * d, 0, d), None, d, dm, Activation::None)?;
-        let inp_z = Linear::new(gpu, "denoiser.inp[z_noisy]", &columns(w, dm, 2 * d, d, 2 * d), Some(b), d, dm, Activation::None)?;
+        let inp_x = Linear::new(
+            gpu,
+            "denoiser.inp[x_t]",
+            &columns(w, dm, 2 * d, 0, d),
+            None,
+            d,
+            dm,
+            Activation::None,
+        )?;
+        let inp_z = Linear::new(
+            gpu,
+            "denoiser.inp[z_noisy]",
+            &columns(w, dm, 2 * d, d, 2 * d),
+            Some(b),
+            d,
+            dm,
+            Activation::None,
+        )?;
         let film = if den.film {
             (0..den.transformer.layers)
-                .map(|i| scope.linear(gpu, &format!("film.{i}"), m.scene_encoder.out_features, 2 * dm, Activation::None))
+                .map(|i| {
+                    scope.linear(
+                        gpu,
+                        &format!("film.{i}"),
+                        m.scene_encoder.out_features,
+                        2 * dm,
+                        Activation::None,
+                    )
+                })
                 .collect::<Result<_>>()?
         } else {
             Vec::new()
@@ -63,7 +89,12 @@ impl Denoiser {
             train_steps: steps,
             inp_x,
             inp_z,
-            t_emb: Tensor::from_f32(gpu, "denoiser.t_emb.weight", &[steps, den.t_embed_dim], scope.get("t_emb.weight")?)?,
+            t_emb: Tensor::from_f32(
+                gpu,
+                "denoiser.t_emb.weight",
+                &[steps, den.t_embed_dim],
+                scope.get("t_emb.weight")?,
+            )?,
             t_embed_dim: den.t_embed_dim,
             t_mlp0: scope.linear(gpu, "t_mlp.0", den.t_embed_dim, dm, Activation::Silu)?,
             t_mlp2: scope.linear(gpu, "t_mlp.2", dm, dm, Activation::None)?,
@@ -78,7 +109,7 @@ impl Denoiser {
         self.train_steps
     }
 
-    /// Record the per-run conditioning from z_noisy [batch, tokens, d] and z_S [batch or 1, d_S].
+    /// Record the per-run conditioning from z_noisy `[batch, tokens, d]` and z_S `[batch or 1, d_S]`.
     pub fn record_conditioning(
         &self,
         gpu: &Gpu,
@@ -89,10 +120,14 @@ impl Denoiser {
         tokens: usize,
     ) -> Result<Conditioning> {
         let z_proj = Tensor::zeros(gpu, "denoiser.z_proj", &[batch * tokens, self.d_model]);
-        self.inp_z.record(gpu, program, z_noisy, &z_proj, batch * tokens)?;
+        self.inp_z
+            .record(gpu, program, z_noisy, &z_proj, batch * tokens)?;
         let scene_rows = z_scene.shape()[0];
         if scene_rows != 1 && scene_rows != batch {
-            return Err(Error::shape("denoiser", format!("z_scene has {scene_rows} rows for a batch of {batch}")));
+            return Err(Error::shape(
+                "denoiser",
+                format!("z_scene has {scene_rows} rows for a batch of {batch}"),
+            ));
         }
         let mut gamma_beta = Vec::new();
         for f in &self.film {
@@ -103,7 +138,7 @@ impl Denoiser {
         Ok(Conditioning { z_proj, gamma_beta })
     }
 
-    /// Record one denoiser evaluation x̂0 = f(x_t, t) [batch, tokens, d] with the conditioning of
+    /// Record one denoiser evaluation x̂0 = f(x_t, t) `[batch, tokens, d]` with the conditioning of
     /// [`Denoiser::record_conditioning`]; `t` holds one u32 timestep per sample.
     #[allow(clippy::too_many_arguments)]
     pub fn record_step(
@@ -118,26 +153,67 @@ impl Denoiser {
     ) -> Result<Tensor> {
         let (dm, rows) = (self.d_model, batch * tokens);
         if t.numel() != batch {
-            return Err(Error::shape("denoiser", format!("{} timesteps for a batch of {batch}", t.numel())));
+            return Err(Error::shape(
+                "denoiser",
+                format!("{} timesteps for a batch of {batch}", t.numel()),
+            ));
         }
         let te = Tensor::zeros(gpu, "denoiser.t_emb", &[batch, self.t_embed_dim]);
-        embedding::record_gather_rows(gpu, program, "denoiser.t_emb", &self.t_emb, t, &te, self.train_steps, self.t_embed_dim)?;
+        embedding::record_gather_rows(
+            gpu,
+            program,
+            "denoiser.t_emb",
+            &self.t_emb,
+            t,
+            &te,
+            self.train_steps,
+            self.t_embed_dim,
+        )?;
         let t1 = Tensor::zeros(gpu, "denoiser.t_mlp.0", &[batch, dm]);
         self.t_mlp0.record(gpu, program, &te, &t1, batch)?;
         let t2 = Tensor::zeros(gpu, "denoiser.t_mlp.2", &[batch, dm]);
         self.t_mlp2.record(gpu, program, &t1, &t2, batch)?;
         let c1 = Tensor::zeros(gpu, "denoiser.cond", &[rows, dm]);
-        elementwise::record_add_broadcast(gpu, program, "denoiser.add_t", &cond.z_proj, &t2, &c1, rows, dm, tokens)?;
+        elementwise::record_add_broadcast(
+            gpu,
+            program,
+            "denoiser.add_t",
+            &cond.z_proj,
+            &t2,
+            &c1,
+            rows,
+            dm,
+            tokens,
+        )?;
         let c2 = Tensor::zeros(gpu, "denoiser.cond_pe", &[rows, dm]);
         embedding::record_add_positional(gpu, program, "denoiser.pe", &c1, &c2, batch, tokens, dm)?;
         let mut h = Tensor::zeros(gpu, "denoiser.h", &[rows, dm]);
-        self.inp_x.record_with_addend(gpu, program, x_t, Some(&c2), &h, rows)?;
+        self.inp_x
+            .record_with_addend(gpu, program, x_t, Some(&c2), &h, rows)?;
         for (i, layer) in self.layers.iter().enumerate() {
-            let out = record_stack(gpu, program, std::slice::from_ref(layer), &h, batch, tokens, &format!("denoiser.layers.{i}"))?;
+            let out = record_stack(
+                gpu,
+                program,
+                std::slice::from_ref(layer),
+                &h,
+                batch,
+                tokens,
+                &format!("denoiser.layers.{i}"),
+            )?;
             h = match cond.gamma_beta.get(i) {
                 Some(gb) => {
                     let y = Tensor::zeros(gpu, "denoiser.film_out", &[rows, dm]);
-                    film::record(gpu, program, &format!("denoiser.film.{i}"), &out, gb, &y, batch, tokens, dm)?;
+                    film::record(
+                        gpu,
+                        program,
+                        &format!("denoiser.film.{i}"),
+                        &out,
+                        gb,
+                        &y,
+                        batch,
+                        tokens,
+                        dm,
+                    )?;
                     y
                 }
                 None => out,

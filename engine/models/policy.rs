@@ -1,5 +1,5 @@
 //! The flow-matching MAV policy (SPEC §4): token MLPs on z_noisy and z_S, then a velocity MLP
-//! on [cm(z_noisy), cs(z_S), goal, velocity, pitch, roll, y, t], integrated by Euler steps.
+//! on `[cm(z_noisy), cs(z_S), goal, velocity, pitch, roll, y, t]`, integrated by Euler steps.
 //!
 //! The first layer of the velocity MLP is split by input columns: the conditioning part
 //! (latents and state) is computed once per act(), the t part is a constant row per step
@@ -26,7 +26,9 @@ pub struct Policy {
 }
 
 fn columns(w: &[f32], rows: usize, cols: usize, from: usize, to: usize) -> Vec<f32> {
-    (0..rows).flat_map(|r| w[r * cols + from..r * cols + to].iter().copied()).collect()
+    (0..rows)
+        .flat_map(|r| w[r * cols + from..r * cols + to].iter().copied())
+        .collect()
 }
 
 fn token_mlp(gpu: &Gpu, scope: &Scope, name: &str, p: &PolicyConfig) -> Result<Vec<Linear>> {
@@ -36,7 +38,11 @@ fn token_mlp(gpu: &Gpu, scope: &Scope, name: &str, p: &PolicyConfig) -> Result<V
         .iter()
         .enumerate()
         .map(|(k, &o)| {
-            let act = if k + 1 < n || p.token_mlp_final_relu { Activation::Relu } else { Activation::None };
+            let act = if k + 1 < n || p.token_mlp_final_relu {
+                Activation::Relu
+            } else {
+                Activation::None
+            };
             let l = scope.linear(gpu, &format!("{name}.{}", 2 * k), i, o, act);
             i = o;
             l
@@ -52,11 +58,48 @@ impl Policy {
         let cols = p.input_features();
         let w = scope.get("net.0.weight")?;
         let b = scope.get("net.0.bias")?;
-        let (a0, a1, a2, a3) = (p.latent_tokens * tok, p.latent_tokens * tok + tok, p.latent_tokens * tok + tok + 8, cols - 1);
-        let first_latents = Linear::new(gpu, "policy.net.0[cm]", &columns(w, h, cols, 0, a0), Some(b), a0, h, Activation::None)?;
-        let first_scene = Linear::new(gpu, "policy.net.0[cs]", &columns(w, h, cols, a0, a1), None, tok, h, Activation::None)?;
-        let first_state = Linear::new(gpu, "policy.net.0[state]", &columns(w, h, cols, a1, a2), None, 8, h, Activation::None)?;
-        let first_y = Linear::new(gpu, "policy.net.0[y]", &columns(w, h, cols, a2, a3), None, p.y_len(), h, Activation::Relu)?;
+        let (a0, a1, a2, a3) = (
+            p.latent_tokens * tok,
+            p.latent_tokens * tok + tok,
+            p.latent_tokens * tok + tok + 8,
+            cols - 1,
+        );
+        let first_latents = Linear::new(
+            gpu,
+            "policy.net.0[cm]",
+            &columns(w, h, cols, 0, a0),
+            Some(b),
+            a0,
+            h,
+            Activation::None,
+        )?;
+        let first_scene = Linear::new(
+            gpu,
+            "policy.net.0[cs]",
+            &columns(w, h, cols, a0, a1),
+            None,
+            tok,
+            h,
+            Activation::None,
+        )?;
+        let first_state = Linear::new(
+            gpu,
+            "policy.net.0[state]",
+            &columns(w, h, cols, a1, a2),
+            None,
+            8,
+            h,
+            Activation::None,
+        )?;
+        let first_y = Linear::new(
+            gpu,
+            "policy.net.0[y]",
+            &columns(w, h, cols, a2, a3),
+            None,
+            p.y_len(),
+            h,
+            Activation::Relu,
+        )?;
         let w_t = columns(w, h, cols, a3, cols);
         let n = p.euler_steps;
         let t_rows = (0..n)
@@ -67,15 +110,28 @@ impl Policy {
             })
             .collect::<Result<_>>()?;
         let mut rest = Vec::new();
-        let dims: Vec<usize> = p.hidden.iter().copied().chain(std::iter::once(p.y_len())).collect();
+        let dims: Vec<usize> = p
+            .hidden
+            .iter()
+            .copied()
+            .chain(std::iter::once(p.y_len()))
+            .collect();
         for k in 1..dims.len() {
-            let act = if k + 1 < dims.len() { Activation::Relu } else { Activation::None };
+            let act = if k + 1 < dims.len() {
+                Activation::Relu
+            } else {
+                Activation::None
+            };
             rest.push(scope.linear(gpu, &format!("net.{}", 2 * k), dims[k - 1], dims[k], act)?);
         }
         // y·std + mean as FiLM with γ = std − 1, β = mean.
         let std = norm.get("y_std")?;
         let mean = norm.get("y_mean")?;
-        let gb: Vec<f32> = std.iter().map(|s| s - 1.0).chain(mean.iter().copied()).collect();
+        let gb: Vec<f32> = std
+            .iter()
+            .map(|s| s - 1.0)
+            .chain(mean.iter().copied())
+            .collect();
         Ok(Policy {
             cfg: p.clone(),
             cm: token_mlp(gpu, scope, "cm", p)?,
@@ -95,7 +151,13 @@ impl Policy {
         &self.cfg
     }
 
-    fn record_mlp(gpu: &Gpu, program: &mut Program, layers: &[Linear], x: &Tensor, rows: usize) -> Result<Tensor> {
+    fn record_mlp(
+        gpu: &Gpu,
+        program: &mut Program,
+        layers: &[Linear],
+        x: &Tensor,
+        rows: usize,
+    ) -> Result<Tensor> {
         let mut h = x.clone();
         for l in layers {
             let out = Tensor::zeros(gpu, "policy.mlp", &[rows, l.out_features()]);
@@ -105,9 +167,9 @@ impl Policy {
         Ok(h)
     }
 
-    /// Record a whole act(): z_noisy [batch, tokens, d], z_S [batch, d], state [batch, 8] =
-    /// [goal (3), velocity (3), pitch, roll] in the body frame, y0 [batch, horizon·controls];
-    /// returns the de-normalised controls [batch, horizon, controls].
+    /// Record a whole act(): z_noisy `[batch, tokens, d]`, z_S `[batch, d]`, state `[batch, 8]` =
+    /// `[goal (3), velocity (3), pitch, roll]` in the body frame, y0 `[batch, horizon·controls]`;
+    /// returns the de-normalised controls `[batch, horizon, controls]`.
     #[allow(clippy::too_many_arguments)]
     pub fn record_act(
         &self,
@@ -122,30 +184,64 @@ impl Policy {
         let p = &self.cfg;
         let (h, ylen) = (p.hidden[0], p.y_len());
         if state.numel() != 8 * batch {
-            return Err(Error::shape("policy", format!("state must be [{batch}, 8], got {:?}", state.shape())));
+            return Err(Error::shape(
+                "policy",
+                format!("state must be [{batch}, 8], got {:?}", state.shape()),
+            ));
         }
         let cm = Self::record_mlp(gpu, program, &self.cm, z_noisy, batch * p.latent_tokens)?;
         let cs = Self::record_mlp(gpu, program, &self.cs, z_scene, batch)?;
         let c0 = Tensor::zeros(gpu, "policy.cond0", &[batch, h]);
         self.first_latents.record(gpu, program, &cm, &c0, batch)?;
         let c1 = Tensor::zeros(gpu, "policy.cond1", &[batch, h]);
-        self.first_scene.record_with_addend(gpu, program, &cs, Some(&c0), &c1, batch)?;
+        self.first_scene
+            .record_with_addend(gpu, program, &cs, Some(&c0), &c1, batch)?;
         let cond = Tensor::zeros(gpu, "policy.cond", &[batch, h]);
-        self.first_state.record_with_addend(gpu, program, state, Some(&c1), &cond, batch)?;
+        self.first_state
+            .record_with_addend(gpu, program, state, Some(&c1), &cond, batch)?;
         let dt = 1.0 / p.euler_steps as f32;
         let mut y = y0.clone();
         for (k, t_row) in self.t_rows.iter().enumerate() {
             let ck = Tensor::zeros(gpu, "policy.cond_t", &[batch, h]);
-            elementwise::record_add_broadcast(gpu, program, &format!("policy.step{k}.t"), &cond, t_row, &ck, batch, h, batch)?;
+            elementwise::record_add_broadcast(
+                gpu,
+                program,
+                &format!("policy.step{k}.t"),
+                &cond,
+                t_row,
+                &ck,
+                batch,
+                h,
+                batch,
+            )?;
             let h1 = Tensor::zeros(gpu, "policy.h1", &[batch, h]);
-            self.first_y.record_with_addend(gpu, program, &y, Some(&ck), &h1, batch)?;
+            self.first_y
+                .record_with_addend(gpu, program, &y, Some(&ck), &h1, batch)?;
             let v = Self::record_mlp(gpu, program, &self.rest, &h1, batch)?;
             let next = Tensor::zeros(gpu, "policy.y", &[batch, ylen]);
-            sampler::record_euler_step(gpu, program, &format!("policy.step{k}.euler"), dt, &v, &y, &next)?;
+            sampler::record_euler_step(
+                gpu,
+                program,
+                &format!("policy.step{k}.euler"),
+                dt,
+                &v,
+                &y,
+                &next,
+            )?;
             y = next;
         }
         let out = Tensor::zeros(gpu, "policy.controls", &[batch, p.horizon, p.controls]);
-        film::record(gpu, program, "policy.denormalise", &y, &self.denormalise, &out, batch, 1, ylen)?;
+        film::record(
+            gpu,
+            program,
+            "policy.denormalise",
+            &y,
+            &self.denormalise,
+            &out,
+            batch,
+            1,
+            ylen,
+        )?;
         Ok(out)
     }
 }

@@ -37,20 +37,44 @@ impl SceneEncoder {
         self.grid
     }
 
-    /// Record `z_S = E_S(grid)` for grids [batch, X, Y, Z] (PyTorch's [batch, 1, X, Y, Z]);
-    /// returns z_S [batch, out_features].
-    pub fn record(&self, gpu: &Gpu, program: &mut Program, grid: &Tensor, batch: usize) -> Result<Tensor> {
+    /// Record `z_S = E_S(grid)` for grids `[batch, X, Y, Z]` (PyTorch's `[batch, 1, X, Y, Z]`);
+    /// returns z_S `[batch, out_features]`.
+    pub fn record(
+        &self,
+        gpu: &Gpu,
+        program: &mut Program,
+        grid: &Tensor,
+        batch: usize,
+    ) -> Result<Tensor> {
         let voxels: usize = self.grid.iter().product();
         let mut h = grid.clone();
         for conv in &self.convs {
-            let out = Tensor::zeros(gpu, "scene_encoder.conv", &[batch, voxels, conv.out_channels()]);
+            let out = Tensor::zeros(
+                gpu,
+                "scene_encoder.conv",
+                &[batch, voxels, conv.out_channels()],
+            );
             conv.record(gpu, program, &h, &out, batch, self.grid)?;
             h = out;
         }
         let c = self.convs.last().map_or(1, |c| c.out_channels());
-        let scratch = Tensor::zeros(gpu, "scene_encoder.pool.scratch", &[pool::scratch_len(batch, voxels, c)]);
+        let scratch = Tensor::zeros(
+            gpu,
+            "scene_encoder.pool.scratch",
+            &[pool::scratch_len(batch, voxels, c)],
+        );
         let pooled = Tensor::zeros(gpu, "scene_encoder.pool", &[batch, c]);
-        pool::record_global_average(gpu, program, "scene_encoder.pool", &h, &scratch, &pooled, batch, voxels, c)?;
+        pool::record_global_average(
+            gpu,
+            program,
+            "scene_encoder.pool",
+            &h,
+            &scratch,
+            &pooled,
+            batch,
+            voxels,
+            c,
+        )?;
         let z = Tensor::zeros(gpu, "scene_encoder.z", &[batch, self.out_features]);
         self.fc.record(gpu, program, &pooled, &z, batch)?;
         Ok(z)

@@ -18,12 +18,18 @@ pub struct Scope<'a> {
 impl<'a> Scope<'a> {
     /// The weights under `prefix` (no trailing dot).
     pub fn new(weights: &'a Weights, prefix: &str) -> Self {
-        Scope { weights, prefix: prefix.into() }
+        Scope {
+            weights,
+            prefix: prefix.into(),
+        }
     }
 
     /// A narrower scope, `prefix.name`.
     pub fn sub(&self, name: &str) -> Scope<'a> {
-        Scope { weights: self.weights, prefix: self.name(name) }
+        Scope {
+            weights: self.weights,
+            prefix: self.name(name),
+        }
     }
 
     /// The full name of `name` in this scope.
@@ -40,27 +46,83 @@ impl<'a> Scope<'a> {
         self.weights.get(&self.name(name))
     }
 
-    /// `name.weight` [out, in] and `name.bias` [out] as a linear layer.
-    pub fn linear(&self, gpu: &Gpu, name: &str, i: usize, o: usize, act: Activation) -> Result<Linear> {
+    /// `name.weight` `[out, in]` and `name.bias` `[out]` as a linear layer.
+    pub fn linear(
+        &self,
+        gpu: &Gpu,
+        name: &str,
+        i: usize,
+        o: usize,
+        act: Activation,
+    ) -> Result<Linear> {
         let s = self.sub(name);
-        Linear::new(gpu, &s.prefix, s.get("weight")?, Some(s.get("bias")?), i, o, act)
+        Linear::new(
+            gpu,
+            &s.prefix,
+            s.get("weight")?,
+            Some(s.get("bias")?),
+            i,
+            o,
+            act,
+        )
     }
 
-    /// `name.weight` [out, in, k] and `name.bias` as a Conv1d.
+    /// `name.weight` `[out, in, k]` and `name.bias` as a Conv1d.
     #[allow(clippy::too_many_arguments)]
-    pub fn conv1d(&self, gpu: &Gpu, name: &str, i: usize, o: usize, k: usize, stride: usize, pad: usize, act: Activation) -> Result<Conv1d> {
+    pub fn conv1d(
+        &self,
+        gpu: &Gpu,
+        name: &str,
+        i: usize,
+        o: usize,
+        k: usize,
+        stride: usize,
+        pad: usize,
+        act: Activation,
+    ) -> Result<Conv1d> {
         let s = self.sub(name);
-        Conv1d::new(gpu, &s.prefix, s.get("weight")?, Some(s.get("bias")?), i, o, k, stride, pad, act)
+        Conv1d::new(
+            gpu,
+            &s.prefix,
+            s.get("weight")?,
+            Some(s.get("bias")?),
+            i,
+            o,
+            k,
+            stride,
+            pad,
+            act,
+        )
     }
 
-    /// `name.weight` [out, in, 3, 3, 3] and `name.bias` as a Conv3d (k3, p1).
-    pub fn conv3d(&self, gpu: &Gpu, name: &str, i: usize, o: usize, act: Activation) -> Result<Conv3d> {
+    /// `name.weight` `[out, in, 3, 3, 3]` and `name.bias` as a Conv3d (k3, p1).
+    pub fn conv3d(
+        &self,
+        gpu: &Gpu,
+        name: &str,
+        i: usize,
+        o: usize,
+        act: Activation,
+    ) -> Result<Conv3d> {
         let s = self.sub(name);
-        Conv3d::new(gpu, &s.prefix, s.get("weight")?, Some(s.get("bias")?), i, o, act)
+        Conv3d::new(
+            gpu,
+            &s.prefix,
+            s.get("weight")?,
+            Some(s.get("bias")?),
+            i,
+            o,
+            act,
+        )
     }
 
     /// An `nn.TransformerEncoderLayer` under `name`.
-    pub fn encoder_layer(&self, gpu: &Gpu, name: &str, t: &TransformerConfig) -> Result<EncoderLayer> {
+    pub fn encoder_layer(
+        &self,
+        gpu: &Gpu,
+        name: &str,
+        t: &TransformerConfig,
+    ) -> Result<EncoderLayer> {
         let s = self.sub(name);
         let v = |n: &str| s.get(n).map(<[f32]>::to_vec);
         let w = EncoderLayerWeights {
@@ -87,7 +149,14 @@ impl<'a> Scope<'a> {
     }
 
     /// The `layers` layers of a transformer stack under `name.{i}`.
-    pub fn transformer(&self, gpu: &Gpu, name: &str, t: &TransformerConfig) -> Result<Vec<EncoderLayer>> {
-        (0..t.layers).map(|i| self.encoder_layer(gpu, &format!("{name}.{i}"), t)).collect()
+    pub fn transformer(
+        &self,
+        gpu: &Gpu,
+        name: &str,
+        t: &TransformerConfig,
+    ) -> Result<Vec<EncoderLayer>> {
+        (0..t.layers)
+            .map(|i| self.encoder_layer(gpu, &format!("{name}.{i}"), t))
+            .collect()
     }
 }

@@ -113,7 +113,7 @@ impl Linear {
         self.record_with_addend(gpu, program, x, None, y, rows)
     }
 
-    /// Record `y = act(x · Wᵀ + b + addend)`, the addend [rows, out] added before the
+    /// Record `y = act(x · Wᵀ + b + addend)`, the addend `[rows, out]` added before the
     /// activation (a residual, or a precomputed part of a concatenated input).
     pub fn record_with_addend(
         &self,

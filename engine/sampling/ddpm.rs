@@ -35,7 +35,7 @@ pub struct SamplingPlan {
     motion: Tensor,
 }
 
-/// Record the loop from `z_noisy` [S, T', d] and `z_scene` [S or 1, d_S] into `program`;
+/// Record the loop from `z_noisy` `[S, T', d]` and `z_scene` `[S or 1, d_S]` into `program`;
 /// returns (final x̂0, decoded motion).
 pub(crate) fn record_loop(
     gpu: &Gpu,
@@ -54,7 +54,15 @@ pub(crate) fn record_loop(
     let cond = den.record_conditioning(gpu, program, z_noisy, z_scene, samples, tokens)?;
     let mut x = Tensor::zeros(gpu, "sample.x", &[samples, tokens, d]);
     match model.config().diffusion.start.as_str() {
-        "noisy_latent" => sampler::record_ddpm_start(gpu, program, "sample.start", ab[ts[0]], z_noisy, &noise[0], &x)?,
+        "noisy_latent" => sampler::record_ddpm_start(
+            gpu,
+            program,
+            "sample.start",
+            ab[ts[0]],
+            z_noisy,
+            &noise[0],
+            &x,
+        )?,
         _ => elementwise::record_scale(gpu, program, "sample.start", &noise[0], 1.0, &x)?,
     }
     let mut x0 = x.clone();
@@ -68,30 +76,53 @@ pub(crate) fn record_loop(
         }
         let next = Tensor::zeros(gpu, "sample.x", &[samples, tokens, d]);
         let eps = if t > 0 { &noise[i + 1] } else { &x0 };
-        sampler::record_ddpm_posterior(gpu, program, &format!("sample.step{t}"), step, &x0, &x, eps, &next)?;
+        sampler::record_ddpm_posterior(
+            gpu,
+            program,
+            &format!("sample.step{t}"),
+            step,
+            &x0,
+            &x,
+            eps,
+            &next,
+        )?;
         x = next;
         debug_assert_eq!(x.numel(), n);
     }
     let latent = if ts.last() == Some(&0) { x0 } else { x };
-    let motion = model.decoder().record(gpu, program, &latent, samples, tokens)?;
+    let motion = model
+        .decoder()
+        .record(gpu, program, &latent, samples, tokens)?;
     Ok((latent, motion))
 }
 
 impl SamplingPlan {
     /// Plan the loop for `samples` samples; z_S has `scene_rows` rows (1, shared by all samples,
     /// or one per sample).
-    pub fn new(gpu: &Gpu, model: &MotionModel, samples: usize, scene_rows: usize, source: NoiseSource) -> Result<Self> {
+    pub fn new(
+        gpu: &Gpu,
+        model: &MotionModel,
+        samples: usize,
+        scene_rows: usize,
+        source: NoiseSource,
+    ) -> Result<Self> {
         if samples == 0 || (scene_rows != 1 && scene_rows != samples) {
             return Err(Error::Input {
                 call: "sample".into(),
-                problem: format!("{samples} samples with {scene_rows} scene rows (1 or one per sample)"),
+                problem: format!(
+                    "{samples} samples with {scene_rows} scene rows (1 or one per sample)"
+                ),
             });
         }
         let c = model.config();
         let (tokens, d) = (c.latent_tokens, c.latent_dim);
         let mut program = Program::new();
         let z_noisy = Tensor::zeros(gpu, "sample.z_noisy", &[samples, tokens, d]);
-        let z_scene = Tensor::zeros(gpu, "sample.z_scene", &[scene_rows, c.scene_encoder.out_features]);
+        let z_scene = Tensor::zeros(
+            gpu,
+            "sample.z_scene",
+            &[scene_rows, c.scene_encoder.out_features],
+        );
         let noise: Vec<Tensor> = (0..noise_rows(model))
             .map(|_| Tensor::zeros(gpu, "sample.noise", &[samples, tokens, d]))
             .collect();
@@ -99,14 +130,40 @@ impl SamplingPlan {
             NoiseSource::Generated => {
                 let seed = random::seed_tensor(gpu, 0);
                 for (row, t) in noise.iter().enumerate() {
-                    random::record_fill_normal(gpu, &mut program, "sample.noise", t, &seed, row as u32)?;
+                    random::record_fill_normal(
+                        gpu,
+                        &mut program,
+                        "sample.noise",
+                        t,
+                        &seed,
+                        row as u32,
+                    )?;
                 }
                 Some(seed)
             }
             NoiseSource::Injected => None,
         };
-        let (latent, motion) = record_loop(gpu, &mut program, model, &z_noisy, &z_scene, &noise, samples)?;
-        Ok(SamplingPlan { program, samples, tokens, latent_dim: d, z_noisy, z_scene, noise, seed, latent, motion })
+        let (latent, motion) = record_loop(
+            gpu,
+            &mut program,
+            model,
+            &z_noisy,
+            &z_scene,
+            &noise,
+            samples,
+        )?;
+        Ok(SamplingPlan {
+            program,
+            samples,
+            tokens,
+            latent_dim: d,
+            z_noisy,
+            z_scene,
+            noise,
+            seed,
+            latent,
+            motion,
+        })
     }
 
     /// Dispatches in the planned program.
@@ -119,9 +176,16 @@ impl SamplingPlan {
         &self.program
     }
 
-    /// Write the inputs of one run: z_noisy [S·T'·d], z_S, and either a seed (generated noise)
-    /// or the noise rows [rows·S·T'·d] (injected).
-    pub fn write_inputs(&self, gpu: &Gpu, z_noisy: &[f32], z_scene: &[f32], seed: u64, noise: Option<&[f32]>) -> Result<()> {
+    /// Write the inputs of one run: z_noisy `[S·T'·d]`, z_S, and either a seed (generated noise)
+    /// or the noise rows `[rows·S·T'·d]` (injected).
+    pub fn write_inputs(
+        &self,
+        gpu: &Gpu,
+        z_noisy: &[f32],
+        z_scene: &[f32],
+        seed: u64,
+        noise: Option<&[f32]>,
+    ) -> Result<()> {
         self.z_noisy.write_f32(gpu, z_noisy)?;
         self.z_scene.write_f32(gpu, z_scene)?;
         match (&self.seed, noise) {
@@ -131,7 +195,11 @@ impl SamplingPlan {
                 if rows.len() < per * self.noise.len() {
                     return Err(Error::Input {
                         call: "sample".into(),
-                        problem: format!("noise holds {} values, {} rows of {per} are needed", rows.len(), self.noise.len()),
+                        problem: format!(
+                            "noise holds {} values, {} rows of {per} are needed",
+                            rows.len(),
+                            self.noise.len()
+                        ),
                     });
                 }
                 for (i, t) in self.noise.iter().enumerate() {
@@ -139,16 +207,22 @@ impl SamplingPlan {
                 }
             }
             (Some(_), Some(_)) => {
-                return Err(Error::Input { call: "sample".into(), problem: "planned with generated noise, given noise rows".into() })
+                return Err(Error::Input {
+                    call: "sample".into(),
+                    problem: "planned with generated noise, given noise rows".into(),
+                })
             }
             (None, None) => {
-                return Err(Error::Input { call: "sample".into(), problem: "planned for injected noise, given none".into() })
+                return Err(Error::Input {
+                    call: "sample".into(),
+                    problem: "planned for injected noise, given none".into(),
+                })
             }
         }
         Ok(())
     }
 
-    /// Run once with the written inputs; returns (latent x̂0 [S, T', d], motion [S, T, F]).
+    /// Run once with the written inputs; returns (latent x̂0 `[S, T', d]`, motion `[S, T, F]`).
     pub fn run(&self, gpu: &Gpu) -> Result<(Vec<f32>, Vec<f32>)> {
         self.program.run(gpu)?;
         Ok((self.latent.read_f32(gpu)?, self.motion.read_f32(gpu)?))
@@ -171,15 +245,24 @@ impl TrackForecastPlan {
     /// Plan for `samples` samples with generated noise.
     pub fn new(gpu: &Gpu, model: &MotionModel, samples: usize) -> Result<Self> {
         if samples == 0 {
-            return Err(Error::Input { call: "track_forecast".into(), problem: "needs ≥ 1 sample".into() });
+            return Err(Error::Input {
+                call: "track_forecast".into(),
+                problem: "needs ≥ 1 sample".into(),
+            });
         }
         let c = model.config();
         let (tokens, d) = (c.latent_tokens, c.latent_dim);
         let mut program = Program::new();
-        let observation = Tensor::zeros(gpu, "observation", &[1, c.window, c.noisy_encoder.in_features]);
+        let observation = Tensor::zeros(
+            gpu,
+            "observation",
+            &[1, c.window, c.noisy_encoder.in_features],
+        );
         let grid_dims = c.scene_encoder.grid;
         let grid = Tensor::zeros(gpu, "grid", &[1, grid_dims[0], grid_dims[1], grid_dims[2]]);
-        let z1 = model.noisy_encoder().record(gpu, &mut program, &observation, 1, c.window)?;
+        let z1 = model
+            .noisy_encoder()
+            .record(gpu, &mut program, &observation, 1, c.window)?;
         let z_noisy = Tensor::zeros(gpu, "z_noisy", &[samples, tokens, d]);
         elementwise::record_repeat(gpu, &mut program, "z_noisy.repeat", &z1, samples, &z_noisy)?;
         let z_scene = model.scene_encoder().record(gpu, &mut program, &grid, 1)?;
@@ -187,11 +270,27 @@ impl TrackForecastPlan {
         let noise: Vec<Tensor> = (0..noise_rows(model))
             .map(|row| {
                 let t = Tensor::zeros(gpu, "noise", &[samples, tokens, d]);
-                random::record_fill_normal(gpu, &mut program, "noise", &t, &seed, row as u32).map(|_| t)
+                random::record_fill_normal(gpu, &mut program, "noise", &t, &seed, row as u32)
+                    .map(|_| t)
             })
             .collect::<Result<_>>()?;
-        let (_, motion) = record_loop(gpu, &mut program, model, &z_noisy, &z_scene, &noise, samples)?;
-        Ok(TrackForecastPlan { program, observation, grid, seed, motion, samples })
+        let (_, motion) = record_loop(
+            gpu,
+            &mut program,
+            model,
+            &z_noisy,
+            &z_scene,
+            &noise,
+            samples,
+        )?;
+        Ok(TrackForecastPlan {
+            program,
+            observation,
+            grid,
+            seed,
+            motion,
+            samples,
+        })
     }
 
     /// The planned program (for stage timing).
@@ -204,8 +303,8 @@ impl TrackForecastPlan {
         self.samples
     }
 
-    /// Run on an observation [T, F_in + J] (filled joints ++ visibility mask, canonical frame)
-    /// and an occupancy grid [X·Y·Z]; returns S motions [S, T, 3J] in the canonical frame.
+    /// Run on an observation `[T, F_in + J]` (filled joints ++ visibility mask, canonical frame)
+    /// and an occupancy grid `[X·Y·Z]`; returns S motions `[S, T, 3J]` in the canonical frame.
     pub fn run(&self, gpu: &Gpu, observation: &[f32], grid: &[f32], seed: u64) -> Result<Vec<f32>> {
         self.observation.write_f32(gpu, observation)?;
         self.grid.write_f32(gpu, grid)?;

@@ -22,11 +22,18 @@ impl ActPlan {
     /// written by the caller.
     pub fn new(gpu: &Gpu, policy: &Policy, batch: usize, generated: bool) -> Result<Self> {
         if batch == 0 {
-            return Err(Error::Input { call: "act".into(), problem: "needs a batch ≥ 1".into() });
+            return Err(Error::Input {
+                call: "act".into(),
+                problem: "needs a batch ≥ 1".into(),
+            });
         }
         let p = policy.config();
         let mut program = Program::new();
-        let z_noisy = Tensor::zeros(gpu, "policy.z_noisy", &[batch, p.latent_tokens, p.latent_dim]);
+        let z_noisy = Tensor::zeros(
+            gpu,
+            "policy.z_noisy",
+            &[batch, p.latent_tokens, p.latent_dim],
+        );
         let z_scene = Tensor::zeros(gpu, "policy.z_scene", &[batch, p.latent_dim]);
         let state = Tensor::zeros(gpu, "policy.state", &[batch, 8]);
         let y0 = Tensor::zeros(gpu, "policy.y0", &[batch, p.y_len()]);
@@ -37,8 +44,18 @@ impl ActPlan {
         } else {
             None
         };
-        let controls = policy.record_act(gpu, &mut program, &z_noisy, &z_scene, &state, &y0, batch)?;
-        Ok(ActPlan { program, batch, z_noisy, z_scene, state, y0, seed, controls })
+        let controls =
+            policy.record_act(gpu, &mut program, &z_noisy, &z_scene, &state, &y0, batch)?;
+        Ok(ActPlan {
+            program,
+            batch,
+            z_noisy,
+            z_scene,
+            state,
+            y0,
+            seed,
+            controls,
+        })
     }
 
     /// The planned program.
@@ -51,21 +68,35 @@ impl ActPlan {
         self.batch
     }
 
-    /// Write one call's inputs: z_noisy [B·T'·d], z_S [B·d], state [B·8] = [goal, velocity,
-    /// pitch, roll] per row, and y(0) [B·3T] when planned without the generator (else `seed`).
-    pub fn write_inputs(&self, gpu: &Gpu, z_noisy: &[f32], z_scene: &[f32], state: &[f32], y0: Option<&[f32]>, seed: u64) -> Result<()> {
+    /// Write one call's inputs: z_noisy `[B·T'·d]`, z_S `[B·d]`, state `[B·8]` = [goal, velocity,
+    /// pitch, roll] per row, and y(0) `[B·3T]` when planned without the generator (else `seed`).
+    pub fn write_inputs(
+        &self,
+        gpu: &Gpu,
+        z_noisy: &[f32],
+        z_scene: &[f32],
+        state: &[f32],
+        y0: Option<&[f32]>,
+        seed: u64,
+    ) -> Result<()> {
         self.z_noisy.write_f32(gpu, z_noisy)?;
         self.z_scene.write_f32(gpu, z_scene)?;
         self.state.write_f32(gpu, state)?;
         match (&self.seed, y0) {
             (Some(s), None) => random::set_seed(gpu, s, seed),
             (None, Some(y)) => self.y0.write_f32(gpu, y),
-            (Some(_), Some(_)) => Err(Error::Input { call: "act".into(), problem: "planned with generated y(0), given y0".into() }),
-            (None, None) => Err(Error::Input { call: "act".into(), problem: "planned for a given y(0), given none".into() }),
+            (Some(_), Some(_)) => Err(Error::Input {
+                call: "act".into(),
+                problem: "planned with generated y(0), given y0".into(),
+            }),
+            (None, None) => Err(Error::Input {
+                call: "act".into(),
+                problem: "planned for a given y(0), given none".into(),
+            }),
         }
     }
 
-    /// Run once; returns the controls [B, horizon, controls].
+    /// Run once; returns the controls `[B, horizon, controls]`.
     pub fn run(&self, gpu: &Gpu) -> Result<Vec<f32>> {
         self.program.run(gpu)?;
         self.controls.read_f32(gpu)

@@ -210,7 +210,7 @@ pub fn activation(name: &str) -> Option<Activation> {
 }
 
 fn check_transformer(problems: &mut Vec<String>, at: &str, t: &TransformerConfig) {
-    if t.heads == 0 || t.d_model % t.heads != 0 {
+    if t.heads == 0 || !t.d_model.is_multiple_of(t.heads) {
         problems.push(format!(
             "{at}: d_model {} does not divide into {} heads",
             t.d_model, t.heads

@@ -44,7 +44,11 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Info { self_check, seed } => info(self_check, seed),
-        Command::Verify { weights, golden, tolerance } => verify(&weights, &golden, tolerance),
+        Command::Verify {
+            weights,
+            golden,
+            tolerance,
+        } => verify(&weights, &golden, tolerance),
     }
 }
 
@@ -53,16 +57,32 @@ fn verify(weights: &std::path::Path, golden: &std::path::Path, tolerance: f64) -
         let gpu = Gpu::new()?;
         let w = humanflow::weights::Weights::load(weights)?;
         let g = humanflow::verify::Golden::load(golden)?;
-        println!("adapter {}; weights {} ({} tensors); golden groups: {}", gpu.adapter_name(), weights.display(), w.len(), g.groups().join(", "));
+        println!(
+            "adapter {}; weights {} ({} tensors); golden groups: {}",
+            gpu.adapter_name(),
+            weights.display(),
+            w.len(),
+            g.groups().join(", ")
+        );
         let t0 = std::time::Instant::now();
         let model = humanflow::models::humanflow::HumanFlow::load(&gpu, &w)?;
         let results = humanflow::verify::verify(&gpu, &model, &g)?;
-        println!("{:<24} {:>10} {:>12} {:>12}  ", "output", "values", "max abs", "relative");
+        println!(
+            "{:<24} {:>10} {:>12} {:>12}  ",
+            "output", "values", "max abs", "relative"
+        );
         let mut ok = true;
         for r in &results {
             let pass = r.relative <= tolerance;
             ok &= pass;
-            println!("{:<24} {:>10} {:>12.3e} {:>12.3e}  {}", r.output, r.values, r.max_abs, r.relative, if pass { "ok" } else { "FAIL" });
+            println!(
+                "{:<24} {:>10} {:>12.3e} {:>12.3e}  {}",
+                r.output,
+                r.values,
+                r.max_abs,
+                r.relative,
+                if pass { "ok" } else { "FAIL" }
+            );
         }
         println!("relative = max |engine − reference| / max |reference|; tolerance {tolerance:.0e}; {:.1} s", t0.elapsed().as_secs_f64());
         Ok(ok)

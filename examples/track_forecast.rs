@@ -1,0 +1,52 @@
+//! Embedding humanflow: load a weights file, plan tracking + forecasting for 10 samples once,
+//! run it on an observation and a scene grid.
+//!
+//! `cargo run --release --example track_forecast [WEIGHTS]` (default: the paper-size fixture).
+
+use humanflow::models::humanflow::HumanFlow;
+use humanflow::sampling::ddpm::TrackForecastPlan;
+use humanflow::weights::Weights;
+use humanflow::Gpu;
+
+fn main() -> humanflow::Result<()> {
+    let path = std::env::args()
+        .nth(1)
+        .unwrap_or_else(|| "tests/fixtures/paper/model.safetensors".into());
+    let gpu = Gpu::new()?;
+    let weights = Weights::load(&path)?;
+    let model = HumanFlow::load(&gpu, &weights)?;
+    let motion = model.motion()?;
+    let c = motion.config();
+    let plan = TrackForecastPlan::new(&gpu, motion, 10)?;
+
+    // An observation window: filled joints (canonical frame) ++ per-joint visibility mask.
+    // Here: the mean pose standing still, every joint visible.
+    let j = c.joints;
+    let mut observation = Vec::with_capacity(c.window * (4 * j));
+    for _ in 0..c.window {
+        observation.extend_from_slice(motion.mean_pose());
+        observation.extend(std::iter::repeat_n(1.0, j));
+    }
+    // An empty room: every voxel free.
+    let grid = vec![c.scene_encoder.values.free; c.scene_encoder.grid.iter().product()];
+
+    // The first run pays the adapter's shader compiles (lavapipe compiles at first dispatch).
+    let t0 = std::time::Instant::now();
+    plan.run(&gpu, &observation, &grid, 41)?;
+    let first = t0.elapsed();
+    let t1 = std::time::Instant::now();
+    let samples = plan.run(&gpu, &observation, &grid, 42)?;
+    println!(
+        "{}: {} samples of {} frames × {} joints in {:.1} ms on {} (first run {:.1} s)",
+        path,
+        plan.samples(),
+        c.window,
+        j,
+        t1.elapsed().as_secs_f64() * 1e3,
+        gpu.adapter_name(),
+        first.as_secs_f64()
+    );
+    let pelvis_last = &samples[(c.window - 1) * 3 * j..(c.window - 1) * 3 * j + 3];
+    println!("sample 0, last frame, pelvis: {pelvis_last:?}");
+    Ok(())
+}

@@ -1,0 +1,105 @@
+#!/usr/bin/env python3
+"""Checks of the export tool against the committed fixtures; run by `cargo test` (tests/export_tool.rs).
+
+    python tools/test_export.py OUT_DIR
+
+1. The committed small checkpoint exports to exactly the committed engine file.
+2. The same checkpoint in PyTorch Lightning's layout (prefix `model.`, config under
+   hyper_parameters) exports to the same tensors.
+3. A malformed checkpoint (a missing, an unknown and a mis-shaped entry) is refused with exit
+   status 2, every problem named, and no file written.
+4. The paper-size checkpoint, regenerated from its seed, exports to the committed engine file.
+5. A fresh golden file of the small model is written to OUT_DIR for the engine to verify.
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+
+import torch  # noqa: E402
+from safetensors import safe_open  # noqa: E402
+
+import export  # noqa: E402
+import make_fixtures  # noqa: E402
+from humanflow_ref import default_config  # noqa: E402
+
+FIXTURES = os.path.join(HERE, "..", "tests", "fixtures")
+failures = []
+
+
+def check(ok, what):
+    print(("ok    " if ok else "FAIL  ") + what)
+    if not ok:
+        failures.append(what)
+
+
+def same_engine_files(a, b):
+    fa, fb = safe_open(a, "pt"), safe_open(b, "pt")
+    ma, mb = fa.metadata(), fb.metadata()
+    if {k: v for k, v in ma.items() if k != "config"} != {k: v for k, v in mb.items() if k != "config"}:
+        return False, "metadata differs"
+    if json.loads(ma["config"]) != json.loads(mb["config"]):
+        return False, "config differs"
+    if sorted(fa.keys()) != sorted(fb.keys()):
+        return False, f"tensor names differ: {sorted(set(fa.keys()) ^ set(fb.keys()))[:5]}"
+    for k in fa.keys():
+        if not torch.equal(fa.get_tensor(k), fb.get_tensor(k)):
+            return False, f"{k} differs"
+    return True, ""
+
+
+def run_export(*args):
+    return subprocess.run([sys.executable, os.path.join(HERE, "export.py"), *args], capture_output=True, text=True)
+
+
+def main(out):
+    os.makedirs(out, exist_ok=True)
+    small_ckpt = os.path.join(FIXTURES, "small", "checkpoint.pt")
+
+    mine = os.path.join(out, "small.safetensors")
+    r = run_export(small_ckpt, "-o", mine, "--golden", os.path.join(out, "small_golden.safetensors"), "--seed", "5")
+    check(r.returncode == 0, f"export of the small checkpoint exits 0 ({r.stderr.strip()[-300:]})")
+    ok, why = same_engine_files(mine, os.path.join(FIXTURES, "small", "model.safetensors"))
+    check(ok, f"small checkpoint → committed engine file {why}")
+
+    ck = torch.load(small_ckpt, weights_only=True)
+    lightning = {"state_dict": {"model." + k: v for k, v in ck["state_dict"].items()},
+                 "hyper_parameters": {"config": ck["config"], "lr": 1e-4}, "epoch": 3, "global_step": 10}
+    lpath = os.path.join(out, "lightning.ckpt")
+    torch.save(lightning, lpath)
+    r = run_export(lpath, "-o", os.path.join(out, "lightning.safetensors"))
+    check(r.returncode == 0, f"export of a Lightning checkpoint exits 0 ({r.stderr.strip()[-300:]})")
+    ok, why = same_engine_files(os.path.join(out, "lightning.safetensors"), mine)
+    check(ok, f"Lightning layout → the same engine file {why}")
+
+    bad = dict(ck["state_dict"])
+    del bad["denoiser.out.bias"]
+    bad["encoder.down.0.c1.weight"] = bad["encoder.down.0.c1.weight"].flatten()
+    bad["encoder.mystery"] = torch.zeros(3)
+    bpath = os.path.join(out, "bad.pt")
+    torch.save({"state_dict": bad, "config": ck["config"]}, bpath)
+    target = os.path.join(out, "bad.safetensors")
+    r = run_export(bpath, "-o", target)
+    check(r.returncode == 2, f"a malformed checkpoint exits 2 (got {r.returncode})")
+    for needle in ("missing tensor denoiser.out.bias", "shape mismatch for encoder.down.0.c1.weight",
+                   "unexpected entry 'encoder.mystery'", "3 problem(s)"):
+        check(needle in r.stderr, f"its error names {needle!r}")
+    check(not os.path.exists(target), "nothing is written for a malformed checkpoint")
+
+    ppath = os.path.join(out, "paper.pt")
+    torch.save({"state_dict": make_fixtures.seeded_state(default_config(), 12), "config": default_config()}, ppath)
+    r = run_export(ppath, "-o", os.path.join(out, "paper.safetensors"))
+    check(r.returncode == 0, f"export of the paper-size checkpoint exits 0 ({r.stderr.strip()[-300:]})")
+    ok, why = same_engine_files(os.path.join(out, "paper.safetensors"), os.path.join(FIXTURES, "paper", "model.safetensors"))
+    check(ok, f"paper-size checkpoint (regenerated from its seed) → committed engine file {why}")
+
+    print(f"{len(failures)} failed")
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1]))
