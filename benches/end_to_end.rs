@@ -1,0 +1,116 @@
+//! End-to-end latency of the planned calls on the paper-size fixture weights:
+//! tracking + forecasting with 1 and 10 samples, and the policy's act(), each one submission
+//! and one readback, with per-stage times (E_B, E_S, denoiser steps, sampler updates and noise,
+//! D) from timestamp queries and the FMA-probe figure of the same run.
+//!
+//! `cargo bench --bench end_to_end [-- --runs N] [-- WEIGHTS]`
+//!
+//! The reference timings (PyTorch and ONNX Runtime on the same machine) come from
+//! `python tools/bench_reference.py`; `tools/bench_all.sh` runs both and prints the ratios.
+
+use std::time::Instant;
+
+use humanflow::models::humanflow::HumanFlow;
+use humanflow::ops::probe;
+use humanflow::sampling::ddpm::TrackForecastPlan;
+use humanflow::sampling::flow::ActPlan;
+use humanflow::weights::Weights;
+use humanflow::{Gpu, Program, Tensor};
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    v[v.len() / 2]
+}
+
+fn stages(gpu: &Gpu, program: &Program, steps: usize) {
+    let t = program.run_timed(gpu).unwrap();
+    let total: f64 = t.dispatches.iter().map(|d| d.micros).sum();
+    let groups = [
+        ("E_B", "noisy_encoder"),
+        ("E_S", "scene_encoder"),
+        ("denoiser (all steps)", "denoiser"),
+        ("sampler updates", "sample."),
+        ("noise", "noise"),
+        ("D", "decoder"),
+        ("repeat", "z_noisy.repeat"),
+        ("policy", "policy"),
+    ];
+    for (name, prefix) in groups {
+        let us = t.total_with_prefix(prefix);
+        if us > 0.0 {
+            println!("    {name:<22} {:>10.1} µs  {:>5.1}%", us, 100.0 * us / total);
+        }
+    }
+    let den = t.total_with_prefix("denoiser");
+    if den > 0.0 && steps > 0 {
+        println!("    {:<22} {:>10.1} µs", "one denoiser step", den / steps as f64);
+    }
+    println!("    {:<22} {:>10.1} µs  ({} dispatches, {})", "sum of dispatches", total, t.dispatches.len(), t.source);
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
+    let runs: usize = args.iter().position(|a| a == "--runs").and_then(|i| args.get(i + 1)).and_then(|s| s.parse().ok()).unwrap_or(5);
+    let path = args
+        .iter()
+        .find(|a| a.ends_with(".safetensors"))
+        .cloned()
+        .unwrap_or_else(|| concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/paper/model.safetensors").into());
+    let gpu = Gpu::new().expect("no adapter");
+    let r = gpu.report();
+    println!("adapter: {} ({:?}, {} {})", r.info.name, r.info.backend, r.info.driver, r.info.driver_info);
+    let w = Weights::load(&path).unwrap();
+    let model = HumanFlow::load(&gpu, &w).unwrap();
+    let m = model.motion().unwrap();
+    let c = m.config().clone();
+    println!("weights: {path}; {runs} timed runs after one warm-up, median wall-clock\n");
+
+    // Same-run FMA probe, for the fraction of the adapter's peak.
+    let sink = Tensor::zeros(&gpu, "sink", &[4096]);
+    let mut p = Program::new();
+    let inv = if gpu.is_software() { 64 * 64 } else { 64 * 4096 };
+    let flops = probe::record_fma(&gpu, &mut p, &sink, inv, 2048, 8).unwrap();
+    p.run(&gpu).unwrap();
+    let probe_us = median((0..3).map(|_| p.run_timed(&gpu).unwrap().dispatches[0].micros).collect());
+    let peak = flops / probe_us / 1e3;
+    println!("FMA probe: {peak:.1} GFLOP/s\n");
+
+    let mut rng = humanflow::reference::Rng::new(3);
+    let obs = rng.vec(c.window * c.noisy_encoder.in_features, -1.0, 1.0);
+    let grid: Vec<f32> = (0..c.scene_encoder.grid.iter().product::<usize>()).map(|_| rng.uniform(0.0, 3.0).floor() - 1.0).collect();
+    let steps = c.diffusion.inference_timesteps.len();
+    println!("{:<34} {:>12} {:>12}", "call", "median ms", "min ms");
+    for samples in [1usize, 10] {
+        let plan = TrackForecastPlan::new(&gpu, m, samples).unwrap();
+        plan.run(&gpu, &obs, &grid, 0).unwrap();
+        let times: Vec<f64> = (0..runs)
+            .map(|i| {
+                let t0 = Instant::now();
+                plan.run(&gpu, &obs, &grid, i as u64).unwrap();
+                t0.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        let min = times.iter().cloned().fold(f64::INFINITY, f64::min);
+        println!("{:<34} {:>12.2} {:>12.2}", format!("track+forecast, {samples} sample(s)"), median(times), min);
+        stages(&gpu, plan.program(), steps);
+    }
+    if let Ok(policy) = model.policy() {
+        let pc = policy.config().clone();
+        let plan = ActPlan::new(&gpu, policy, 1, true).unwrap();
+        let zn = rng.vec(pc.latent_tokens * pc.latent_dim, -1.0, 1.0);
+        let zs = rng.vec(pc.latent_dim, -1.0, 1.0);
+        let state = rng.vec(8, -1.0, 1.0);
+        plan.write_inputs(&gpu, &zn, &zs, &state, None, 0).unwrap();
+        plan.run(&gpu).unwrap();
+        let times: Vec<f64> = (0..runs.max(20))
+            .map(|_| {
+                let t0 = Instant::now();
+                plan.run(&gpu).unwrap();
+                t0.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        let min = times.iter().cloned().fold(f64::INFINITY, f64::min);
+        println!("{:<34} {:>12.3} {:>12.3}", "act() (10 Euler steps), batch 1", median(times), min);
+        stages(&gpu, plan.program(), 0);
+    }
+}
