@@ -38,27 +38,58 @@ fn stages(gpu: &Gpu, program: &Program, steps: usize) {
     for (name, prefix) in groups {
         let us = t.total_with_prefix(prefix);
         if us > 0.0 {
-            println!("    {name:<22} {:>10.1} µs  {:>5.1}%", us, 100.0 * us / total);
+            println!(
+                "    {name:<22} {:>10.1} µs  {:>5.1}%",
+                us,
+                100.0 * us / total
+            );
         }
     }
     let den = t.total_with_prefix("denoiser");
     if den > 0.0 && steps > 0 {
-        println!("    {:<22} {:>10.1} µs", "one denoiser step", den / steps as f64);
+        println!(
+            "    {:<22} {:>10.1} µs",
+            "one denoiser step",
+            den / steps as f64
+        );
     }
-    println!("    {:<22} {:>10.1} µs  ({} dispatches, {})", "sum of dispatches", total, t.dispatches.len(), t.source);
+    println!(
+        "    {:<22} {:>10.1} µs  ({} dispatches, {})",
+        "sum of dispatches",
+        total,
+        t.dispatches.len(),
+        t.source
+    );
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
-    let runs: usize = args.iter().position(|a| a == "--runs").and_then(|i| args.get(i + 1)).and_then(|s| s.parse().ok()).unwrap_or(5);
+    let args: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| a != "--bench")
+        .collect();
+    let runs: usize = args
+        .iter()
+        .position(|a| a == "--runs")
+        .and_then(|i| args.get(i + 1))
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(5);
     let path = args
         .iter()
         .find(|a| a.ends_with(".safetensors"))
         .cloned()
-        .unwrap_or_else(|| concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/paper/model.safetensors").into());
+        .unwrap_or_else(|| {
+            concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/tests/fixtures/paper/model.safetensors"
+            )
+            .into()
+        });
     let gpu = Gpu::new().expect("no adapter");
     let r = gpu.report();
-    println!("adapter: {} ({:?}, {} {})", r.info.name, r.info.backend, r.info.driver, r.info.driver_info);
+    println!(
+        "adapter: {} ({:?}, {} {})",
+        r.info.name, r.info.backend, r.info.driver, r.info.driver_info
+    );
     let w = Weights::load(&path).unwrap();
     let model = HumanFlow::load(&gpu, &w).unwrap();
     let m = model.motion().unwrap();
@@ -68,16 +99,26 @@ fn main() {
     // Same-run FMA probe, for the fraction of the adapter's peak.
     let sink = Tensor::zeros(&gpu, "sink", &[4096]);
     let mut p = Program::new();
-    let inv = if gpu.is_software() { 64 * 64 } else { 64 * 4096 };
+    let inv = if gpu.is_software() {
+        64 * 64
+    } else {
+        64 * 4096
+    };
     let flops = probe::record_fma(&gpu, &mut p, &sink, inv, 2048, 8).unwrap();
     p.run(&gpu).unwrap();
-    let probe_us = median((0..3).map(|_| p.run_timed(&gpu).unwrap().dispatches[0].micros).collect());
+    let probe_us = median(
+        (0..3)
+            .map(|_| p.run_timed(&gpu).unwrap().dispatches[0].micros)
+            .collect(),
+    );
     let peak = flops / probe_us / 1e3;
     println!("FMA probe: {peak:.1} GFLOP/s\n");
 
     let mut rng = humanflow::reference::Rng::new(3);
     let obs = rng.vec(c.window * c.noisy_encoder.in_features, -1.0, 1.0);
-    let grid: Vec<f32> = (0..c.scene_encoder.grid.iter().product::<usize>()).map(|_| rng.uniform(0.0, 3.0).floor() - 1.0).collect();
+    let grid: Vec<f32> = (0..c.scene_encoder.grid.iter().product::<usize>())
+        .map(|_| rng.uniform(0.0, 3.0).floor() - 1.0)
+        .collect();
     let steps = c.diffusion.inference_timesteps.len();
     println!("{:<34} {:>12} {:>12}", "call", "median ms", "min ms");
     for samples in [1usize, 10] {
@@ -91,7 +132,12 @@ fn main() {
             })
             .collect();
         let min = times.iter().cloned().fold(f64::INFINITY, f64::min);
-        println!("{:<34} {:>12.2} {:>12.2}", format!("track+forecast, {samples} sample(s)"), median(times), min);
+        println!(
+            "{:<34} {:>12.2} {:>12.2}",
+            format!("track+forecast, {samples} sample(s)"),
+            median(times),
+            min
+        );
         stages(&gpu, plan.program(), steps);
     }
     if let Ok(policy) = model.policy() {
@@ -110,7 +156,12 @@ fn main() {
             })
             .collect();
         let min = times.iter().cloned().fold(f64::INFINITY, f64::min);
-        println!("{:<34} {:>12.3} {:>12.3}", "act() (10 Euler steps), batch 1", median(times), min);
+        println!(
+            "{:<34} {:>12.3} {:>12.3}",
+            "act() (10 Euler steps), batch 1",
+            median(times),
+            min
+        );
         stages(&gpu, plan.program(), 0);
     }
 }
