@@ -373,6 +373,7 @@ fn conv3d_at_awkward_shapes() {
     conv3d_case(2, [5, 6, 7], 3, 10, Activation::Relu); // partial vec4 tile
     conv3d_case(1, [3, 1, 4], 2, 40, Activation::None); // two channel tiles
     conv3d_case(10, [4, 4, 2], 1, 8, Activation::Relu); // batch 10
+    conv3d_case(2, [3, 4, 13], 2, 5, Activation::Relu); // z blocks of 8: one full, one partial
 }
 
 #[test]

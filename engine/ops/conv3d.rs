@@ -96,9 +96,10 @@ impl Conv3d {
             .with("C_IN", self.in_channels as u32)
             .with("C_OUT", self.out_channels as u32)
             .with("ACT", self.activation.code());
-        let groups = groups_of_64(batch * voxels);
+        let columns = batch * grid[0] * grid[1] * grid[2].div_ceil(8);
+        let groups = groups_of_64(columns);
         let gx = groups.clamp(1, 65_535);
-        let tiles = (self.out_channels.div_ceil(4) as u32).div_ceil(8);
+        let co4 = self.out_channels.div_ceil(4) as u32;
         program.dispatch(
             gpu,
             self.name.clone(),
@@ -109,7 +110,7 @@ impl Conv3d {
                 Binding::Tensor(&self.bias4),
                 Binding::Tensor(y),
             ],
-            [gx, tiles, groups.div_ceil(gx)],
+            [gx, co4, groups.div_ceil(gx)],
         )
     }
 }
