@@ -21,6 +21,7 @@
 pub mod error;
 pub mod gpu;
 pub mod models;
+pub mod motion;
 pub mod ops;
 pub mod reference;
 pub mod sampling;

@@ -6,8 +6,13 @@ use humanflow::Error;
 
 #[test]
 fn unknown_adapter_name_lists_what_was_found() {
-    let opts = GpuOptions { adapter_name: Some("no-such-adapter-xyz".into()), ..GpuOptions::from_env() };
-    let e = Gpu::with_options(&opts).err().expect("a nonsense adapter name must not match");
+    let opts = GpuOptions {
+        adapter_name: Some("no-such-adapter-xyz".into()),
+        ..GpuOptions::from_env()
+    };
+    let e = Gpu::with_options(&opts)
+        .err()
+        .expect("a nonsense adapter name must not match");
     match &e {
         Error::NoAdapter { wanted, found } => {
             assert!(wanted.contains("no-such-adapter-xyz"), "{wanted}");
@@ -27,6 +32,10 @@ fn default_adapter_reports_itself() {
     assert!(report.contains("max storage buffer binding"));
     // The name filter finds the adapter it was given.
     let name = gpu.adapter_name().to_lowercase();
-    let again = Gpu::with_options(&GpuOptions { adapter_name: Some(name.clone()), ..GpuOptions::from_env() }).unwrap();
+    let again = Gpu::with_options(&GpuOptions {
+        adapter_name: Some(name.clone()),
+        ..GpuOptions::from_env()
+    })
+    .unwrap();
     assert_eq!(again.adapter_name().to_lowercase(), name);
 }

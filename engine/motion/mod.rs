@@ -1,0 +1,8 @@
+//! Human motion in and out: BVH mocap ([`bvh`]), joint maps to the 22 SMPL joints
+//! ([`skeleton`]), clips at 10 fps in metres with z up ([`clip`]), and tracking metrics
+//! ([`metrics`]).
+
+pub mod bvh;
+pub mod clip;
+pub mod metrics;
+pub mod skeleton;
