@@ -175,9 +175,10 @@ fn forward_kinematics_of_a_tiny_skeleton() {
 }
 
 fn err(text: &str) -> BvhError {
-    Bvh::parse("bad.bvh", text)
-        .err()
-        .expect("malformed BVH must not parse")
+    match Bvh::parse("bad.bvh", text) {
+        Err(e) => e,
+        Ok(_) => panic!("malformed BVH must not parse"),
+    }
 }
 
 #[test]
