@@ -1,8 +1,10 @@
 //! Human motion in and out: BVH mocap ([`bvh`]), joint maps to the 22 SMPL joints
-//! ([`skeleton`]), clips at 10 fps in metres with z up ([`clip`]), and tracking metrics
+//! ([`skeleton`]), clips at 10 fps in metres with z up ([`clip`]), windows, the canonical frame
+//! and observations ([`window`]), and tracking metrics
 //! ([`metrics`]).
 
 pub mod bvh;
 pub mod clip;
 pub mod metrics;
 pub mod skeleton;
+pub mod window;
