@@ -64,6 +64,20 @@ fn reference_frame_is_the_last_with_pelvis_and_hips_observed() {
     vis[2][2] = false; // right hip missing in the last frame
     let t = CanonicalTransform::from_observation(&frames, &vis).unwrap();
     assert_eq!(t.reference_frame, 1);
+    // Without the hips anywhere (Occ-L), the last frame with the pelvis and both shoulders.
+    let mut occ_l = vec![[true; J]; 3];
+    for v in occ_l.iter_mut() {
+        v[1] = false;
+        v[2] = false;
+    }
+    let mut shoulders = frames.clone();
+    for f in shoulders.iter_mut() {
+        f[16] = f[1];
+        f[17] = f[2];
+    }
+    let t = CanonicalTransform::from_observation(&shoulders, &occ_l).unwrap();
+    assert_eq!(t.reference_frame, 2);
+    assert!((t.yaw - 2.0).abs() < 1e-12);
     for v in vis.iter_mut() {
         v[0] = false;
     }
@@ -115,14 +129,14 @@ fn filling_follows_the_spec() {
 fn bad_observations_are_typed_errors() {
     let mean = [[0.0; 3]; J];
     let frames = vec![body([0.0; 3], 0.0); 3];
-    let e = build_observation(&frames, &vec![[true; J]; 2], 3, &mean).unwrap_err();
+    let e = build_observation(&frames, &[[true; J]; 2], 3, &mean).unwrap_err();
     assert!(matches!(e, WindowError::Shape(_)), "{e}");
     let mut bad = frames.clone();
     bad[1][4][2] = f64::NAN;
-    let e = build_observation(&bad, &vec![[true; J]; 3], 3, &mean).unwrap_err();
+    let e = build_observation(&bad, &[[true; J]; 3], 3, &mean).unwrap_err();
     assert_eq!(e, WindowError::NotFinite { frame: 1, joint: 4 });
     let mut flat = frames.clone();
     flat[2][1] = flat[2][2];
-    let e = build_observation(&flat, &vec![[true; J]; 3], 3, &mean).unwrap_err();
+    let e = build_observation(&flat, &[[true; J]; 3], 3, &mean).unwrap_err();
     assert_eq!(e, WindowError::NoFacing(2));
 }

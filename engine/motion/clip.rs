@@ -36,6 +36,14 @@ pub enum MotionError {
         /// Frames needed.
         needed: usize,
     },
+    /// A method failed on a window.
+    #[error("method {method}: {message}")]
+    Method {
+        /// The method.
+        method: String,
+        /// What went wrong.
+        message: String,
+    },
     /// A joint position is not finite.
     #[error("{file}: frame {frame}, joint {joint}: non-finite position")]
     NotFinite {
@@ -48,7 +56,8 @@ pub enum MotionError {
     },
 }
 
-/// Perturbation of a skeleton's rotations and root translation before forward kinematics.
+/// Perturbation of a skeleton's rotations and root translation before forward kinematics. The
+/// body's root is the joint the pelvis maps to; joints above it (a scene root) are left alone.
 /// Implementations must return the same value for the same (frame, joint): a 10 fps frame
 /// between two source frames asks for both.
 pub trait PoseNoise {
@@ -67,6 +76,7 @@ pub struct SkeletalClip {
     map: JointMap,
     indices: Vec<(usize, usize, f64)>,
     root: usize,
+    in_body: Vec<bool>,
     floor: f64,
     frame_time: f64,
 }
@@ -105,7 +115,7 @@ impl SkeletalClip {
             return Err(MotionError::UnknownJoints { file, missing });
         }
         let idx = |n: &str| bvh.joint(n).expect("checked");
-        let indices = map
+        let indices: Vec<(usize, usize, f64)> = map
             .sources
             .iter()
             .map(|s| match s {
@@ -113,11 +123,13 @@ impl SkeletalClip {
                 Source::Lerp { from, to, t } => (idx(from), idx(to), *t),
             })
             .collect();
-        let root = bvh
-            .joints
-            .iter()
-            .position(|j| j.parent.is_none())
-            .unwrap_or(0);
+        // The body's root is the joint the pelvis maps to (Bandai's files put a dummy root at the
+        // scene origin above it): pose noise rotates about it, not about the scene origin.
+        let root = indices[super::skeleton::PELVIS].0;
+        let mut in_body = vec![false; bvh.joints.len()];
+        for (j, joint) in bvh.joints.iter().enumerate() {
+            in_body[j] = j == root || joint.parent.is_some_and(|p| in_body[p]);
+        }
         let frame_time = effective_frame_time(bvh.frame_time);
         let mut clip = SkeletalClip {
             file,
@@ -125,6 +137,7 @@ impl SkeletalClip {
             map: map.clone(),
             indices,
             root,
+            in_body,
             floor: 0.0,
             frame_time,
         };
@@ -151,6 +164,11 @@ impl SkeletalClip {
         1.0 / self.frame_time
     }
 
+    /// The joint map.
+    pub fn map(&self) -> &JointMap {
+        &self.map
+    }
+
     /// The parsed BVH.
     pub fn bvh(&self) -> &Bvh {
         &self.bvh
@@ -165,6 +183,9 @@ impl SkeletalClip {
         let mut local = self.bvh.local_pose(frame);
         if let Some(n) = noise.as_deref_mut() {
             for (j, l) in local.iter_mut().enumerate() {
+                if !self.in_body[j] {
+                    continue;
+                }
                 if let Some(r) = n.rotation(out_frame, j) {
                     l.1 *= r;
                 }

@@ -3,8 +3,11 @@
 //! and observations ([`window`]), and tracking metrics
 //! ([`metrics`]).
 
+pub mod baselines;
 pub mod bvh;
 pub mod clip;
+pub mod eval;
 pub mod metrics;
+pub mod protocol;
 pub mod skeleton;
 pub mod window;

@@ -50,6 +50,10 @@ pub const PELVIS: usize = 0;
 pub const LEFT_HIP: usize = 1;
 /// Right hip.
 pub const RIGHT_HIP: usize = 2;
+/// Left shoulder (the canonical frame's fallback when the hips are unseen).
+pub const LEFT_SHOULDER: usize = 16;
+/// Right shoulder.
+pub const RIGHT_SHOULDER: usize = 17;
 
 /// Where one SMPL joint comes from in the source skeleton.
 #[derive(Debug, Clone, PartialEq)]

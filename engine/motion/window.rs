@@ -6,13 +6,18 @@
 //! z = 0) and rotate about z so that its facing, (left_hip − right_hip) × up on the floor, is +x
 //! (then the left hip lies at +y).
 //!
+//! **(decision, beyond SPEC §1)** When no frame observes the pelvis and both hips — Occ-L masks
+//! the hips in every frame — the reference frame is the last one observing the pelvis and both
+//! shoulders, and the facing is (left_shoulder − right_shoulder) × up. Where the SPEC's rule
+//! applies, it is the one used.
+//!
 //! Filling: a missing joint of a frame with observed joints is the mean configuration
 //! (pelvis-relative, canonical) placed at the last known pelvis; a wholly missing frame repeats
 //! the last valid frame (zero-order hold); frames before any valid frame take the mean
 //! configuration at the first observed pelvis. Frames after T_obs (the forecast part) are masked
 //! and filled the same way.
 
-use super::skeleton::{J, LEFT_HIP, PELVIS, RIGHT_HIP};
+use super::skeleton::{J, LEFT_HIP, LEFT_SHOULDER, PELVIS, RIGHT_HIP, RIGHT_SHOULDER};
 
 /// Frames per window T.
 pub const WINDOW: usize = 48;
@@ -34,10 +39,8 @@ pub struct CanonicalTransform {
 /// A problem building an observation.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum WindowError {
-    /// No frame has the pelvis and both hips observed.
-    #[error(
-        "no frame of the window observes the pelvis and both hips, so it has no canonical frame"
-    )]
+    /// No frame has the pelvis and both hips (or both shoulders) observed.
+    #[error("no frame of the window observes the pelvis and both hips (or both shoulders), so it has no canonical frame")]
     NoReferenceFrame,
     /// The hips of the reference frame coincide on the floor, so there is no facing.
     #[error("frame {0}: the hips coincide on the floor plane, the facing is undefined")]
@@ -58,15 +61,18 @@ pub enum WindowError {
 impl CanonicalTransform {
     /// The transform of a window from its observed joints and visibility.
     pub fn from_observation(joints: &[Frame], visible: &[[bool; J]]) -> Result<Self, WindowError> {
-        let r = (0..joints.len().min(visible.len()))
-            .rev()
-            .find(|&t| visible[t][PELVIS] && visible[t][LEFT_HIP] && visible[t][RIGHT_HIP])
+        let n = joints.len().min(visible.len());
+        let with = |l: usize, r: usize| {
+            (0..n)
+                .rev()
+                .find(|&t| visible[t][PELVIS] && visible[t][l] && visible[t][r])
+                .map(|t| (t, l, r))
+        };
+        let (r, left, right) = with(LEFT_HIP, RIGHT_HIP)
+            .or_else(|| with(LEFT_SHOULDER, RIGHT_SHOULDER))
             .ok_or(WindowError::NoReferenceFrame)?;
         let f = &joints[r];
-        let across = [
-            f[LEFT_HIP][0] - f[RIGHT_HIP][0],
-            f[LEFT_HIP][1] - f[RIGHT_HIP][1],
-        ];
+        let across = [f[left][0] - f[right][0], f[left][1] - f[right][1]];
         // (across, 0) × (0, 0, 1) = (across_y, −across_x, 0).
         let facing = [across[1], -across[0]];
         if facing[0].hypot(facing[1]) < 1e-9 {

@@ -38,6 +38,53 @@ enum Command {
         #[arg(long, default_value_t = 1e-4)]
         tolerance: f64,
     },
+    /// Split a mocap folder into training and validation by clip and compute the training
+    /// clips' mean configuration; writes the split as JSON.
+    Split {
+        /// Folder of .bvh / .bvh.gz clips (searched recursively).
+        #[arg(long)]
+        data: std::path::PathBuf,
+        /// Output file.
+        #[arg(short, long, default_value = "weights/splits/bandai.json")]
+        output: std::path::PathBuf,
+        /// Percent of the clips for validation.
+        #[arg(long, default_value_t = 10)]
+        val_percent: u64,
+    },
+    /// Tracking evaluation like the paper's Table I on the validation clips of a split:
+    /// baselines, and the model when --weights is given. Writes JSON and Markdown.
+    Eval {
+        /// Folder of .bvh / .bvh.gz clips.
+        #[arg(long)]
+        data: std::path::PathBuf,
+        /// occ-l, occ-10 or forecast.
+        #[arg(long, default_value = "occ-l")]
+        protocol: String,
+        /// Noise level k: k° on rotations, k cm on the root (0 for none).
+        #[arg(long, default_value_t = 3.0)]
+        noise: f64,
+        /// Observed frames for the forecast protocol.
+        #[arg(long, default_value_t = 24)]
+        observed: usize,
+        /// Split file (from `humanflow split`); its validation clips are evaluated.
+        #[arg(long, default_value = "weights/splits/bandai.json")]
+        split: std::path::PathBuf,
+        /// Engine weights: adds the model to the table.
+        #[arg(long)]
+        weights: Option<std::path::PathBuf>,
+        /// Samples per window for the model.
+        #[arg(long, default_value_t = 10)]
+        samples: usize,
+        /// Seed of masks and noise.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Frames between window starts.
+        #[arg(long, default_value_t = 48)]
+        stride: usize,
+        /// Folder for the JSON and Markdown tables.
+        #[arg(long, default_value = "out")]
+        out: std::path::PathBuf,
+    },
 }
 
 fn main() -> ExitCode {
@@ -49,6 +96,34 @@ fn main() -> ExitCode {
             golden,
             tolerance,
         } => verify(&weights, &golden, tolerance),
+        Command::Split {
+            data,
+            output,
+            val_percent,
+        } => report(split(&data, &output, val_percent)),
+        Command::Eval {
+            data,
+            protocol,
+            noise,
+            observed,
+            split,
+            weights,
+            samples,
+            seed,
+            stride,
+            out,
+        } => report(eval(
+            &data,
+            &protocol,
+            noise,
+            observed,
+            &split,
+            weights.as_deref(),
+            samples,
+            seed,
+            stride,
+            &out,
+        )),
     }
 }
 
@@ -140,4 +215,241 @@ fn info(self_check: bool, seed: u64) -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn report(r: Result<(), String>) -> ExitCode {
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn load_clips(
+    data: &std::path::Path,
+    names: &[String],
+) -> (
+    Vec<humanflow::motion::clip::SkeletalClip>,
+    Vec<humanflow::motion::eval::LeftOut>,
+) {
+    let map = humanflow::motion::skeleton::JointMap::bandai();
+    let bar = indicatif::ProgressBar::new(names.len() as u64).with_message("loading clips");
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{msg} {bar:40} {pos}/{len} [{elapsed}<{eta}]")
+            .unwrap(),
+    );
+    let mut clips = Vec::new();
+    let mut left = Vec::new();
+    for n in names {
+        match humanflow::motion::clip::SkeletalClip::load(data.join(n), &map) {
+            Ok(c) => clips.push(c),
+            Err(e) => left.push(humanflow::motion::eval::LeftOut {
+                clip: n.clone(),
+                reason: e.to_string(),
+            }),
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    (clips, left)
+}
+
+fn split(data: &std::path::Path, output: &std::path::Path, val_percent: u64) -> Result<(), String> {
+    use humanflow::motion::eval::{find_clips, is_validation, mean_configuration, Split};
+    let all = find_clips(data).map_err(|e| format!("{}: {e}", data.display()))?;
+    if all.is_empty() {
+        return Err(format!("{}: no .bvh or .bvh.gz files", data.display()));
+    }
+    let (val, train): (Vec<String>, Vec<String>) =
+        all.into_iter().partition(|c| is_validation(c, val_percent));
+    let (clips, left) = load_clips(data, &train);
+    for l in &left {
+        eprintln!("left out of the mean pose: {}: {}", l.clip, l.reason);
+    }
+    let mean = mean_configuration(&clips).map_err(|e| e.to_string())?;
+    let s = Split {
+        rule: format!("validation when a hash of the file name falls in the lowest {val_percent} % (humanflow split)"),
+        train,
+        val,
+        mean_pose: mean.to_vec(),
+    };
+    if let Some(dir) = output.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    std::fs::write(output, serde_json::to_string_pretty(&s).unwrap())
+        .map_err(|e| format!("{}: {e}", output.display()))?;
+    println!(
+        "{}: {} training clips, {} validation clips",
+        output.display(),
+        s.train.len(),
+        s.val.len()
+    );
+    Ok(())
+}
+
+struct ModelMethod {
+    plan: humanflow::sampling::ddpm::TrackForecastPlan,
+    gpu: Gpu,
+    grid: Vec<f32>,
+    samples: usize,
+    calls: u64,
+}
+
+impl humanflow::motion::eval::Method for ModelMethod {
+    fn name(&self) -> String {
+        format!("HumanFlow (engine, {} samples)", self.samples)
+    }
+    fn predict(
+        &mut self,
+        _observed: &[humanflow::motion::window::Frame],
+        _visible: &[[bool; 22]],
+        _t_obs: usize,
+        obs: &humanflow::motion::window::Observation,
+    ) -> Result<Vec<Vec<humanflow::motion::window::Frame>>, String> {
+        self.calls += 1;
+        let out = self
+            .plan
+            .run(&self.gpu, &obs.encoder_input(), &self.grid, self.calls)
+            .map_err(|e| e.to_string())?;
+        let t = obs.joints.len();
+        Ok((0..self.samples)
+            .map(|s| {
+                (0..t)
+                    .map(|k| {
+                        let mut f = [[0.0; 3]; 22];
+                        for (j, p) in f.iter_mut().enumerate() {
+                            let o = ((s * t + k) * 22 + j) * 3;
+                            *p = obs.transform.to_world([
+                                out[o] as f64,
+                                out[o + 1] as f64,
+                                out[o + 2] as f64,
+                            ]);
+                        }
+                        f
+                    })
+                    .collect()
+            })
+            .collect())
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn eval(
+    data: &std::path::Path,
+    protocol: &str,
+    noise: f64,
+    observed: usize,
+    split_file: &std::path::Path,
+    weights: Option<&std::path::Path>,
+    samples: usize,
+    seed: u64,
+    stride: usize,
+    out: &std::path::Path,
+) -> Result<(), String> {
+    use humanflow::motion::baselines::Baseline;
+    use humanflow::motion::eval::{
+        evaluate, markdown, BaselineMethod, EvalSettings, Method, Split,
+    };
+    use humanflow::motion::protocol::Protocol;
+    let protocol = Protocol::parse(protocol, observed)
+        .ok_or_else(|| format!("unknown protocol {protocol:?} (occ-l, occ-10, forecast)"))?;
+    if stride == 0 {
+        return Err("--stride must be ≥ 1".into());
+    }
+    let text = std::fs::read_to_string(split_file).map_err(|e| {
+        format!(
+            "{}: {e} (make one with `humanflow split --data DIR`)",
+            split_file.display()
+        )
+    })?;
+    let split: Split =
+        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", split_file.display()))?;
+    let mean: humanflow::motion::window::Frame = split
+        .mean_pose
+        .clone()
+        .try_into()
+        .map_err(|_| format!("{}: mean_pose must have 22 joints", split_file.display()))?;
+    let (clips, mut left) = load_clips(data, &split.val);
+    let mut methods: Vec<Box<dyn Method>> = Baseline::ALL
+        .iter()
+        .map(|&b| {
+            Box::new(BaselineMethod {
+                baseline: b,
+                mean_pose: mean,
+            }) as Box<dyn Method>
+        })
+        .collect();
+    if let Some(w) = weights {
+        let gpu = Gpu::new().map_err(|e| e.to_string())?;
+        let wf = humanflow::weights::Weights::load(w).map_err(|e| e.to_string())?;
+        let model =
+            humanflow::models::humanflow::HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
+        let m = model.motion().map_err(|e| e.to_string())?;
+        let grid = vec![
+            m.config().scene_encoder.values.unknown;
+            m.config().scene_encoder.grid.iter().product()
+        ];
+        let plan = humanflow::sampling::ddpm::TrackForecastPlan::new(&gpu, m, samples)
+            .map_err(|e| e.to_string())?;
+        methods.push(Box::new(ModelMethod {
+            plan,
+            gpu,
+            grid,
+            samples,
+            calls: 0,
+        }));
+    }
+    let settings = EvalSettings {
+        protocol,
+        noise,
+        seed,
+        stride,
+    };
+    let bar = indicatif::ProgressBar::new(clips.len() as u64).with_message("evaluating");
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{msg} {bar:40} {pos}/{len} clips [{elapsed}<{eta}]",
+        )
+        .unwrap(),
+    );
+    let (results, skipped) = evaluate(&clips, &settings, &mean, &mut methods, |_| bar.inc(1))
+        .map_err(|e| e.to_string())?;
+    bar.finish_and_clear();
+    let unloadable = left.len();
+    left.extend(skipped);
+    let windows = results.first().map_or(0, |r| r.windows);
+    let title = format!(
+        "{} · noise {noise} · {} validation clips, {windows} windows · seed {seed}",
+        protocol.name(),
+        clips.len()
+    );
+    let md = markdown(&title, &results);
+    println!("{md}");
+    println!(
+        "{} validation clips in the split: {} loaded, {unloadable} could not be loaded; {} clips or windows left out:",
+        split.val.len(),
+        clips.len(),
+        left.len() - unloadable
+    );
+    for l in &left {
+        println!("  {}: {}", l.clip, l.reason);
+    }
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let tag = match protocol {
+        Protocol::OccL => "occ-l".to_string(),
+        Protocol::Occ10 => "occ-10".to_string(),
+        Protocol::Forecast { observed } => format!("forecast{observed}"),
+    };
+    let stem = format!("eval-{tag}-noise{noise}");
+    let json = serde_json::json!({"title": title, "protocol": protocol.name(), "noise": noise, "seed": seed, "results": results, "left_out": left});
+    std::fs::write(
+        out.join(format!("{stem}.json")),
+        serde_json::to_string_pretty(&json).unwrap(),
+    )
+    .map_err(|e| e.to_string())?;
+    std::fs::write(out.join(format!("{stem}.md")), md).map_err(|e| e.to_string())?;
+    println!("wrote {}/{stem}.json and {stem}.md", out.display());
+    Ok(())
 }

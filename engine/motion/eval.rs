@@ -1,0 +1,338 @@
+//! The tracking evaluation of the paper's Table I: walk clips in windows, corrupt them by a
+//! protocol and pose noise, let each method fill the window, and average the metrics.
+
+use std::time::Instant;
+
+use super::baselines::Baseline;
+use super::clip::{MotionError, SkeletalClip};
+use super::metrics;
+use super::protocol::{GaussianPoseNoise, Protocol};
+use super::skeleton::J;
+use super::window::{build_observation, CanonicalTransform, Frame, Observation, WINDOW};
+
+/// What to evaluate.
+#[derive(Debug, Clone, Copy)]
+pub struct EvalSettings {
+    /// Visibility protocol.
+    pub protocol: Protocol,
+    /// Noise level k (degrees and centimetres); 0 for none.
+    pub noise: f64,
+    /// Seed of the masks and the noise.
+    pub seed: u64,
+    /// Frames between window starts.
+    pub stride: usize,
+}
+
+/// A method that fills a window: one or more samples `[T][J]` in the world frame.
+pub trait Method {
+    /// Name as in the table.
+    fn name(&self) -> String;
+    /// Predict from the observed (noisy) joints, their visibility, T_obs and the observation.
+    fn predict(
+        &mut self,
+        observed: &[Frame],
+        visible: &[[bool; J]],
+        t_obs: usize,
+        observation: &Observation,
+    ) -> Result<Vec<Vec<Frame>>, String>;
+}
+
+/// A baseline as a [`Method`].
+pub struct BaselineMethod {
+    /// The baseline.
+    pub baseline: Baseline,
+    /// Mean configuration for never-observed joints.
+    pub mean_pose: Frame,
+}
+
+impl Method for BaselineMethod {
+    fn name(&self) -> String {
+        self.baseline.name().into()
+    }
+    fn predict(
+        &mut self,
+        observed: &[Frame],
+        visible: &[[bool; J]],
+        t_obs: usize,
+        obs: &Observation,
+    ) -> Result<Vec<Vec<Frame>>, String> {
+        Ok(vec![self.baseline.predict(
+            observed,
+            visible,
+            t_obs,
+            &obs.transform,
+            &self.mean_pose,
+        )])
+    }
+}
+
+/// Averages of one method over the evaluated windows (None where a metric had no data).
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct MethodResult {
+    /// Method name.
+    pub method: String,
+    /// Windows evaluated.
+    pub windows: usize,
+    /// GMPJPE over visible joints (mm).
+    pub gmpjpe_visible: Option<f64>,
+    /// GMPJPE over occluded joints (mm).
+    pub gmpjpe_occluded: Option<f64>,
+    /// GMPJPE over all joints (mm).
+    pub gmpjpe_all: Option<f64>,
+    /// Acceleration error (m/s²).
+    pub accel: Option<f64>,
+    /// Foot skating fraction.
+    pub skating: Option<f64>,
+    /// Toe penetration (mm).
+    pub dist: Option<f64>,
+    /// ADE over the forecast frames, best of the samples (mm).
+    pub ade: Option<f64>,
+    /// FDE, best of the samples (mm).
+    pub fde: Option<f64>,
+    /// Mean wall-clock per window (ms).
+    pub runtime_ms: f64,
+}
+
+#[derive(Default)]
+struct Acc {
+    sums: [f64; 8],
+    counts: [usize; 8],
+    windows: usize,
+    seconds: f64,
+}
+
+impl Acc {
+    fn add(&mut self, i: usize, v: Option<f64>) {
+        if let Some(v) = v {
+            self.sums[i] += v;
+            self.counts[i] += 1;
+        }
+    }
+    fn mean(&self, i: usize) -> Option<f64> {
+        (self.counts[i] > 0).then(|| self.sums[i] / self.counts[i] as f64)
+    }
+}
+
+/// Why a clip was left out of an evaluation.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct LeftOut {
+    /// The clip.
+    pub clip: String,
+    /// Why.
+    pub reason: String,
+}
+
+/// Evaluate `methods` on every window of `clips`; observations are filled with `mean_pose`;
+/// `progress` is called after each clip.
+pub fn evaluate(
+    clips: &[SkeletalClip],
+    settings: &EvalSettings,
+    mean_pose: &Frame,
+    methods: &mut [Box<dyn Method>],
+    mut progress: impl FnMut(usize),
+) -> Result<(Vec<MethodResult>, Vec<LeftOut>), MotionError> {
+    let mut accs: Vec<Acc> = methods.iter().map(|_| Acc::default()).collect();
+    let mut left_out = Vec::new();
+    for (ci, clip) in clips.iter().enumerate() {
+        let frames = clip.frames();
+        if frames < WINDOW {
+            left_out.push(LeftOut {
+                clip: clip.file.clone(),
+                reason: format!("{frames} frames at 10 fps, shorter than a {WINDOW}-frame window"),
+            });
+            progress(ci);
+            continue;
+        }
+        let clean = clip.joints(None)?;
+        let mut noise = GaussianPoseNoise {
+            level: settings.noise,
+            seed: settings.seed ^ (ci as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+            units_per_metre: 1.0 / clip_units(clip),
+        };
+        let noisy = if settings.noise > 0.0 {
+            clip.joints(Some(&mut noise))?
+        } else {
+            clean.clone()
+        };
+        let mut start = 0;
+        while start + WINDOW <= frames {
+            let gt = &clean[start..start + WINDOW];
+            let observed = &noisy[start..start + WINDOW];
+            let wseed = settings.seed ^ ((ci as u64) << 32) ^ start as u64;
+            let (visible, t_obs) = settings.protocol.visibility(WINDOW, wseed);
+            let observation = match build_observation(observed, &visible, t_obs, mean_pose) {
+                Ok(o) => o,
+                Err(e) => {
+                    left_out.push(LeftOut {
+                        clip: format!("{} @ frame {start}", clip.file),
+                        reason: e.to_string(),
+                    });
+                    start += settings.stride;
+                    continue;
+                }
+            };
+            let ground = metrics::ground_height(gt);
+            for (m, acc) in methods.iter_mut().zip(accs.iter_mut()) {
+                let t0 = Instant::now();
+                let samples = m
+                    .predict(observed, &visible, t_obs, &observation)
+                    .map_err(|e| MotionError::Method {
+                        method: m.name(),
+                        message: e,
+                    })?;
+                acc.seconds += t0.elapsed().as_secs_f64();
+                acc.windows += 1;
+                let pred = mean_of(&samples);
+                let seen = |t: usize, j: usize| t < t_obs && visible[t][j];
+                acc.add(0, metrics::gmpjpe(&pred, gt, seen));
+                acc.add(1, metrics::gmpjpe(&pred, gt, |t, j| !seen(t, j)));
+                acc.add(2, metrics::gmpjpe(&pred, gt, |_, _| true));
+                acc.add(3, metrics::accel_error(&pred, gt, 10.0));
+                acc.add(4, metrics::foot_skating(&pred, ground, 10.0));
+                acc.add(5, metrics::penetration(&pred, ground));
+                if t_obs < WINDOW {
+                    if let Some((ade, fde)) = metrics::best_of(&samples, gt, t_obs) {
+                        acc.add(6, Some(ade));
+                        acc.add(7, Some(fde));
+                    }
+                }
+            }
+            start += settings.stride;
+        }
+        progress(ci);
+    }
+    let results = methods
+        .iter()
+        .zip(&accs)
+        .map(|(m, a)| MethodResult {
+            method: m.name(),
+            windows: a.windows,
+            gmpjpe_visible: a.mean(0),
+            gmpjpe_occluded: a.mean(1),
+            gmpjpe_all: a.mean(2),
+            accel: a.mean(3),
+            skating: a.mean(4),
+            dist: a.mean(5),
+            ade: a.mean(6),
+            fde: a.mean(7),
+            runtime_ms: if a.windows > 0 {
+                1e3 * a.seconds / a.windows as f64
+            } else {
+                0.0
+            },
+        })
+        .collect();
+    Ok((results, left_out))
+}
+
+fn clip_units(clip: &SkeletalClip) -> f64 {
+    clip.map().units
+}
+
+fn mean_of(samples: &[Vec<Frame>]) -> Vec<Frame> {
+    let n = samples.len() as f64;
+    let mut out = samples[0].clone();
+    for (t, f) in out.iter_mut().enumerate() {
+        for (j, p) in f.iter_mut().enumerate() {
+            for c in 0..3 {
+                p[c] = samples.iter().map(|s| s[t][j][c]).sum::<f64>() / n;
+            }
+        }
+    }
+    out
+}
+
+/// The mean configuration of a set of clips: every frame in its own canonical frame (its pelvis
+/// at x = y = 0, facing +x), pelvis-relative, averaged. This is the `mean_pose` of SPEC §1.
+pub fn mean_configuration(clips: &[SkeletalClip]) -> Result<Frame, MotionError> {
+    let mut sum = [[0.0; 3]; J];
+    let mut n = 0usize;
+    let vis = [[true; J]];
+    for clip in clips {
+        for f in clip.joints(None)? {
+            let Ok(t) = CanonicalTransform::from_observation(std::slice::from_ref(&f), &vis) else {
+                continue;
+            };
+            let c = t.frame_to_canonical(&f);
+            for j in 0..J {
+                for k in 0..3 {
+                    sum[j][k] += c[j][k] - c[0][k];
+                }
+            }
+            n += 1;
+        }
+    }
+    Ok(sum.map(|p| p.map(|v| v / n.max(1) as f64)))
+}
+
+/// Markdown table shaped like the paper's Table I.
+pub fn markdown(title: &str, results: &[MethodResult]) -> String {
+    let f = |v: Option<f64>, d: usize| v.map_or("–".to_string(), |x| format!("{x:.d$}"));
+    let mut s = format!("### {title}\n\n| Method | GMPJPE vis | GMPJPE occ | GMPJPE all | Accel | Skating | Dist | ADE | FDE | ms/window |\n|---|---|---|---|---|---|---|---|---|---|\n");
+    for r in results {
+        s += &format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.2} |\n",
+            r.method,
+            f(r.gmpjpe_visible, 1),
+            f(r.gmpjpe_occluded, 1),
+            f(r.gmpjpe_all, 1),
+            f(r.accel, 2),
+            f(r.skating, 3),
+            f(r.dist, 2),
+            f(r.ade, 1),
+            f(r.fde, 1),
+            r.runtime_ms
+        );
+    }
+    s
+}
+
+/// A split of a dataset by clip, so training and evaluation never share a clip.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Split {
+    /// How it was made.
+    pub rule: String,
+    /// Training clips, paths relative to the data folder.
+    pub train: Vec<String>,
+    /// Validation clips.
+    pub val: Vec<String>,
+    /// Mean configuration of the training clips (SPEC §1), `[J][3]`.
+    pub mean_pose: Vec<[f64; 3]>,
+}
+
+/// Every `.bvh` / `.bvh.gz` file under `dir`, as sorted paths relative to it.
+pub fn find_clips(dir: &std::path::Path) -> std::io::Result<Vec<String>> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d)? {
+            let p = e?.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let name = p.to_string_lossy();
+                if name.ends_with(".bvh") || name.ends_with(".bvh.gz") {
+                    out.push(
+                        p.strip_prefix(dir)
+                            .unwrap_or(&p)
+                            .to_string_lossy()
+                            .into_owned(),
+                    );
+                }
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// Whether a clip goes to validation: a stable hash of its file name, about `val_percent` %.
+pub fn is_validation(clip: &str, val_percent: u64) -> bool {
+    let name = std::path::Path::new(clip)
+        .file_name()
+        .map_or(clip.to_string(), |n| n.to_string_lossy().into_owned());
+    let h = name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
+    });
+    super::protocol::uniform(h, 0, 0, 0) * 100.0 < val_percent as f64
+}
