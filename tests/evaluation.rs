@@ -29,8 +29,8 @@ fn occlusion_protocols() {
     let (v, t_obs) = Protocol::OccL.visibility(48, 1);
     assert_eq!(t_obs, 48);
     for f in &v {
-        for j in 0..J {
-            assert_eq!(f[j], !LOWER_BODY.contains(&j));
+        for (j, seen) in f.iter().enumerate() {
+            assert_eq!(*seen, !LOWER_BODY.contains(&j));
         }
     }
     for seed in 0..50 {
