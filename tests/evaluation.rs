@@ -255,3 +255,39 @@ fn evaluation_walks_windows_and_reports_what_it_left_out() {
     let md = humanflow::motion::eval::markdown("t", &results);
     assert!(md.contains("| zero-order hold |") && md.contains("GMPJPE vis"));
 }
+
+#[test]
+fn render_draws_truth_observation_and_prediction() {
+    use humanflow::motion::render::{panel, strip, write_gif, Scene};
+    let truth = line(0);
+    let mut pred = line(0);
+    for p in pred.iter_mut() {
+        p[1] += 0.4; // beside the truth, so both show
+    }
+    let mut vis = [true; J];
+    vis[15] = false;
+    let scene = Scene {
+        truth: Some(&truth),
+        observed: Some((&truth, &vis)),
+        predicted: std::slice::from_ref(&pred),
+    };
+    let img = panel(&scene, [0.0, 0.0], "t=3");
+    let count = |f: &dyn Fn(&image::Rgba<u8>) -> bool| img.pixels().filter(|p| f(p)).count();
+    assert!(
+        count(&|p| p[0] > 180 && p[1] < 90 && p[2] < 90) > 100,
+        "red prediction drawn"
+    );
+    assert!(
+        count(&|p| p[2] > 180 && p[0] < 90) > 100,
+        "blue observation drawn"
+    );
+    let s = strip(&[img.clone(), img.clone()]);
+    assert_eq!(s.width(), 2 * img.width());
+    let dir = std::env::temp_dir().join(format!("humanflow-render-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let gif = dir.join("a.gif");
+    write_gif(&gif, vec![img.clone(), img], 10).unwrap();
+    let bytes = std::fs::read(&gif).unwrap();
+    assert!(bytes.starts_with(b"GIF89a") && bytes.len() > 1000);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -9,5 +9,6 @@ pub mod clip;
 pub mod eval;
 pub mod metrics;
 pub mod protocol;
+pub mod render;
 pub mod skeleton;
 pub mod window;

@@ -85,6 +85,44 @@ enum Command {
         #[arg(long, default_value = "out")]
         out: std::path::PathBuf,
     },
+    /// Draw a window's ground truth (grey), observation (blue) and prediction (red) as a PNG
+    /// strip of key frames and an animated GIF.
+    Render {
+        /// Folder of clips.
+        #[arg(long)]
+        data: std::path::PathBuf,
+        /// The clip, relative to --data.
+        #[arg(long)]
+        clip: String,
+        /// First frame (10 fps) of the 48-frame window.
+        #[arg(long, default_value_t = 0)]
+        start: usize,
+        /// occ-l, occ-10 or forecast.
+        #[arg(long, default_value = "occ-10")]
+        protocol: String,
+        /// Observed frames for forecast.
+        #[arg(long, default_value_t = 24)]
+        observed: usize,
+        /// Noise level.
+        #[arg(long, default_value_t = 3.0)]
+        noise: f64,
+        /// Seed of mask and noise.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Engine weights; without them a baseline is drawn (linear for tracking, constant
+        /// velocity for forecasting).
+        #[arg(long)]
+        weights: Option<std::path::PathBuf>,
+        /// Samples drawn from the model.
+        #[arg(long, default_value_t = 3)]
+        samples: usize,
+        /// Split file (for the mean pose).
+        #[arg(long, default_value = "weights/splits/bandai.json")]
+        split: std::path::PathBuf,
+        /// Output folder.
+        #[arg(short, long, default_value = "out/render")]
+        output: std::path::PathBuf,
+    },
 }
 
 fn main() -> ExitCode {
@@ -101,6 +139,31 @@ fn main() -> ExitCode {
             output,
             val_percent,
         } => report(split(&data, &output, val_percent)),
+        Command::Render {
+            data,
+            clip,
+            start,
+            protocol,
+            observed,
+            noise,
+            seed,
+            weights,
+            samples,
+            split,
+            output,
+        } => report(render(
+            &data,
+            &clip,
+            start,
+            &protocol,
+            observed,
+            noise,
+            seed,
+            weights.as_deref(),
+            samples,
+            &split,
+            &output,
+        )),
         Command::Eval {
             data,
             protocol,
@@ -451,5 +514,139 @@ fn eval(
     .map_err(|e| e.to_string())?;
     std::fs::write(out.join(format!("{stem}.md")), md).map_err(|e| e.to_string())?;
     println!("wrote {}/{stem}.json and {stem}.md", out.display());
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn render(
+    data: &std::path::Path,
+    clip: &str,
+    start: usize,
+    protocol: &str,
+    observed: usize,
+    noise: f64,
+    seed: u64,
+    weights: Option<&std::path::Path>,
+    samples: usize,
+    split_file: &std::path::Path,
+    output: &std::path::Path,
+) -> Result<(), String> {
+    use humanflow::motion::baselines::Baseline;
+    use humanflow::motion::eval::{Method, Split};
+    use humanflow::motion::protocol::{GaussianPoseNoise, Protocol};
+    use humanflow::motion::render::{panel, strip, write_gif, Scene};
+    use humanflow::motion::window::{build_observation, Frame, WINDOW};
+    let protocol = Protocol::parse(protocol, observed)
+        .ok_or_else(|| format!("unknown protocol {protocol:?}"))?;
+    let split: Split = serde_json::from_str(
+        &std::fs::read_to_string(split_file)
+            .map_err(|e| format!("{}: {e}", split_file.display()))?,
+    )
+    .map_err(|e| format!("{}: {e}", split_file.display()))?;
+    let mean: Frame = split
+        .mean_pose
+        .clone()
+        .try_into()
+        .map_err(|_| "mean_pose must have 22 joints".to_string())?;
+    let map = humanflow::motion::skeleton::JointMap::bandai();
+    let c = humanflow::motion::clip::SkeletalClip::load(data.join(clip), &map)
+        .map_err(|e| e.to_string())?;
+    if start + WINDOW > c.frames() {
+        return Err(format!(
+            "{clip}: {} frames at 10 fps, no 48-frame window starts at {start}",
+            c.frames()
+        ));
+    }
+    let clean = c.joints(None).map_err(|e| e.to_string())?;
+    let mut n = GaussianPoseNoise {
+        level: noise,
+        seed,
+        units_per_metre: 1.0 / map.units,
+    };
+    let noisy = if noise > 0.0 {
+        c.joints(Some(&mut n)).map_err(|e| e.to_string())?
+    } else {
+        clean.clone()
+    };
+    let (gt, obs) = (&clean[start..start + WINDOW], &noisy[start..start + WINDOW]);
+    let (visible, t_obs) = protocol.visibility(WINDOW, seed);
+    let observation = build_observation(obs, &visible, t_obs, &mean).map_err(|e| e.to_string())?;
+    let predicted: Vec<Vec<Frame>> = if let Some(w) = weights {
+        let gpu = Gpu::new().map_err(|e| e.to_string())?;
+        let wf = humanflow::weights::Weights::load(w).map_err(|e| e.to_string())?;
+        let model =
+            humanflow::models::humanflow::HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
+        let m = model.motion().map_err(|e| e.to_string())?;
+        let grid = vec![
+            m.config().scene_encoder.values.unknown;
+            m.config().scene_encoder.grid.iter().product()
+        ];
+        let plan = humanflow::sampling::ddpm::TrackForecastPlan::new(&gpu, m, samples)
+            .map_err(|e| e.to_string())?;
+        let mut method = ModelMethod {
+            plan,
+            gpu,
+            grid,
+            samples,
+            calls: seed,
+        };
+        method.predict(obs, &visible, t_obs, &observation)?
+    } else {
+        // Tracking: linear interpolation; forecasting: constant velocity (per-joint linear
+        // extrapolation over 24 frames flies apart).
+        let b = if t_obs < WINDOW {
+            Baseline::ConstantVelocity
+        } else {
+            Baseline::Linear
+        };
+        vec![b.predict(obs, &visible, t_obs, &observation.transform, &mean)]
+    };
+    let tr = &observation.transform;
+    let canon = |f: &Frame| tr.frame_to_canonical(f);
+    let frame_panel = |k: usize| {
+        let truth = canon(&gt[k]);
+        let o = canon(&obs[k]);
+        let vis = observation.visible[k];
+        let preds: Vec<Frame> = predicted.iter().map(|p| canon(&p[k])).collect();
+        let scene = Scene {
+            truth: Some(&truth),
+            observed: Some((&o, &vis)),
+            predicted: &preds,
+        };
+        let label = format!("t={}{}", k, if k >= t_obs { "*" } else { "" });
+        panel(&scene, [truth[0][0], truth[0][1]], &label)
+    };
+    std::fs::create_dir_all(output).map_err(|e| format!("{}: {e}", output.display()))?;
+    let stem = std::path::Path::new(clip)
+        .file_name()
+        .map_or("clip".into(), |f| {
+            f.to_string_lossy()
+                .replace(".bvh.gz", "")
+                .replace(".bvh", "")
+        });
+    let keys: Vec<usize> = (0..WINDOW)
+        .step_by(8)
+        .chain(std::iter::once(WINDOW - 1))
+        .collect();
+    let png = output.join(format!("{stem}_{start}.png"));
+    strip(&keys.iter().map(|&k| frame_panel(k)).collect::<Vec<_>>())
+        .save(&png)
+        .map_err(|e| format!("{}: {e}", png.display()))?;
+    let gif = output.join(format!("{stem}_{start}.gif"));
+    write_gif(&gif, (0..WINDOW).map(frame_panel).collect(), 10)
+        .map_err(|e| format!("{}: {e}", gif.display()))?;
+    println!(
+        "wrote {} and {} ({}; grey truth, blue observed, red {})",
+        png.display(),
+        gif.display(),
+        protocol.name(),
+        if weights.is_some() {
+            "model samples"
+        } else if t_obs < WINDOW {
+            "constant-velocity baseline"
+        } else {
+            "linear baseline"
+        }
+    );
     Ok(())
 }
