@@ -300,3 +300,33 @@ fn metrics_on_hand_computed_cases() {
     let (bade, bfde) = metrics::best_of(&[drift.clone(), gt.clone()], &gt, 2).unwrap();
     assert!(bade.abs() < 1e-12 && bfde.abs() < 1e-12);
 }
+
+#[test]
+fn plain_joint_files() {
+    use humanflow::motion::joints_file::JointsFile;
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/joints");
+    let want = |t: usize, k: usize, c: usize| t as f64 + 0.01 * k as f64 + 0.001 * c as f64;
+    let a = JointsFile::load(dir.join("ramp_f32.npy")).unwrap();
+    assert_eq!((a.frames.len(), a.fps), (7, None));
+    assert!((a.frames[3][21][2] - want(3, 21, 2)).abs() < 1e-6);
+    let b = JointsFile::load(dir.join("ramp_30fps.npz")).unwrap();
+    assert_eq!(b.fps, Some(30.0));
+    assert_eq!(b.frames[6][5][1], want(6, 5, 1));
+    // 7 frames at 30 fps last 0.2 s: 3 frames at 10 fps, every third source frame.
+    let r = b.resampled(30.0);
+    assert_eq!(r.len(), 3);
+    assert_eq!(r[2][0][0], want(6, 0, 0));
+    let e = JointsFile::load(dir.join("wrong_shape.npy"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("wrong_shape.npy")
+            && e.contains("[7, 21, 3]")
+            && e.contains("expected [T, 22, 3]"),
+        "{e}"
+    );
+    let e = JointsFile::load(dir.join("int.npy"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("dtype \"<i4\""), "{e}");
+}
