@@ -26,6 +26,7 @@ pub mod motion;
 pub mod ops;
 pub mod reference;
 pub mod sampling;
+pub mod scene;
 pub mod selfcheck;
 pub mod shaders;
 pub mod verify;

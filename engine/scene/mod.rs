@@ -1,0 +1,5 @@
+//! Scenes: point clouds from real scans ([`pcd`]) and the distance field the MPC needs
+//! ([`esdf`]).
+
+pub mod esdf;
+pub mod pcd;

@@ -1,0 +1,123 @@
+//! Scenes: the real PCD scans load, LZF decodes, and the ESDF equals brute-force distances.
+
+use std::path::Path;
+
+use humanflow::reference::Rng;
+use humanflow::scene::esdf::{occupancy_from_points, Esdf, GridSpec};
+use humanflow::scene::pcd::{lzf_decompress, read_points};
+
+#[test]
+fn lzf_literals_and_back_references() {
+    // "abcabcabcX": literal "abc" (ctrl 2), back-reference len 6 (ctrl (4<<5) | 0, offset 3-1=2), literal "X".
+    let stream = [2u8, b'a', b'b', b'c', 4 << 5, 2, 0, b'X'];
+    assert_eq!(lzf_decompress(&stream, 10).unwrap(), b"abcabcabcX");
+    assert!(lzf_decompress(&stream, 11)
+        .unwrap_err()
+        .contains("header says 11"));
+    assert!(lzf_decompress(&[4 << 5, 9], 6)
+        .unwrap_err()
+        .contains("before the start"));
+}
+
+#[test]
+fn room_scans_load() {
+    if std::env::var("HUMANFLOW_SKIP_DATA_TESTS").as_deref() == Ok("1") {
+        return;
+    }
+    let dir = std::env::var("HUMANFLOW_DATA")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|_| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
+    for scan in ["room_scan1.pcd", "room_scan2.pcd"] {
+        let pts = read_points(dir.join("scenes").join(scan)).unwrap_or_else(|e| panic!("{e}"));
+        assert!(pts.len() > 100_000, "{scan}: {} points", pts.len());
+        assert!(pts.iter().all(|p| p.iter().all(|c| c.is_finite())));
+        let mut z: Vec<f32> = pts.iter().map(|p| p[2]).collect();
+        z.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        let floor = z[z.len() / 50];
+        assert!(
+            (-1.6..-1.1).contains(&floor),
+            "{scan}: floor near {floor} (the data README says −1.35 m)"
+        );
+    }
+}
+
+fn brute(spec: &GridSpec, occ: &[bool], v: [usize; 3]) -> f64 {
+    let me = occ[spec.index(v[0], v[1], v[2])];
+    let c = spec.centre(v);
+    let mut best = f64::INFINITY;
+    for i in 0..spec.dims[0] {
+        for j in 0..spec.dims[1] {
+            for k in 0..spec.dims[2] {
+                if occ[spec.index(i, j, k)] != me {
+                    let o = spec.centre([i, j, k]);
+                    best = best.min(
+                        ((c[0] - o[0]).powi(2) + (c[1] - o[1]).powi(2) + (c[2] - o[2]).powi(2))
+                            .sqrt(),
+                    );
+                }
+            }
+        }
+    }
+    if me {
+        -best
+    } else {
+        best
+    }
+}
+
+#[test]
+fn esdf_equals_brute_force() {
+    let mut rng = Rng::new(
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos() as u64,
+    );
+    for dims in [[9usize, 8, 7], [13, 5, 11], [1, 6, 4]] {
+        let spec = GridSpec {
+            origin: [-1.0, 0.5, 0.0],
+            voxel: 0.2,
+            dims,
+        };
+        let pts: Vec<[f32; 3]> = (0..25)
+            .map(|_| {
+                [
+                    rng.uniform(-1.0, -1.0 + 0.2 * dims[0] as f32),
+                    rng.uniform(0.5, 0.5 + 0.2 * dims[1] as f32),
+                    rng.uniform(0.0, 0.2 * dims[2] as f32),
+                ]
+            })
+            .chain(std::iter::once([50.0, 0.0, 0.0]))
+            .collect();
+        let (occ, outside) = occupancy_from_points(&spec, &pts);
+        assert_eq!(outside, 1, "the far point is counted as outside");
+        let esdf = Esdf::new(spec, &occ);
+        for i in 0..dims[0] {
+            for j in 0..dims[1] {
+                for k in 0..dims[2] {
+                    let want = brute(&spec, &occ, [i, j, k]);
+                    let got = esdf.distance[spec.index(i, j, k)];
+                    assert!(
+                        (got - want).abs() < 1e-9,
+                        "{dims:?} voxel ({i},{j},{k}): {got} vs {want}"
+                    );
+                    let (q, _) = esdf.query(spec.centre([i, j, k]));
+                    assert!((q - want).abs() < 1e-9, "query at a centre");
+                }
+            }
+        }
+    }
+    // The gradient points away from a single obstacle.
+    let spec = GridSpec {
+        origin: [0.0; 3],
+        voxel: 0.1,
+        dims: [20, 20, 20],
+    };
+    let (occ, _) = occupancy_from_points(&spec, &[[1.05, 1.05, 1.05]]);
+    let esdf = Esdf::new(spec, &occ);
+    let (d, g) = esdf.query([1.55, 1.05, 1.05]);
+    assert!(
+        (d - 0.5).abs() < 1e-9 && g[0] > 0.9 && g[1].abs() < 1e-6,
+        "{d} {g:?}"
+    );
+}
