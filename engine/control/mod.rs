@@ -1,4 +1,6 @@
 //! MAV navigation among humans (SPEC §5): the linear MAV model with exact zero-order-hold
-//! discretisation ([`mav`]). (Scenario MPC, baselines and closed-loop simulation build on it.)
+//! discretisation ([`mav`]) and the scenario MPC on Clarabel ([`mpc`]). (Baselines and
+//! closed-loop simulation build on them.)
 
 pub mod mav;
+pub mod mpc;

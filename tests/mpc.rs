@@ -1,0 +1,141 @@
+//! The scenario MPC on known geometry: it goes around a standing human, certifies u0 safe for
+//! every scenario, stops before a wall, and reports an infeasible start as a solver failure.
+
+use humanflow::control::mav::{MavModel, MavParams, NX};
+use humanflow::control::mpc::{solve, Joints, MpcError, MpcSettings, ScenarioProblem};
+use humanflow::scene::esdf::{occupancy_from_points, Esdf, GridSpec};
+
+fn standing(x: f64, y: f64) -> Joints {
+    let mut j = [[0.0; 3]; 22];
+    for (k, p) in j.iter_mut().enumerate() {
+        *p = [x, y, 1.7 * k as f64 / 21.0];
+    }
+    j
+}
+
+fn state(p: [f64; 3]) -> [f64; NX] {
+    let mut x = [0.0; NX];
+    x[..3].copy_from_slice(&p);
+    x
+}
+
+#[test]
+fn goes_around_a_standing_human_in_every_scenario() {
+    let model = MavModel::new(MavParams::default());
+    let t = 20;
+    // Three futures: the human stays, or steps 0.3 m to either side.
+    let humans: Vec<Vec<Joints>> = [0.0, 0.3, -0.3]
+        .iter()
+        .map(|&dy| {
+            (1..=t)
+                .map(|k| standing(0.0, dy * k as f64 / t as f64))
+                .collect()
+        })
+        .collect();
+    let problem = ScenarioProblem {
+        model: &model,
+        x0: state([-1.5, 0.05, 1.0]),
+        goal: [1.5, 0.0, 1.0],
+        horizon: t,
+        humans: &humans,
+        esdf: None,
+        margin: 0.5,
+    };
+    let sol = solve(&problem, &MpcSettings::default()).unwrap();
+    eprintln!(
+        "iterations {}, {:.1} ms, min distance {:.3} m, converged {}",
+        sol.iterations,
+        sol.solve_time * 1e3,
+        sol.min_joint_distance,
+        sol.converged
+    );
+    assert!(sol.certified && sol.converged, "{sol:?}");
+    assert!(sol.min_joint_distance >= 0.5 - 1e-6);
+    for c in &sol.controls {
+        assert_eq!(&c[..3], &sol.u0, "u0 is shared by every scenario");
+    }
+    // It makes progress towards the goal, and does not fly through the human.
+    for pos in &sol.positions {
+        let last = pos[t - 1];
+        assert!(last[0] > -1.0, "moved towards the goal: {last:?}");
+    }
+    let alone = ScenarioProblem {
+        humans: &[vec![standing(10.0, 10.0); t]],
+        ..problem
+    };
+    let free = solve(&alone, &MpcSettings::default()).unwrap();
+    let gap = |s: &humanflow::control::mpc::MpcSolution| {
+        s.positions[0]
+            .iter()
+            .map(|p| p[1].abs())
+            .fold(0.0, f64::max)
+    };
+    assert!(
+        gap(&sol) > gap(&free) + 0.2,
+        "the human pushes the path sideways"
+    );
+}
+
+#[test]
+fn stops_before_a_wall() {
+    let model = MavModel::new(MavParams::default());
+    let spec = GridSpec {
+        origin: [-3.0, -3.0, -0.5],
+        voxel: 0.1,
+        dims: [60, 60, 30],
+    };
+    let wall: Vec<[f32; 3]> = (0..60)
+        .flat_map(|j| {
+            (0..30).map(move |k| {
+                [
+                    1.05f32,
+                    -3.0 + 0.1 * j as f32 + 0.05,
+                    -0.5 + 0.1 * k as f32 + 0.05,
+                ]
+            })
+        })
+        .collect();
+    let (occ, _) = occupancy_from_points(&spec, &wall);
+    let esdf = Esdf::new(spec, &occ);
+    let t = 20;
+    let humans = vec![vec![standing(-2.5, 2.5); t]];
+    let problem = ScenarioProblem {
+        model: &model,
+        x0: state([-1.0, 0.0, 1.0]),
+        goal: [2.5, 0.0, 1.0],
+        horizon: t,
+        humans: &humans,
+        esdf: Some(&esdf),
+        margin: 0.5,
+    };
+    let sol = solve(&problem, &MpcSettings::default()).unwrap();
+    assert!(sol.certified, "{sol:?}");
+    assert!(
+        sol.positions[0].iter().all(|p| p[0] < 1.05 - 0.5 + 0.05),
+        "crossed the margin of the wall"
+    );
+    assert!(sol.positions[0][t - 1][0] > 0.0, "but went up to it");
+}
+
+#[test]
+fn an_infeasible_start_is_reported() {
+    let model = MavModel::new(MavParams::default());
+    let t = 10;
+    let humans = vec![vec![standing(0.0, 0.0); t]];
+    let problem = ScenarioProblem {
+        model: &model,
+        x0: state([0.1, 0.0, 1.0]),
+        goal: [2.0, 0.0, 1.0],
+        horizon: t,
+        humans: &humans,
+        esdf: None,
+        margin: 0.5,
+    };
+    match solve(&problem, &MpcSettings::default()) {
+        Err(MpcError::Solver { iteration, status }) => {
+            assert_eq!(iteration, 1);
+            assert!(status.contains("Infeasible"), "{status}");
+        }
+        other => panic!("expected an infeasible QP, got {other:?}"),
+    }
+}
