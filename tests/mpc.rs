@@ -40,6 +40,7 @@ fn goes_around_a_standing_human_in_every_scenario() {
         humans: &humans,
         esdf: None,
         margin: 0.5,
+        growth: &[],
     };
     let sol = solve(&problem, &MpcSettings::default()).unwrap();
     eprintln!(
@@ -107,6 +108,7 @@ fn stops_before_a_wall() {
         humans: &humans,
         esdf: Some(&esdf),
         margin: 0.5,
+        growth: &[],
     };
     let sol = solve(&problem, &MpcSettings::default()).unwrap();
     assert!(sol.certified, "{sol:?}");
@@ -130,6 +132,7 @@ fn an_infeasible_start_is_reported() {
         humans: &humans,
         esdf: None,
         margin: 0.5,
+        growth: &[],
     };
     match solve(&problem, &MpcSettings::default()) {
         Err(MpcError::Solver { iteration, status }) => {
@@ -138,4 +141,54 @@ fn an_infeasible_start_is_reported() {
         }
         other => panic!("expected an infeasible QP, got {other:?}"),
     }
+}
+
+#[test]
+fn closed_loop_among_a_walking_human() {
+    use humanflow::control::sim::{percentile, run_episode, DcBaseline, DcPlanner, SimSettings};
+    let model = MavModel::new(MavParams::default());
+    // The human walks along +y at 1 m/s through the MAV's straight route from −x to +x.
+    let human: Vec<Joints> = (0..80)
+        .map(|k| standing(0.0, -2.0 + 0.1 * k as f64))
+        .collect();
+    let settings = SimSettings {
+        max_steps: 60,
+        ..SimSettings::default()
+    };
+    for kind in [
+        DcBaseline::Static,
+        DcBaseline::ConstantVelocity,
+        DcBaseline::Reachable,
+    ] {
+        let mut planner = DcPlanner { kind, esdf: None };
+        let ep = run_episode(
+            &mut planner,
+            &model,
+            &human,
+            [-2.5, 0.0, 1.2],
+            [2.5, 0.0, 1.2],
+            &settings,
+        );
+        eprintln!(
+            "{kind:?}: safe {}, min distance {:.3}, time to goal {:?}, {:.1} ms/step",
+            ep.safe,
+            ep.min_distance,
+            ep.time_to_goal,
+            ep.solver_time * 1e3
+        );
+        // Re-planning at 10 Hz keeps even the static-human baseline clear of a walker this slow.
+        assert!(
+            ep.safe && ep.failure.is_none(),
+            "{kind:?}: {:?}",
+            ep.failure
+        );
+        assert!(ep.min_distance >= settings.margin);
+        assert!(
+            ep.time_to_goal.is_some_and(|t| t < 4.0),
+            "{kind:?} reaches the goal"
+        );
+    }
+    assert_eq!(percentile(&[1.0, 2.0, 3.0, 4.0, 5.0], 25.0), Some(2.0));
+    assert_eq!(percentile(&[1.0, 2.0], 50.0), Some(1.5));
+    assert_eq!(percentile(&[], 50.0), None);
 }

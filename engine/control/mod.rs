@@ -4,3 +4,5 @@
 
 pub mod mav;
 pub mod mpc;
+pub mod picture;
+pub mod sim;

@@ -36,6 +36,9 @@ pub struct ScenarioProblem<'a> {
     pub esdf: Option<&'a Esdf>,
     /// Safety margin d.
     pub margin: f64,
+    /// Extra margin per step k = 1..=T added to d for the joints (a forward-reachable set's
+    /// growth); empty for none.
+    pub growth: &'a [f64],
 }
 
 /// Solver settings.
@@ -77,7 +80,7 @@ pub struct MpcSolution {
     /// Whether every scenario's trajectory keeps d from every joint and from the scene, checked
     /// exactly on the result: then u₀ is safe for the whole set of futures.
     pub certified: bool,
-    /// Smallest MAV–joint distance over all scenarios and steps.
+    /// Smallest MAV–joint distance over all scenarios and steps (less the step's growth).
     pub min_joint_distance: f64,
     /// Smallest scene distance over all scenarios and steps (∞ without a scene).
     pub min_scene_distance: f64,
@@ -264,7 +267,9 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
                     } else {
                         nrm = nrm.map(|v| v / len);
                     }
-                    let rhs = nrm[0] * h[0] + nrm[1] * h[1] + nrm[2] * h[2] + problem.margin;
+                    let extra = problem.growth.get(k - 1).copied().unwrap_or(0.0);
+                    let rhs =
+                        nrm[0] * h[0] + nrm[1] * h[1] + nrm[2] * h[2] + problem.margin + extra;
                     add(nrm, rhs);
                 }
                 if let Some(e) = problem.esdf {
@@ -327,8 +332,9 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
     let mut min_scene = f64::INFINITY;
     for i in 0..s {
         for k in 0..t {
+            let extra = problem.growth.get(k).copied().unwrap_or(0.0);
             for h in &problem.humans[i][k] {
-                min_joint = min_joint.min(dist(bar[i][k], *h));
+                min_joint = min_joint.min(dist(bar[i][k], *h) - extra);
             }
             if let Some(e) = problem.esdf {
                 min_scene = min_scene.min(e.distance_at(bar[i][k]));

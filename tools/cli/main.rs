@@ -85,6 +85,31 @@ enum Command {
         #[arg(long, default_value = "out")]
         out: std::path::PathBuf,
     },
+    /// Closed-loop MAV navigation among replayed human motion; prints a table like the paper's
+    /// Table III and draws top-down and side views of the first episode.
+    Fly {
+        /// dc-static, dc-cv or reachable (dc-forecast and policy need trained weights).
+        #[arg(long, default_value = "dc-static")]
+        planner: String,
+        /// Episodes.
+        #[arg(long, default_value_t = 50)]
+        episodes: usize,
+        /// Seed of clips, start frames, starts and goals.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Folder of clips.
+        #[arg(long, default_value = "../shared/data")]
+        data: std::path::PathBuf,
+        /// Split file: its validation clips are replayed.
+        #[arg(long, default_value = "weights/splits/bandai.json")]
+        split: std::path::PathBuf,
+        /// Steps (0.1 s) before an episode times out.
+        #[arg(long, default_value_t = 150)]
+        max_steps: usize,
+        /// Output folder.
+        #[arg(short, long, default_value = "out")]
+        output: std::path::PathBuf,
+    },
     /// Draw a window's ground truth (grey), observation (blue) and prediction (red) as a PNG
     /// strip of key frames and an animated GIF.
     Render {
@@ -163,6 +188,17 @@ fn main() -> ExitCode {
             samples,
             &split,
             &output,
+        )),
+        Command::Fly {
+            planner,
+            episodes,
+            seed,
+            data,
+            split,
+            max_steps,
+            output,
+        } => report(fly(
+            &planner, episodes, seed, &data, &split, max_steps, &output,
         )),
         Command::Eval {
             data,
@@ -648,5 +684,123 @@ fn render(
             "linear baseline"
         }
     );
+    Ok(())
+}
+
+fn fly(
+    planner: &str,
+    episodes: usize,
+    seed: u64,
+    data: &std::path::Path,
+    split_file: &std::path::Path,
+    max_steps: usize,
+    output: &std::path::Path,
+) -> Result<(), String> {
+    use humanflow::control::mav::{MavModel, MavParams};
+    use humanflow::control::sim::{
+        percentile, run_episode, sample_start_goal, DcBaseline, DcPlanner, Planner, SimSettings,
+    };
+    use humanflow::motion::eval::Split;
+    use humanflow::motion::protocol::uniform;
+    let kind =
+        match planner {
+            "dc-static" => DcBaseline::Static,
+            "dc-cv" => DcBaseline::ConstantVelocity,
+            "reachable" => DcBaseline::Reachable,
+            "dc-forecast" | "policy" => return Err(format!(
+                "planner {planner} needs trained weights, which do not exist yet (see the issues)"
+            )),
+            other => {
+                return Err(format!(
+                    "unknown planner {other:?} (dc-static, dc-cv, reachable, dc-forecast, policy)"
+                ))
+            }
+        };
+    let split: Split = serde_json::from_str(
+        &std::fs::read_to_string(split_file)
+            .map_err(|e| format!("{}: {e}", split_file.display()))?,
+    )
+    .map_err(|e| format!("{}: {e}", split_file.display()))?;
+    let settings = SimSettings {
+        max_steps,
+        ..SimSettings::default()
+    };
+    let (clips, left) = load_clips(data, &split.val);
+    for l in &left {
+        eprintln!("left out: {}: {}", l.clip, l.reason);
+    }
+    let long: Vec<_> = clips.iter().filter(|c| c.frames() > 40).collect();
+    if long.is_empty() {
+        return Err("no clip of more than 4 s to replay".into());
+    }
+    let model = MavModel::new(MavParams::default());
+    let mut p = DcPlanner { kind, esdf: None };
+    let bar = indicatif::ProgressBar::new(episodes as u64).with_message(format!("{planner}"));
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{msg} {bar:40} {pos}/{len} episodes [{elapsed}<{eta}]",
+        )
+        .unwrap(),
+    );
+    let mut results = Vec::new();
+    let mut first: Option<(
+        humanflow::control::sim::Episode,
+        Vec<humanflow::control::mpc::Joints>,
+    )> = None;
+    for e in 0..episodes {
+        let clip = long[(uniform(seed, e as u64, 1, 0) * long.len() as f64) as usize];
+        let joints = clip.joints(None).map_err(|e| e.to_string())?;
+        let room = joints.len().saturating_sub(max_steps + 1);
+        let start_frame = (uniform(seed, e as u64, 2, 0) * (room + 1) as f64) as usize;
+        let human: Vec<_> = joints[start_frame..].to_vec();
+        let (start, goal) = sample_start_goal(&human[0], seed ^ (e as u64) << 20, settings.margin);
+        let mut ep = run_episode(&mut p, &model, &human, start, goal, &settings);
+        ep.human_start = start_frame;
+        if let Some(f) = &ep.failure {
+            bar.println(format!("episode {e} ({}): {f}", clip.file));
+        }
+        if first.is_none() {
+            first = Some((ep.clone(), human.clone()));
+        }
+        results.push(ep);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let safe = results.iter().filter(|r| r.safe).count();
+    let mut ttg: Vec<f64> = results.iter().filter_map(|r| r.time_to_goal).collect();
+    ttg.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let solver_ms =
+        1e3 * results.iter().map(|r| r.solver_time).sum::<f64>() / results.len().max(1) as f64;
+    let f = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.1}"));
+    let md = format!(
+        "| Planner | episodes | collision-free | reached goal | time-to-goal p25 / p50 / p75 (s) | solver ms/step |\n|---|---|---|---|---|---|\n| {} | {} | {:.0} % | {} | {} / {} / {} | {:.1} |\n",
+        p.name(),
+        results.len(),
+        100.0 * safe as f64 / results.len().max(1) as f64,
+        ttg.len(),
+        f(percentile(&ttg, 25.0)),
+        f(percentile(&ttg, 50.0)),
+        f(percentile(&ttg, 75.0)),
+        solver_ms
+    );
+    println!("{md}");
+    std::fs::create_dir_all(output).map_err(|e| format!("{}: {e}", output.display()))?;
+    let json = serde_json::json!({"planner": p.name(), "seed": seed, "episodes": results});
+    std::fs::write(
+        output.join(format!("fly-{planner}.json")),
+        serde_json::to_string_pretty(&json).unwrap(),
+    )
+    .map_err(|e| e.to_string())?;
+    std::fs::write(output.join(format!("fly-{planner}.md")), &md).map_err(|e| e.to_string())?;
+    if let Some((ep, human)) = first {
+        let img = humanflow::control::picture::episode_views(&ep, &human);
+        let png = output.join(format!("fly-{planner}-episode0.png"));
+        img.save(&png)
+            .map_err(|e| format!("{}: {e}", png.display()))?;
+        println!(
+            "wrote {} (top-down and side view of episode 0)",
+            png.display()
+        );
+    }
     Ok(())
 }
