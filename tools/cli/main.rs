@@ -735,7 +735,7 @@ fn fly(
     }
     let model = MavModel::new(MavParams::default());
     let mut p = DcPlanner { kind, esdf: None };
-    let bar = indicatif::ProgressBar::new(episodes as u64).with_message(format!("{planner}"));
+    let bar = indicatif::ProgressBar::new(episodes as u64).with_message(planner.to_string());
     bar.set_style(
         indicatif::ProgressStyle::with_template(
             "{msg} {bar:40} {pos}/{len} episodes [{elapsed}<{eta}]",
