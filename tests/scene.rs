@@ -121,3 +121,43 @@ fn esdf_equals_brute_force() {
         "{d} {g:?}"
     );
 }
+
+#[test]
+fn ray_cast_occupancy_leaves_space_behind_walls_unknown() {
+    use humanflow::scene::occupancy::{Occupancy, OccupancyGrid};
+    let spec = GridSpec {
+        origin: [-2.0, -2.0, 0.0],
+        voxel: 0.125,
+        dims: [32, 32, 16],
+    };
+    let mut g = OccupancyGrid::unknown(spec);
+    let wall: Vec<[f64; 3]> = (0..80)
+        .flat_map(|j| {
+            (0..40).map(move |k| [1.5, -2.0 + 0.05 * j as f64 + 0.01, 0.05 * k as f64 + 0.01])
+        })
+        .collect();
+    g.integrate([0.0, 0.0, 1.0], &wall);
+    let at = |p: [f64; 3]| {
+        let [i, j, k] = spec.voxel_of(p).unwrap();
+        g.cells[spec.index(i, j, k)]
+    };
+    assert_eq!(at([1.0, 0.0, 1.0]), Occupancy::Free);
+    assert_eq!(
+        at([0.75, 0.25, 0.75]),
+        Occupancy::Free,
+        "halfway to the wall point (1.5, 0.5, 0.5)"
+    );
+    assert_eq!(at([1.55, 0.0, 1.0]), Occupancy::Occupied);
+    assert_eq!(at([1.8, 0.0, 1.0]), Occupancy::Unknown, "behind the wall");
+    assert_eq!(
+        at([-1.5, 0.0, 1.0]),
+        Occupancy::Unknown,
+        "behind the sensor, no ray went there"
+    );
+    let v = g.encode(&humanflow::weights::config::OccupancyValues {
+        occupied: 1.0,
+        unknown: 0.0,
+        free: -1.0,
+    });
+    assert!(v.contains(&1.0) && v.contains(&-1.0) && v.contains(&0.0));
+}

@@ -2,4 +2,5 @@
 //! ([`esdf`]).
 
 pub mod esdf;
+pub mod occupancy;
 pub mod pcd;

@@ -702,20 +702,21 @@ fn fly(
     };
     use humanflow::motion::eval::Split;
     use humanflow::motion::protocol::uniform;
-    let kind =
-        match planner {
-            "dc-static" => DcBaseline::Static,
-            "dc-cv" => DcBaseline::ConstantVelocity,
-            "reachable" => DcBaseline::Reachable,
-            "dc-forecast" | "policy" => return Err(format!(
+    let kind = match planner {
+        "dc-static" => DcBaseline::Static,
+        "dc-cv" => DcBaseline::ConstantVelocity,
+        "reachable" => DcBaseline::Reachable,
+        "dc-forecast" | "policy" => {
+            return Err(format!(
                 "planner {planner} needs trained weights, which do not exist yet (see the issues)"
-            )),
-            other => {
-                return Err(format!(
-                    "unknown planner {other:?} (dc-static, dc-cv, reachable, dc-forecast, policy)"
-                ))
-            }
-        };
+            ))
+        }
+        other => {
+            return Err(format!(
+                "unknown planner {other:?} (dc-static, dc-cv, reachable, dc-forecast, policy)"
+            ))
+        }
+    };
     let split: Split = serde_json::from_str(
         &std::fs::read_to_string(split_file)
             .map_err(|e| format!("{}: {e}", split_file.display()))?,
