@@ -52,6 +52,28 @@ fn stages(gpu: &Gpu, program: &Program, steps: usize) {
             "one denoiser step",
             den / steps as f64
         );
+        // Each step: its denoiser dispatches up to and including its sampler update.
+        let mut per_step = Vec::new();
+        let mut acc = 0.0;
+        for d in &t.dispatches {
+            if d.label.starts_with("denoiser") {
+                acc += d.micros;
+            } else if d.label.starts_with("sample.step") {
+                per_step.push((
+                    d.label.trim_start_matches("sample.step").to_string(),
+                    acc + d.micros,
+                ));
+                acc = 0.0;
+            }
+        }
+        if acc > 0.0 {
+            per_step.push(("0".into(), acc));
+        }
+        let list: Vec<String> = per_step
+            .iter()
+            .map(|(t, us)| format!("t={t}: {:.1} ms", us / 1e3))
+            .collect();
+        println!("    steps: {}", list.join(", "));
     }
     println!(
         "    {:<22} {:>10.1} µs  ({} dispatches, {})",
