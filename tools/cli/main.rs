@@ -758,7 +758,7 @@ fn fly(
         let mut ep = run_episode(&mut p, &model, &human, start, goal, &settings);
         ep.human_start = start_frame;
         if let Some(f) = &ep.failure {
-            bar.println(format!("episode {e} ({}): {f}", clip.file));
+            bar.suspend(|| eprintln!("episode {e} ({}): {f}", clip.file));
         }
         if first.is_none() {
             first = Some((ep.clone(), human.clone()));
