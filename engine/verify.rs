@@ -103,12 +103,7 @@ impl Golden {
         for (name, view) in st.tensors() {
             let shape = view.shape().to_vec();
             let data = match view.dtype() {
-                Dtype::F32 => GoldenData::F32(
-                    view.data()
-                        .chunks_exact(4)
-                        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                        .collect(),
-                ),
+                Dtype::F32 => GoldenData::F32(crate::weights::f32_values(view.data())),
                 Dtype::I64 => GoldenData::I64(
                     view.data()
                         .chunks_exact(8)

@@ -53,6 +53,32 @@ fn activate(v: f32) -> f32 {
     }
 }
 
+// Write an invocation's tile: + addend, activation, bounds-checked.
+fn store_tile(acc: array<vec4<f32>, 16>, jbase: u32, m0: u32) {
+    let n4_count = (N + 3u) / 4u;
+    for (var c = 0u; c < COLS4; c++) {
+        let j = jbase + c * 64u;
+        if (j >= n4_count) {
+            continue;
+        }
+        for (var r = 0u; r < ROWS; r++) {
+            let m = m0 + r;
+            if (m < M) {
+                for (var e = 0u; e < 4u; e++) {
+                    let n = j * 4u + e;
+                    if (n < N) {
+                        var v = acc[r * 2u + c][e];
+                        if (HAS_ADDEND) {
+                            v += addend[m * N + n];
+                        }
+                        y[m * N + n] = activate(v);
+                    }
+                }
+            }
+        }
+    }
+}
+
 @compute @workgroup_size(64)
 fn columns_in_lanes(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
     let n4_count = (N + 3u) / 4u;
@@ -89,27 +115,7 @@ fn columns_in_lanes(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(work
             }
         }
     }
-    for (var c = 0u; c < COLS4; c++) {
-        let j = jbase + c * 64u;
-        if (j >= n4_count) {
-            continue;
-        }
-        for (var r = 0u; r < ROWS; r++) {
-            let m = m0 + r;
-            if (m < M) {
-                for (var e = 0u; e < 4u; e++) {
-                    let n = j * 4u + e;
-                    if (n < N) {
-                        var v = acc[r * 2u + c][e];
-                        if (HAS_ADDEND) {
-                            v += addend[m * N + n];
-                        }
-                        y[m * N + n] = activate(v);
-                    }
-                }
-            }
-        }
-    }
+    store_tile(acc, jbase, m0);
 }
 
 // columns_in_lanes for K a multiple of 4: x is read as vec4 along k, one load per row per four
@@ -155,25 +161,5 @@ fn columns_in_lanes_k4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(w
             }
         }
     }
-    for (var c = 0u; c < COLS4; c++) {
-        let j = jbase + c * 64u;
-        if (j >= n4_count) {
-            continue;
-        }
-        for (var r = 0u; r < ROWS; r++) {
-            let m = m0 + r;
-            if (m < M) {
-                for (var e = 0u; e < 4u; e++) {
-                    let n = j * 4u + e;
-                    if (n < N) {
-                        var v = acc[r * 2u + c][e];
-                        if (HAS_ADDEND) {
-                            v += addend[m * N + n];
-                        }
-                        y[m * N + n] = activate(v);
-                    }
-                }
-            }
-        }
-    }
+    store_tile(acc, jbase, m0);
 }

@@ -1,6 +1,9 @@
 //! Protocols, pose noise, baselines, the split and the evaluation loop.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::data_dir;
+use std::path::Path;
 
 use humanflow::motion::baselines::Baseline;
 use humanflow::motion::clip::SkeletalClip;
@@ -8,21 +11,6 @@ use humanflow::motion::eval::{evaluate, BaselineMethod, EvalSettings, Method, Sp
 use humanflow::motion::protocol::{GaussianPoseNoise, Protocol};
 use humanflow::motion::skeleton::{JointMap, J, LOWER_BODY};
 use humanflow::motion::window::{CanonicalTransform, Frame};
-
-fn data_dir() -> Option<PathBuf> {
-    if std::env::var("HUMANFLOW_SKIP_DATA_TESTS").as_deref() == Ok("1") {
-        return None;
-    }
-    let dir = std::env::var("HUMANFLOW_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    assert!(
-        dir.is_dir(),
-        "no motion data at {} (set HUMANFLOW_DATA, or HUMANFLOW_SKIP_DATA_TESTS=1)",
-        dir.display()
-    );
-    Some(dir)
-}
 
 #[test]
 fn occlusion_protocols() {

@@ -5,28 +5,15 @@
 //! The data tests read `../shared/data` (or `HUMANFLOW_DATA`); without it they fail, unless
 //! `HUMANFLOW_SKIP_DATA_TESTS=1` says to leave them out.
 
+mod common;
+
+use common::data_dir;
 use std::path::{Path, PathBuf};
 
 use humanflow::motion::bvh::{Bvh, BvhError};
 use humanflow::motion::clip::{MotionError, SkeletalClip};
 use humanflow::motion::metrics;
 use humanflow::motion::skeleton::{JointMap, SMPL_PARENTS};
-
-fn data_dir() -> Option<PathBuf> {
-    if std::env::var("HUMANFLOW_SKIP_DATA_TESTS").as_deref() == Ok("1") {
-        eprintln!("HUMANFLOW_SKIP_DATA_TESTS=1: data tests left out");
-        return None;
-    }
-    let dir = std::env::var("HUMANFLOW_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    assert!(
-        dir.is_dir(),
-        "no motion data at {} (set HUMANFLOW_DATA, or HUMANFLOW_SKIP_DATA_TESTS=1)",
-        dir.display()
-    );
-    Some(dir)
-}
 
 fn clips(dir: &Path) -> Vec<PathBuf> {
     let mut v = Vec::new();

@@ -1,6 +1,6 @@
 //! Scenes: the real PCD scans load, LZF decodes, and the ESDF equals brute-force distances.
 
-use std::path::Path;
+mod common;
 
 use humanflow::reference::Rng;
 use humanflow::scene::esdf::{occupancy_from_points, Esdf, GridSpec};
@@ -21,12 +21,9 @@ fn lzf_literals_and_back_references() {
 
 #[test]
 fn room_scans_load() {
-    if std::env::var("HUMANFLOW_SKIP_DATA_TESTS").as_deref() == Ok("1") {
+    let Some(dir) = common::data_dir() else {
         return;
-    }
-    let dir = std::env::var("HUMANFLOW_DATA")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|_| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
+    };
     for scan in ["room_scan1.pcd", "room_scan2.pcd"] {
         let pts = read_points(dir.join("scenes").join(scan)).unwrap_or_else(|e| panic!("{e}"));
         assert!(pts.len() > 100_000, "{scan}: {} points", pts.len());

@@ -10,7 +10,7 @@ use crate::gpu::{Gpu, Program, Tensor};
 use crate::models::autoencoder::record_stack;
 use crate::models::scope::Scope;
 use crate::models::transformer::EncoderLayer;
-use crate::ops::{elementwise, embedding, film, linear::Linear, Activation};
+use crate::ops::{columns, elementwise, embedding, film, linear::Linear, Activation};
 use crate::weights::MotionConfig;
 
 /// The denoiser's weights on the GPU.
@@ -34,12 +34,6 @@ pub struct Denoiser {
 pub struct Conditioning {
     z_proj: Tensor,
     gamma_beta: Vec<Tensor>,
-}
-
-fn columns(w: &[f32], rows: usize, cols: usize, from: usize, to: usize) -> Vec<f32> {
-    (0..rows)
-        .flat_map(|r| w[r * cols + from..r * cols + to].iter().copied())
-        .collect()
 }
 
 impl Denoiser {

@@ -8,7 +8,7 @@
 use crate::error::{Error, Result};
 use crate::gpu::{Gpu, Program, Tensor};
 use crate::models::scope::Scope;
-use crate::ops::{elementwise, film, linear::Linear, sampler, Activation};
+use crate::ops::{columns, elementwise, film, linear::Linear, sampler, Activation};
 use crate::weights::PolicyConfig;
 
 /// The policy's weights on the GPU.
@@ -23,12 +23,6 @@ pub struct Policy {
     t_rows: Vec<Tensor>,
     rest: Vec<Linear>,
     denormalise: Tensor,
-}
-
-fn columns(w: &[f32], rows: usize, cols: usize, from: usize, to: usize) -> Vec<f32> {
-    (0..rows)
-        .flat_map(|r| w[r * cols + from..r * cols + to].iter().copied())
-        .collect()
 }
 
 fn token_mlp(gpu: &Gpu, scope: &Scope, name: &str, p: &PolicyConfig) -> Result<Vec<Linear>> {

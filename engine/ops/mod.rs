@@ -137,3 +137,11 @@ pub(crate) fn expect_len(op: &str, role: &str, got: usize, shape: &[usize]) -> R
     }
     Ok(())
 }
+
+/// Columns `from..to` of a row-major `[rows, cols]` matrix (a linear layer's input slice, to
+/// split a layer over a concatenated input).
+pub(crate) fn columns(w: &[f32], rows: usize, cols: usize, from: usize, to: usize) -> Vec<f32> {
+    (0..rows)
+        .flat_map(|r| w[r * cols + from..r * cols + to].iter().copied())
+        .collect()
+}

@@ -33,7 +33,8 @@ pub struct Weights {
     tensors: BTreeMap<String, HostTensor>,
 }
 
-fn f32_values(bytes: &[u8]) -> Vec<f32> {
+/// Little-endian f32 values of a tensor's bytes.
+pub(crate) fn f32_values(bytes: &[u8]) -> Vec<f32> {
     bytes
         .chunks_exact(4)
         .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))

@@ -70,3 +70,23 @@ pub fn check_values(what: &str, got: &[f32], want: &[f64], tol: f64) {
         want[i]
     );
 }
+
+/// The shared motion and scene data (`../shared/data`, or `HUMANFLOW_DATA`). Without it the data
+/// tests fail, unless `HUMANFLOW_SKIP_DATA_TESTS=1` says to leave them out (then None).
+pub fn data_dir() -> Option<std::path::PathBuf> {
+    if std::env::var("HUMANFLOW_SKIP_DATA_TESTS").as_deref() == Ok("1") {
+        eprintln!("HUMANFLOW_SKIP_DATA_TESTS=1: data tests left out");
+        return None;
+    }
+    let dir = std::env::var("HUMANFLOW_DATA")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|_| {
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data")
+        });
+    assert!(
+        dir.is_dir(),
+        "no motion data at {} (set HUMANFLOW_DATA, or HUMANFLOW_SKIP_DATA_TESTS=1)",
+        dir.display()
+    );
+    Some(dir)
+}

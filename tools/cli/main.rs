@@ -396,6 +396,30 @@ struct ModelMethod {
     calls: u64,
 }
 
+impl ModelMethod {
+    /// Load weights and plan tracking + forecasting for `samples` samples, scene unknown.
+    fn load(weights: &std::path::Path, samples: usize, first_seed: u64) -> Result<Self, String> {
+        let gpu = Gpu::new().map_err(|e| e.to_string())?;
+        let wf = humanflow::weights::Weights::load(weights).map_err(|e| e.to_string())?;
+        let model =
+            humanflow::models::humanflow::HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
+        let m = model.motion().map_err(|e| e.to_string())?;
+        let grid = vec![
+            m.config().scene_encoder.values.unknown;
+            m.config().scene_encoder.grid.iter().product()
+        ];
+        let plan = humanflow::sampling::ddpm::TrackForecastPlan::new(&gpu, m, samples)
+            .map_err(|e| e.to_string())?;
+        Ok(ModelMethod {
+            plan,
+            gpu,
+            grid,
+            samples,
+            calls: first_seed,
+        })
+    }
+}
+
 impl humanflow::motion::eval::Method for ModelMethod {
     fn name(&self) -> String {
         format!("HumanFlow (engine, {} samples)", self.samples)
@@ -481,24 +505,7 @@ fn eval(
         })
         .collect();
     if let Some(w) = weights {
-        let gpu = Gpu::new().map_err(|e| e.to_string())?;
-        let wf = humanflow::weights::Weights::load(w).map_err(|e| e.to_string())?;
-        let model =
-            humanflow::models::humanflow::HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
-        let m = model.motion().map_err(|e| e.to_string())?;
-        let grid = vec![
-            m.config().scene_encoder.values.unknown;
-            m.config().scene_encoder.grid.iter().product()
-        ];
-        let plan = humanflow::sampling::ddpm::TrackForecastPlan::new(&gpu, m, samples)
-            .map_err(|e| e.to_string())?;
-        methods.push(Box::new(ModelMethod {
-            plan,
-            gpu,
-            grid,
-            samples,
-            calls: 0,
-        }));
+        methods.push(Box::new(ModelMethod::load(w, samples, 0)?));
     }
     let settings = EvalSettings {
         protocol,
@@ -608,25 +615,7 @@ fn render(
     let (visible, t_obs) = protocol.visibility(WINDOW, seed);
     let observation = build_observation(obs, &visible, t_obs, &mean).map_err(|e| e.to_string())?;
     let predicted: Vec<Vec<Frame>> = if let Some(w) = weights {
-        let gpu = Gpu::new().map_err(|e| e.to_string())?;
-        let wf = humanflow::weights::Weights::load(w).map_err(|e| e.to_string())?;
-        let model =
-            humanflow::models::humanflow::HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
-        let m = model.motion().map_err(|e| e.to_string())?;
-        let grid = vec![
-            m.config().scene_encoder.values.unknown;
-            m.config().scene_encoder.grid.iter().product()
-        ];
-        let plan = humanflow::sampling::ddpm::TrackForecastPlan::new(&gpu, m, samples)
-            .map_err(|e| e.to_string())?;
-        let mut method = ModelMethod {
-            plan,
-            gpu,
-            grid,
-            samples,
-            calls: seed,
-        };
-        method.predict(obs, &visible, t_obs, &observation)?
+        ModelMethod::load(w, samples, seed)?.predict(obs, &visible, t_obs, &observation)?
     } else {
         // Tracking: linear interpolation; forecasting: constant velocity (per-joint linear
         // extrapolation over 24 frames flies apart).
