@@ -165,6 +165,7 @@ fn closed_loop_among_a_walking_human() {
             &mut planner,
             &model,
             &human,
+            None,
             [-2.5, 0.0, 1.2],
             [2.5, 0.0, 1.2],
             &settings,

@@ -199,14 +199,18 @@ pub fn sample_start_goal(human: &Joints, seed: u64, margin: f64) -> ([f64; 3], [
 }
 
 /// Run one episode: the human replays `human` from its first frame; the MAV starts at rest.
+/// The planner sees `observed` (e.g. `human` with observation noise; `None` for `human`
+/// itself); collisions are judged on `human`.
 pub fn run_episode(
     planner: &mut dyn Planner,
     model: &MavModel,
     human: &[Joints],
+    observed: Option<&[Joints]>,
     start: [f64; 3],
     goal: [f64; 3],
     s: &SimSettings,
 ) -> Episode {
+    let seen = observed.unwrap_or(human);
     let mut x = [0.0; NX];
     x[..3].copy_from_slice(&start);
     let mut path = vec![start];
@@ -216,7 +220,7 @@ pub fn run_episode(
     let mut failure = None;
     let mut reached = None;
     for k in 0..s.max_steps.min(human.len().saturating_sub(1)) {
-        let observed = &human[..=k];
+        let observed = &seen[..=k.min(seen.len() - 1)];
         match planner.plan(&PlanInput { x, goal, observed }, model, s) {
             Ok((u, t)) => {
                 solver += t;

@@ -106,6 +106,9 @@ enum Command {
         /// Steps (0.1 s) before an episode times out.
         #[arg(long, default_value_t = 150)]
         max_steps: usize,
+        /// Observation noise level of the human as the planner sees it (e.g. 5), 0 for none.
+        #[arg(long, default_value_t = 0.0)]
+        noise: f64,
         /// Output folder.
         #[arg(short, long, default_value = "out")]
         output: std::path::PathBuf,
@@ -196,9 +199,10 @@ fn main() -> ExitCode {
             data,
             split,
             max_steps,
+            noise,
             output,
         } => report(fly(
-            &planner, episodes, seed, &data, &split, max_steps, &output,
+            &planner, episodes, seed, &data, &split, max_steps, noise, &output,
         )),
         Command::Eval {
             data,
@@ -676,6 +680,7 @@ fn render(
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
 fn fly(
     planner: &str,
     episodes: usize,
@@ -683,6 +688,7 @@ fn fly(
     data: &std::path::Path,
     split_file: &std::path::Path,
     max_steps: usize,
+    noise: f64,
     output: &std::path::Path,
 ) -> Result<(), String> {
     use humanflow::control::mav::{MavModel, MavParams};
@@ -743,8 +749,27 @@ fn fly(
         let room = joints.len().saturating_sub(max_steps + 1);
         let start_frame = (uniform(seed, e as u64, 2, 0) * (room + 1) as f64) as usize;
         let human: Vec<_> = joints[start_frame..].to_vec();
+        // Observation noise of level k through forward kinematics, as in the tracking protocols.
+        let noisy = if noise > 0.0 {
+            let mut n = humanflow::motion::protocol::GaussianPoseNoise {
+                level: noise,
+                seed: seed ^ e as u64,
+                units_per_metre: 1.0 / clip.map().units,
+            };
+            Some(clip.joints(Some(&mut n)).map_err(|e| e.to_string())?[start_frame..].to_vec())
+        } else {
+            None
+        };
         let (start, goal) = sample_start_goal(&human[0], seed ^ (e as u64) << 20, settings.margin);
-        let mut ep = run_episode(&mut p, &model, &human, start, goal, &settings);
+        let mut ep = run_episode(
+            &mut p,
+            &model,
+            &human,
+            noisy.as_deref(),
+            start,
+            goal,
+            &settings,
+        );
         ep.human_start = start_frame;
         if let Some(f) = &ep.failure {
             bar.suspend(|| eprintln!("episode {e} ({}): {f}", clip.file));
