@@ -193,3 +193,21 @@ fn closed_loop_among_a_walking_human() {
     assert_eq!(percentile(&[1.0, 2.0], 50.0), Some(1.5));
     assert_eq!(percentile(&[], 50.0), None);
 }
+
+#[test]
+fn the_body_hides_joints_behind_it() {
+    use humanflow::control::sim::visible_joints;
+    // A person standing at the origin, facing +x: hips at ±0.1 m in y; a wrist behind the back.
+    let mut h = standing(0.0, 0.0);
+    h[1] = [0.0, 0.1, 0.9];
+    h[2] = [0.0, -0.1, 0.9];
+    h[20] = [-0.25, 0.0, 1.0]; // left wrist behind the spine (whose bones run along z at x = y = 0)
+    let front = visible_joints([2.0, 0.0, 1.0], &h);
+    assert!(
+        !front[20],
+        "the wrist behind the spine is hidden from the front"
+    );
+    let back = visible_joints([-2.0, 0.0, 1.0], &h);
+    assert!(back[20], "and seen from behind");
+    assert!(front[15], "the head is seen");
+}

@@ -29,6 +29,9 @@ pub struct SimSettings {
     pub goal_radius: f64,
     /// Human speed bound for the reachable set, m/s.
     pub human_speed: f64,
+    /// Whether the human's own body hides joints from the MAV (a hidden joint keeps its last
+    /// seen position in what the planner observes).
+    pub occlusion: bool,
 }
 
 impl Default for SimSettings {
@@ -39,6 +42,7 @@ impl Default for SimSettings {
             max_steps: 150,
             goal_radius: 0.3,
             human_speed: 1.5,
+            occlusion: false,
         }
     }
 }
@@ -145,6 +149,56 @@ impl Planner for DcPlanner<'_> {
     }
 }
 
+/// Radius of the body's limbs for self-occlusion, metres.
+pub const LIMB_RADIUS: f64 = 0.08;
+
+fn segment_distance(p0: [f64; 3], p1: [f64; 3], q0: [f64; 3], q1: [f64; 3]) -> f64 {
+    // Closest points of two segments, by sampling one and projecting on the other (enough here).
+    let mut best = f64::INFINITY;
+    for i in 0..=16 {
+        let t = i as f64 / 16.0;
+        let p = [0, 1, 2].map(|a| p0[a] + (p1[a] - p0[a]) * t);
+        let d = [q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2]];
+        let l2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        let u = if l2 > 0.0 {
+            (((p[0] - q0[0]) * d[0] + (p[1] - q0[1]) * d[1] + (p[2] - q0[2]) * d[2]) / l2)
+                .clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let c = [0, 1, 2].map(|a| q0[a] + d[a] * u);
+        best = best.min(dist(p, c));
+    }
+    best
+}
+
+/// Which joints the MAV at `eye` sees: a joint is hidden when the line of sight to it passes
+/// within [`LIMB_RADIUS`] of a bone not attached to it.
+pub fn visible_joints(eye: [f64; 3], human: &Joints) -> [bool; 22] {
+    let parents = crate::motion::skeleton::SMPL_PARENTS;
+    let mut vis = [true; 22];
+    for (j, v) in vis.iter_mut().enumerate() {
+        let target = human[j];
+        // Stop the ray short of the joint so the joint's own limbs do not hide it.
+        let len = dist(eye, target);
+        if len < 1e-9 {
+            continue;
+        }
+        let end = [0, 1, 2].map(|a| target[a] + (eye[a] - target[a]) * (2.0 * LIMB_RADIUS / len));
+        for (b, &p) in parents.iter().enumerate().skip(1) {
+            let p = p as usize;
+            if b == j || p == j {
+                continue;
+            }
+            if segment_distance(eye, end, human[b], human[p]) < LIMB_RADIUS {
+                *v = false;
+                break;
+            }
+        }
+    }
+    vis
+}
+
 /// One simulated episode.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Episode {
@@ -211,6 +265,8 @@ pub fn run_episode(
     s: &SimSettings,
 ) -> Episode {
     let seen = observed.unwrap_or(human);
+    // What the planner has seen so far; with occlusion, hidden joints keep their last seen place.
+    let mut view: Vec<Joints> = Vec::new();
     let mut x = [0.0; NX];
     x[..3].copy_from_slice(&start);
     let mut path = vec![start];
@@ -220,7 +276,19 @@ pub fn run_episode(
     let mut failure = None;
     let mut reached = None;
     for k in 0..s.max_steps.min(human.len().saturating_sub(1)) {
-        let observed = &seen[..=k.min(seen.len() - 1)];
+        let mut now = seen[k.min(seen.len() - 1)];
+        if s.occlusion {
+            let vis = visible_joints([x[0], x[1], x[2]], &human[k]);
+            if let Some(prev) = view.last() {
+                for j in 0..22 {
+                    if !vis[j] {
+                        now[j] = prev[j];
+                    }
+                }
+            }
+        }
+        view.push(now);
+        let observed = &view[..];
         match planner.plan(&PlanInput { x, goal, observed }, model, s) {
             Ok((u, t)) => {
                 solver += t;

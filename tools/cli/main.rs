@@ -109,6 +109,9 @@ enum Command {
         /// Observation noise level of the human as the planner sees it (e.g. 5), 0 for none.
         #[arg(long, default_value_t = 0.0)]
         noise: f64,
+        /// The human's body hides joints from the MAV (hidden joints keep their last seen place).
+        #[arg(long)]
+        occlusion: bool,
         /// Output folder.
         #[arg(short, long, default_value = "out")]
         output: std::path::PathBuf,
@@ -200,9 +203,10 @@ fn main() -> ExitCode {
             split,
             max_steps,
             noise,
+            occlusion,
             output,
         } => report(fly(
-            &planner, episodes, seed, &data, &split, max_steps, noise, &output,
+            &planner, episodes, seed, &data, &split, max_steps, noise, occlusion, &output,
         )),
         Command::Eval {
             data,
@@ -689,6 +693,7 @@ fn fly(
     split_file: &std::path::Path,
     max_steps: usize,
     noise: f64,
+    occlusion: bool,
     output: &std::path::Path,
 ) -> Result<(), String> {
     use humanflow::control::mav::{MavModel, MavParams};
@@ -719,6 +724,7 @@ fn fly(
     .map_err(|e| format!("{}: {e}", split_file.display()))?;
     let settings = SimSettings {
         max_steps,
+        occlusion,
         ..SimSettings::default()
     };
     let (clips, left) = load_clips(data, &split.val);
