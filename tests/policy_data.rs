@@ -1,0 +1,64 @@
+//! `humanflow make-policy-data` end to end on the small fixture model: chunked safetensors with
+//! the documented tensors, and a second run resumes instead of redoing the work.
+
+mod common;
+
+use std::process::Command;
+
+#[test]
+fn policy_data_is_written_in_chunks_and_resumes() {
+    let Some(data) = common::data_dir() else {
+        return;
+    };
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = std::env::temp_dir().join(format!("humanflow-policy-data-{}", std::process::id()));
+    let run = || {
+        Command::new(env!("CARGO_BIN_EXE_humanflow"))
+            .current_dir(root)
+            .args(["make-policy-data", "--data"])
+            .arg(&data)
+            .args([
+                "--weights",
+                "tests/fixtures/small/model.safetensors",
+                "--items",
+                "3",
+                "--samples",
+                "2",
+                "--chunk",
+                "2",
+                "-o",
+            ])
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    let first = run();
+    let text = String::from_utf8_lossy(&first.stdout);
+    assert!(
+        first.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    let files: Vec<_> = (0..2)
+        .map(|c| out.join(format!("policy-data-0of1-{c:05}.safetensors")))
+        .collect();
+    let mut items = 0;
+    for f in &files {
+        let bytes = std::fs::read(f).unwrap();
+        let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+        let n = st.tensor("item").unwrap().shape()[0];
+        items += n;
+        assert_eq!(st.tensor("z_noisy").unwrap().shape(), [n, 12, 64]);
+        assert_eq!(st.tensor("z_scene").unwrap().shape(), [n, 64]);
+        assert_eq!(st.tensor("state").unwrap().shape(), [n, 8]);
+        assert_eq!(st.tensor("controls").unwrap().shape(), [n, 2, 20, 3]);
+    }
+    assert!(text.contains(&format!("{items} items written")), "{text}");
+    let again = run();
+    let text = String::from_utf8_lossy(&again.stdout);
+    assert!(
+        text.contains("0 items written") && text.contains("3 already done"),
+        "{text}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
