@@ -991,9 +991,9 @@ fn make_policy_data(
             let (p0, goal) = sample_start_goal(&window[t_obs - 1], seed ^ item as u64, 0.5);
             let mut x0 = [0.0; NX];
             x0[..3].copy_from_slice(&p0);
-            for a in 3..5 {
-                x0[a] = 0.5 * (u(a as u64) - 0.5);
-            }
+            // A small initial horizontal velocity.
+            x0[3] = 0.5 * (u(3) - 0.5);
+            x0[4] = 0.5 * (u(4) - 0.5);
             let problem = ScenarioProblem {
                 model: &mav,
                 x0,
