@@ -61,7 +61,8 @@ pub struct PlanInput<'a> {
 pub trait Planner {
     /// Name as in the table.
     fn name(&self) -> String;
-    /// Plan from the current situation.
+    /// Plan from the current situation: the first control and the seconds planning took
+    /// (forecasting included, for planners that forecast).
     fn plan(
         &mut self,
         input: &PlanInput,
@@ -208,7 +209,7 @@ pub struct Episode {
     pub time_to_goal: Option<f64>,
     /// Smallest MAV–joint distance.
     pub min_distance: f64,
-    /// Mean solver time per step, seconds.
+    /// Mean planning time per step (solver, and forecasting where the planner forecasts), seconds.
     pub solver_time: f64,
     /// Why it ended early, if it did.
     pub failure: Option<String>,

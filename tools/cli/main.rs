@@ -88,7 +88,7 @@ enum Command {
     /// Closed-loop MAV navigation among replayed human motion; prints a table like the paper's
     /// Table III and draws top-down and side views of the first episode.
     Fly {
-        /// dc-static, dc-cv or reachable (dc-forecast and policy need trained weights).
+        /// dc-static, dc-cv, reachable, dc-forecast or scenario (the last two with --weights).
         #[arg(long, default_value = "dc-static")]
         planner: String,
         /// Episodes.
@@ -112,6 +112,12 @@ enum Command {
         /// The human's body hides joints from the MAV (hidden joints keep their last seen place).
         #[arg(long)]
         occlusion: bool,
+        /// Motion-model weights, for dc-forecast (one sample) and scenario (--samples samples).
+        #[arg(long)]
+        weights: Option<std::path::PathBuf>,
+        /// Human futures of the scenario planner.
+        #[arg(long, default_value_t = 10)]
+        samples: usize,
         /// Output folder.
         #[arg(short, long, default_value = "out")]
         output: std::path::PathBuf,
@@ -236,9 +242,21 @@ fn main() -> ExitCode {
             max_steps,
             noise,
             occlusion,
+            weights,
+            samples,
             output,
         } => report(fly(
-            &planner, episodes, seed, &data, &split, max_steps, noise, occlusion, &output,
+            &planner,
+            episodes,
+            seed,
+            &data,
+            &split,
+            max_steps,
+            noise,
+            occlusion,
+            weights.as_deref(),
+            samples,
+            &output,
         )),
         Command::MakePolicyData {
             data,
@@ -739,6 +757,8 @@ fn fly(
     max_steps: usize,
     noise: f64,
     occlusion: bool,
+    weights: Option<&std::path::Path>,
+    samples: usize,
     output: &std::path::Path,
 ) -> Result<(), String> {
     use humanflow::control::mav::{MavModel, MavParams};
@@ -747,20 +767,16 @@ fn fly(
     };
     use humanflow::motion::eval::Split;
     use humanflow::motion::protocol::uniform;
-    let kind = match planner {
-        "dc-static" => DcBaseline::Static,
-        "dc-cv" => DcBaseline::ConstantVelocity,
-        "reachable" => DcBaseline::Reachable,
-        "dc-forecast" | "policy" => {
-            return Err(format!(
-                "planner {planner} needs trained weights, which do not exist yet (see the issues)"
-            ))
-        }
-        other => {
-            return Err(format!(
-                "unknown planner {other:?} (dc-static, dc-cv, reachable, dc-forecast, policy)"
-            ))
-        }
+    let needs =
+        || weights.ok_or_else(|| format!("planner {planner} needs --weights (a motion model)"));
+    let mut p: Box<dyn Planner> = match planner {
+        "dc-static" => Box::new(DcPlanner { kind: DcBaseline::Static, esdf: None }),
+        "dc-cv" => Box::new(DcPlanner { kind: DcBaseline::ConstantVelocity, esdf: None }),
+        "reachable" => Box::new(DcPlanner { kind: DcBaseline::Reachable, esdf: None }),
+        "dc-forecast" => Box::new(ForecastPlanner::load(needs()?, split_file, 1)?),
+        "scenario" => Box::new(ForecastPlanner::load(needs()?, split_file, samples)?),
+        "policy" => return Err("planner policy needs trained policy weights, which do not exist yet (see the issues)".into()),
+        other => return Err(format!("unknown planner {other:?} (dc-static, dc-cv, reachable, dc-forecast, scenario, policy)")),
     };
     let split: Split = serde_json::from_str(
         &std::fs::read_to_string(split_file)
@@ -781,7 +797,6 @@ fn fly(
         return Err("no clip of more than 4 s to replay".into());
     }
     let model = MavModel::new(MavParams::default());
-    let mut p = DcPlanner { kind, esdf: None };
     let bar = indicatif::ProgressBar::new(episodes as u64).with_message(planner.to_string());
     bar.set_style(
         indicatif::ProgressStyle::with_template(
@@ -813,7 +828,7 @@ fn fly(
         };
         let (start, goal) = sample_start_goal(&human[0], seed ^ (e as u64) << 20, settings.margin);
         let mut ep = run_episode(
-            &mut p,
+            p.as_mut(),
             &model,
             &human,
             noisy.as_deref(),
@@ -839,7 +854,7 @@ fn fly(
         1e3 * results.iter().map(|r| r.solver_time).sum::<f64>() / results.len().max(1) as f64;
     let f = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.1}"));
     let md = format!(
-        "| Planner | episodes | collision-free | reached goal | time-to-goal p25 / p50 / p75 (s) | solver ms/step |\n|---|---|---|---|---|---|\n| {} | {} | {:.0} % | {} | {} / {} / {} | {:.1} |\n",
+        "| Planner | episodes | collision-free | reached goal | time-to-goal p25 / p50 / p75 (s) | planning ms/step |\n|---|---|---|---|---|---|\n| {} | {} | {:.0} % | {} | {} / {} / {} | {:.1} |\n",
         p.name(),
         results.len(),
         100.0 * safe as f64 / results.len().max(1) as f64,
@@ -1084,4 +1099,90 @@ fn make_policy_data(
     bar.finish_and_clear();
     println!("shard {si}/{sn}: {written} items written, {failed} failed (listed in each file's metadata), {resumed} already done");
     Ok(())
+}
+
+/// Distance-constraint MPC against the model's forecasts: one sample (`dc-forecast`) or S
+/// samples as the scenarios of the scenario MPC (`scenario`).
+struct ForecastPlanner {
+    method: ModelMethod,
+    mean: humanflow::motion::window::Frame,
+}
+
+impl ForecastPlanner {
+    fn load(
+        weights: &std::path::Path,
+        split_file: &std::path::Path,
+        samples: usize,
+    ) -> Result<Self, String> {
+        let split: humanflow::motion::eval::Split = serde_json::from_str(
+            &std::fs::read_to_string(split_file)
+                .map_err(|e| format!("{}: {e}", split_file.display()))?,
+        )
+        .map_err(|e| format!("{}: {e}", split_file.display()))?;
+        let mean = split
+            .mean_pose
+            .clone()
+            .try_into()
+            .map_err(|_| "mean_pose must have 22 joints".to_string())?;
+        Ok(ForecastPlanner {
+            method: ModelMethod::load(weights, samples, 0)?,
+            mean,
+        })
+    }
+}
+
+impl humanflow::control::sim::Planner for ForecastPlanner {
+    fn name(&self) -> String {
+        if self.method.samples == 1 {
+            "DC MPC, HumanFlow forecast".into()
+        } else {
+            format!("scenario MPC, {} HumanFlow futures", self.method.samples)
+        }
+    }
+
+    fn plan(
+        &mut self,
+        input: &humanflow::control::sim::PlanInput,
+        model: &humanflow::control::mav::MavModel,
+        s: &humanflow::control::sim::SimSettings,
+    ) -> Result<([f64; 3], f64), String> {
+        use humanflow::motion::eval::Method;
+        use humanflow::motion::window::{build_observation, WINDOW};
+        let t0 = std::time::Instant::now();
+        let t_obs = WINDOW - s.horizon;
+        let n = input.observed.len();
+        let last = *input.observed.last().ok_or("no human observed")?;
+        // The last t_obs observed frames (the first one repeated before the clip's start).
+        let frames: Vec<_> = (0..WINDOW)
+            .map(|k| {
+                if k < t_obs {
+                    input.observed[(n as isize - t_obs as isize + k as isize).max(0) as usize]
+                } else {
+                    last
+                }
+            })
+            .collect();
+        let visible = vec![[true; 22]; WINDOW];
+        let obs =
+            build_observation(&frames, &visible, t_obs, &self.mean).map_err(|e| e.to_string())?;
+        let samples = self.method.predict(&frames, &visible, t_obs, &obs)?;
+        let futures: Vec<Vec<humanflow::control::mpc::Joints>> =
+            samples.iter().map(|f| f[t_obs..].to_vec()).collect();
+        let problem = humanflow::control::mpc::ScenarioProblem {
+            model,
+            x0: input.x,
+            goal: input.goal,
+            horizon: s.horizon,
+            humans: &futures,
+            esdf: None,
+            margin: s.margin,
+            growth: &[],
+        };
+        let sol = humanflow::control::mpc::solve(
+            &problem,
+            &humanflow::control::mpc::MpcSettings::default(),
+        )
+        .map_err(|e| e.to_string())?;
+        Ok((sol.u0, t0.elapsed().as_secs_f64()))
+    }
 }
