@@ -775,7 +775,7 @@ fn fly(
         "reachable" => Box::new(DcPlanner { kind: DcBaseline::Reachable, esdf: None }),
         "dc-forecast" => Box::new(ForecastPlanner::load(needs()?, split_file, 1)?),
         "scenario" => Box::new(ForecastPlanner::load(needs()?, split_file, samples)?),
-        "policy" => return Err("planner policy needs trained policy weights, which do not exist yet (see the issues)".into()),
+        "policy" => Box::new(PolicyPlanner::load(needs()?, split_file)?),
         other => return Err(format!("unknown planner {other:?} (dc-static, dc-cv, reachable, dc-forecast, scenario, policy)")),
     };
     let split: Split = serde_json::from_str(
@@ -1184,5 +1184,93 @@ impl humanflow::control::sim::Planner for ForecastPlanner {
         )
         .map_err(|e| e.to_string())?;
         Ok((sol.u0, t0.elapsed().as_secs_f64()))
+    }
+}
+
+/// The learned flow-matching policy (SPEC §4) as a planner: E_B of the last observed frames,
+/// E_S of the (unknown) scene, then act() on the GPU; the first control is applied.
+struct PolicyPlanner {
+    gpu: Gpu,
+    model: humanflow::models::humanflow::HumanFlow,
+    mean: humanflow::motion::window::Frame,
+    z_scene: Vec<f32>,
+    calls: u64,
+}
+
+impl PolicyPlanner {
+    fn load(weights: &std::path::Path, split_file: &std::path::Path) -> Result<Self, String> {
+        let split: humanflow::motion::eval::Split = serde_json::from_str(
+            &std::fs::read_to_string(split_file)
+                .map_err(|e| format!("{}: {e}", split_file.display()))?,
+        )
+        .map_err(|e| format!("{}: {e}", split_file.display()))?;
+        let mean = split
+            .mean_pose
+            .clone()
+            .try_into()
+            .map_err(|_| "mean_pose must have 22 joints".to_string())?;
+        let gpu = Gpu::new().map_err(|e| e.to_string())?;
+        let wf = humanflow::weights::Weights::load(weights).map_err(|e| e.to_string())?;
+        let model =
+            humanflow::models::humanflow::HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
+        model.policy().map_err(|e| e.to_string())?;
+        let c = model.motion().map_err(|e| e.to_string())?.config().clone();
+        let grid = vec![c.scene_encoder.values.unknown; c.scene_encoder.grid.iter().product()];
+        let z_scene = model.encode_scene(&gpu, &grid).map_err(|e| e.to_string())?;
+        Ok(PolicyPlanner {
+            gpu,
+            model,
+            mean,
+            z_scene,
+            calls: 0,
+        })
+    }
+}
+
+impl humanflow::control::sim::Planner for PolicyPlanner {
+    fn name(&self) -> String {
+        "HumanFlow policy (flow matching)".into()
+    }
+
+    fn plan(
+        &mut self,
+        input: &humanflow::control::sim::PlanInput,
+        _model: &humanflow::control::mav::MavModel,
+        _s: &humanflow::control::sim::SimSettings,
+    ) -> Result<([f64; 3], f64), String> {
+        use humanflow::motion::window::{build_observation, WINDOW};
+        let t0 = std::time::Instant::now();
+        self.calls += 1;
+        let n = input.observed.len();
+        let frames: Vec<_> = (0..WINDOW)
+            .map(|k| input.observed[(n as isize - WINDOW as isize + k as isize).max(0) as usize])
+            .collect();
+        let visible = vec![[true; 22]; WINDOW];
+        let obs =
+            build_observation(&frames, &visible, WINDOW, &self.mean).map_err(|e| e.to_string())?;
+        let z = self
+            .model
+            .encode_noisy(&self.gpu, &obs.encoder_input())
+            .map_err(|e| e.to_string())?;
+        let x = input.x;
+        let state = [
+            input.goal[0] - x[0],
+            input.goal[1] - x[1],
+            input.goal[2] - x[2],
+            x[3],
+            x[4],
+            x[5],
+            x[6],
+            x[7],
+        ]
+        .map(|v| v as f32);
+        let controls = self
+            .model
+            .act(&self.gpu, &z, &self.z_scene, &state, None, self.calls)
+            .map_err(|e| e.to_string())?;
+        Ok((
+            [controls[0] as f64, controls[1] as f64, controls[2] as f64],
+            t0.elapsed().as_secs_f64(),
+        ))
     }
 }
