@@ -158,3 +158,67 @@ fn ray_cast_occupancy_leaves_space_behind_walls_unknown() {
     });
     assert!(v.contains(&1.0) && v.contains(&-1.0) && v.contains(&0.0));
 }
+
+const CUBE_OBJ: &str = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nv 1 0 1\nv 1 1 1\nv 0 1 1\n\
+f 1 2 3 4\nf 5 8 7 6\nf 1 5 6 2\nf 2 6 7 3\nf 3 7 8 4\nf 4 8 5 1\n";
+
+#[test]
+fn meshes_load_and_parry_measures_distances() {
+    use humanflow::scene::mesh::{distance_to, Mesh};
+    let obj = Mesh::parse_obj(CUBE_OBJ).unwrap();
+    assert_eq!((obj.vertices.len(), obj.triangles.len()), (8, 12));
+    // The same cube as PLY, ascii and binary little-endian.
+    let mut ascii = String::from("ply\nformat ascii 1.0\nelement vertex 8\nproperty float x\nproperty float y\nproperty float z\nelement face 6\nproperty list uchar int vertex_indices\nend_header\n");
+    for v in &obj.vertices {
+        ascii += &format!("{} {} {}\n", v[0], v[1], v[2]);
+    }
+    let quads = [
+        [0, 1, 2, 3],
+        [4, 7, 6, 5],
+        [0, 4, 5, 1],
+        [1, 5, 6, 2],
+        [2, 6, 7, 3],
+        [3, 7, 4, 0],
+    ];
+    for q in quads {
+        ascii += &format!("4 {} {} {} {}\n", q[0], q[1], q[2], q[3]);
+    }
+    let ply = Mesh::parse_ply(ascii.as_bytes()).unwrap();
+    assert_eq!(ply.vertices, obj.vertices);
+    assert_eq!(ply.triangles.len(), 12);
+    let mut bin = b"ply\nformat binary_little_endian 1.0\nelement vertex 8\nproperty float x\nproperty float y\nproperty float z\nelement face 6\nproperty list uchar int vertex_indices\nend_header\n".to_vec();
+    for v in &obj.vertices {
+        for c in v {
+            bin.extend(c.to_le_bytes());
+        }
+    }
+    for q in quads {
+        bin.push(4);
+        for i in q {
+            bin.extend((i as i32).to_le_bytes());
+        }
+    }
+    let plyb = Mesh::parse_ply(&bin).unwrap();
+    assert_eq!(plyb.vertices, obj.vertices);
+    assert_eq!(plyb.triangles, ply.triangles);
+    let tm = obj.trimesh().unwrap();
+    assert!((distance_to(&tm, [2.0, 0.5, 0.5]) - 1.0).abs() < 1e-6);
+    assert!((distance_to(&tm, [2.0, 2.0, 0.5]) - 2f32.sqrt()).abs() < 1e-6);
+    // The ESDF of the sampled surface agrees with parry's exact distances within a voxel.
+    let spec = GridSpec {
+        origin: [-1.0, -1.0, -1.0],
+        voxel: 0.1,
+        dims: [30, 30, 30],
+    };
+    let (occ, outside) = occupancy_from_points(&spec, &obj.sample_surface(0.05));
+    assert_eq!(outside, 0);
+    let esdf = Esdf::new(spec, &occ);
+    for p in [[1.6, 0.5, 0.5], [-0.5, -0.5, 0.3], [0.5, 1.7, 1.4]] {
+        let exact = distance_to(&tm, [p[0] as f32, p[1] as f32, p[2] as f32]) as f64;
+        let (d, _) = esdf.query(p);
+        assert!((d - exact).abs() < 0.15, "{p:?}: ESDF {d} vs exact {exact}");
+    }
+    assert!(Mesh::parse_obj("v 0 0 0\nf 1 2 3\n")
+        .unwrap_err()
+        .contains("line 2"));
+}

@@ -2,5 +2,6 @@
 //! ([`esdf`]).
 
 pub mod esdf;
+pub mod mesh;
 pub mod occupancy;
 pub mod pcd;
