@@ -195,7 +195,7 @@ fn meshes_load_and_parry_measures_distances() {
     for q in quads {
         bin.push(4);
         for i in q {
-            bin.extend((i as i32).to_le_bytes());
+            bin.extend(i.to_le_bytes()); // i32: the PLY says `int`
         }
     }
     let plyb = Mesh::parse_ply(&bin).unwrap();
