@@ -172,7 +172,7 @@ fn meshes_load_and_parry_measures_distances() {
     for v in &obj.vertices {
         ascii += &format!("{} {} {}\n", v[0], v[1], v[2]);
     }
-    let quads = [
+    let quads: [[i32; 4]; 6] = [
         [0, 1, 2, 3],
         [4, 7, 6, 5],
         [0, 4, 5, 1],
