@@ -211,3 +211,43 @@ fn the_body_hides_joints_behind_it() {
     assert!(back[20], "and seen from behind");
     assert!(front[15], "the head is seen");
 }
+
+#[test]
+fn a_planner_returning_nan_fails_the_episode() {
+    use humanflow::control::sim::{run_episode, PlanInput, Planner, SimSettings};
+    struct Broken;
+    impl Planner for Broken {
+        fn name(&self) -> String {
+            "broken".into()
+        }
+        fn plan(
+            &mut self,
+            _: &PlanInput,
+            _: &MavModel,
+            _: &SimSettings,
+        ) -> Result<([f64; 3], f64), String> {
+            Ok(([f64::NAN, 0.0, 0.0], 0.0))
+        }
+    }
+    let model = MavModel::new(MavParams::default());
+    let human: Vec<Joints> = vec![standing(0.0, 0.0); 10];
+    let ep = run_episode(
+        &mut Broken,
+        &model,
+        &human,
+        None,
+        [-2.0, 0.0, 1.0],
+        [2.0, 0.0, 1.0],
+        &SimSettings::default(),
+    );
+    assert!(
+        !ep.safe
+            && ep
+                .failure
+                .as_deref()
+                .unwrap()
+                .contains("non-finite control"),
+        "{:?}",
+        ep.failure
+    );
+}

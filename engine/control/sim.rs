@@ -291,6 +291,12 @@ pub fn run_episode(
         view.push(now);
         let observed = &view[..];
         match planner.plan(&PlanInput { x, goal, observed }, model, s) {
+            Ok((u, _)) if u.iter().any(|v| !v.is_finite()) => {
+                failure = Some(format!(
+                    "step {k}: the planner returned a non-finite control {u:?}"
+                ));
+                break;
+            }
             Ok((u, t)) => {
                 solver += t;
                 steps += 1;
@@ -301,6 +307,10 @@ pub fn run_episode(
                 failure = Some(format!("step {k}: {e}"));
                 break;
             }
+        }
+        if x.iter().any(|v| !v.is_finite()) {
+            failure = Some(format!("step {k}: the MAV state is not finite"));
+            break;
         }
         let p = [x[0], x[1], x[2]];
         path.push(p);
