@@ -93,6 +93,7 @@ fn linear_case(
     n: usize,
     act: Activation,
     tiling: Option<Tiling>,
+    subgroups: Option<bool>,
 ) -> Case {
     let w = rng.vec(n * k, -0.05, 0.05);
     let b = rng.vec(n, -0.1, 0.1);
@@ -100,10 +101,14 @@ fn linear_case(
     if let Some(t) = tiling {
         lin = lin.with_tiling(t).unwrap();
     }
+    if let Some(on) = subgroups {
+        lin = lin.with_subgroups(gpu, on).unwrap();
+    }
     let tag = format!(
-        "{}×{}{}",
+        "{}×{}{}{}",
         lin.tiling().rows,
         4 * lin.tiling().cols4,
+        if lin.uses_subgroups() { " sg" } else { "" },
         if tiling.is_none() { " (default)" } else { "" }
     );
     let x = t(gpu, rng, "x", &[m, k]);
@@ -202,28 +207,34 @@ fn main() {
     let mut cases: Vec<MakeCase> = Vec::new();
     let g = &gpu;
     // Denoiser linears: 10 samples × 12 tokens.
-    let tilings = [
-        None,
-        Some(Tiling { rows: 4, cols4: 1 }),
-        Some(Tiling { rows: 8, cols4: 1 }),
-        Some(Tiling { rows: 6, cols4: 2 }),
+    // (tile, subgroup variant): the default, then each variant forced, interleaved.
+    let variants = [
+        (None, None),
+        (Some(Tiling { rows: 8, cols4: 1 }), Some(false)),
+        (Some(Tiling { rows: 8, cols4: 1 }), Some(true)),
+        (Some(Tiling { rows: 4, cols4: 1 }), Some(false)),
+        (Some(Tiling { rows: 4, cols4: 1 }), Some(true)),
+        (Some(Tiling { rows: 6, cols4: 2 }), Some(false)),
     ];
-    for tiling in tilings {
+    for (tiling, sg) in variants {
+        if sg == Some(true) && !gpu.report().subgroups {
+            continue;
+        }
         cases.push(Box::new(move |r| {
-            linear_case(g, r, reps, 120, 256, 1024, Activation::Gelu, tiling)
+            linear_case(g, r, reps, 120, 256, 1024, Activation::Gelu, tiling, sg)
         }));
         cases.push(Box::new(move |r| {
-            linear_case(g, r, reps, 120, 1024, 256, Activation::None, tiling)
+            linear_case(g, r, reps, 120, 1024, 256, Activation::None, tiling, sg)
         }));
     }
     cases.push(Box::new(move |r| {
-        linear_case(g, r, reps, 120, 256, 768, Activation::None, None)
+        linear_case(g, r, reps, 120, 256, 768, Activation::None, None, None)
     }));
     cases.push(Box::new(move |r| {
-        linear_case(g, r, reps, 12, 256, 1024, Activation::Gelu, None)
+        linear_case(g, r, reps, 12, 256, 1024, Activation::Gelu, None, None)
     }));
     cases.push(Box::new(move |r| {
-        linear_case(g, r, reps, 12, 128, 512, Activation::Relu, None)
+        linear_case(g, r, reps, 12, 128, 512, Activation::Relu, None, None)
     }));
     cases.push(Box::new(move |r| {
         let (b, tk, h, dh) = (10, 12, 8, 32);

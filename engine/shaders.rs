@@ -11,6 +11,7 @@ macro_rules! shaders {
 
 shaders!(
     "linear",
+    "linear_subgroup",
     "layer_norm",
     "attention",
     "film",

@@ -50,6 +50,21 @@ fn linear_case(m: usize, k: usize, n: usize, act: Activation, tile: u32, bias: b
 }
 
 fn linear_tiled(m: usize, k: usize, n: usize, act: Activation, tiling: Tiling, bias: bool) {
+    linear_variant(m, k, n, act, tiling, bias, false);
+    if gpu().report().subgroups && tiling.cols4 == 1 {
+        linear_variant(m, k, n, act, tiling, bias, true);
+    }
+}
+
+fn linear_variant(
+    m: usize,
+    k: usize,
+    n: usize,
+    act: Activation,
+    tiling: Tiling,
+    bias: bool,
+    subgroups: bool,
+) {
     let mut r = rng(&format!("linear {m}x{k}x{n}"));
     let s = 1.0 / (k as f32).sqrt();
     let x = r.vec(m * k, -1.0, 1.0);
@@ -59,6 +74,8 @@ fn linear_tiled(m: usize, k: usize, n: usize, act: Activation, tiling: Tiling, b
     let lin = Linear::new(gpu(), "lin", &w, b, k, n, act)
         .unwrap()
         .with_tiling(tiling)
+        .unwrap()
+        .with_subgroups(gpu(), subgroups)
         .unwrap();
     let xt = upload("x", &[m, k], &x);
     let yt = output("y", &[m, n]);
@@ -66,7 +83,7 @@ fn linear_tiled(m: usize, k: usize, n: usize, act: Activation, tiling: Tiling, b
     lin.record(gpu(), &mut p, &xt, &yt, m).unwrap();
     let want = reference::linear(&x, &w, b, m, k, n, act);
     check(
-        &format!("linear {m}×{k}→{n} {act:?} {tiling:?}"),
+        &format!("linear {m}×{k}→{n} {act:?} {tiling:?} subgroups {subgroups}"),
         &p,
         &yt,
         &want,

@@ -37,7 +37,7 @@ fn naga_parses_and_validates_every_shader() {
         };
         let mut validator = naga::valid::Validator::new(
             naga::valid::ValidationFlags::all(),
-            naga::valid::Capabilities::default(),
+            naga::valid::Capabilities::all(),
         );
         if let Err(e) = validator.validate(&module) {
             failures.push(format!(

@@ -59,6 +59,8 @@ pub struct AdapterReport {
     pub timestamps_inside_passes: bool,
     /// Nanoseconds per timestamp tick.
     pub timestamp_period_ns: f32,
+    /// Whether subgroup operations are enabled.
+    pub subgroups: bool,
 }
 
 impl std::fmt::Display for AdapterReport {
@@ -75,6 +77,7 @@ impl std::fmt::Display for AdapterReport {
             "timestamps   {} (inside passes: {}, period {} ns)",
             self.timestamps, self.timestamps_inside_passes, self.timestamp_period_ns
         )?;
+        writeln!(f, "subgroups    {}", self.subgroups)?;
         writeln!(
             f,
             "max storage buffer binding  {} MiB",
@@ -199,6 +202,10 @@ impl Gpu {
                     | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
             }
         }
+        // Subgroup operations serve the linear kernel's subgroup variant where the adapter has them.
+        if have.contains(wgpu::Features::SUBGROUP) {
+            features |= wgpu::Features::SUBGROUP;
+        }
         // Ask for the adapter's own limits: weights of the larger configs need big bindings.
         let limits = adapter.limits();
         let (device, queue) = adapter
@@ -222,6 +229,7 @@ impl Gpu {
             timestamps_inside_passes: features
                 .contains(wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES),
             timestamp_period_ns: queue.get_timestamp_period(),
+            subgroups: features.contains(wgpu::Features::SUBGROUP),
         };
         Ok(Gpu {
             device,

@@ -13,6 +13,7 @@ pub struct Linear {
     w4: Tensor,
     bias4: Tensor,
     tiling: Tiling,
+    subgroups: bool,
 }
 
 /// The register tile of one invocation of the linear kernel (see `shaders/linear.wgsl`):
@@ -71,6 +72,9 @@ impl Linear {
             w4: Tensor::from_f32(gpu, &format!("{name}.weight"), &[w4.len()], &w4)?,
             bias4: Tensor::from_f32(gpu, &format!("{name}.bias"), &[b4.len()], &b4)?,
             tiling: Tiling::for_layer(gpu, out_features),
+            // Measured faster on lavapipe (`cargo bench --bench kernels`); GPUs keep the plain
+            // kernel, whose weight reads coalesce and whose x reads are cheap broadcasts there.
+            subgroups: gpu.report().subgroups && gpu.is_software(),
         })
     }
 
@@ -89,6 +93,24 @@ impl Linear {
     /// The tile in use.
     pub fn tiling(&self) -> Tiling {
         self.tiling
+    }
+
+    /// Use (or not) the subgroup variant (`shaders/linear_subgroup.wgsl`, rows per invocation
+    /// from the tile, one vec4 column group); errors where the adapter has no subgroups.
+    pub fn with_subgroups(mut self, gpu: &Gpu, on: bool) -> Result<Self> {
+        if on && !gpu.report().subgroups {
+            return Err(Error::shape(
+                &self.name,
+                "the adapter has no subgroup operations",
+            ));
+        }
+        self.subgroups = on;
+        Ok(self)
+    }
+
+    /// Whether the subgroup variant runs.
+    pub fn uses_subgroups(&self) -> bool {
+        self.subgroups
     }
 
     /// Input features.
@@ -144,6 +166,30 @@ impl Linear {
                 .with("ACT", self.activation.code())
         };
         let Tiling { rows: r, cols4 } = self.tiling;
+        if self.subgroups {
+            let key = PipelineKey::new("linear_subgroup", "main")
+                .with("M", rows as u32)
+                .with("N", self.out_features as u32)
+                .with("K", self.in_features as u32)
+                .with("ACT", self.activation.code())
+                .with("ROWS", r)
+                .with("HAS_ADDEND", addend.is_some());
+            let addend = Binding::Tensor(addend.unwrap_or(&self.bias4));
+            return program.dispatch(
+                gpu,
+                self.name.clone(),
+                key,
+                &[
+                    Binding::Tensor(x),
+                    Binding::Tensor(&self.w4),
+                    Binding::Tensor(&self.bias4),
+                    Binding::Tensor(y),
+                    Binding::Unused,
+                    addend,
+                ],
+                [n4.div_ceil(64), (rows as u32).div_ceil(r), 1],
+            );
+        }
         let key = key(if k4 {
             "columns_in_lanes_k4"
         } else {

@@ -1,0 +1,100 @@
+// Linear layer, the subgroup variant of `linear.wgsl` (same bindings, same result), for adapters
+// with subgroup operations: y[M,N] = act(x[M,K] · Wᵀ + b [+ addend]).
+//
+// Lanes run over vec4 column groups as in `columns_in_lanes`, ROWS rows per invocation. The x
+// values, the same for every lane, are loaded once per subgroup instead of once per lane: lane
+// l loads x[row][k0 + l] and the subgroup passes each value to all lanes with subgroupShuffle.
+// On lavapipe, where every load inside a loop costs a per-lane gather, this divides the x loads
+// by the subgroup size. No early return: every lane must reach the shuffles.
+// (naga 30 takes subgroup operations without `enable subgroups;`, which it does not parse yet;
+// the device must have the SUBGROUP feature.)
+
+override M: u32;
+override N: u32;
+override K: u32;
+// 0 none, 1 ReLU, 2 GELU (erf), 3 GELU (tanh), 4 SiLU.
+override ACT: u32 = 0u;
+override ROWS: u32 = 8u;
+override HAS_ADDEND: bool = false;
+
+@group(0) @binding(0) var<storage, read> x: array<f32>;
+@group(0) @binding(1) var<storage, read> w4: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> bias4: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> y: array<f32>;
+@group(0) @binding(5) var<storage, read> addend: array<f32>;
+
+fn erf_approx(v: f32) -> f32 {
+    let a = abs(v);
+    let t = 1.0 / (1.0 + 0.3275911 * a);
+    let poly = t * (0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429))));
+    let r = 1.0 - poly * exp(-a * a);
+    return select(r, -r, v < 0.0);
+}
+
+fn tanh_safe(v: f32) -> f32 {
+    let e = exp(-2.0 * abs(v));
+    let r = (1.0 - e) / (1.0 + e);
+    return select(r, -r, v < 0.0);
+}
+
+fn activate(v: f32) -> f32 {
+    switch ACT {
+        case 1u: { return max(v, 0.0); }
+        case 2u: { return 0.5 * v * (1.0 + erf_approx(v * 0.70710678118654752)); }
+        case 3u: { return 0.5 * v * (1.0 + tanh_safe(0.7978845608028654 * (v + 0.044715 * v * v * v))); }
+        case 4u: { return v / (1.0 + exp(-v)); }
+        default: { return v; }
+    }
+}
+
+@compute @workgroup_size(64)
+fn main(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(subgroup_invocation_id) lane: u32,
+    @builtin(subgroup_size) sg: u32,
+) {
+    let n4_count = (N + 3u) / 4u;
+    let j = gid.x;
+    let col = min(j, n4_count - 1u);
+    let m0 = wid.y * ROWS;
+    var acc: array<vec4<f32>, 8>;
+    var base: array<u32, 8>;
+    let b = bias4[col];
+    for (var r = 0u; r < ROWS; r++) {
+        acc[r] = b;
+        base[r] = min(m0 + r, M - 1u) * K;
+    }
+    for (var k0 = 0u; k0 < K; k0 += sg) {
+        var xl: array<f32, 8>;
+        let kl = k0 + lane;
+        for (var r = 0u; r < ROWS; r++) {
+            xl[r] = select(0.0, x[base[r] + min(kl, K - 1u)], kl < K);
+        }
+        let count = min(sg, K - k0);
+        for (var i = 0u; i < count; i++) {
+            let wv = w4[(k0 + i) * n4_count + col];
+            for (var r = 0u; r < ROWS; r++) {
+                acc[r] = fma(vec4<f32>(subgroupShuffle(xl[r], i)), wv, acc[r]);
+            }
+        }
+    }
+    if (j >= n4_count) {
+        return;
+    }
+    for (var r = 0u; r < ROWS; r++) {
+        let m = m0 + r;
+        if (m < M) {
+            for (var e = 0u; e < 4u; e++) {
+                let n = j * 4u + e;
+                if (n < N) {
+                    var v = acc[r][e];
+                    if (HAS_ADDEND) {
+                        v += addend[m * N + n];
+                    }
+                    y[m * N + n] = activate(v);
+                }
+            }
+        }
+    }
+}
