@@ -102,7 +102,7 @@ fn main() {
         .unwrap_or_else(|| {
             concat!(
                 env!("CARGO_MANIFEST_DIR"),
-                "/tests/fixtures/paper/model.safetensors"
+                "/tests/fixtures/paper/model.safetensors.gz"
             )
             .into()
         });

@@ -11,7 +11,7 @@ use humanflow::Gpu;
 fn main() -> humanflow::Result<()> {
     let path = std::env::args()
         .nth(1)
-        .unwrap_or_else(|| "tests/fixtures/paper/model.safetensors".into());
+        .unwrap_or_else(|| "tests/fixtures/paper/model.safetensors.gz".into());
     let gpu = Gpu::new()?;
     let weights = Weights::load(&path)?;
     let model = HumanFlow::load(&gpu, &weights)?;

@@ -22,7 +22,13 @@ fn fixture(name: &str, file: &str) -> std::path::PathBuf {
 }
 
 fn parity(name: &str) {
-    let w = Weights::load(fixture(name, "model.safetensors")).unwrap();
+    // The paper-size engine file is committed gzip-compressed.
+    let file = if name == "paper" {
+        "model.safetensors.gz"
+    } else {
+        "model.safetensors"
+    };
+    let w = Weights::load(fixture(name, file)).unwrap();
     let g = Golden::load(fixture(name, "golden.safetensors")).unwrap();
     assert_eq!(
         g.groups(),

@@ -31,6 +31,12 @@ from humanflow_ref import HumanFlow, policy_act, sample_latent  # noqa: E402
 
 
 def load(path):
+    if path.endswith(".gz"):
+        import gzip
+        raw = os.path.join(tempfile.mkdtemp(), "model.safetensors")
+        with gzip.open(path, "rb") as src, open(raw, "wb") as dst:
+            dst.write(src.read())
+        path = raw
     f = safe_open(path, "pt")
     cfg = json.loads(f.metadata()["config"])
     model = HumanFlow(cfg)
@@ -70,7 +76,7 @@ def timeit(fn, runs):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("weights", nargs="?", default=os.path.join(HERE, "..", "tests", "fixtures", "paper", "model.safetensors"))
+    ap.add_argument("weights", nargs="?", default=os.path.join(HERE, "..", "tests", "fixtures", "paper", "model.safetensors.gz"))
     ap.add_argument("--threads", type=int, default=os.cpu_count())
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--engine", action="store_true", help="also run the engine's end-to-end bench")

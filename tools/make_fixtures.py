@@ -5,7 +5,8 @@ smaller configuration, with seeded weights, then their engine files and golden f
     python tools/make_fixtures.py OUT_DIR [--only small|paper] [--no-export]
 
 Weights are drawn uniformly within ±1/√fan_in (LayerNorm gains near 1) and rounded to multiples
-of 1/512 of a power of two, so the committed files compress well; they are still 1024 distinct
+of 1/64 of a power of two, so the committed files compress well (the paper-size engine file is
+committed gzip-compressed, which the engine reads as it is); that still leaves 129 distinct
 levels per tensor, plenty for parity tests.
 """
 
@@ -43,7 +44,7 @@ def seeded_state(cfg, seed):
         else:
             v = 0.1 * u
         scale = 2.0 ** math.ceil(math.log2(max(v.abs().max().item(), 1e-12)))
-        state[name] = (torch.round(v / scale * 512) / 512 * scale).to(torch.float32)
+        state[name] = (torch.round(v / scale * 64) / 64 * scale).to(torch.float32)
     return state
 
 
@@ -62,10 +63,16 @@ def main():
         torch.save({"state_dict": seeded_state(cfg, seed), "config": cfg}, ckpt)
         print(f"wrote {ckpt}")
         if not args.no_export:
-            rc = export.main([ckpt, "-o", os.path.join(d, "model.safetensors"),
-                              "--golden", os.path.join(d, "golden.safetensors"), "--seed", str(seed)])
+            model = os.path.join(d, "model.safetensors")
+            rc = export.main([ckpt, "-o", model, "--golden", os.path.join(d, "golden.safetensors"), "--seed", str(seed)])
             if rc:
                 sys.exit(rc)
+            if name == "paper":
+                # 52 MB raw; gzip keeps the repository lean and the engine reads .gz directly.
+                import gzip
+                with open(model, "rb") as src, gzip.open(model + ".gz", "wb", compresslevel=9) as dst:
+                    dst.write(src.read())
+                os.remove(model)
 
 
 if __name__ == "__main__":

@@ -94,7 +94,11 @@ def main(out):
     torch.save({"state_dict": make_fixtures.seeded_state(default_config(), 12), "config": default_config()}, ppath)
     r = run_export(ppath, "-o", os.path.join(out, "paper.safetensors"))
     check(r.returncode == 0, f"export of the paper-size checkpoint exits 0 ({r.stderr.strip()[-300:]})")
-    ok, why = same_engine_files(os.path.join(out, "paper.safetensors"), os.path.join(FIXTURES, "paper", "model.safetensors"))
+    import gzip
+    committed = os.path.join(out, "paper-committed.safetensors")
+    with gzip.open(os.path.join(FIXTURES, "paper", "model.safetensors.gz"), "rb") as src, open(committed, "wb") as dst:
+        dst.write(src.read())
+    ok, why = same_engine_files(os.path.join(out, "paper.safetensors"), committed)
     check(ok, f"paper-size checkpoint (regenerated from its seed) → committed engine file {why}")
 
     print(f"{len(failures)} failed")

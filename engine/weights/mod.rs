@@ -42,7 +42,7 @@ pub(crate) fn f32_values(bytes: &[u8]) -> Vec<f32> {
 }
 
 impl Weights {
-    /// Read and validate a weights file.
+    /// Read and validate a weights file (`.safetensors`, or the same gzip-compressed).
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
         let file = path.display().to_string();
@@ -50,6 +50,16 @@ impl Weights {
             file: file.clone(),
             source,
         })?;
+        // Gzip-compressed files (`.safetensors.gz`) are read as they are.
+        if bytes.starts_with(&[0x1f, 0x8b]) {
+            let mut raw = Vec::new();
+            std::io::Read::read_to_end(&mut flate2::read::GzDecoder::new(&bytes[..]), &mut raw)
+                .map_err(|source| Error::Io {
+                    file: file.clone(),
+                    source,
+                })?;
+            return Self::from_bytes(&file, &raw);
+        }
         Self::from_bytes(&file, &bytes)
     }
 
