@@ -300,6 +300,27 @@ pub struct Split {
     pub mean_pose: Vec<[f64; 3]>,
 }
 
+impl Split {
+    /// Read a split file (from `humanflow split`) and its mean configuration as a frame; errors
+    /// name the file.
+    pub fn load(path: &std::path::Path) -> Result<(Self, Frame), String> {
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            format!(
+                "{}: {e} (make one with `humanflow split --data DIR`)",
+                path.display()
+            )
+        })?;
+        let split: Split =
+            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        let mean: Frame = split
+            .mean_pose
+            .clone()
+            .try_into()
+            .map_err(|_| format!("{}: mean_pose must have 22 joints", path.display()))?;
+        Ok((split, mean))
+    }
+}
+
 /// Every `.bvh` / `.bvh.gz` file under `dir`, as sorted paths relative to it.
 pub fn find_clips(dir: &std::path::Path) -> std::io::Result<Vec<String>> {
     let mut out = Vec::new();

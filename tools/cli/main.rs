@@ -552,19 +552,7 @@ fn eval(
     if stride == 0 {
         return Err("--stride must be ≥ 1".into());
     }
-    let text = std::fs::read_to_string(split_file).map_err(|e| {
-        format!(
-            "{}: {e} (make one with `humanflow split --data DIR`)",
-            split_file.display()
-        )
-    })?;
-    let split: Split =
-        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", split_file.display()))?;
-    let mean: humanflow::motion::window::Frame = split
-        .mean_pose
-        .clone()
-        .try_into()
-        .map_err(|_| format!("{}: mean_pose must have 22 joints", split_file.display()))?;
+    let (split, mean) = Split::load(split_file)?;
     let (clips, mut left) = load_clips(data, &split.val);
     let mut methods: Vec<Box<dyn Method>> = Baseline::ALL
         .iter()
@@ -646,22 +634,13 @@ fn render(
     output: &std::path::Path,
 ) -> Result<(), String> {
     use humanflow::motion::baselines::Baseline;
-    use humanflow::motion::eval::{Method, Split};
+    use humanflow::motion::eval::Method;
     use humanflow::motion::protocol::{GaussianPoseNoise, Protocol};
     use humanflow::motion::render::{panel, strip, write_gif, Scene};
     use humanflow::motion::window::{build_observation, Frame, WINDOW};
     let protocol = Protocol::parse(protocol, observed)
         .ok_or_else(|| format!("unknown protocol {protocol:?}"))?;
-    let split: Split = serde_json::from_str(
-        &std::fs::read_to_string(split_file)
-            .map_err(|e| format!("{}: {e}", split_file.display()))?,
-    )
-    .map_err(|e| format!("{}: {e}", split_file.display()))?;
-    let mean: Frame = split
-        .mean_pose
-        .clone()
-        .try_into()
-        .map_err(|_| "mean_pose must have 22 joints".to_string())?;
+    let (_, mean) = humanflow::motion::eval::Split::load(split_file)?;
     let map = humanflow::motion::skeleton::JointMap::bandai();
     let c = humanflow::motion::clip::SkeletalClip::load(data.join(clip), &map)
         .map_err(|e| e.to_string())?;
@@ -765,24 +744,19 @@ fn fly(
     use humanflow::control::sim::{
         percentile, run_episode, sample_start_goal, DcBaseline, DcPlanner, Planner, SimSettings,
     };
-    use humanflow::motion::eval::Split;
     use humanflow::motion::protocol::uniform;
+    let (split, mean) = humanflow::motion::eval::Split::load(split_file)?;
     let needs =
         || weights.ok_or_else(|| format!("planner {planner} needs --weights (a motion model)"));
     let mut p: Box<dyn Planner> = match planner {
         "dc-static" => Box::new(DcPlanner { kind: DcBaseline::Static, esdf: None }),
         "dc-cv" => Box::new(DcPlanner { kind: DcBaseline::ConstantVelocity, esdf: None }),
         "reachable" => Box::new(DcPlanner { kind: DcBaseline::Reachable, esdf: None }),
-        "dc-forecast" => Box::new(ForecastPlanner::load(needs()?, split_file, 1)?),
-        "scenario" => Box::new(ForecastPlanner::load(needs()?, split_file, samples)?),
-        "policy" => Box::new(PolicyPlanner::load(needs()?, split_file)?),
+        "dc-forecast" => Box::new(ForecastPlanner::load(needs()?, mean, 1)?),
+        "scenario" => Box::new(ForecastPlanner::load(needs()?, mean, samples)?),
+        "policy" => Box::new(PolicyPlanner::load(needs()?, mean)?),
         other => return Err(format!("unknown planner {other:?} (dc-static, dc-cv, reachable, dc-forecast, scenario, policy)")),
     };
-    let split: Split = serde_json::from_str(
-        &std::fs::read_to_string(split_file)
-            .map_err(|e| format!("{}: {e}", split_file.display()))?,
-    )
-    .map_err(|e| format!("{}: {e}", split_file.display()))?;
     let settings = SimSettings {
         max_steps,
         occlusion,
@@ -901,9 +875,8 @@ fn make_policy_data(
     use humanflow::control::mav::{MavModel, MavParams, NX};
     use humanflow::control::mpc::{solve, MpcSettings, ScenarioProblem};
     use humanflow::control::sim::sample_start_goal;
-    use humanflow::motion::eval::Split;
     use humanflow::motion::protocol::uniform;
-    use humanflow::motion::window::{build_observation, Frame, WINDOW};
+    use humanflow::motion::window::{build_observation, WINDOW};
     let (si, sn) = shard
         .split_once('/')
         .and_then(|(a, b)| Some((a.parse::<usize>().ok()?, b.parse::<usize>().ok()?)))
@@ -912,16 +885,7 @@ fn make_policy_data(
     if chunk == 0 || samples == 0 {
         return Err("--chunk and --samples must be ≥ 1".into());
     }
-    let split: Split = serde_json::from_str(
-        &std::fs::read_to_string(split_file)
-            .map_err(|e| format!("{}: {e}", split_file.display()))?,
-    )
-    .map_err(|e| format!("{}: {e}", split_file.display()))?;
-    let mean: Frame = split
-        .mean_pose
-        .clone()
-        .try_into()
-        .map_err(|_| "mean_pose must have 22 joints".to_string())?;
+    let (split, mean) = humanflow::motion::eval::Split::load(split_file)?;
     let (clips, left) = load_clips(data, &split.train);
     for l in &left {
         eprintln!("left out: {}: {}", l.clip, l.reason);
@@ -1111,19 +1075,9 @@ struct ForecastPlanner {
 impl ForecastPlanner {
     fn load(
         weights: &std::path::Path,
-        split_file: &std::path::Path,
+        mean: humanflow::motion::window::Frame,
         samples: usize,
     ) -> Result<Self, String> {
-        let split: humanflow::motion::eval::Split = serde_json::from_str(
-            &std::fs::read_to_string(split_file)
-                .map_err(|e| format!("{}: {e}", split_file.display()))?,
-        )
-        .map_err(|e| format!("{}: {e}", split_file.display()))?;
-        let mean = split
-            .mean_pose
-            .clone()
-            .try_into()
-            .map_err(|_| "mean_pose must have 22 joints".to_string())?;
         Ok(ForecastPlanner {
             method: ModelMethod::load(weights, samples, 0)?,
             mean,
@@ -1198,17 +1152,10 @@ struct PolicyPlanner {
 }
 
 impl PolicyPlanner {
-    fn load(weights: &std::path::Path, split_file: &std::path::Path) -> Result<Self, String> {
-        let split: humanflow::motion::eval::Split = serde_json::from_str(
-            &std::fs::read_to_string(split_file)
-                .map_err(|e| format!("{}: {e}", split_file.display()))?,
-        )
-        .map_err(|e| format!("{}: {e}", split_file.display()))?;
-        let mean = split
-            .mean_pose
-            .clone()
-            .try_into()
-            .map_err(|_| "mean_pose must have 22 joints".to_string())?;
+    fn load(
+        weights: &std::path::Path,
+        mean: humanflow::motion::window::Frame,
+    ) -> Result<Self, String> {
         let gpu = Gpu::new().map_err(|e| e.to_string())?;
         let wf = humanflow::weights::Weights::load(weights).map_err(|e| e.to_string())?;
         let model =
