@@ -84,14 +84,9 @@ const GROUPS: &[(&str, &[&str], &[&str])] = &[
 ];
 
 impl Golden {
-    /// Read a golden file.
+    /// Read a golden file (plain or gzip-compressed, as weights files).
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
-        let path = path.as_ref();
-        let file = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|source| Error::Io {
-            file: file.clone(),
-            source,
-        })?;
+        let (file, bytes) = crate::weights::read_file(path.as_ref())?;
         let fail = |p: Vec<String>| Error::Weights {
             file: file.clone(),
             problems: p,

@@ -20,6 +20,22 @@ pub fn noise_rows(model: &MotionModel) -> usize {
     model.timesteps().len()
 }
 
+/// The loop's noise rows, [samples, tokens, d] each.
+fn noise_tensors(gpu: &Gpu, model: &MotionModel, samples: usize) -> Vec<Tensor> {
+    let c = model.config();
+    (0..noise_rows(model))
+        .map(|_| Tensor::zeros(gpu, "noise", &[samples, c.latent_tokens, c.latent_dim]))
+        .collect()
+}
+
+/// Record the in-shader generation of every noise row, row i from stream i of `seed`.
+fn record_noise(gpu: &Gpu, program: &mut Program, noise: &[Tensor], seed: &Tensor) -> Result<()> {
+    for (row, t) in noise.iter().enumerate() {
+        random::record_fill_normal(gpu, program, "noise", t, seed, row as u32)?;
+    }
+    Ok(())
+}
+
 /// The DDPM loop for `samples` samples planned once: start, every denoiser step with its
 /// posterior update, and the decoder.
 pub struct SamplingPlan {
@@ -123,22 +139,11 @@ impl SamplingPlan {
             "sample.z_scene",
             &[scene_rows, c.scene_encoder.out_features],
         );
-        let noise: Vec<Tensor> = (0..noise_rows(model))
-            .map(|_| Tensor::zeros(gpu, "sample.noise", &[samples, tokens, d]))
-            .collect();
+        let noise = noise_tensors(gpu, model, samples);
         let seed = match source {
             NoiseSource::Generated => {
                 let seed = random::seed_tensor(gpu, 0);
-                for (row, t) in noise.iter().enumerate() {
-                    random::record_fill_normal(
-                        gpu,
-                        &mut program,
-                        "sample.noise",
-                        t,
-                        &seed,
-                        row as u32,
-                    )?;
-                }
+                record_noise(gpu, &mut program, &noise, &seed)?;
                 Some(seed)
             }
             NoiseSource::Injected => None,
@@ -267,13 +272,8 @@ impl TrackForecastPlan {
         elementwise::record_repeat(gpu, &mut program, "z_noisy.repeat", &z1, samples, &z_noisy)?;
         let z_scene = model.scene_encoder().record(gpu, &mut program, &grid, 1)?;
         let seed = random::seed_tensor(gpu, 0);
-        let noise: Vec<Tensor> = (0..noise_rows(model))
-            .map(|row| {
-                let t = Tensor::zeros(gpu, "noise", &[samples, tokens, d]);
-                random::record_fill_normal(gpu, &mut program, "noise", &t, &seed, row as u32)
-                    .map(|_| t)
-            })
-            .collect::<Result<_>>()?;
+        let noise = noise_tensors(gpu, model, samples);
+        record_noise(gpu, &mut program, &noise, &seed)?;
         let (_, motion) = record_loop(
             gpu,
             &mut program,

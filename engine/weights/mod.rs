@@ -33,6 +33,23 @@ pub struct Weights {
     tensors: BTreeMap<String, HostTensor>,
 }
 
+/// A file's name and bytes; gzip-compressed files (`.safetensors.gz`) are decompressed.
+pub(crate) fn read_file(path: &Path) -> Result<(String, Vec<u8>)> {
+    let file = path.display().to_string();
+    let io = |source| Error::Io {
+        file: file.clone(),
+        source,
+    };
+    let bytes = std::fs::read(path).map_err(io)?;
+    if !bytes.starts_with(&[0x1f, 0x8b]) {
+        return Ok((file, bytes));
+    }
+    let mut raw = Vec::new();
+    std::io::Read::read_to_end(&mut flate2::read::GzDecoder::new(&bytes[..]), &mut raw)
+        .map_err(io)?;
+    Ok((file, raw))
+}
+
 /// Little-endian f32 values of a tensor's bytes.
 pub(crate) fn f32_values(bytes: &[u8]) -> Vec<f32> {
     bytes
@@ -44,22 +61,7 @@ pub(crate) fn f32_values(bytes: &[u8]) -> Vec<f32> {
 impl Weights {
     /// Read and validate a weights file (`.safetensors`, or the same gzip-compressed).
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
-        let path = path.as_ref();
-        let file = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|source| Error::Io {
-            file: file.clone(),
-            source,
-        })?;
-        // Gzip-compressed files (`.safetensors.gz`) are read as they are.
-        if bytes.starts_with(&[0x1f, 0x8b]) {
-            let mut raw = Vec::new();
-            std::io::Read::read_to_end(&mut flate2::read::GzDecoder::new(&bytes[..]), &mut raw)
-                .map_err(|source| Error::Io {
-                    file: file.clone(),
-                    source,
-                })?;
-            return Self::from_bytes(&file, &raw);
-        }
+        let (file, bytes) = read_file(path.as_ref())?;
         Self::from_bytes(&file, &bytes)
     }
 
