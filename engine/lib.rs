@@ -29,6 +29,8 @@ pub mod sampling;
 pub mod scene;
 pub mod selfcheck;
 pub mod shaders;
+pub mod tracking;
+pub mod training;
 pub mod verify;
 pub mod weights;
 

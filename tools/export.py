@@ -108,9 +108,11 @@ def read_checkpoint(path):
     return mapped, config
 
 
-def write_engine_file(state, config, out):
+def write_engine_file(state, config, out, training=None):
     tensors = {k: v.detach().to(torch.float32).contiguous() for k, v in state.items()}
     meta = {"format": "humanflow", "format_version": str(FORMAT_VERSION), "config": json.dumps(config)}
+    if training is not None:
+        meta["training"] = training
     save_file(tensors, out, metadata=meta)
 
 
@@ -172,13 +174,21 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0, help="seed of the golden inputs")
     ap.add_argument("--batch", type=int, default=2, help="batch of the golden per-module groups")
     ap.add_argument("--samples", type=int, default=4, help="samples S of the golden sampling run")
+    ap.add_argument("--training", help="training record (JSON) to store in the engine file's metadata; "
+                    "files without one are reported as untrained by the engine's commands")
     args = ap.parse_args(argv)
+    if args.training is not None:
+        try:
+            json.loads(args.training)
+        except ValueError as e:
+            print(f"error: --training is not JSON: {e}", file=sys.stderr)
+            return 2
     try:
         state, config = read_checkpoint(args.checkpoint)
     except ExportError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    write_engine_file(state, config, args.output)
+    write_engine_file(state, config, args.output, args.training)
     print(f"wrote {args.output}: {len(state)} tensors, {sum(v.numel() for v in state.values()):,} values")
     if args.golden:
         torch.set_num_threads(max(1, torch.get_num_threads()))

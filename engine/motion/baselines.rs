@@ -149,3 +149,64 @@ fn lerp(a: [f64; 3], b: [f64; 3], t: f64) -> [f64; 3] {
         a[2] + (b[2] - a[2]) * t,
     ]
 }
+
+/// The stronger non-learned baseline: each joint's observed positions smoothed over time by a
+/// Gaussian of `sigma` frames (over its observed frames only, so gaps are not averaged in),
+/// then filled by [`Baseline::Linear`]. Pose noise is independent per frame, so smoothing
+/// removes part of it; `sigma` is chosen on training clips ([`super::eval::choose_smoothing`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Smoothed {
+    /// Standard deviation of the temporal Gaussian, frames (0: no smoothing).
+    pub sigma: f64,
+}
+
+impl Smoothed {
+    /// Name as in tables.
+    pub fn name(&self) -> String {
+        format!("smoothed + linear (σ = {} frames)", self.sigma)
+    }
+
+    /// The observed joints with every visible entry replaced by its smoothed value.
+    pub fn smooth(&self, observed: &[Frame], visible: &[[bool; J]], t_obs: usize) -> Vec<Frame> {
+        let mut out = observed.to_vec();
+        if self.sigma <= 0.0 {
+            return out;
+        }
+        let reach = (3.0 * self.sigma).ceil() as usize;
+        let t = observed.len().min(t_obs);
+        for j in 0..J {
+            for k in 0..t {
+                if !visible[k][j] {
+                    continue;
+                }
+                let (mut sum, mut w_sum) = ([0.0; 3], 0.0);
+                for o in k.saturating_sub(reach)..(k + reach + 1).min(t) {
+                    if !visible[o][j] {
+                        continue;
+                    }
+                    let d = o as f64 - k as f64;
+                    let w = (-0.5 * d * d / (self.sigma * self.sigma)).exp();
+                    for c in 0..3 {
+                        sum[c] += w * observed[o][j][c];
+                    }
+                    w_sum += w;
+                }
+                out[k][j] = sum.map(|s| s / w_sum);
+            }
+        }
+        out
+    }
+
+    /// Predict the whole window, as [`Baseline::predict`].
+    pub fn predict(
+        &self,
+        observed: &[Frame],
+        visible: &[[bool; J]],
+        t_obs: usize,
+        transform: &CanonicalTransform,
+        mean_pose: &Frame,
+    ) -> Vec<Frame> {
+        let smooth = self.smooth(observed, visible, t_obs);
+        Baseline::Linear.predict(&smooth, visible, t_obs, transform, mean_pose)
+    }
+}

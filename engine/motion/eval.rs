@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use super::baselines::Baseline;
+use super::baselines::{Baseline, Smoothed};
 use super::clip::{MotionError, SkeletalClip};
 use super::metrics;
 use super::protocol::{GaussianPoseNoise, Protocol};
@@ -21,20 +21,49 @@ pub struct EvalSettings {
     pub seed: u64,
     /// Frames between window starts.
     pub stride: usize,
+    /// Evaluate only windows whose scene comes closer than this to the motion (metres);
+    /// `None` for every window.
+    pub near_obstacles: Option<f64>,
+}
+
+/// Scenes for the windows of an evaluation: `(clip index, start frame, clean window)` →
+/// the window's scene, or `None` for none.
+pub type SceneSource<'a> = &'a (dyn Fn(usize, usize, &[Frame]) -> Option<WindowScene> + Sync);
+
+/// A scene around one window, as a sensor saw it (world frame): what a method conditioned on
+/// scenes turns into its grid.
+#[derive(Debug, Clone)]
+pub struct WindowScene {
+    /// Sensor position.
+    pub sensor: [f64; 3],
+    /// The points it saw.
+    pub points: Vec<[f64; 3]>,
+    /// Distance from the window's joints to the nearest obstacle (infinity without one).
+    pub clearance: f64,
+}
+
+/// What a method sees of one window.
+#[derive(Debug, Clone, Copy)]
+pub struct WindowInput<'a> {
+    /// Observed (noisy) joints, world frame, `[T][J]` (only visible entries of the first
+    /// `t_obs` frames may be read).
+    pub observed: &'a [Frame],
+    /// Visibility.
+    pub visible: &'a [[bool; J]],
+    /// Observed frames.
+    pub t_obs: usize,
+    /// The observation E_B reads, with its canonical transform.
+    pub observation: &'a Observation,
+    /// The scene, when the evaluation has one.
+    pub scene: Option<&'a WindowScene>,
 }
 
 /// A method that fills a window: one or more samples `[T][J]` in the world frame.
 pub trait Method {
     /// Name as in the table.
     fn name(&self) -> String;
-    /// Predict from the observed (noisy) joints, their visibility, T_obs and the observation.
-    fn predict(
-        &mut self,
-        observed: &[Frame],
-        visible: &[[bool; J]],
-        t_obs: usize,
-        observation: &Observation,
-    ) -> Result<Vec<Vec<Frame>>, String>;
+    /// Predict the window from what is observed of it.
+    fn predict(&mut self, input: &WindowInput) -> Result<Vec<Vec<Frame>>, String>;
 }
 
 /// A baseline as a [`Method`].
@@ -49,21 +78,69 @@ impl Method for BaselineMethod {
     fn name(&self) -> String {
         self.baseline.name().into()
     }
-    fn predict(
-        &mut self,
-        observed: &[Frame],
-        visible: &[[bool; J]],
-        t_obs: usize,
-        obs: &Observation,
-    ) -> Result<Vec<Vec<Frame>>, String> {
+    fn predict(&mut self, w: &WindowInput) -> Result<Vec<Vec<Frame>>, String> {
         Ok(vec![self.baseline.predict(
-            observed,
-            visible,
-            t_obs,
-            &obs.transform,
+            w.observed,
+            w.visible,
+            w.t_obs,
+            &w.observation.transform,
             &self.mean_pose,
         )])
     }
+}
+
+/// [`Smoothed`] as a [`Method`].
+pub struct SmoothedMethod {
+    /// The baseline.
+    pub baseline: Smoothed,
+    /// Mean configuration for never-observed joints.
+    pub mean_pose: Frame,
+}
+
+impl Method for SmoothedMethod {
+    fn name(&self) -> String {
+        self.baseline.name()
+    }
+    fn predict(&mut self, w: &WindowInput) -> Result<Vec<Vec<Frame>>, String> {
+        Ok(vec![self.baseline.predict(
+            w.observed,
+            w.visible,
+            w.t_obs,
+            &w.observation.transform,
+            &self.mean_pose,
+        )])
+    }
+}
+
+/// The smoothing width (frames) among `candidates` with the lowest GMPJPE-all on `clips` (the
+/// training clips) under `settings`; returns it with every candidate's error (mm).
+pub fn choose_smoothing(
+    clips: &[SkeletalClip],
+    settings: &EvalSettings,
+    mean_pose: &Frame,
+    candidates: &[f64],
+) -> Result<(f64, Vec<(f64, f64)>), MotionError> {
+    let mut methods: Vec<Box<dyn Method>> = candidates
+        .iter()
+        .map(|&sigma| {
+            Box::new(SmoothedMethod {
+                baseline: Smoothed { sigma },
+                mean_pose: *mean_pose,
+            }) as Box<dyn Method>
+        })
+        .collect();
+    let (results, _) = evaluate(clips, settings, mean_pose, &mut methods, |_| {})?;
+    let scored: Vec<(f64, f64)> = candidates
+        .iter()
+        .zip(&results)
+        .map(|(&s, r)| (s, r.gmpjpe_all.unwrap_or(f64::INFINITY)))
+        .collect();
+    let best = scored
+        .iter()
+        .copied()
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map_or(0.0, |b| b.0);
+    Ok((best, scored))
 }
 
 /// Averages of one method over the evaluated windows (None where a metric had no data).
@@ -129,8 +206,30 @@ pub fn evaluate(
     settings: &EvalSettings,
     mean_pose: &Frame,
     methods: &mut [Box<dyn Method>],
+    progress: impl FnMut(usize),
+) -> Result<(Vec<MethodResult>, Vec<LeftOut>), MotionError> {
+    evaluate_in_scenes(
+        clips,
+        settings,
+        mean_pose,
+        methods,
+        &|_, _, _| None,
+        progress,
+    )
+}
+
+/// [`evaluate`] with a scene for every window (methods see it in [`WindowInput::scene`]).
+/// With `settings.near_obstacles`, windows whose scene stays farther away are left out, and
+/// counted in one [`LeftOut`] entry.
+pub fn evaluate_in_scenes(
+    clips: &[SkeletalClip],
+    settings: &EvalSettings,
+    mean_pose: &Frame,
+    methods: &mut [Box<dyn Method>],
+    scenes: SceneSource,
     mut progress: impl FnMut(usize),
 ) -> Result<(Vec<MethodResult>, Vec<LeftOut>), MotionError> {
+    let mut far = 0usize;
     let mut accs: Vec<Acc> = methods.iter().map(|_| Acc::default()).collect();
     let mut left_out = Vec::new();
     for (ci, clip) in clips.iter().enumerate() {
@@ -171,15 +270,28 @@ pub fn evaluate(
                     continue;
                 }
             };
+            let scene = scenes(ci, start, gt);
+            if let Some(limit) = settings.near_obstacles {
+                if scene.as_ref().is_none_or(|s| s.clearance >= limit) {
+                    far += 1;
+                    start += settings.stride;
+                    continue;
+                }
+            }
+            let input = WindowInput {
+                observed,
+                visible: &visible,
+                t_obs,
+                observation: &observation,
+                scene: scene.as_ref(),
+            };
             let ground = metrics::ground_height(gt);
             for (m, acc) in methods.iter_mut().zip(accs.iter_mut()) {
                 let t0 = Instant::now();
-                let samples = m
-                    .predict(observed, &visible, t_obs, &observation)
-                    .map_err(|e| MotionError::Method {
-                        method: m.name(),
-                        message: e,
-                    })?;
+                let samples = m.predict(&input).map_err(|e| MotionError::Method {
+                    method: m.name(),
+                    message: e,
+                })?;
                 acc.seconds += t0.elapsed().as_secs_f64();
                 acc.windows += 1;
                 let pred = mean_of(&samples);
@@ -200,6 +312,15 @@ pub fn evaluate(
             start += settings.stride;
         }
         progress(ci);
+    }
+    if far > 0 {
+        left_out.push(LeftOut {
+            clip: format!("{far} windows"),
+            reason: format!(
+                "their scene stays {} m or more from the motion (--near-obstacles)",
+                settings.near_obstacles.unwrap_or(0.0)
+            ),
+        });
     }
     let results = methods
         .iter()

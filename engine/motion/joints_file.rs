@@ -19,11 +19,15 @@ pub struct JointsFileError {
     pub message: String,
 }
 
-/// Joints read from a file.
+/// Joints read from a file. A joint with a NaN coordinate is unobserved (its entries are NaN
+/// in `frames` and false in `visible`); infinities are errors. An `.npz` may also hold a
+/// `mask` array `[T, 22]` (nonzero = observed), which is combined with the NaNs.
 #[derive(Debug, Clone)]
 pub struct JointsFile {
     /// `[T][22][3]`.
     pub frames: Vec<Frame>,
+    /// Which joints are observed, `[T][22]`.
+    pub visible: Vec<[bool; J]>,
     /// Frames per second, when the file says.
     pub fps: Option<f64>,
 }
@@ -125,7 +129,7 @@ fn frames_of(file: &str, shape: &[usize], v: &[f64]) -> Result<Vec<Frame>, Joint
         for (j, p) in f.iter_mut().enumerate() {
             for c in 0..3 {
                 let x = v[(t * J + j) * 3 + c];
-                if !x.is_finite() {
+                if x.is_infinite() {
                     return Err(JointsFileError {
                         file: file.into(),
                         message: format!("frame {t}, joint {j}: non-finite value {x}"),
@@ -137,6 +141,66 @@ fn frames_of(file: &str, shape: &[usize], v: &[f64]) -> Result<Vec<Frame>, Joint
         out.push(f);
     }
     Ok(out)
+}
+
+fn visibility(frames: &[Frame]) -> Vec<[bool; J]> {
+    frames
+        .iter()
+        .map(|f| std::array::from_fn(|j| f[j].iter().all(|c| c.is_finite())))
+        .collect()
+}
+
+/// One array of an `.npz` to write: name (without `.npy`), shape, values.
+pub type NpzArray<'a> = (&'a str, Vec<usize>, &'a [f32]);
+
+/// Write float32 arrays as an `.npz` (a zip of `.npy` files, as `numpy.savez` writes).
+pub fn write_npz(path: &Path, arrays: &[NpzArray]) -> Result<(), JointsFileError> {
+    use std::io::Write;
+    let err = |m: String| JointsFileError {
+        file: path.display().to_string(),
+        message: m,
+    };
+    let file = std::fs::File::create(path).map_err(|e| err(e.to_string()))?;
+    let mut zip = zip::ZipWriter::new(file);
+    let opts = zip::write::SimpleFileOptions::default()
+        .compression_method(zip::CompressionMethod::Deflated);
+    for (name, shape, values) in arrays {
+        let n: usize = shape.iter().product();
+        if n != values.len() {
+            return Err(err(format!(
+                "array {name}: shape {shape:?} needs {n} values, got {}",
+                values.len()
+            )));
+        }
+        let dims = match shape.len() {
+            1 => format!("({},)", shape[0]),
+            _ => format!(
+                "({})",
+                shape
+                    .iter()
+                    .map(|d| d.to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        };
+        let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {dims}, }}");
+        while (10 + header.len() + 1) % 64 != 0 {
+            header.push(' ');
+        }
+        header.push('\n');
+        let mut bytes = Vec::with_capacity(10 + header.len() + 4 * n);
+        bytes.extend_from_slice(b"\x93NUMPY\x01\x00");
+        bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+        bytes.extend_from_slice(header.as_bytes());
+        for v in values.iter() {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+        zip.start_file(format!("{name}.npy"), opts)
+            .map_err(|e| err(e.to_string()))?;
+        zip.write_all(&bytes).map_err(|e| err(e.to_string()))?;
+    }
+    zip.finish().map_err(|e| err(e.to_string()))?;
+    Ok(())
 }
 
 impl JointsFile {
@@ -169,6 +233,26 @@ impl JointsFile {
                 Ok(b)
             };
             let (shape, v) = parse_npy(&format!("{file}:{pick}"), &read(&pick)?)?;
+            let frames = frames_of(&format!("{file}:{pick}"), &shape, &v)?;
+            let mut visible = visibility(&frames);
+            if names.iter().any(|n| n == "mask.npy") {
+                let (mshape, m) = parse_npy(&format!("{file}:mask.npy"), &read("mask.npy")?)?;
+                if mshape != [frames.len(), J] {
+                    return Err(err(format!(
+                        "mask.npy has shape {mshape:?}, expected [{}, {J}] like the joints",
+                        frames.len()
+                    )));
+                }
+                for (t, row) in visible.iter_mut().enumerate() {
+                    for (j, v) in row.iter_mut().enumerate() {
+                        let x = m[t * J + j];
+                        if !x.is_finite() {
+                            return Err(err(format!("mask.npy: frame {t}, joint {j}: {x}")));
+                        }
+                        *v &= x != 0.0;
+                    }
+                }
+            }
             let mut fps = None;
             for key in ["fps.npy", "mocap_framerate.npy"] {
                 if names.iter().any(|n| n == key) {
@@ -176,17 +260,43 @@ impl JointsFile {
                     fps = f.first().copied();
                 }
             }
+            if let Some(f) = fps {
+                if !(f.is_finite() && f > 0.0 && f <= 10_000.0) {
+                    return Err(err(format!("fps {f} must be in (0, 10000]")));
+                }
+            }
             Ok(JointsFile {
-                frames: frames_of(&format!("{file}:{pick}"), &shape, &v)?,
+                frames,
+                visible,
                 fps,
             })
         } else {
             let (shape, v) = parse_npy(&file, &bytes)?;
+            let frames = frames_of(&file, &shape, &v)?;
             Ok(JointsFile {
-                frames: frames_of(&file, &shape, &v)?,
+                visible: visibility(&frames),
+                frames,
                 fps: None,
             })
         }
+    }
+
+    /// Resample to 10 fps by linear interpolation from `fps`; a resampled joint is observed
+    /// when both source frames it interpolates observe it (else NaN and unobserved).
+    pub fn resampled_with_visibility(&self, fps: f64) -> (Vec<Frame>, Vec<[bool; J]>) {
+        let masked = JointsFile {
+            frames: self
+                .frames
+                .iter()
+                .zip(&self.visible)
+                .map(|(f, v)| std::array::from_fn(|j| if v[j] { f[j] } else { [f64::NAN; 3] }))
+                .collect(),
+            visible: self.visible.clone(),
+            fps: self.fps,
+        };
+        let frames = masked.resampled(fps);
+        let visible = visibility(&frames);
+        (frames, visible)
     }
 
     /// Resample to 10 fps by linear interpolation from `fps`.

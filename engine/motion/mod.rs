@@ -7,6 +7,7 @@ pub mod baselines;
 pub mod bvh;
 pub mod clip;
 pub mod eval;
+pub mod input;
 pub mod joints_file;
 pub mod metrics;
 pub mod protocol;

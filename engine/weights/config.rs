@@ -99,6 +99,26 @@ pub struct SceneConfig {
     pub values: OccupancyValues,
 }
 
+impl SceneConfig {
+    /// SPEC §2's default grid: 32 × 32 × 16 voxels of 0.125 m over x, y ∈ [−2, 2] m and
+    /// z ∈ [0, 2] m of the canonical frame; channels 8, 16, 32; z_S of 128; occupied +1,
+    /// unknown 0, free −1.
+    pub fn spec_default() -> Self {
+        SceneConfig {
+            grid: [32, 32, 16],
+            voxel_size: 0.125,
+            origin: [-2.0, -2.0, 0.0],
+            channels: vec![8, 16, 32],
+            out_features: 128,
+            values: OccupancyValues {
+                occupied: 1.0,
+                unknown: 0.0,
+                free: -1.0,
+            },
+        }
+    }
+}
+
 /// The denoiser.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]

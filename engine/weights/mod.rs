@@ -31,6 +31,7 @@ pub struct Weights {
     file: String,
     config: Config,
     tensors: BTreeMap<String, HostTensor>,
+    metadata: BTreeMap<String, String>,
 }
 
 /// A file's name and bytes; gzip-compressed files (`.safetensors.gz`) are decompressed.
@@ -165,7 +166,19 @@ impl Weights {
             file: file.into(),
             config: config.expect("config parsed"),
             tensors,
+            metadata: meta.into_iter().collect(),
         })
+    }
+
+    /// A metadata entry of the file (`format`, `config`, `training`, …).
+    pub fn metadata(&self, key: &str) -> Option<&str> {
+        self.metadata.get(key).map(String::as_str)
+    }
+
+    /// The training record the exporter wrote (`training` metadata, JSON: steps, wall-clock,
+    /// data); `None` for files without one, such as the random test fixtures.
+    pub fn training(&self) -> Option<&str> {
+        self.metadata("training")
     }
 
     /// The file's name.

@@ -3,6 +3,27 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+
+mod progress;
+mod provenance;
+mod track;
+mod train_data;
+
+/// The shipped default weights.
+pub const DEFAULT_WEIGHTS: &str = "weights/humanflow-default.safetensors.gz";
+
+/// Load a weights file; say on stderr when it carries no training record (test fixtures with
+/// random weights), so that nobody reads its numbers as a model's.
+pub fn load_weights(path: &std::path::Path) -> Result<humanflow::weights::Weights, String> {
+    let w = humanflow::weights::Weights::load(path).map_err(|e| e.to_string())?;
+    if w.training().is_none() {
+        eprintln!(
+            "warning: {} has no training record: these are untrained weights (e.g. a test fixture with random weights), and what the model outputs means nothing",
+            path.display()
+        );
+    }
+    Ok(w)
+}
 use humanflow::{selfcheck, Gpu};
 
 #[derive(Parser)]
@@ -84,6 +105,24 @@ enum Command {
         /// Folder for the JSON and Markdown tables.
         #[arg(long, default_value = "out")]
         out: std::path::PathBuf,
+        /// Scenes around the validation motion for the model: `synthetic` (walls, boxes and
+        /// the --room scans placed outside the motion, seen from a sensor near the human, as in
+        /// training) or `none` (every grid unknown).
+        #[arg(long, default_value = "none")]
+        scenes: String,
+        /// Room scans to place around the motion with --scenes synthetic (repeatable).
+        #[arg(long)]
+        room: Vec<std::path::PathBuf>,
+        /// Evaluate only windows whose scene comes within this many metres of the motion.
+        #[arg(long)]
+        near_obstacles: Option<f64>,
+        /// Also run the model with the scene withheld (grid unknown): the scene ablation.
+        #[arg(long)]
+        scene_ablation: bool,
+        /// Smoothing width of the smoothed baseline in frames; chosen on the split's training
+        /// clips when not given.
+        #[arg(long)]
+        smooth_sigma: Option<f64>,
     },
     /// Closed-loop MAV navigation among replayed human motion; prints a table like the paper's
     /// Table III and draws top-down and side views of the first episode.
@@ -154,6 +193,14 @@ enum Command {
         #[arg(short, long, default_value = "out/policy-data")]
         output: std::path::PathBuf,
     },
+    /// Training material for the motion model: every window of the split's clips with corrupted
+    /// copies (pose noise, frame and body-part dropout, forecast masking) and scenes built
+    /// around the motion, as safetensors shards; resumable (finished shards are skipped).
+    MakeTrainData(train_data::Args),
+    /// Track and forecast a person from a motion file (BVH or joint arrays, any length) in an
+    /// optional scene scan, on the shipped default weights: writes the samples, their mean and
+    /// spread (.npz), what produced them (.json), and a picture (PNG strip and GIF).
+    Track(track::Args),
     /// Draw a window's ground truth (grey), observation (blue) and prediction (red) as a PNG
     /// strip of key frames and an animated GIF.
     Render {
@@ -198,6 +245,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Info { self_check, seed } => info(self_check, seed),
+        Command::MakeTrainData(a) => report(train_data::run(a)),
+        Command::Track(a) => report(track::run(a)),
         Command::Verify {
             weights,
             golden,
@@ -282,18 +331,28 @@ fn main() -> ExitCode {
             seed,
             stride,
             out,
-        } => report(eval(
-            &data,
-            &protocol,
+            scenes,
+            room,
+            near_obstacles,
+            scene_ablation,
+            smooth_sigma,
+        } => report(eval(EvalArgs {
+            data: &data,
+            protocol: &protocol,
             noise,
             observed,
-            &split,
-            weights.as_deref(),
+            split_file: &split,
+            weights: weights.as_deref(),
             samples,
             seed,
             stride,
-            &out,
-        )),
+            out: &out,
+            scenes: &scenes,
+            rooms: &room,
+            near_obstacles,
+            scene_ablation,
+            smooth_sigma,
+        })),
     }
 }
 
@@ -397,6 +456,10 @@ fn report(r: Result<(), String>) -> ExitCode {
     }
 }
 
+fn load_scan_points(path: &std::path::Path) -> Result<Vec<[f32; 3]>, String> {
+    humanflow::scene::load_points(path)
+}
+
 fn load_clips(
     data: &std::path::Path,
     names: &[String],
@@ -463,6 +526,8 @@ struct ModelMethod {
     plan: humanflow::sampling::ddpm::TrackForecastPlan,
     gpu: Gpu,
     grid: Vec<f32>,
+    scene_cfg: humanflow::weights::config::SceneConfig,
+    use_scene: bool,
     samples: usize,
     calls: u64,
 }
@@ -471,7 +536,7 @@ impl ModelMethod {
     /// Load weights and plan tracking + forecasting for `samples` samples, scene unknown.
     fn load(weights: &std::path::Path, samples: usize, first_seed: u64) -> Result<Self, String> {
         let gpu = Gpu::new().map_err(|e| e.to_string())?;
-        let wf = humanflow::weights::Weights::load(weights).map_err(|e| e.to_string())?;
+        let wf = load_weights(weights)?;
         let model =
             humanflow::models::humanflow::HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
         let m = model.motion().map_err(|e| e.to_string())?;
@@ -485,6 +550,8 @@ impl ModelMethod {
             plan,
             gpu,
             grid,
+            scene_cfg: m.config().scene_encoder.clone(),
+            use_scene: true,
             samples,
             calls: first_seed,
         })
@@ -493,19 +560,34 @@ impl ModelMethod {
 
 impl humanflow::motion::eval::Method for ModelMethod {
     fn name(&self) -> String {
-        format!("HumanFlow (engine, {} samples)", self.samples)
+        format!(
+            "HumanFlow (engine, {} samples{})",
+            self.samples,
+            if self.use_scene {
+                ""
+            } else {
+                ", scene unknown"
+            }
+        )
     }
     fn predict(
         &mut self,
-        _observed: &[humanflow::motion::window::Frame],
-        _visible: &[[bool; 22]],
-        _t_obs: usize,
-        obs: &humanflow::motion::window::Observation,
+        w: &humanflow::motion::eval::WindowInput,
     ) -> Result<Vec<Vec<humanflow::motion::window::Frame>>, String> {
+        let obs = w.observation;
+        let grid = match (w.scene, self.use_scene) {
+            (Some(scene), true) => humanflow::scene::occupancy::human_centric_grid(
+                &self.scene_cfg,
+                &obs.transform,
+                &[(scene.sensor, scene.points.clone())],
+            )
+            .encode(&self.scene_cfg.values),
+            _ => self.grid.clone(),
+        };
         self.calls += 1;
         let out = self
             .plan
-            .run(&self.gpu, &obs.encoder_input(), &self.grid, self.calls)
+            .run(&self.gpu, &obs.encoder_input(), &grid, self.calls)
             .map_err(|e| e.to_string())?;
         let t = obs.joints.len();
         Ok((0..self.samples)
@@ -529,31 +611,92 @@ impl humanflow::motion::eval::Method for ModelMethod {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn eval(
-    data: &std::path::Path,
-    protocol: &str,
+struct EvalArgs<'a> {
+    data: &'a std::path::Path,
+    protocol: &'a str,
     noise: f64,
     observed: usize,
-    split_file: &std::path::Path,
-    weights: Option<&std::path::Path>,
+    split_file: &'a std::path::Path,
+    weights: Option<&'a std::path::Path>,
     samples: usize,
     seed: u64,
     stride: usize,
-    out: &std::path::Path,
-) -> Result<(), String> {
-    use humanflow::motion::baselines::Baseline;
+    out: &'a std::path::Path,
+    scenes: &'a str,
+    rooms: &'a [std::path::PathBuf],
+    near_obstacles: Option<f64>,
+    scene_ablation: bool,
+    smooth_sigma: Option<f64>,
+}
+
+fn eval(a: EvalArgs) -> Result<(), String> {
+    use humanflow::motion::baselines::{Baseline, Smoothed};
     use humanflow::motion::eval::{
-        evaluate, markdown, BaselineMethod, EvalSettings, Method, Split,
+        choose_smoothing, evaluate_in_scenes, markdown, BaselineMethod, EvalSettings, Method,
+        SmoothedMethod, Split, WindowScene,
     };
     use humanflow::motion::protocol::Protocol;
+    let EvalArgs {
+        data,
+        protocol,
+        noise,
+        observed,
+        split_file,
+        weights,
+        samples,
+        seed,
+        stride,
+        out,
+        ..
+    } = a;
     let protocol = Protocol::parse(protocol, observed)
         .ok_or_else(|| format!("unknown protocol {protocol:?} (occ-l, occ-10, forecast)"))?;
     if stride == 0 {
         return Err("--stride must be ≥ 1".into());
     }
+    let use_scenes = match a.scenes {
+        "synthetic" => true,
+        "none" => false,
+        s => return Err(format!("--scenes {s:?}: expected synthetic or none")),
+    };
+    if a.near_obstacles.is_some() && !use_scenes {
+        return Err("--near-obstacles needs --scenes synthetic".into());
+    }
     let (split, mean) = Split::load(split_file)?;
     let (clips, mut left) = load_clips(data, &split.val);
+    let settings = EvalSettings {
+        protocol,
+        noise,
+        seed,
+        stride,
+        near_obstacles: a.near_obstacles,
+    };
+    let sigma = match a.smooth_sigma {
+        Some(s) if s >= 0.0 && s.is_finite() => s,
+        Some(s) => return Err(format!("--smooth-sigma {s} must be ≥ 0")),
+        None => {
+            let names: Vec<String> = split.train.iter().step_by(5).cloned().collect();
+            let (train, _) = load_clips(data, &names);
+            let tune = EvalSettings {
+                near_obstacles: None,
+                seed: seed ^ 0x7471_6e65,
+                ..settings
+            };
+            let (best, scored) =
+                choose_smoothing(&train, &tune, &mean, &[0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0])
+                    .map_err(|e| e.to_string())?;
+            eprintln!(
+                "smoothing width chosen on {} training clips: σ = {best} frames (GMPJPE-all {})",
+                train.len(),
+                scored
+                    .iter()
+                    .map(|(s, e)| format!("{s}: {e:.1} mm"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+            best
+        }
+    };
     let mut methods: Vec<Box<dyn Method>> = Baseline::ALL
         .iter()
         .map(|&b| {
@@ -563,14 +706,49 @@ fn eval(
             }) as Box<dyn Method>
         })
         .collect();
+    methods.push(Box::new(SmoothedMethod {
+        baseline: Smoothed { sigma },
+        mean_pose: mean,
+    }));
     if let Some(w) = weights {
         methods.push(Box::new(ModelMethod::load(w, samples, 0)?));
+        if a.scene_ablation {
+            let mut m = ModelMethod::load(w, samples, 0)?;
+            m.use_scene = false;
+            methods.push(Box::new(m));
+        }
     }
-    let settings = EvalSettings {
-        protocol,
-        noise,
-        seed,
-        stride,
+    let mut rooms = Vec::new();
+    for r in a.rooms {
+        let pts = load_scan_points(r)?;
+        let name = r
+            .file_stem()
+            .map_or("room".into(), |s| s.to_string_lossy().into_owned());
+        rooms.push(
+            humanflow::scene::synth::RoomScan::new(&name, &pts)
+                .ok_or_else(|| format!("{}: fewer than 100 finite points", r.display()))?,
+        );
+    }
+    let scene_settings = humanflow::scene::synth::SceneSettings::default();
+    let scene_source = |ci: usize, start: usize, gt: &[humanflow::motion::window::Frame]| {
+        use_scenes.then(|| {
+            let scene = humanflow::scene::synth::scene_around(
+                gt,
+                &rooms,
+                &scene_settings,
+                seed ^ (ci as u64) << 32 ^ (start as u64) << 8 ^ 0xE7A1,
+            );
+            let points = if scene.kind.starts_with("room") {
+                scene.points.clone()
+            } else {
+                scene.visible_points(1.0)
+            };
+            WindowScene {
+                sensor: scene.sensor,
+                clearance: scene.clearance(gt),
+                points,
+            }
+        })
     };
     let bar = indicatif::ProgressBar::new(clips.len() as u64).with_message("evaluating");
     bar.set_style(
@@ -579,8 +757,15 @@ fn eval(
         )
         .unwrap(),
     );
-    let (results, skipped) = evaluate(&clips, &settings, &mean, &mut methods, |_| bar.inc(1))
-        .map_err(|e| e.to_string())?;
+    let (results, skipped) = evaluate_in_scenes(
+        &clips,
+        &settings,
+        &mean,
+        &mut methods,
+        &scene_source,
+        |_| bar.inc(1),
+    )
+    .map_err(|e| e.to_string())?;
     bar.finish_and_clear();
     let unloadable = left.len();
     left.extend(skipped);
@@ -665,7 +850,13 @@ fn render(
     let (visible, t_obs) = protocol.visibility(WINDOW, seed);
     let observation = build_observation(obs, &visible, t_obs, &mean).map_err(|e| e.to_string())?;
     let predicted: Vec<Vec<Frame>> = if let Some(w) = weights {
-        ModelMethod::load(w, samples, seed)?.predict(obs, &visible, t_obs, &observation)?
+        ModelMethod::load(w, samples, seed)?.predict(&humanflow::motion::eval::WindowInput {
+            observed: obs,
+            visible: &visible,
+            t_obs,
+            observation: &observation,
+            scene: None,
+        })?
     } else {
         // Tracking: linear interpolation; forecasting: constant velocity (per-joint linear
         // extrapolation over 24 frames flies apart).
@@ -895,7 +1086,7 @@ fn make_policy_data(
         return Err("no training clip of 48 frames or more".into());
     }
     let gpu = Gpu::new().map_err(|e| e.to_string())?;
-    let wf = humanflow::weights::Weights::load(weights).map_err(|e| e.to_string())?;
+    let wf = load_weights(weights)?;
     let model =
         humanflow::models::humanflow::HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
     let m = model.motion().map_err(|e| e.to_string())?;
@@ -1119,7 +1310,13 @@ impl humanflow::control::sim::Planner for ForecastPlanner {
         let visible = vec![[true; 22]; WINDOW];
         let obs =
             build_observation(&frames, &visible, t_obs, &self.mean).map_err(|e| e.to_string())?;
-        let samples = self.method.predict(&frames, &visible, t_obs, &obs)?;
+        let samples = self.method.predict(&humanflow::motion::eval::WindowInput {
+            observed: &frames,
+            visible: &visible,
+            t_obs,
+            observation: &obs,
+            scene: None,
+        })?;
         let futures: Vec<Vec<humanflow::control::mpc::Joints>> =
             samples.iter().map(|f| f[t_obs..].to_vec()).collect();
         let problem = humanflow::control::mpc::ScenarioProblem {
@@ -1157,7 +1354,7 @@ impl PolicyPlanner {
         mean: humanflow::motion::window::Frame,
     ) -> Result<Self, String> {
         let gpu = Gpu::new().map_err(|e| e.to_string())?;
-        let wf = humanflow::weights::Weights::load(weights).map_err(|e| e.to_string())?;
+        let wf = load_weights(weights)?;
         let model =
             humanflow::models::humanflow::HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
         model.policy().map_err(|e| e.to_string())?;

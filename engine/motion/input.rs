@@ -1,0 +1,94 @@
+//! Motion from any supported file: `.bvh` / `.bvh.gz` through a joint map, or `.npy` / `.npz`
+//! joint arrays `[T, 22, 3]` (metres, z up; NaN = unobserved, or a `mask` array in the `.npz`),
+//! all resampled to 10 fps; and folders of them, searched recursively.
+
+use std::path::{Path, PathBuf};
+
+use super::clip::{SkeletalClip, FPS};
+use super::joints_file::JointsFile;
+use super::skeleton::{JointMap, J};
+use super::window::Frame;
+
+/// Motion read from a file, at 10 fps.
+#[derive(Debug, Clone)]
+pub struct MotionInput {
+    /// Where it came from.
+    pub file: String,
+    /// Joints, world frame, `[T][J]` (NaN where unobserved).
+    pub frames: Vec<Frame>,
+    /// Observed joints.
+    pub visible: Vec<[bool; J]>,
+    /// The skeletal clip, for BVH input (pose noise needs its rotations).
+    pub clip: Option<SkeletalClip>,
+}
+
+/// Whether a path names a motion file this crate reads.
+pub fn is_motion_file(path: &Path) -> bool {
+    let n = path.to_string_lossy().to_ascii_lowercase();
+    n.ends_with(".bvh") || n.ends_with(".bvh.gz") || n.ends_with(".npy") || n.ends_with(".npz")
+}
+
+/// Every motion file under `dir` (recursively), or `dir` itself when it is a file; sorted.
+pub fn find_motion_files(path: &Path) -> Result<Vec<PathBuf>, String> {
+    if path.is_file() {
+        return if is_motion_file(path) {
+            Ok(vec![path.to_path_buf()])
+        } else {
+            Err(format!(
+                "{}: not a motion file (.bvh, .bvh.gz, .npy or .npz)",
+                path.display()
+            ))
+        };
+    }
+    let mut out = Vec::new();
+    let mut stack = vec![path.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        let entries = std::fs::read_dir(&d).map_err(|e| format!("{}: {e}", d.display()))?;
+        for e in entries {
+            let p = e.map_err(|e| format!("{}: {e}", d.display()))?.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if is_motion_file(&p) {
+                out.push(p);
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// Load one motion file. `map` binds BVH skeletons; `fps` is the frame rate of `.npy` files
+/// (and of `.npz` files that do not say), resampled to 10 fps.
+pub fn load_motion(path: &Path, map: &JointMap, fps: f64) -> Result<MotionInput, String> {
+    let file = path.display().to_string();
+    let lower = file.to_ascii_lowercase();
+    if lower.ends_with(".npy") || lower.ends_with(".npz") {
+        let jf = JointsFile::load(path).map_err(|e| e.to_string())?;
+        let rate = jf.fps.unwrap_or(fps);
+        if !(rate.is_finite() && rate > 0.0) {
+            return Err(format!("{file}: frame rate {rate} must be positive"));
+        }
+        let (frames, visible) = if (rate - FPS).abs() < 1e-9 {
+            (jf.frames, jf.visible)
+        } else {
+            jf.resampled_with_visibility(rate)
+        };
+        if frames.is_empty() {
+            return Err(format!("{file}: no frames"));
+        }
+        return Ok(MotionInput {
+            file,
+            frames,
+            visible,
+            clip: None,
+        });
+    }
+    let clip = SkeletalClip::load(path, map).map_err(|e| e.to_string())?;
+    let frames = clip.joints(None).map_err(|e| e.to_string())?;
+    Ok(MotionInput {
+        file,
+        visible: vec![[true; J]; frames.len()],
+        frames,
+        clip: Some(clip),
+    })
+}

@@ -1,0 +1,248 @@
+//! `humanflow track`: track and forecast a person from the user's own motion file, optionally
+//! in a scanned scene, on the shipped default weights unless told otherwise.
+
+use std::path::PathBuf;
+
+use humanflow::models::humanflow::HumanFlow;
+use humanflow::motion::input::load_motion;
+use humanflow::motion::joints_file::write_npz;
+use humanflow::motion::render::{panel, strip, write_gif, Scene};
+use humanflow::motion::skeleton::{JointMap, J};
+use humanflow::motion::window::Frame;
+use humanflow::sampling::ddpm::TrackForecastPlan;
+use humanflow::tracking::{track, SceneScan, TrackSettings};
+use humanflow::Gpu;
+
+/// Arguments of `track`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Motion: .bvh / .bvh.gz (through --map), or .npy / .npz joints [T, 22, 3] in metres,
+    /// z up (NaN = unobserved, or a `mask` [T, 22] array in the .npz).
+    input: PathBuf,
+    /// Scene scan or mesh (.pcd, .ply, .obj) in the motion's world frame.
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// Sensor position of the scan, `x,y,z` in the world frame (rays are cast from it).
+    #[arg(long, default_value = "0,0,0", value_parser = parse_point)]
+    sensor: [f64; 3],
+    /// Only the first N frames (10 fps) are observed; the rest is forecast (and compared with
+    /// the input in the picture).
+    #[arg(long)]
+    observed: Option<usize>,
+    /// Frames (10 fps) to forecast past the end of the input (0–40).
+    #[arg(long, default_value_t = 0)]
+    forecast: usize,
+    /// Samples per window.
+    #[arg(long, default_value_t = 10)]
+    samples: usize,
+    /// Engine weights.
+    #[arg(long, default_value = crate::DEFAULT_WEIGHTS)]
+    weights: PathBuf,
+    /// Joint map of BVH input (default: the Bandai Namco map).
+    #[arg(long)]
+    map: Option<PathBuf>,
+    /// Frame rate of .npy input (and of .npz input that does not store one).
+    #[arg(long, default_value_t = 10.0)]
+    fps: f64,
+    /// Frames between window starts (1–48).
+    #[arg(long, default_value_t = 24)]
+    stride: usize,
+    /// Seed of the sampler.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output folder.
+    #[arg(short, long, default_value = "out/track")]
+    output: PathBuf,
+}
+
+fn parse_point(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| {
+            x.trim()
+                .parse::<f64>()
+                .map_err(|_| format!("{x:?} is not a number"))
+        })
+        .collect::<Result<_, _>>()?;
+    match v.as_slice() {
+        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([*x, *y, *z]),
+        _ => Err(format!("{s:?}: expected three finite numbers x,y,z")),
+    }
+}
+
+/// Run it.
+pub fn run(a: Args) -> Result<(), String> {
+    if a.samples == 0 {
+        return Err("--samples must be ≥ 1".into());
+    }
+    if !(a.fps.is_finite() && a.fps > 0.0) {
+        return Err(format!("--fps {} must be positive", a.fps));
+    }
+    let map = match &a.map {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
+            JointMap::parse(&p.display().to_string(), &text).map_err(|e| e.to_string())?
+        }
+        None => JointMap::bandai(),
+    };
+    let motion = load_motion(&a.input, &map, a.fps)?;
+    let frames = motion.frames.len();
+    if let Some(n) = a.observed {
+        if n == 0 || n > frames {
+            return Err(format!(
+                "--observed {n}: {} has {frames} frames at 10 fps, so 1–{frames}",
+                a.input.display()
+            ));
+        }
+    }
+    let scene = match &a.scene {
+        Some(p) => Some(SceneScan {
+            sensor: a.sensor,
+            points: crate::load_scan_points(p)?
+                .into_iter()
+                .filter(|q| q.iter().all(|c| c.is_finite()))
+                .map(|q| q.map(|c| c as f64))
+                .collect(),
+        }),
+        None => None,
+    };
+    let gpu = Gpu::new().map_err(|e| e.to_string())?;
+    let wf = crate::load_weights(&a.weights)?;
+    let model = HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
+    let m = model.motion().map_err(|e| e.to_string())?;
+    let plan = TrackForecastPlan::new(&gpu, m, a.samples).map_err(|e| e.to_string())?;
+    let settings = TrackSettings {
+        stride: a.stride,
+        forecast: a.forecast,
+        observed: a.observed,
+        seed: a.seed,
+    };
+    let t0 = std::time::Instant::now();
+    let tr = track(
+        &gpu,
+        m,
+        &plan,
+        &motion.frames,
+        &motion.visible,
+        scene.as_ref(),
+        &settings,
+    )
+    .map_err(|e| e.to_string())?;
+    let seconds = t0.elapsed().as_secs_f64();
+    let total = tr.mean.len();
+    std::fs::create_dir_all(&a.output).map_err(|e| format!("{}: {e}", a.output.display()))?;
+    let stem = {
+        let name = a
+            .input
+            .file_name()
+            .map_or("input".into(), |f| f.to_string_lossy().into_owned());
+        let base = [".bvh.gz", ".bvh", ".npz", ".npy"]
+            .iter()
+            .find_map(|e| name.strip_suffix(e))
+            .unwrap_or(&name)
+            .to_string();
+        format!(
+            "{base}_obs{}_fc{}_s{}_seed{}{}",
+            a.observed.unwrap_or(frames),
+            a.forecast,
+            a.samples,
+            a.seed,
+            if scene.is_some() { "_scene" } else { "" }
+        )
+    };
+    let flat = |f: &[Frame]| -> Vec<f32> {
+        f.iter()
+            .flat_map(|x| x.iter().flat_map(|p| p.map(|c| c as f32)))
+            .collect()
+    };
+    let samples: Vec<f32> = tr.samples.iter().flat_map(|s| flat(s)).collect();
+    let spread: Vec<f32> = tr.spread.iter().flat_map(|r| r.map(|v| v as f32)).collect();
+    let mask: Vec<f32> = tr
+        .observed
+        .iter()
+        .flat_map(|r| r.map(|v| if v { 1.0 } else { 0.0 }))
+        .collect();
+    let npz = a.output.join(format!("{stem}.npz"));
+    write_npz(
+        &npz,
+        &[
+            ("samples", vec![a.samples, total, J, 3], &samples),
+            ("mean", vec![total, J, 3], &flat(&tr.mean)),
+            ("spread", vec![total, J], &spread),
+            ("mask", vec![total, J], &mask),
+            ("fps", vec![1], &[10.0]),
+        ],
+    )
+    .map_err(|e| e.to_string())?;
+    let provenance = serde_json::json!({
+        "command": std::env::args().collect::<Vec<_>>(),
+        "input": motion.file,
+        "frames_in": frames,
+        "frames_out": total,
+        "observed": a.observed.unwrap_or(frames),
+        "forecast": a.forecast,
+        "scene": a.scene.as_ref().map(|p| p.display().to_string()),
+        "sensor": a.sensor,
+        "weights": crate::provenance::weights(&a.weights),
+        "samples": a.samples,
+        "stride": a.stride,
+        "seed": a.seed,
+        "windows": tr.windows,
+        "seconds": seconds,
+        "engine": crate::provenance::engine(&gpu),
+        "arrays": {"samples": "[S, T, 22, 3] m, world frame", "mean": "[T, 22, 3]", "spread": "[T, 22] RMS distance of the samples from their mean, m", "mask": "[T, 22] 1 = observed", "fps": "10"},
+    });
+    let json = a.output.join(format!("{stem}.json"));
+    std::fs::write(&json, serde_json::to_string_pretty(&provenance).unwrap())
+        .map_err(|e| format!("{}: {e}", json.display()))?;
+
+    // Picture: truth (grey) where the input is complete, observation (blue), samples (red).
+    let truth_known = motion.visible.iter().all(|v| v.iter().all(|&b| b));
+    let observed_len = a.observed.unwrap_or(frames);
+    let frame_panel = |k: usize| {
+        let truth = (truth_known && k < frames).then(|| motion.frames[k]);
+        let vis = tr.observed[k];
+        let o: Frame = if k < frames {
+            motion.frames[k]
+        } else {
+            tr.mean[k]
+        };
+        let preds: Vec<Frame> = tr.samples.iter().take(3).map(|s| s[k]).collect();
+        let scene = Scene {
+            truth: truth.as_ref(),
+            observed: (k < observed_len).then_some((&o, &vis)),
+            predicted: &preds,
+        };
+        let label = format!(
+            "t={:.1}s{}",
+            k as f64 / 10.0,
+            if k >= observed_len { " forecast" } else { "" }
+        );
+        panel(&scene, [tr.mean[k][0][0], tr.mean[k][0][1]], &label)
+    };
+    let keys: Vec<usize> = (0..8).map(|i| i * (total - 1) / 7).collect();
+    let png = a.output.join(format!("{stem}.png"));
+    strip(&keys.iter().map(|&k| frame_panel(k)).collect::<Vec<_>>())
+        .save(&png)
+        .map_err(|e| format!("{}: {e}", png.display()))?;
+    let gif = a.output.join(format!("{stem}.gif"));
+    write_gif(&gif, (0..total).map(frame_panel).collect(), 10)
+        .map_err(|e| format!("{}: {e}", gif.display()))?;
+    let mean_spread = tr.spread.iter().flatten().sum::<f64>() / (total * J) as f64;
+    println!(
+        "{}: {frames} frames in, {total} out ({} windows, {} samples, {:.1} s); mean spread {:.0} mm",
+        motion.file,
+        tr.windows.len(),
+        a.samples,
+        seconds,
+        1e3 * mean_spread
+    );
+    println!(
+        "wrote {}, {}, {} and {}",
+        npz.display(),
+        json.display(),
+        png.display(),
+        gif.display()
+    );
+    Ok(())
+}

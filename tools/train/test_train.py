@@ -1,0 +1,101 @@
+#!/usr/bin/env python3
+"""The training code for real, on a tiny config for a few steps (CI; never full training).
+
+    python tools/train/test_train.py HUMANFLOW_BINARY DATA_DIR OUT_DIR
+
+Writes training material for three clips with the engine (`humanflow make-train-data`), trains
+both stages of the `tiny` preset, checks that each loss falls, that a restart resumes, that the
+exported weights equal the training-time network (normalisation folded into the first and last
+convolutions), and that `humanflow verify` passes on the export. Prints 'N passed, M failed'.
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(HERE))
+sys.path.insert(0, os.path.dirname(HERE))
+sys.path.insert(0, HERE)
+
+import torch  # noqa: E402
+
+import train  # noqa: E402
+from humanflow_ref import HumanFlow  # noqa: E402
+
+passed, failed = 0, 0
+
+
+def check(name, ok, detail=""):
+    global passed, failed
+    print(("ok   " if ok else "FAIL ") + name + (f": {detail}" if detail else ""), flush=True)
+    passed, failed = passed + bool(ok), failed + (not ok)
+
+
+def losses(run, stage):
+    rows = [json.loads(x) for x in open(os.path.join(run, "log.jsonl")) if x.strip()]
+    return [r["loss"] for r in rows if r["stage"] == stage]
+
+
+def main():
+    binary, data, out = sys.argv[1], sys.argv[2], sys.argv[3]
+    os.makedirs(out, exist_ok=True)
+    split = json.load(open(os.path.join(ROOT, "weights/splits/bandai.json")))
+    clips = [c for c in split["train"] if "walk" in c][:3]
+    tiny_split = dict(split, train=clips)
+    split_path = os.path.join(out, "split.json")
+    json.dump(tiny_split, open(split_path, "w"))
+    shards = os.path.join(out, "data")
+    subprocess.run([binary, "make-train-data", "--data", data, "--split", split_path, "--stride", "8",
+                    "--variants", "2", "--clips-per-shard", "2", "-o", shards], check=True)
+    check("make-train-data wrote shards", len(os.listdir(shards)) >= 1, str(os.listdir(shards)))
+    run = os.path.join(out, "run")
+    common = ["--data", shards, "--run", run, "--preset", "tiny", "--batch", "16", "--log-every", "5",
+              "--threads", "2", "--lr", "2e-3", "--warmup", "5", "--mean-pose", split_path]
+    train.main(["--stage", "ae", "--steps", "40"] + common)
+    ae = losses(run, "ae")
+    check("autoencoder loss falls", ae[-1] < 0.5 * ae[0], f"{ae[0]:.4f} → {ae[-1]:.4f}")
+    train.main(["--stage", "ae", "--steps", "50"] + common)
+    ck = torch.load(os.path.join(run, "ae.pt"), weights_only=True)
+    check("a restart resumes from the checkpoint", ck["step"] == 50, f"step {ck['step']}")
+    engine_file = os.path.join(out, "tiny.safetensors")
+    train.main(["--stage", "diffusion", "--steps", "40", "--export", engine_file] + common)
+    df = losses(run, "diffusion")
+    check("diffusion loss falls", df[-1] < 0.8 * df[0], f"{df[0]:.4f} → {df[-1]:.4f}")
+
+    # The exported (folded) network equals the training-time one with its normalisation.
+    ck = torch.load(os.path.join(run, "diffusion.pt"), weights_only=True)
+    cfg, norm = ck["config"], ck["norm"]
+    raw = HumanFlow(cfg)
+    raw.load_state_dict(ck["model"])
+    folded = HumanFlow(cfg)
+    folded.load_state_dict(torch.load(os.path.join(run, "model.pt"), weights_only=True)["state_dict"])
+    raw.eval(), folded.eval()
+    batch = train.load_shards(shards)
+    x = batch["target"][:4].reshape(4, 48, 66)
+    obs = batch["observation"][:4]
+    with torch.no_grad():
+        a = raw.decoder(raw.encoder(x / norm["in_scale"])) * norm["out_std"] + norm["out_mean"]
+        b = folded.decoder(folded.encoder(x))
+        za = raw.noisy_encoder(torch.cat([obs[..., :66] / norm["in_scale"], obs[..., 66:]], -1))
+        zb = folded.noisy_encoder(obs)
+    err = max((a - b).abs().max().item(), (za - zb).abs().max().item())
+    check("exported weights equal the trained network", err < 1e-4, f"max abs difference {err:.2e}")
+
+    golden = os.path.join(out, "tiny_golden.safetensors")
+    sys.path.insert(0, os.path.dirname(HERE))
+    import export as exporter
+    rc = exporter.main([os.path.join(run, "model.pt"), "-o", os.path.join(out, "tiny2.safetensors"),
+                        "--golden", golden])
+    check("export with a golden file", rc == 0)
+    v = subprocess.run([binary, "verify", engine_file, golden], capture_output=True, text=True)
+    print(v.stdout, v.stderr)
+    check("humanflow verify passes on the trained export", v.returncode == 0)
+    check("the export carries a training record", "no training record" not in v.stderr, v.stderr.strip()[:200])
+    print(f"{passed} passed, {failed} failed")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,431 @@
+#!/usr/bin/env python3
+"""Train HumanFlow on the shards of `humanflow make-train-data` (the paper's recipe, two stages).
+
+    python tools/train/train.py --stage ae        --data out/train-data --run runs/default
+    python tools/train/train.py --stage diffusion --data out/train-data --run runs/default
+
+Stage `ae`: the motion autoencoder E, D (L2 + λ_vel·velocity + λ_bone·bone length). Stage
+`diffusion`: E_B, E_S and the denoiser with E and D frozen (x0-prediction DDPM over the training
+steps; loss = latent L2 + decoded position L2 + λ_vel·velocity + λ_foot·foot contact +
+λ_bone·bone length). AdamW; augmentation strength follows the paper's cosine schedule: a batch
+draws samples whose strength u (written by make-train-data) is at most
+max(floor, ½(1 − cos(π·step/ramp))).
+
+A run folder holds `config.json` (the model config, fixed at the first start), `STAGE.pt`
+(model, optimizer, step: written every --ckpt-minutes and at the end; a restart resumes from
+it), `log.jsonl` (loss every --log-every steps), `STAGE-loss.png`, and with --export the
+engine file of the latest weights. `--device cuda` trains the same on a GPU; under `torchrun`
+the same script trains with DistributedDataParallel (one process per GPU).
+"""
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+import torch.nn.functional as F  # noqa: E402
+from safetensors.numpy import load_file  # noqa: E402
+
+from humanflow_ref import HumanFlow  # noqa: E402
+from humanflow_ref.config import default_config, small_config  # noqa: E402
+
+PARENTS = [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19]
+FEET = [7, 8, 10, 11]  # ankles, toes
+STAGES = {"ae": ("encoder", "decoder"), "diffusion": ("noisy_encoder", "scene_encoder", "denoiser")}
+
+
+def presets():
+    """Model configs by name. `cpu` is the shipped default: the paper's autoencoder and scene
+    grid, a narrower and shallower denoiser and a lighter scene encoder, sized to train on two
+    CPU cores in a few hours (see weights/README.md)."""
+    cpu = default_config()
+    m = cpu["motion"]
+    m["denoiser"]["transformer"].update({"layers": 6, "ff": 512})
+    m["scene_encoder"]["channels"] = [4, 8, 16]
+    # Measured on this data (250–400 steps of the autoencoder): pre-norm layers without dropout
+    # reach a 10× lower loss than PyTorch's post-norm default with dropout 0.1, and run 1.6×
+    # faster on the CPU.
+    for part in ("encoder", "noisy_encoder", "decoder"):
+        m[part]["transformer"].update({"norm_first": True, "dropout": 0.0})
+    m["denoiser"]["transformer"].update({"norm_first": True, "dropout": 0.0})
+    # For tests: every dimension small, but SPEC §2's grid (what make-train-data writes).
+    tiny = small_config()
+    spec_grid = default_config()["motion"]["scene_encoder"]
+    tiny["motion"]["scene_encoder"].update({k: spec_grid[k] for k in ("grid", "voxel_size", "origin")})
+    tiny["motion"]["scene_encoder"]["channels"] = [2, 3, 4]
+    return {"paper": default_config(), "cpu": cpu, "tiny": tiny}
+
+
+def load_shards(folder, limit=None):
+    files = sorted(f for f in os.listdir(folder) if f.endswith(".safetensors"))
+    if not files:
+        raise SystemExit(f"{folder}: no .safetensors shards (run `humanflow make-train-data`)")
+    parts = {k: [] for k in ("target", "observation", "grid", "t_obs", "strength", "clearance")}
+    for f in files[:limit]:
+        d = load_file(os.path.join(folder, f))
+        for k in parts:
+            parts[k].append(d[k])
+    out = {k: torch.from_numpy(np.concatenate(v)) for k, v in parts.items()}
+    if len(out["target"]) == 0:
+        raise SystemExit(f"{folder}: the shards hold no samples")
+    return out
+
+
+class Batches:
+    """Random batches following the strength schedule."""
+
+    def __init__(self, data, batch, ramp, floor, seed, rank=0):
+        self.data, self.batch, self.ramp, self.floor = data, batch, ramp, floor
+        self.order = torch.argsort(data["strength"])
+        self.sorted_strength = data["strength"][self.order].contiguous()
+        self.g = torch.Generator().manual_seed(seed * 1000 + rank)
+
+    def strength(self, step):
+        s = 0.5 * (1 - math.cos(math.pi * min(1.0, step / max(1, self.ramp))))
+        return max(self.floor, s)
+
+    def draw(self, step):
+        n = int(torch.searchsorted(self.sorted_strength, torch.tensor(self.strength(step) + 1e-6)))
+        n = max(n, min(len(self.order), self.batch))
+        idx = self.order[torch.randint(0, n, (self.batch,), generator=self.g)]
+        return {k: v[idx] for k, v in self.data.items()}
+
+
+def grid_values(grid_i8, cfg):
+    v = cfg["motion"]["scene_encoder"]["values"]
+    g = grid_i8.float()
+    out = torch.full_like(g, v["unknown"])
+    out[grid_i8 == 1] = v["occupied"]
+    out[grid_i8 == -1] = v["free"]
+    return out[:, None]
+
+
+def joints(x):
+    return x.reshape(x.shape[0], x.shape[1], 22, 3)
+
+
+def bone_loss(pred, gt):
+    p, g = joints(pred), joints(gt)
+    child = list(range(1, 22))
+    par = PARENTS[1:]
+    lp = (p[:, :, child] - p[:, :, par]).norm(dim=-1)
+    lg = (g[:, :, child] - g[:, :, par]).norm(dim=-1)
+    return F.mse_loss(lp, lg)
+
+
+def vel_loss(pred, gt):
+    return F.mse_loss(pred[:, 1:] - pred[:, :-1], gt[:, 1:] - gt[:, :-1])
+
+
+def foot_loss(pred, gt, fps=10.0, thresh=0.1):
+    """Predicted foot velocity where the ground-truth foot is in contact (slower than thresh)."""
+    p, g = joints(pred)[:, :, FEET], joints(gt)[:, :, FEET]
+    vp = (p[:, 1:] - p[:, :-1]) * fps
+    vg = ((g[:, 1:] - g[:, :-1]) * fps).norm(dim=-1)
+    contact = (vg < thresh).float()[..., None]
+    return (vp.pow(2) * contact).mean()
+
+
+def norm_stats(data):
+    """Scale of the input coordinates (RMS per axis, about 0, so that zero padding of the
+    first convolution stays exact when folded) and mean/std of every output feature."""
+    t = data["target"].reshape(-1, 22, 3).double()
+    s_in = t.pow(2).mean(dim=0).mean(dim=0).sqrt().clamp(min=1e-3)
+    flat = data["target"].reshape(-1, 66).double()
+    return {"in_scale": s_in.repeat(22).float(), "out_mean": flat.mean(0).float(),
+            "out_std": flat.std(0).clamp(min=1e-3).float()}
+
+
+def folded_state(model, norm):
+    """The state dict with the normalisation folded into E's and E_B's first convolution and
+    D's last one: the engine file holds plain SPEC §2 modules."""
+    sd = {k: v.clone() for k, v in model.state_dict().items()}
+    s_in = norm["in_scale"]
+    for part in ("encoder", "noisy_encoder"):
+        w = sd[f"{part}.down.0.c1.weight"]
+        w[:, :66, :] /= s_in[None, :, None]
+    w, b = sd["decoder.proj.weight"], sd["decoder.proj.bias"]
+    sd["decoder.proj.weight"] = w * norm["out_std"][:, None, None]
+    sd["decoder.proj.bias"] = b * norm["out_std"] + norm["out_mean"]
+    return sd
+
+
+def make_schedule(ab, t, x0, noise):
+    a = ab[t].view(-1, 1, 1)
+    return a.sqrt() * x0 + (1 - a).sqrt() * noise
+
+
+def plot_losses(log_path, out_png, stage):
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    rows = [json.loads(line) for line in open(log_path) if line.strip()]
+    rows = [r for r in rows if r.get("stage") == stage]
+    if not rows:
+        return
+    keys = [k for k in rows[-1] if k.startswith("loss")]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for k in keys:
+        ax.plot([r["step"] for r in rows if k in r], [r[k] for r in rows if k in r], label=k)
+    if any("val" in r for r in rows):
+        vr = [r for r in rows if "val" in r]
+        ax.plot([r["step"] for r in vr], [r["val"] for r in vr], "k.-", label="val (pos L2)")
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss")
+    ax.set_title(f"HumanFlow training, stage {stage}")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=100)
+    plt.close(fig)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--stage", choices=list(STAGES), required=True)
+    ap.add_argument("--data", required=True, help="folder of training shards")
+    ap.add_argument("--val-data", help="folder of validation shards (loss reported)")
+    ap.add_argument("--run", required=True, help="run folder (checkpoints, log, curves)")
+    ap.add_argument("--preset", default="cpu", choices=["cpu", "paper", "tiny"])
+    ap.add_argument("--mean-pose", help="split JSON whose mean_pose goes into the weights")
+    ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--batch", type=int, default=64)
+    ap.add_argument("--lr", type=float, default=5e-4)
+    ap.add_argument("--weight-decay", type=float, default=1e-2)
+    ap.add_argument("--warmup", type=int, default=200)
+    ap.add_argument("--ramp", type=int, default=None, help="steps of the strength schedule (default: half of --steps)")
+    ap.add_argument("--strength-floor", type=float, default=0.3)
+    ap.add_argument("--lambda-vel", type=float, default=1.0)
+    ap.add_argument("--lambda-foot", type=float, default=0.1)
+    ap.add_argument("--lambda-bone", type=float, default=0.1)
+    ap.add_argument("--lambda-pos", type=float, default=1.0, help="decoded position L2 (diffusion stage)")
+    ap.add_argument("--clip", type=float, default=5.0, help="gradient-norm clipping")
+    ap.add_argument("--ckpt-minutes", type=float, default=5.0)
+    ap.add_argument("--log-every", type=int, default=25)
+    ap.add_argument("--val-every", type=int, default=500)
+    ap.add_argument("--max-shards", type=int, default=None)
+    ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--export", help="engine file to write from the latest weights (tools/export.py)")
+    ap.add_argument("--max-minutes", type=float, default=None, help="stop (with a checkpoint) after this long")
+    a = ap.parse_args(argv)
+
+    distributed = "WORLD_SIZE" in os.environ and int(os.environ["WORLD_SIZE"]) > 1
+    rank = 0
+    if distributed:
+        torch.distributed.init_process_group("nccl" if a.device.startswith("cuda") else "gloo")
+        rank = torch.distributed.get_rank()
+        if a.device.startswith("cuda"):
+            a.device = f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}"
+            torch.cuda.set_device(a.device)
+    if a.threads:
+        torch.set_num_threads(a.threads)
+    torch.manual_seed(a.seed + rank)
+    dev = torch.device(a.device)
+    os.makedirs(a.run, exist_ok=True)
+
+    cfg_path = os.path.join(a.run, "config.json")
+    if os.path.exists(cfg_path):
+        cfg = json.load(open(cfg_path))
+    else:
+        cfg = presets()[a.preset]
+        cfg.pop("policy", None)
+        if rank == 0:
+            json.dump(cfg, open(cfg_path, "w"), indent=1)
+    model = HumanFlow(cfg)
+    if a.mean_pose:
+        mp = json.load(open(a.mean_pose))["mean_pose"]
+        model.mean_pose.copy_(torch.tensor(mp, dtype=torch.float32))
+
+    ckpt_path = os.path.join(a.run, f"{a.stage}.pt")
+    step, elapsed = 0, 0.0
+    if a.stage == "diffusion":
+        ae = os.path.join(a.run, "ae.pt")
+        if not os.path.exists(ckpt_path):
+            if not os.path.exists(ae):
+                raise SystemExit(f"{ae}: train the autoencoder first (--stage ae)")
+            model.load_state_dict(torch.load(ae, map_location="cpu", weights_only=True)["model"])
+    trained = [getattr(model, n) for n in STAGES[a.stage]]
+    params = [p for mod in trained for p in mod.parameters()]
+    for p in model.parameters():
+        p.requires_grad_(False)
+    for p in params:
+        p.requires_grad_(True)
+    opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=a.weight_decay)
+    if os.path.exists(ckpt_path):
+        ck = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        step, elapsed = ck["step"], ck.get("elapsed", 0.0)
+        if rank == 0:
+            print(f"resumed {ckpt_path} at step {step} ({elapsed / 60:.1f} min trained)", flush=True)
+    if a.mean_pose is None and not os.path.exists(ckpt_path) and a.stage == "ae" and rank == 0:
+        print("warning: no --mean-pose; the weights' mean_pose stays zero", file=sys.stderr)
+    model.to(dev)
+    module = model
+    if distributed:
+        wrapped = torch.nn.ModuleDict({n: getattr(model, n) for n in STAGES[a.stage]})
+        ddp = torch.nn.parallel.DistributedDataParallel(wrapped)
+        parts = {n: ddp.module[n] for n in STAGES[a.stage]}
+    else:
+        ddp, parts = None, {n: getattr(model, n) for n in STAGES[a.stage]}
+
+    data = load_shards(a.data, a.max_shards)
+    norm = None
+    for path in (ckpt_path, os.path.join(a.run, "ae.pt")):
+        if os.path.exists(path):
+            norm = torch.load(path, map_location="cpu", weights_only=True).get("norm")
+            break
+    if norm is None:
+        norm = norm_stats(data)
+    s_in, o_mean, o_std = (norm[k].to(dev) for k in ("in_scale", "out_mean", "out_std"))
+    val = load_shards(a.val_data, a.max_shards) if a.val_data else None
+    ramp = a.ramp if a.ramp is not None else a.steps // 2
+    batches = Batches(data, a.batch, ramp, a.strength_floor, a.seed + step, rank)
+    if rank == 0:
+        n = sum(p.numel() for p in params)
+        print(f"stage {a.stage}: {len(data['target'])} samples, {n / 1e6:.2f} M trainable parameters, "
+              f"batch {a.batch}, steps {step}→{a.steps}", flush=True)
+    ab = model.schedule.alphas_cumprod.to(dev)
+    T = cfg["motion"]["diffusion"]["train_steps"]
+
+    def losses(b, train=True):
+        tgt = b["target"].to(dev).reshape(-1, 48, 66)
+        if a.stage == "ae":
+            z = parts["encoder"](tgt / s_in)
+            rec = parts["decoder"](z) * o_std + o_mean
+            lp = F.mse_loss(rec, tgt)
+            lv, lb = vel_loss(rec, tgt), bone_loss(rec, tgt)
+            total = lp + a.lambda_vel * lv + a.lambda_bone * lb
+            return total, {"loss": total.item(), "loss_pos": lp.item(), "loss_vel": lv.item(), "loss_bone": lb.item()}
+        with torch.no_grad():
+            model.encoder.eval()
+            z0 = model.encoder(tgt / s_in)
+        obs = b["observation"].to(dev)
+        zn = parts["noisy_encoder"](torch.cat([obs[..., :66] / s_in, obs[..., 66:]], dim=-1))
+        zs = parts["scene_encoder"](grid_values(b["grid"].to(dev), cfg))
+        t = torch.randint(0, T, (tgt.shape[0],), device=dev)
+        x_t = make_schedule(ab, t, z0, torch.randn_like(z0))
+        x0 = parts["denoiser"](x_t, zn, t, zs)
+        model.decoder.eval()
+        rec = model.decoder(x0) * o_std + o_mean
+        ll = F.mse_loss(x0, z0)
+        lp = F.mse_loss(rec, tgt)
+        lv, lf, lb = vel_loss(rec, tgt), foot_loss(rec, tgt), bone_loss(rec, tgt)
+        total = ll + a.lambda_pos * lp + a.lambda_vel * lv + a.lambda_foot * lf + a.lambda_bone * lb
+        return total, {"loss": total.item(), "loss_latent": ll.item(), "loss_pos": lp.item(),
+                       "loss_vel": lv.item(), "loss_foot": lf.item(), "loss_bone": lb.item()}
+
+    def validate():
+        if val is None:
+            return None
+        for mod in parts.values():
+            mod.eval()
+        g = torch.Generator().manual_seed(123)
+        idx = torch.randperm(len(val["target"]), generator=g)[:512]
+        out = []
+        with torch.no_grad():
+            for k in range(0, len(idx), 128):
+                b = {key: v[idx[k:k + 128]] for key, v in val.items()}
+                out.append(losses(b, False)[1]["loss_pos"])
+        for mod in parts.values():
+            mod.train()
+        return float(np.mean(out))
+
+    def save():
+        if rank != 0:
+            return
+        ck = {"model": model.state_dict(), "optimizer": opt.state_dict(), "step": step, "elapsed": elapsed,
+              "config": cfg, "args": vars(a), "norm": norm}
+        torch.save(ck, ckpt_path + ".tmp")
+        os.replace(ckpt_path + ".tmp", ckpt_path)
+        # What tools/export.py reads (SPEC §8).
+        torch.save({"state_dict": folded_state(model, {k: v.cpu() for k, v in norm.items()}), "config": cfg},
+                   os.path.join(a.run, "model.pt.tmp"))
+        os.replace(os.path.join(a.run, "model.pt.tmp"), os.path.join(a.run, "model.pt"))
+        plot_losses(log_path, os.path.join(a.run, f"{a.stage}-loss.png"), a.stage)
+
+    def record():
+        """The training record stored with exported weights: every stage trained so far."""
+        stages = {}
+        for st in STAGES:
+            path = os.path.join(a.run, f"{st}.pt")
+            if st == a.stage:
+                stages[st] = {"steps": step, "minutes": round(elapsed / 60, 1), "args": vars(a)}
+            elif os.path.exists(path):
+                ck = torch.load(path, map_location="cpu", weights_only=True)
+                stages[st] = {"steps": ck["step"], "minutes": round(ck.get("elapsed", 0) / 60, 1), "args": ck.get("args")}
+        return json.dumps({"trainer": "tools/train/train.py", "stages": stages,
+                           "data": sorted(set([os.path.abspath(a.data)]))})
+
+    log_path = os.path.join(a.run, "log.jsonl")
+    log = open(log_path, "a") if rank == 0 else None
+    for mod in parts.values():
+        mod.train()
+    t_start, t_ckpt = time.time(), time.time()
+    e0 = elapsed
+    acc = {}
+    while step < a.steps:
+        lr = a.lr * min(1.0, (step + 1) / a.warmup) * 0.5 * (1 + math.cos(math.pi * step / a.steps))
+        for group in opt.param_groups:
+            group["lr"] = lr
+        b = batches.draw(step)
+        total, info = losses(b)
+        opt.zero_grad(set_to_none=True)
+        total.backward()
+        torch.nn.utils.clip_grad_norm_(params, a.clip)
+        opt.step()
+        step += 1
+        elapsed = e0 + time.time() - t_start
+        for k, v in info.items():
+            acc[k] = acc.get(k, 0.0) + v
+        acc["n"] = acc.get("n", 0) + 1
+        if rank == 0 and (step % a.log_every == 0 or step == a.steps):
+            row = {"stage": a.stage, "step": step, "minutes": round(elapsed / 60, 2), "lr": lr,
+                   "strength": round(batches.strength(step), 3)}
+            row.update({k: v / acc["n"] for k, v in acc.items() if k != "n"})
+            acc = {}
+            if step % a.val_every == 0 or step == a.steps:
+                v = validate()
+                if v is not None:
+                    row["val"] = v
+            log.write(json.dumps(row) + "\n")
+            log.flush()
+            print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()), flush=True)
+        stop = a.max_minutes is not None and time.time() - t_start > 60 * a.max_minutes
+        if time.time() - t_ckpt > 60 * a.ckpt_minutes or step == a.steps or stop:
+            save()
+            t_ckpt = time.time()
+            if rank == 0 and a.export:
+                export(a.run, a.export, record())
+        if stop:
+            break
+    save()
+    if rank == 0 and a.export:
+        export(a.run, a.export, record())
+    if distributed:
+        torch.distributed.destroy_process_group()
+
+
+def export(run, out, training):
+    sys.path.insert(0, os.path.dirname(HERE))
+    import export as exporter
+    rc = exporter.main([os.path.join(run, "model.pt"), "-o", out, "--training", training])
+    if rc:
+        raise SystemExit(f"export of {run}/model.pt failed")
+
+
+if __name__ == "__main__":
+    main()
