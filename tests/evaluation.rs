@@ -218,6 +218,7 @@ fn evaluation_walks_windows_and_reports_what_it_left_out() {
         noise: 0.0,
         seed: 1,
         stride: 48,
+        near_obstacles: None,
     };
     let mut calls = 0;
     let (results, left) = evaluate(&clips, &settings, &mean, &mut methods, |_| calls += 1).unwrap();

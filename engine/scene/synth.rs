@@ -395,12 +395,48 @@ fn sensor_pose(frames: &[Frame], rng: &mut Rng, free: impl Fn([f64; 3]) -> bool)
     p
 }
 
-fn place_room(
+/// Where a scan sits in the motion's world frame: `p_world = Rz(yaw)·p_file + offset`
+/// (the offset's z moves the scan's floor to z = 0).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScanPlacement {
+    /// Rotation about z, radians.
+    pub yaw: f64,
+    /// Translation, metres.
+    pub offset: [f64; 3],
+}
+
+impl ScanPlacement {
+    /// A point of the scan file in the world frame.
+    pub fn apply(&self, p: [f64; 3]) -> [f64; 3] {
+        let (s, c) = self.yaw.sin_cos();
+        [
+            c * p[0] - s * p[1] + self.offset[0],
+            s * p[0] + c * p[1] + self.offset[1],
+            p[2] + self.offset[2],
+        ]
+    }
+}
+
+impl RoomScan {
+    /// A placement of this scan around `frames` (world-frame motion) such that every joint
+    /// stays `settings.clearance` from the scan's obstacles and inside its extent; `None`
+    /// when 60 random tries find none.
+    pub fn place_around(
+        &self,
+        frames: &[Frame],
+        settings: &SceneSettings,
+        seed: u64,
+    ) -> Option<ScanPlacement> {
+        place(frames, self, settings, &mut Rng::new(seed))
+    }
+}
+
+fn place(
     frames: &[Frame],
     room: &RoomScan,
     settings: &SceneSettings,
     rng: &mut Rng,
-) -> Option<Scene> {
+) -> Option<ScanPlacement> {
     let centre = footprint_centre(frames);
     for _ in 0..60 {
         let yaw = rng.range(0.0, std::f64::consts::TAU);
@@ -409,7 +445,7 @@ fn place_room(
             rng.range(room.bounds[1], room.bounds[3]),
         ];
         let (s, c) = yaw.sin_cos();
-        // Motion → room: rotate about the footprint centre, then move it to `at`.
+        // Motion → room: rotate about the footprint centre by yaw, then move it to `at`.
         let to_room = |p: [f64; 3]| {
             let (x, y) = (p[0] - centre[0], p[1] - centre[1]);
             [at[0] + c * x - s * y, at[1] + s * x + c * y, p[2]]
@@ -427,30 +463,50 @@ fn place_room(
         if !ok {
             continue;
         }
-        // Room → motion (world) frame.
-        let to_world = |q: [f64; 3]| {
-            let (x, y) = (q[0] - at[0], q[1] - at[1]);
-            [centre[0] + c * x + s * y, centre[1] - s * x + c * y, q[2]]
-        };
-        let mut floor = Vec::new();
-        let mut rest = Vec::new();
-        for q in &room.points {
-            let p = to_world(*q);
-            if q[2] < 0.05 {
-                floor.push(p);
-            } else {
-                rest.push(p);
-            }
-        }
-        let floor_points = floor.len();
-        floor.extend(rest);
-        return Some(Scene {
-            points: floor,
-            floor_points,
-            boxes: Vec::new(),
-            sensor: to_world([0.0, 0.0, room.sensor_height]),
-            kind: format!("room:{}", room.name),
+        // Room → world: rotate by −yaw about `at`, move `at` to the centre; the file's floor
+        // is at −sensor_height.
+        let (s2, c2) = (-yaw).sin_cos();
+        return Some(ScanPlacement {
+            yaw: -yaw,
+            offset: [
+                centre[0] - (c2 * at[0] - s2 * at[1]),
+                centre[1] - (s2 * at[0] + c2 * at[1]),
+                room.sensor_height,
+            ],
         });
     }
     None
+}
+
+fn place_room(
+    frames: &[Frame],
+    room: &RoomScan,
+    settings: &SceneSettings,
+    rng: &mut Rng,
+) -> Option<Scene> {
+    let placement = place(frames, room, settings, rng)?;
+    // The room's points are floor-shifted already: apply the placement's rotation and x, y.
+    let flat = ScanPlacement {
+        offset: [placement.offset[0], placement.offset[1], 0.0],
+        ..placement
+    };
+    let mut floor = Vec::new();
+    let mut rest = Vec::new();
+    for q in &room.points {
+        let p = flat.apply(*q);
+        if q[2] < 0.05 {
+            floor.push(p);
+        } else {
+            rest.push(p);
+        }
+    }
+    let floor_points = floor.len();
+    floor.extend(rest);
+    Some(Scene {
+        points: floor,
+        floor_points,
+        boxes: Vec::new(),
+        sensor: flat.apply([0.0, 0.0, room.sensor_height]),
+        kind: format!("room:{}", room.name),
+    })
 }

@@ -775,6 +775,16 @@ fn eval(a: EvalArgs) -> Result<(), String> {
         protocol.name(),
         clips.len()
     );
+    if windows == 0 {
+        for l in &left {
+            eprintln!("  left out: {}: {}", l.clip, l.reason);
+        }
+        return Err(format!(
+            "no window was evaluated ({} clips loaded, {} left out; see above)",
+            clips.len(),
+            left.len()
+        ));
+    }
     let md = markdown(&title, &results);
     println!("{md}");
     println!(
@@ -792,8 +802,36 @@ fn eval(a: EvalArgs) -> Result<(), String> {
         Protocol::Occ10 => "occ-10".to_string(),
         Protocol::Forecast { observed } => format!("forecast{observed}"),
     };
-    let stem = format!("eval-{tag}-noise{noise}");
-    let json = serde_json::json!({"title": title, "protocol": protocol.name(), "noise": noise, "seed": seed, "results": results, "left_out": left});
+    let weights_tag = weights
+        .and_then(|w| provenance::sha256_file(w))
+        .map_or("baselines".to_string(), |h| format!("w{}", &h[..8]));
+    let scene_tag = match (use_scenes, a.near_obstacles) {
+        (false, _) => String::new(),
+        (true, None) => "-scenes".into(),
+        (true, Some(d)) => format!("-near{d}"),
+    };
+    let stem = format!(
+        "eval-{tag}-noise{noise}-seed{seed}-stride{stride}-s{samples}{scene_tag}-{weights_tag}"
+    );
+    let json = serde_json::json!({
+        "title": title,
+        "command": provenance::command(),
+        "protocol": protocol.name(),
+        "noise": noise,
+        "seed": seed,
+        "stride": stride,
+        "samples": samples,
+        "data": data.display().to_string(),
+        "split": {"path": split_file.display().to_string(), "sha256": provenance::sha256_file(split_file)},
+        "scenes": a.scenes,
+        "rooms": a.rooms.iter().map(|r| r.display().to_string()).collect::<Vec<_>>(),
+        "near_obstacles": a.near_obstacles,
+        "smoothing_sigma_frames": sigma,
+        "weights": weights.map(provenance::weights),
+        "engine": {"version": env!("CARGO_PKG_VERSION")},
+        "results": results,
+        "left_out": left,
+    });
     std::fs::write(
         out.join(format!("{stem}.json")),
         serde_json::to_string_pretty(&json).unwrap(),

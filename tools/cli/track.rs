@@ -10,6 +10,7 @@ use humanflow::motion::render::{panel, strip, write_gif, Scene};
 use humanflow::motion::skeleton::{JointMap, J};
 use humanflow::motion::window::Frame;
 use humanflow::sampling::ddpm::TrackForecastPlan;
+use humanflow::scene::synth::{RoomScan, ScanPlacement, SceneSettings};
 use humanflow::tracking::{track, SceneScan, TrackSettings};
 use humanflow::Gpu;
 
@@ -22,9 +23,21 @@ pub struct Args {
     /// Scene scan or mesh (.pcd, .ply, .obj) in the motion's world frame.
     #[arg(long)]
     scene: Option<PathBuf>,
-    /// Sensor position of the scan, `x,y,z` in the world frame (rays are cast from it).
+    /// Sensor position, `x,y,z` in the scan file's frame (rays are cast from it).
     #[arg(long, default_value = "0,0,0", value_parser = parse_point)]
     sensor: [f64; 3],
+    /// Where the scan sits in the motion's world frame: rotation about z (degrees), applied
+    /// before --scene-offset.
+    #[arg(long, default_value_t = 0.0)]
+    scene_yaw: f64,
+    /// Translation of the scan into the world frame, `x,y,z` metres.
+    #[arg(long, default_value = "0,0,0", value_parser = parse_point)]
+    scene_offset: [f64; 3],
+    /// Instead of --scene-yaw/--scene-offset, place the scan around the motion so that the
+    /// motion stays in free space (for demos with a scan from elsewhere; its floor is found and
+    /// moved to z = 0); the value seeds the search, and the placement found is printed.
+    #[arg(long)]
+    place_scene: Option<u64>,
     /// Only the first N frames (10 fps) are observed; the rest is forecast (and compared with
     /// the input in the picture).
     #[arg(long)]
@@ -95,15 +108,56 @@ pub fn run(a: Args) -> Result<(), String> {
             ));
         }
     }
+    if !a.scene_yaw.is_finite() {
+        return Err(format!("--scene-yaw {} must be finite", a.scene_yaw));
+    }
+    let mut placement = ScanPlacement {
+        yaw: a.scene_yaw.to_radians(),
+        offset: a.scene_offset,
+    };
     let scene = match &a.scene {
-        Some(p) => Some(SceneScan {
-            sensor: a.sensor,
-            points: crate::load_scan_points(p)?
-                .into_iter()
-                .filter(|q| q.iter().all(|c| c.is_finite()))
-                .map(|q| q.map(|c| c as f64))
-                .collect(),
-        }),
+        Some(p) => {
+            let raw = crate::load_scan_points(p)?;
+            let bad = raw
+                .iter()
+                .filter(|q| !q.iter().all(|c| c.is_finite()))
+                .count();
+            if bad > 0 {
+                eprintln!(
+                    "{}: {bad} points with non-finite coordinates left out",
+                    p.display()
+                );
+            }
+            if let Some(seed) = a.place_scene {
+                let room = RoomScan::new("scan", &raw)
+                    .ok_or_else(|| format!("{}: fewer than 100 finite points", p.display()))?;
+                let finite: Vec<Frame> = motion
+                    .frames
+                    .iter()
+                    .zip(&motion.visible)
+                    .filter(|(_, v)| v.iter().all(|&b| b))
+                    .map(|(f, _)| *f)
+                    .collect();
+                placement = room
+                    .place_around(&finite, &SceneSettings::default(), seed)
+                    .ok_or_else(|| format!("{}: found no placement that keeps the motion in free space (try another --place-scene seed)", p.display()))?;
+                println!(
+                    "scene placed: --scene-yaw {:.3} --scene-offset {:.3},{:.3},{:.3}",
+                    placement.yaw.to_degrees(),
+                    placement.offset[0],
+                    placement.offset[1],
+                    placement.offset[2]
+                );
+            }
+            Some(SceneScan {
+                sensor: placement.apply(a.sensor),
+                points: raw
+                    .into_iter()
+                    .filter(|q| q.iter().all(|c| c.is_finite()))
+                    .map(|q| placement.apply(q.map(|c| c as f64)))
+                    .collect(),
+            })
+        }
         None => None,
     };
     let gpu = Gpu::new().map_err(|e| e.to_string())?;
@@ -182,7 +236,8 @@ pub fn run(a: Args) -> Result<(), String> {
         "observed": a.observed.unwrap_or(frames),
         "forecast": a.forecast,
         "scene": a.scene.as_ref().map(|p| p.display().to_string()),
-        "sensor": a.sensor,
+        "sensor_in_scan": a.sensor,
+        "scene_placement": {"yaw_degrees": placement.yaw.to_degrees(), "offset": placement.offset},
         "weights": crate::provenance::weights(&a.weights),
         "samples": a.samples,
         "stride": a.stride,

@@ -60,7 +60,7 @@ def main():
     ck = torch.load(os.path.join(run, "ae.pt"), weights_only=True)
     check("a restart resumes from the checkpoint", ck["step"] == 50, f"step {ck['step']}")
     engine_file = os.path.join(out, "tiny.safetensors")
-    train.main(["--stage", "diffusion", "--steps", "40", "--export", engine_file] + common)
+    train.main(["--stage", "diffusion", "--steps", "40", "--train-decoder", "--export", engine_file] + common)
     df = losses(run, "diffusion")
     check("diffusion loss falls", df[-1] < 0.8 * df[0], f"{df[0]:.4f} → {df[-1]:.4f}")
 

@@ -39,6 +39,9 @@ from humanflow_ref.config import default_config, small_config  # noqa: E402
 PARENTS = [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19]
 FEET = [7, 8, 10, 11]  # ankles, toes
 STAGES = {"ae": ("encoder", "decoder"), "diffusion": ("noisy_encoder", "scene_encoder", "denoiser")}
+# Decoded-motion terms of the diffusion stage are computed in decimetres, so that they weigh
+# about as much as the latent term (which is divided by the latent variance).
+DECODED_SCALE = 10.0
 
 
 def presets():
@@ -211,6 +214,8 @@ def main(argv=None):
     ap.add_argument("--lambda-bone", type=float, default=0.1)
     ap.add_argument("--lambda-pos", type=float, default=1.0, help="decoded position L2 (diffusion stage)")
     ap.add_argument("--clip", type=float, default=5.0, help="gradient-norm clipping")
+    ap.add_argument("--train-decoder", action="store_true",
+                    help="diffusion stage: also fine-tune D on the decoded losses (D then decodes what the denoiser gives it)")
     ap.add_argument("--ckpt-minutes", type=float, default=5.0)
     ap.add_argument("--log-every", type=int, default=25)
     ap.add_argument("--val-every", type=int, default=500)
@@ -257,7 +262,19 @@ def main(argv=None):
             if not os.path.exists(ae):
                 raise SystemExit(f"{ae}: train the autoencoder first (--stage ae)")
             model.load_state_dict(torch.load(ae, map_location="cpu", weights_only=True)["model"])
-    trained = [getattr(model, n) for n in STAGES[a.stage]]
+    names = list(STAGES[a.stage]) + (["decoder"] if a.stage == "diffusion" and a.train_decoder else [])
+    if a.stage == "diffusion" and not os.path.exists(ckpt_path):
+        # E_B starts as E: the same weights on the joint channels, zero on the mask channels.
+        src, dst = model.encoder.state_dict(), model.noisy_encoder.state_dict()
+        for k, v in src.items():
+            if dst[k].shape == v.shape:
+                dst[k] = v.clone()
+            else:
+                w = torch.zeros_like(dst[k])
+                w[:, :v.shape[1]] = v
+                dst[k] = w
+        model.noisy_encoder.load_state_dict(dst)
+    trained = [getattr(model, n) for n in names]
     params = [p for mod in trained for p in mod.parameters()]
     for p in model.parameters():
         p.requires_grad_(False)
@@ -276,11 +293,11 @@ def main(argv=None):
     model.to(dev)
     module = model
     if distributed:
-        wrapped = torch.nn.ModuleDict({n: getattr(model, n) for n in STAGES[a.stage]})
+        wrapped = torch.nn.ModuleDict({n: getattr(model, n) for n in names})
         ddp = torch.nn.parallel.DistributedDataParallel(wrapped)
-        parts = {n: ddp.module[n] for n in STAGES[a.stage]}
+        parts = {n: ddp.module[n] for n in names}
     else:
-        ddp, parts = None, {n: getattr(model, n) for n in STAGES[a.stage]}
+        ddp, parts = None, {n: getattr(model, n) for n in names}
 
     data = load_shards(a.data, a.max_shards)
     norm = None
@@ -290,7 +307,13 @@ def main(argv=None):
             break
     if norm is None:
         norm = norm_stats(data)
+    if a.stage == "diffusion" and "latent_var" not in norm:
+        with torch.no_grad():
+            model.encoder.eval()
+            z = model.encoder(data["target"][:512].reshape(-1, 48, 66).to(dev) / norm["in_scale"].to(dev))
+            norm["latent_var"] = z.var().reshape(1).cpu()
     s_in, o_mean, o_std = (norm[k].to(dev) for k in ("in_scale", "out_mean", "out_std"))
+    z_var = norm["latent_var"].to(dev) if "latent_var" in norm else None
     val = load_shards(a.val_data, a.max_shards) if a.val_data else None
     ramp = a.ramp if a.ramp is not None else a.steps // 2
     batches = Batches(data, a.batch, ramp, a.strength_floor, a.seed + step, rank)
@@ -319,11 +342,14 @@ def main(argv=None):
         t = torch.randint(0, T, (tgt.shape[0],), device=dev)
         x_t = make_schedule(ab, t, z0, torch.randn_like(z0))
         x0 = parts["denoiser"](x_t, zn, t, zs)
-        model.decoder.eval()
-        rec = model.decoder(x0) * o_std + o_mean
-        ll = F.mse_loss(x0, z0)
-        lp = F.mse_loss(rec, tgt)
-        lv, lf, lb = vel_loss(rec, tgt), foot_loss(rec, tgt), bone_loss(rec, tgt)
+        dec = parts.get("decoder", model.decoder)
+        if "decoder" not in parts:
+            dec.eval()
+        rec = dec(x0) * o_std + o_mean
+        ll = F.mse_loss(x0, z0) / z_var
+        rec_d, tgt_d = rec * DECODED_SCALE, tgt * DECODED_SCALE
+        lp = F.mse_loss(rec_d, tgt_d)
+        lv, lf, lb = vel_loss(rec_d, tgt_d), foot_loss(rec_d, tgt_d, thresh=0.1 * DECODED_SCALE), bone_loss(rec_d, tgt_d)
         total = ll + a.lambda_pos * lp + a.lambda_vel * lv + a.lambda_foot * lf + a.lambda_bone * lb
         return total, {"loss": total.item(), "loss_latent": ll.item(), "loss_pos": lp.item(),
                        "loss_vel": lv.item(), "loss_foot": lf.item(), "loss_bone": lb.item()}
@@ -352,7 +378,7 @@ def main(argv=None):
         torch.save(ck, ckpt_path + ".tmp")
         os.replace(ckpt_path + ".tmp", ckpt_path)
         # What tools/export.py reads (SPEC §8).
-        torch.save({"state_dict": folded_state(model, {k: v.cpu() for k, v in norm.items()}), "config": cfg},
+        torch.save({"state_dict": folded_state(model, {k: v.cpu() for k, v in norm.items() if k != "latent_var"}), "config": cfg},
                    os.path.join(a.run, "model.pt.tmp"))
         os.replace(os.path.join(a.run, "model.pt.tmp"), os.path.join(a.run, "model.pt"))
         plot_losses(log_path, os.path.join(a.run, f"{a.stage}-loss.png"), a.stage)
