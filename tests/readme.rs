@@ -40,7 +40,9 @@ fn readme_main_command_uses_an_existing_subcommand() {
         c.next().unwrap().to_uppercase().collect::<String>() + c.as_str()
     };
     assert!(
-        cli.contains(&format!("    {variant} {{")) || cli.contains(&format!("    {variant},")),
+        cli.contains(&format!("    {variant} {{"))
+            || cli.contains(&format!("    {variant},"))
+            || cli.contains(&format!("    {variant}(")),
         "no subcommand {sub}"
     );
 }

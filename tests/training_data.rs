@@ -120,10 +120,10 @@ fn training_samples_are_the_inference_observation_and_its_canonical_target() {
         assert!(diff < 1e-6, "observation differs by {diff}");
         for (k, f) in window.iter().enumerate() {
             let c = obs.transform.frame_to_canonical(f);
-            for j in 0..J {
-                for a in 0..3 {
+            for (j, p) in c.iter().enumerate() {
+                for (a, v) in p.iter().enumerate() {
                     let t = s.target[(k * J + j) * 3 + a] as f64;
-                    assert!((t - c[j][a]).abs() < 1e-5);
+                    assert!((t - v).abs() < 1e-5);
                 }
             }
         }
@@ -367,8 +367,8 @@ fn tracking_covers_every_frame_and_maps_back_to_the_world() {
             let mu: Vec<f64> = (0..3)
                 .map(|a| (tr.samples[0][t][j][a] + tr.samples[1][t][j][a]) / 2.0)
                 .collect();
-            for a in 0..3 {
-                assert!((tr.mean[t][j][a] - mu[a]).abs() < 1e-9);
+            for (a, m) in mu.iter().enumerate() {
+                assert!((tr.mean[t][j][a] - m).abs() < 1e-9);
             }
             let d: f64 = (0..3)
                 .map(|a| (tr.samples[0][t][j][a] - mu[a]).powi(2))

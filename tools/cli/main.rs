@@ -750,23 +750,21 @@ fn eval(a: EvalArgs) -> Result<(), String> {
             }
         })
     };
-    let bar = indicatif::ProgressBar::new(clips.len() as u64).with_message("evaluating");
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{msg} {bar:40} {pos}/{len} clips [{elapsed}<{eta}]",
-        )
-        .unwrap(),
-    );
+    let bar = progress::Progress::new(clips.len() as u64, "evaluating clips");
+    let mut done = 0u64;
     let (results, skipped) = evaluate_in_scenes(
         &clips,
         &settings,
         &mean,
         &mut methods,
         &scene_source,
-        |_| bar.inc(1),
+        |_| {
+            done += 1;
+            bar.set(done)
+        },
     )
     .map_err(|e| e.to_string())?;
-    bar.finish_and_clear();
+    bar.finish();
     let unloadable = left.len();
     left.extend(skipped);
     let windows = results.first().map_or(0, |r| r.windows);
@@ -803,7 +801,7 @@ fn eval(a: EvalArgs) -> Result<(), String> {
         Protocol::Forecast { observed } => format!("forecast{observed}"),
     };
     let weights_tag = weights
-        .and_then(|w| provenance::sha256_file(w))
+        .and_then(provenance::sha256_file)
         .map_or("baselines".to_string(), |h| format!("w{}", &h[..8]));
     let scene_tag = match (use_scenes, a.near_obstacles) {
         (false, _) => String::new(),

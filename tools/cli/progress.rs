@@ -52,13 +52,6 @@ impl Progress {
             }
         }
     }
-    /// Print a line without breaking the bar.
-    pub fn println(&self, line: &str) {
-        match &self.bar {
-            Some(b) => b.suspend(|| eprintln!("{line}")),
-            None => eprintln!("{line}"),
-        }
-    }
     /// Done.
     pub fn finish(&self) {
         if let Some(b) = &self.bar {

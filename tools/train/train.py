@@ -216,6 +216,8 @@ def main(argv=None):
     ap.add_argument("--clip", type=float, default=5.0, help="gradient-norm clipping")
     ap.add_argument("--train-decoder", action="store_true",
                     help="diffusion stage: also fine-tune D on the decoded losses (D then decodes what the denoiser gives it)")
+    ap.add_argument("--scene-batch", type=int, default=1 << 30,
+                    help="diffusion stage: samples per batch that keep their scene grid (the rest see an unknown grid)")
     ap.add_argument("--ckpt-minutes", type=float, default=5.0)
     ap.add_argument("--log-every", type=int, default=25)
     ap.add_argument("--val-every", type=int, default=500)
@@ -338,7 +340,17 @@ def main(argv=None):
             z0 = model.encoder(tgt / s_in)
         obs = b["observation"].to(dev)
         zn = parts["noisy_encoder"](torch.cat([obs[..., :66] / s_in, obs[..., 66:]], dim=-1))
-        zs = parts["scene_encoder"](grid_values(b["grid"].to(dev), cfg))
+        grids = grid_values(b["grid"].to(dev), cfg)
+        k = min(a.scene_batch, len(grids)) if train else len(grids)
+        if k < len(grids):
+            # E_S is most of a step's cost on a CPU: the first k samples (a random subset) keep
+            # their scene, the others are trained as scene-unknown (what `track` without
+            # --scene gives) through one shared unknown grid.
+            unknown = torch.full_like(grids[:1], cfg["motion"]["scene_encoder"]["values"]["unknown"])
+            zs = parts["scene_encoder"](torch.cat([grids[:k], unknown]))
+            zs = torch.cat([zs[:k], zs[k:].expand(len(grids) - k, -1)])
+        else:
+            zs = parts["scene_encoder"](grids)
         t = torch.randint(0, T, (tgt.shape[0],), device=dev)
         x_t = make_schedule(ab, t, z0, torch.randn_like(z0))
         x0 = parts["denoiser"](x_t, zn, t, zs)
