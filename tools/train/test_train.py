@@ -51,7 +51,7 @@ def main():
                     "--variants", "2", "--clips-per-shard", "2", "-o", shards], check=True)
     check("make-train-data wrote shards", len(os.listdir(shards)) >= 1, str(os.listdir(shards)))
     run = os.path.join(out, "run")
-    common = ["--data", shards, "--run", run, "--preset", "tiny", "--batch", "16", "--log-every", "5",
+    common = ["--data", shards, "--run-dir", run, "--preset", "tiny", "--batch", "16", "--log-every", "5",
               "--threads", "2", "--lr", "2e-3", "--warmup", "5", "--mean-pose", split_path]
     train.main(["--stage", "ae", "--steps", "40"] + common)
     ae = losses(run, "ae")
@@ -82,6 +82,20 @@ def main():
         zb = folded.noisy_encoder(obs)
     err = max((a - b).abs().max().item(), (za - zb).abs().max().item())
     check("exported weights equal the trained network", err < 1e-4, f"max abs difference {err:.2e}")
+
+    # A new machine goes on from the committed engine file alone.
+    run2 = os.path.join(out, "run2")
+    os.makedirs(run2)
+    json.dump(cfg, open(os.path.join(run2, "config.json"), "w"))
+    common2 = [x if x != run else run2 for x in common]
+    train.main(["--stage", "diffusion", "--steps", "45", "--train-decoder", "--resume-from-export", engine_file] + common2)
+    ck2 = torch.load(os.path.join(run2, "diffusion.pt"), weights_only=True)
+    check("a run seeded from the export goes on at its step", ck2["step"] == 45, f"step {ck2['step']}")
+    seeded = HumanFlow(cfg)
+    seeded.load_state_dict(torch.load(os.path.join(run2, "ae.pt"), weights_only=True)["model"])
+    d = max((seeded.state_dict()[k] - v).abs().max().item() for k, v in ck["model"].items()
+            if k.startswith(("encoder.", "noisy_encoder.", "decoder.", "scene_encoder.", "denoiser.")))
+    check("the seeded weights are the trained ones (folding undone)", d < 1e-5, f"max abs difference {d:.2e}")
 
     golden = os.path.join(out, "tiny_golden.safetensors")
     sys.path.insert(0, os.path.dirname(HERE))

@@ -15,7 +15,8 @@ A run folder holds `config.json` (the model config, fixed at the first start), `
 (model, optimizer, step: written every --ckpt-minutes and at the end; a restart resumes from
 it), `log.jsonl` (loss every --log-every steps), `STAGE-loss.png`, and with --export the
 engine file of the latest weights. `--device cuda` trains the same on a GPU; under `torchrun`
-the same script trains with DistributedDataParallel (one process per GPU).
+the same script trains data-parallel (one process per GPU, torch.distributed: each rank draws
+its own batches, gradients are all-reduced and averaged every step, rank 0 writes).
 """
 
 import argparse
@@ -173,7 +174,12 @@ def plot_losses(log_path, out_png, stage):
     except ImportError:
         return
     rows = [json.loads(line) for line in open(log_path) if line.strip()]
-    rows = [r for r in rows if r.get("stage") == stage]
+    # A resumed run logs the steps after its last checkpoint again: keep the latest row per step.
+    latest = {}
+    for r in rows:
+        if r.get("stage") == stage:
+            latest[r["step"]] = r
+    rows = [latest[k] for k in sorted(latest)]
     if not rows:
         return
     keys = [k for k in rows[-1] if k.startswith("loss")]
@@ -185,7 +191,7 @@ def plot_losses(log_path, out_png, stage):
         ax.plot([r["step"] for r in vr], [r["val"] for r in vr], "k.-", label="val (pos L2)")
     ax.set_yscale("log")
     ax.set_xlabel("step")
-    ax.set_ylabel("loss")
+    ax.set_ylabel("loss (m²)" if stage == "ae" else "loss (latent / its variance; decoded terms in dm²)")
     ax.set_title(f"HumanFlow training, stage {stage}")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
@@ -199,7 +205,8 @@ def main(argv=None):
     ap.add_argument("--stage", choices=list(STAGES), required=True)
     ap.add_argument("--data", required=True, help="folder of training shards")
     ap.add_argument("--val-data", help="folder of validation shards (loss reported)")
-    ap.add_argument("--run", required=True, help="run folder (checkpoints, log, curves)")
+    ap.add_argument("--run-dir", "--run", dest="run", required=True,
+                    help="run folder (checkpoints, log, curves); spell it --run-dir under torchrun")
     ap.add_argument("--preset", default="cpu", choices=["cpu", "paper", "tiny"])
     ap.add_argument("--mean-pose", help="split JSON whose mean_pose goes into the weights")
     ap.add_argument("--steps", type=int, default=20000)
@@ -218,6 +225,8 @@ def main(argv=None):
                     help="diffusion stage: also fine-tune D on the decoded losses (D then decodes what the denoiser gives it)")
     ap.add_argument("--scene-batch", type=int, default=1 << 30,
                     help="diffusion stage: samples per batch that keep their scene grid (the rest see an unknown grid)")
+    ap.add_argument("--resume-from-export",
+                    help="engine file written by this trainer (.safetensors[.gz]): start the run from it when the run folder has no checkpoint")
     ap.add_argument("--ckpt-minutes", type=float, default=5.0)
     ap.add_argument("--log-every", type=int, default=25)
     ap.add_argument("--val-every", type=int, default=500)
@@ -258,6 +267,8 @@ def main(argv=None):
 
     ckpt_path = os.path.join(a.run, f"{a.stage}.pt")
     step, elapsed = 0, 0.0
+    if a.resume_from_export and not os.path.exists(ckpt_path):
+        seed_run_from_export(a.resume_from_export, a.run, cfg)
     if a.stage == "diffusion":
         ae = os.path.join(a.run, "ae.pt")
         if not os.path.exists(ckpt_path):
@@ -286,20 +297,20 @@ def main(argv=None):
     if os.path.exists(ckpt_path):
         ck = torch.load(ckpt_path, map_location="cpu", weights_only=True)
         model.load_state_dict(ck["model"])
-        opt.load_state_dict(ck["optimizer"])
+        if ck.get("optimizer") is not None:
+            opt.load_state_dict(ck["optimizer"])
         step, elapsed = ck["step"], ck.get("elapsed", 0.0)
         if rank == 0:
             print(f"resumed {ckpt_path} at step {step} ({elapsed / 60:.1f} min trained)", flush=True)
     if a.mean_pose is None and not os.path.exists(ckpt_path) and a.stage == "ae" and rank == 0:
         print("warning: no --mean-pose; the weights' mean_pose stays zero", file=sys.stderr)
     model.to(dev)
-    module = model
+    parts = {n: getattr(model, n) for n in names}
+    world = torch.distributed.get_world_size() if distributed else 1
     if distributed:
-        wrapped = torch.nn.ModuleDict({n: getattr(model, n) for n in names})
-        ddp = torch.nn.parallel.DistributedDataParallel(wrapped)
-        parts = {n: ddp.module[n] for n in names}
-    else:
-        ddp, parts = None, {n: getattr(model, n) for n in names}
+        # Every rank starts from rank 0's weights; gradients are averaged after each backward.
+        for p in params:
+            torch.distributed.broadcast(p.data, 0)
 
     data = load_shards(a.data, a.max_shards)
     norm = None
@@ -406,7 +417,9 @@ def main(argv=None):
                 ck = torch.load(path, map_location="cpu", weights_only=True)
                 stages[st] = {"steps": ck["step"], "minutes": round(ck.get("elapsed", 0) / 60, 1), "args": ck.get("args")}
         return json.dumps({"trainer": "tools/train/train.py", "stages": stages,
-                           "data": sorted(set([os.path.abspath(a.data)]))})
+                           "data": sorted(set([os.path.abspath(a.data)])),
+                           # What --resume-from-export needs to undo the folding.
+                           "norm": {k: [float(x) for x in v.reshape(-1)] for k, v in norm.items()}})
 
     log_path = os.path.join(a.run, "log.jsonl")
     log = open(log_path, "a") if rank == 0 else None
@@ -423,6 +436,11 @@ def main(argv=None):
         total, info = losses(b)
         opt.zero_grad(set_to_none=True)
         total.backward()
+        if distributed:
+            for p in params:
+                if p.grad is not None:
+                    torch.distributed.all_reduce(p.grad)
+                    p.grad /= world
         torch.nn.utils.clip_grad_norm_(params, a.clip)
         opt.step()
         step += 1
@@ -455,6 +473,41 @@ def main(argv=None):
         export(a.run, a.export, record())
     if distributed:
         torch.distributed.destroy_process_group()
+
+
+def seed_run_from_export(path, run, cfg):
+    """Turn an exported engine file (with its training record) back into the run folder's
+    checkpoints, so that training goes on where it stopped on another machine: the folding of
+    the normalisation is undone (it is invertible), the optimizer starts afresh."""
+    from safetensors import safe_open
+    import gzip
+    import tempfile
+    if path.endswith(".gz"):
+        tmp = tempfile.NamedTemporaryFile(suffix=".safetensors", delete=False)
+        tmp.write(gzip.open(path).read())
+        tmp.close()
+        path = tmp.name
+    with safe_open(path, "pt") as f:
+        meta = f.metadata()
+        sd = {k: f.get_tensor(k) for k in f.keys()}
+    if json.loads(meta["config"]) != cfg:
+        raise SystemExit(f"{path}: its config differs from {run}/config.json")
+    rec = json.loads(meta.get("training", "null") or "null")
+    if not rec or "norm" not in rec:
+        raise SystemExit(f"{path}: no training record with normalisation statistics")
+    norm = {k: torch.tensor(v, dtype=torch.float32) for k, v in rec["norm"].items()}
+    s_in = norm["in_scale"]
+    for part in ("encoder", "noisy_encoder"):
+        sd[f"{part}.down.0.c1.weight"][:, :66, :] *= s_in[None, :, None]
+    sd["decoder.proj.bias"] = (sd["decoder.proj.bias"] - norm["out_mean"]) / norm["out_std"]
+    sd["decoder.proj.weight"] = sd["decoder.proj.weight"] / norm["out_std"][:, None, None]
+    model = HumanFlow(cfg)
+    model.load_state_dict(sd)
+    for stage, info in rec["stages"].items():
+        torch.save({"model": model.state_dict(), "optimizer": None, "step": info["steps"],
+                    "elapsed": 60 * info["minutes"], "config": cfg, "args": info.get("args"), "norm": norm},
+                   os.path.join(run, f"{stage}.pt"))
+    print(f"seeded {run} from {path}: stages {sorted(rec['stages'])}", flush=True)
 
 
 def export(run, out, training):
