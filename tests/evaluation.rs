@@ -240,6 +240,11 @@ fn evaluation_walks_windows_and_reports_what_it_left_out() {
             "noise-free observed frames are exact"
         );
         assert!(r.ade.unwrap() > 0.0 && r.fde.unwrap() >= 0.0);
+        assert_eq!(
+            (r.min_ade, r.min_fde),
+            (r.ade, r.fde),
+            "one sample: best of one is the mean"
+        );
     }
     let md = humanflow::motion::eval::markdown("t", &results);
     assert!(md.contains("| zero-order hold |") && md.contains("GMPJPE vis"));

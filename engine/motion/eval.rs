@@ -162,18 +162,22 @@ pub struct MethodResult {
     pub skating: Option<f64>,
     /// Toe penetration (mm).
     pub dist: Option<f64>,
-    /// ADE over the forecast frames, best of the samples (mm).
+    /// ADE over the forecast frames of the mean of the samples (mm).
     pub ade: Option<f64>,
-    /// FDE, best of the samples (mm).
+    /// FDE of the mean of the samples (mm).
     pub fde: Option<f64>,
+    /// ADE over the forecast frames, best of the samples (minADE, mm).
+    pub min_ade: Option<f64>,
+    /// FDE, best of the samples (minFDE, mm).
+    pub min_fde: Option<f64>,
     /// Mean wall-clock per window (ms).
     pub runtime_ms: f64,
 }
 
 #[derive(Default)]
 struct Acc {
-    sums: [f64; 8],
-    counts: [usize; 8],
+    sums: [f64; 10],
+    counts: [usize; 10],
     windows: usize,
     seconds: f64,
 }
@@ -303,9 +307,13 @@ pub fn evaluate_in_scenes(
                 acc.add(4, metrics::foot_skating(&pred, ground, 10.0));
                 acc.add(5, metrics::penetration(&pred, ground));
                 if t_obs < WINDOW {
-                    if let Some((ade, fde)) = metrics::best_of(&samples, gt, t_obs) {
+                    if let Some((ade, fde)) = metrics::ade_fde(&pred, gt, t_obs) {
                         acc.add(6, Some(ade));
                         acc.add(7, Some(fde));
+                    }
+                    if let Some((ade, fde)) = metrics::best_of(&samples, gt, t_obs) {
+                        acc.add(8, Some(ade));
+                        acc.add(9, Some(fde));
                     }
                 }
             }
@@ -336,6 +344,8 @@ pub fn evaluate_in_scenes(
             dist: a.mean(5),
             ade: a.mean(6),
             fde: a.mean(7),
+            min_ade: a.mean(8),
+            min_fde: a.mean(9),
             runtime_ms: if a.windows > 0 {
                 1e3 * a.seconds / a.windows as f64
             } else {
@@ -389,10 +399,10 @@ pub fn mean_configuration(clips: &[SkeletalClip]) -> Result<Frame, MotionError> 
 /// Markdown table shaped like the paper's Table I.
 pub fn markdown(title: &str, results: &[MethodResult]) -> String {
     let f = |v: Option<f64>, d: usize| v.map_or("–".to_string(), |x| format!("{x:.d$}"));
-    let mut s = format!("### {title}\n\n| Method | GMPJPE vis | GMPJPE occ | GMPJPE all | Accel | Skating | Dist | ADE | FDE | ms/window |\n|---|---|---|---|---|---|---|---|---|---|\n");
+    let mut s = format!("### {title}\n\nGMPJPE, ADE and FDE in mm, Accel in m/s², Dist in mm; tracking metrics and ADE/FDE on the mean of the samples, minADE/minFDE best of the samples.\n\n| Method | GMPJPE vis | GMPJPE occ | GMPJPE all | Accel | Skating | Dist | ADE | FDE | minADE | minFDE | ms/window |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for r in results {
         s += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.2} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.2} |\n",
             r.method,
             f(r.gmpjpe_visible, 1),
             f(r.gmpjpe_occluded, 1),
@@ -402,6 +412,8 @@ pub fn markdown(title: &str, results: &[MethodResult]) -> String {
             f(r.dist, 2),
             f(r.ade, 1),
             f(r.fde, 1),
+            f(r.min_ade, 1),
+            f(r.min_fde, 1),
             r.runtime_ms
         );
     }
