@@ -15,6 +15,14 @@ pub const DEFAULT_WEIGHTS: &str = "weights/humanflow-default.safetensors.gz";
 /// Load a weights file; say on stderr when it carries no training record (test fixtures with
 /// random weights), so that nobody reads its numbers as a model's.
 pub fn load_weights(path: &std::path::Path) -> Result<humanflow::weights::Weights, String> {
+    // The default path is relative to the repository; from elsewhere, look beside the crate.
+    let fallback = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
+    let path =
+        if !path.exists() && path == std::path::Path::new(DEFAULT_WEIGHTS) && fallback.exists() {
+            fallback.as_path()
+        } else {
+            path
+        };
     let w = humanflow::weights::Weights::load(path).map_err(|e| e.to_string())?;
     if w.training().is_none() {
         eprintln!(

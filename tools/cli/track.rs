@@ -271,7 +271,7 @@ pub fn run(a: Args) -> Result<(), String> {
         let label = format!(
             "t={:.1}s{}",
             k as f64 / 10.0,
-            if k >= observed_len { " forecast" } else { "" }
+            if k >= observed_len { "*" } else { "" }
         );
         panel(&scene, [tr.mean[k][0][0], tr.mean[k][0][1]], &label)
     };

@@ -189,12 +189,19 @@ def plot_losses(log_path, out_png, stage):
     if any("val" in r for r in rows):
         vr = [r for r in rows if "val" in r]
         ax.plot([r["step"] for r in vr], [r["val"] for r in vr], "k.-", label="val (pos L2)")
+    sr = [r for r in rows if "val_sampled_mm" in r]
+    if sr:
+        ax2 = ax.twinx()
+        ax2.plot([r["step"] for r in sr], [r["val_sampled_mm"] for r in sr], "m^--",
+                 label="val, whole sampler: mean joint error (mm, right axis)")
+        ax2.set_ylabel("mm")
+        ax2.legend(fontsize=8, loc="upper right")
     ax.set_yscale("log")
     ax.set_xlabel("step")
     ax.set_ylabel("loss (m²)" if stage == "ae" else "loss (latent / its variance; decoded terms in dm²)")
     ax.set_title(f"HumanFlow training, stage {stage}")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left" if sr else "best")
     fig.tight_layout()
     fig.savefig(out_png, dpi=100)
     plt.close(fig)
@@ -221,6 +228,12 @@ def main(argv=None):
     ap.add_argument("--lambda-bone", type=float, default=0.1)
     ap.add_argument("--lambda-pos", type=float, default=1.0, help="decoded position L2 (diffusion stage)")
     ap.add_argument("--clip", type=float, default=5.0, help="gradient-norm clipping")
+    ap.add_argument("--lambda-align", type=float, default=1.0,
+                    help="diffusion stage: weight of ‖E_B(observation) − E(clean)‖² / latent variance")
+    ap.add_argument("--start-prob", type=float, default=0.3,
+                    help="diffusion stage: fraction of samples trained at the sampler's first step from its z_noisy start")
+    ap.add_argument("--beta-end", type=float, default=None,
+                    help="change the run's linear β schedule end (written into its config)")
     ap.add_argument("--train-decoder", action="store_true",
                     help="diffusion stage: also fine-tune D on the decoded losses (D then decodes what the denoiser gives it)")
     ap.add_argument("--scene-batch", type=int, default=1 << 30,
@@ -258,6 +271,13 @@ def main(argv=None):
     else:
         cfg = presets()[a.preset]
         cfg.pop("policy", None)
+        if rank == 0:
+            json.dump(cfg, open(cfg_path, "w"), indent=1)
+    if a.beta_end is not None and cfg["motion"]["diffusion"]["beta_end"] != a.beta_end:
+        # A schedule change is a config change: it goes into config.json, hence into every
+        # checkpoint and engine file from now on (the engine runs the file's ᾱ table).
+        print(f"diffusion beta_end {cfg['motion']['diffusion']['beta_end']} → {a.beta_end}", flush=True)
+        cfg["motion"]["diffusion"]["beta_end"] = a.beta_end
         if rank == 0:
             json.dump(cfg, open(cfg_path, "w"), indent=1)
     model = HumanFlow(cfg)
@@ -300,6 +320,9 @@ def main(argv=None):
         if ck.get("optimizer") is not None:
             opt.load_state_dict(ck["optimizer"])
         step, elapsed = ck["step"], ck.get("elapsed", 0.0)
+        # The schedule is the config's (a checkpoint from before a schedule change holds the old one).
+        from humanflow_ref.model import Schedule
+        model.schedule.alphas_cumprod.copy_(Schedule(cfg["motion"]["diffusion"]).alphas_cumprod)
         if rank == 0:
             print(f"resumed {ckpt_path} at step {step} ({elapsed / 60:.1f} min trained)", flush=True)
     if a.mean_pose is None and not os.path.exists(ckpt_path) and a.stage == "ae" and rank == 0:
@@ -363,18 +386,31 @@ def main(argv=None):
         else:
             zs = parts["scene_encoder"](grids)
         t = torch.randint(0, T, (tgt.shape[0],), device=dev)
-        x_t = make_schedule(ab, t, z0, torch.randn_like(z0))
+        eps = torch.randn_like(z0)
+        x_t = make_schedule(ab, t, z0, eps)
+        diff = cfg["motion"]["diffusion"]
+        if train and a.start_prob > 0 and diff["start"] == "noisy_latent":
+            # The sampler's first step sees √ᾱ_t0·z_noisy + √(1−ᾱ_t0)·ε (SPEC §3), not a noised
+            # z0: train that step as it runs.
+            t0 = diff["inference_timesteps"][0]
+            sel = torch.rand(tgt.shape[0], device=dev) < a.start_prob
+            start = ab[t0].sqrt() * zn + (1 - ab[t0]).sqrt() * eps
+            x_t = torch.where(sel[:, None, None], start, x_t)
+            t = torch.where(sel, torch.full_like(t, t0), t)
         x0 = parts["denoiser"](x_t, zn, t, zs)
         dec = parts.get("decoder", model.decoder)
         if "decoder" not in parts:
             dec.eval()
         rec = dec(x0) * o_std + o_mean
         ll = F.mse_loss(x0, z0) / z_var
+        # z_noisy should be an estimate of z0, since the sampler starts from it.
+        la = F.mse_loss(zn, z0) / z_var
         rec_d, tgt_d = rec * DECODED_SCALE, tgt * DECODED_SCALE
         lp = F.mse_loss(rec_d, tgt_d)
         lv, lf, lb = vel_loss(rec_d, tgt_d), foot_loss(rec_d, tgt_d, thresh=0.1 * DECODED_SCALE), bone_loss(rec_d, tgt_d)
-        total = ll + a.lambda_pos * lp + a.lambda_vel * lv + a.lambda_foot * lf + a.lambda_bone * lb
-        return total, {"loss": total.item(), "loss_latent": ll.item(), "loss_pos": lp.item(),
+        total = (ll + a.lambda_align * la + a.lambda_pos * lp + a.lambda_vel * lv + a.lambda_foot * lf
+                 + a.lambda_bone * lb)
+        return total, {"loss": total.item(), "loss_latent": ll.item(), "loss_align": la.item(), "loss_pos": lp.item(),
                        "loss_vel": lv.item(), "loss_foot": lf.item(), "loss_bone": lb.item()}
 
     def validate():
@@ -385,13 +421,25 @@ def main(argv=None):
         g = torch.Generator().manual_seed(123)
         idx = torch.randperm(len(val["target"]), generator=g)[:512]
         out = []
+        sampled = []
         with torch.no_grad():
             for k in range(0, len(idx), 128):
                 b = {key: v[idx[k:k + 128]] for key, v in val.items()}
                 out.append(losses(b, False)[1]["loss_pos"])
+                if a.stage == "diffusion":
+                    # The whole sampler, as the engine runs it: mean joint error in mm.
+                    from humanflow_ref import sample_latent
+                    obs = b["observation"].to(dev)
+                    zn = model.noisy_encoder(torch.cat([obs[..., :66] / s_in, obs[..., 66:]], dim=-1))
+                    zs = model.scene_encoder(grid_values(b["grid"].to(dev), cfg))
+                    steps = len(cfg["motion"]["diffusion"]["inference_timesteps"])
+                    noise = torch.randn((steps + 1,) + tuple(zn.shape), generator=g).to(dev)
+                    rec = model.decoder(sample_latent(model, zn, zs, noise)) * o_std + o_mean
+                    tgt = b["target"].to(dev).reshape(rec.shape)
+                    sampled.append(1000 * (rec - tgt).reshape(-1, 48, 22, 3).norm(dim=-1).mean().item())
         for mod in parts.values():
             mod.train()
-        return float(np.mean(out))
+        return float(np.mean(out)), (float(np.mean(sampled)) if sampled else None)
 
     def save():
         if rank != 0:
@@ -456,7 +504,9 @@ def main(argv=None):
             if step % a.val_every == 0 or step == a.steps:
                 v = validate()
                 if v is not None:
-                    row["val"] = v
+                    row["val"] = v[0]
+                    if v[1] is not None:
+                        row["val_sampled_mm"] = v[1]
             log.write(json.dumps(row) + "\n")
             log.flush()
             print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()), flush=True)
