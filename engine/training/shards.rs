@@ -77,8 +77,9 @@ pub fn write_atomic(
 }
 
 /// The tensors of a shard of training samples:
-/// `target` [N,48,66], `observation` [N,48,88], `grid` i8 [N,X,Y,Z], `t_obs` i32 [N],
-/// `strength`, `noise`, `clearance` [N], `window` i32 [N,3] (clip, start frame, variant).
+/// `target` `[N, 48, 66]`, `observation` `[N, 48, 88]`, `grid` i8 `[N, X, Y, Z]`, `t_obs` i32
+/// `[N]`, `strength`, `noise`, `clearance` `[N]`, `window` i32 `[N, 3]` (clip, start frame,
+/// variant).
 pub fn sample_tensors(samples: &[Sample], grid: [usize; 3]) -> Vec<OutTensor> {
     let n = samples.len();
     let cat = |f: &dyn Fn(&Sample) -> &[f32]| {
