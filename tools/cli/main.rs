@@ -685,6 +685,13 @@ fn eval(a: EvalArgs) -> Result<(), String> {
         None => {
             let names: Vec<String> = split.train.iter().step_by(5).cloned().collect();
             let (train, _) = load_clips(data, &names);
+            if train.is_empty() {
+                return Err(format!(
+                    "{}: none of the split's training clips loads from {}, so the smoothing width cannot be chosen on them; give --smooth-sigma",
+                    split_file.display(),
+                    data.display()
+                ));
+            }
             let tune = EvalSettings {
                 near_obstacles: None,
                 seed: seed ^ 0x7471_6e65,
