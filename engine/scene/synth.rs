@@ -300,12 +300,16 @@ fn box_clear(b: &UprightBox, frames: &[Frame], clearance: f64) -> bool {
 /// A scene around `frames` (a window of world-frame motion): a placed room scan with
 /// probability `p_room` when `rooms` is not empty, else walls and boxes; the sensor 2–4 m from
 /// the human at 1–2 m height, outside every obstacle.
+///
+/// # Panics
+/// When `frames` is empty (a window always has frames).
 pub fn scene_around(
     frames: &[Frame],
     rooms: &[RoomScan],
     settings: &SceneSettings,
     seed: u64,
 ) -> Scene {
+    assert!(!frames.is_empty(), "scene_around needs at least one frame");
     let mut rng = Rng::new(seed);
     let centre = footprint_centre(frames);
     if !rooms.is_empty() && rng.chance(settings.p_room) {

@@ -138,6 +138,12 @@ pub fn run(a: Args) -> Result<(), String> {
                     .filter(|(_, v)| v.iter().all(|&b| b))
                     .map(|(f, _)| *f)
                     .collect();
+                if finite.is_empty() {
+                    return Err(format!(
+                        "--place-scene: {} has no frame with every joint observed to place the scene around",
+                        a.input.display()
+                    ));
+                }
                 placement = room
                     .place_around(&finite, &SceneSettings::default(), seed)
                     .ok_or_else(|| format!("{}: found no placement that keeps the motion in free space (try another --place-scene seed)", p.display()))?;
