@@ -3,7 +3,7 @@
 
 mod common;
 
-use humanflow::motion::baselines::{Baseline, Smoothed};
+use humanflow::motion::baselines::{Baseline, Fill, Smoothed};
 use humanflow::motion::clip::SkeletalClip;
 use humanflow::motion::input::load_motion;
 use humanflow::motion::joints_file::{write_npz, JointsFile};
@@ -236,7 +236,7 @@ fn smoothing_removes_independent_noise_and_keeps_a_straight_line() {
     let tr = CanonicalTransform::from_observation(&truth, &vis).unwrap();
     let mean = [[0.0; 3]; J];
     // On a straight line at constant speed a symmetric smoother is exact away from the ends.
-    let s = Smoothed { sigma: 1.5 }.predict(&truth, &vis, WINDOW, &tr, &mean);
+    let s = Smoothed { sigma: 1.5 }.fill(&truth, &vis, WINDOW, &tr, &mean);
     for k in 5..WINDOW - 5 {
         for j in 0..J {
             for a in 0..3 {
@@ -266,11 +266,11 @@ fn smoothing_removes_independent_noise_and_keeps_a_straight_line() {
             .sum::<f64>()
     };
     let lin = Baseline::Linear.predict(&noisy, &vis, WINDOW, &tr, &mean);
-    let sm = Smoothed { sigma: 1.5 }.predict(&noisy, &vis, WINDOW, &tr, &mean);
+    let sm = Smoothed { sigma: 1.5 }.fill(&noisy, &vis, WINDOW, &tr, &mean);
     assert!(err(&sm) < 0.7 * err(&lin), "{} vs {}", err(&sm), err(&lin));
     // σ = 0 is the linear baseline.
     assert_eq!(
-        Smoothed { sigma: 0.0 }.predict(&noisy, &vis, WINDOW, &tr, &mean),
+        Smoothed { sigma: 0.0 }.fill(&noisy, &vis, WINDOW, &tr, &mean),
         lin
     );
     // Hidden frames are not averaged in.
@@ -381,34 +381,21 @@ fn tracking_covers_every_frame_and_maps_back_to_the_world() {
     let again = track(gpu, m, &plan, &motion, &vis, None, &settings).unwrap();
     assert_eq!(again.mean, tr.mean);
     // Bad requests are named errors.
-    let e = track(
-        gpu,
-        m,
-        &plan,
-        &motion,
-        &vis,
-        None,
-        &TrackSettings {
-            forecast: 41,
-            ..settings
-        },
-    )
-    .unwrap_err();
-    assert!(e.to_string().contains("at most 40"), "{e}");
-    let e = track(
-        gpu,
-        m,
-        &plan,
-        &motion,
-        &vis,
-        None,
-        &TrackSettings {
-            observed: Some(0),
-            ..settings
-        },
-    )
-    .unwrap_err();
-    assert!(e.to_string().contains("observed 0 frames"), "{e}");
+    let refused = |s: TrackSettings| {
+        track(gpu, m, &plan, &motion, &vis, None, &s)
+            .unwrap_err()
+            .to_string()
+    };
+    let e = refused(TrackSettings {
+        forecast: 41,
+        ..settings
+    });
+    assert!(e.contains("at most 40"), "{e}");
+    let e = refused(TrackSettings {
+        observed: Some(0),
+        ..settings
+    });
+    assert!(e.contains("observed 0 frames"), "{e}");
     let mut nan = motion.clone();
     nan[3][4] = [f64::NAN; 3];
     let e = track(gpu, m, &plan, &nan, &vis, None, &settings).unwrap_err();

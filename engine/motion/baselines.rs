@@ -14,6 +14,54 @@
 use super::skeleton::{J, PELVIS};
 use super::window::{CanonicalTransform, Frame};
 
+/// A non-learned method that fills a window from what is observed of it.
+pub trait Fill {
+    /// Name as in tables.
+    fn label(&self) -> String;
+    /// Predict the whole window `[T][J]` in the world frame (as [`Baseline::predict`]).
+    fn fill(
+        &self,
+        observed: &[Frame],
+        visible: &[[bool; J]],
+        t_obs: usize,
+        transform: &CanonicalTransform,
+        mean_pose: &Frame,
+    ) -> Vec<Frame>;
+}
+
+impl Fill for Baseline {
+    fn label(&self) -> String {
+        self.name().into()
+    }
+    fn fill(
+        &self,
+        observed: &[Frame],
+        visible: &[[bool; J]],
+        t_obs: usize,
+        transform: &CanonicalTransform,
+        mean_pose: &Frame,
+    ) -> Vec<Frame> {
+        self.predict(observed, visible, t_obs, transform, mean_pose)
+    }
+}
+
+impl Fill for Smoothed {
+    fn label(&self) -> String {
+        format!("smoothed + linear (σ = {} frames)", self.sigma)
+    }
+    fn fill(
+        &self,
+        observed: &[Frame],
+        visible: &[[bool; J]],
+        t_obs: usize,
+        transform: &CanonicalTransform,
+        mean_pose: &Frame,
+    ) -> Vec<Frame> {
+        let smooth = self.smooth(observed, visible, t_obs);
+        Baseline::Linear.predict(&smooth, visible, t_obs, transform, mean_pose)
+    }
+}
+
 /// A baseline method.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Baseline {
@@ -161,11 +209,6 @@ pub struct Smoothed {
 }
 
 impl Smoothed {
-    /// Name as in tables.
-    pub fn name(&self) -> String {
-        format!("smoothed + linear (σ = {} frames)", self.sigma)
-    }
-
     /// The observed joints with every visible entry replaced by its smoothed value.
     pub fn smooth(&self, observed: &[Frame], visible: &[[bool; J]], t_obs: usize) -> Vec<Frame> {
         let mut out = observed.to_vec();
@@ -195,18 +238,5 @@ impl Smoothed {
             }
         }
         out
-    }
-
-    /// Predict the whole window, as [`Baseline::predict`].
-    pub fn predict(
-        &self,
-        observed: &[Frame],
-        visible: &[[bool; J]],
-        t_obs: usize,
-        transform: &CanonicalTransform,
-        mean_pose: &Frame,
-    ) -> Vec<Frame> {
-        let smooth = self.smooth(observed, visible, t_obs);
-        Baseline::Linear.predict(&smooth, visible, t_obs, transform, mean_pose)
     }
 }

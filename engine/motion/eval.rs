@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use super::baselines::{Baseline, Smoothed};
+use super::baselines::{Baseline, Fill, Smoothed};
 use super::clip::{MotionError, SkeletalClip};
 use super::metrics;
 use super::protocol::{GaussianPoseNoise, Protocol};
@@ -66,43 +66,23 @@ pub trait Method {
     fn predict(&mut self, input: &WindowInput) -> Result<Vec<Vec<Frame>>, String>;
 }
 
-/// A baseline as a [`Method`].
-pub struct BaselineMethod {
+/// A non-learned baseline ([`Baseline`] or [`Smoothed`]) as a [`Method`].
+pub struct BaselineMethod<B: Fill = Baseline> {
     /// The baseline.
-    pub baseline: Baseline,
+    pub baseline: B,
     /// Mean configuration for never-observed joints.
     pub mean_pose: Frame,
 }
 
-impl Method for BaselineMethod {
+/// The smoothed baseline as a [`Method`].
+pub type SmoothedMethod = BaselineMethod<Smoothed>;
+
+impl<B: Fill> Method for BaselineMethod<B> {
     fn name(&self) -> String {
-        self.baseline.name().into()
+        self.baseline.label()
     }
     fn predict(&mut self, w: &WindowInput) -> Result<Vec<Vec<Frame>>, String> {
-        Ok(vec![self.baseline.predict(
-            w.observed,
-            w.visible,
-            w.t_obs,
-            &w.observation.transform,
-            &self.mean_pose,
-        )])
-    }
-}
-
-/// [`Smoothed`] as a [`Method`].
-pub struct SmoothedMethod {
-    /// The baseline.
-    pub baseline: Smoothed,
-    /// Mean configuration for never-observed joints.
-    pub mean_pose: Frame,
-}
-
-impl Method for SmoothedMethod {
-    fn name(&self) -> String {
-        self.baseline.name()
-    }
-    fn predict(&mut self, w: &WindowInput) -> Result<Vec<Vec<Frame>>, String> {
-        Ok(vec![self.baseline.predict(
+        Ok(vec![self.baseline.fill(
             w.observed,
             w.visible,
             w.t_obs,
