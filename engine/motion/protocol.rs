@@ -67,7 +67,8 @@ impl Protocol {
     }
 }
 
-fn mix(mut z: u64) -> u64 {
+/// SplitMix64's finaliser: a well-mixed 64-bit hash of `z`.
+pub(crate) fn mix(mut z: u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
