@@ -6,8 +6,6 @@
 
 mod common;
 
-use std::process::Command;
-
 use humanflow::models::humanflow::HumanFlow;
 use humanflow::verify::{verify, Golden};
 use humanflow::weights::Weights;
@@ -16,20 +14,7 @@ use humanflow::weights::Weights;
 fn export_tool_round_trips_the_fixtures_and_parity_holds_on_a_fresh_golden() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let out = std::env::temp_dir().join(format!("humanflow-export-{}", std::process::id()));
-    let python = std::env::var("HUMANFLOW_PYTHON").unwrap_or_else(|_| "python3".into());
-    let run = Command::new(&python)
-        .arg(root.join("tools/test_export.py"))
-        .arg(&out)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run {python}: {e} (install python3, then pip install -r tools/requirements.txt)"));
-    let stdout = String::from_utf8_lossy(&run.stdout);
-    let stderr = String::from_utf8_lossy(&run.stderr);
-    eprintln!("{stdout}");
-    assert!(
-        run.status.success(),
-        "tools/test_export.py failed ({}):\n{stdout}\n{stderr}\n(needs torch and safetensors: pip install -r tools/requirements.txt)",
-        run.status
-    );
+    let stdout = common::run_python("tools/test_export.py", &[out.as_os_str()]);
     assert!(stdout.contains("0 failed"), "{stdout}");
 
     let w = Weights::load(root.join("tests/fixtures/small/model.safetensors")).unwrap();

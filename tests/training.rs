@@ -3,7 +3,7 @@
 //! and verifies. Needs python3 with torch (`.ci/run` installs it) and the mocap of
 //! `../shared/data` (or `HUMANFLOW_DATA`); without them it fails, it does not skip.
 
-use std::process::Command;
+mod common;
 
 #[test]
 fn tiny_training_run_trains_resumes_exports_and_verifies() {
@@ -17,21 +17,13 @@ fn tiny_training_run_trains_resumes_exports_and_verifies() {
         data.display()
     );
     let out = std::env::temp_dir().join(format!("humanflow-train-{}", std::process::id()));
-    let python = std::env::var("HUMANFLOW_PYTHON").unwrap_or_else(|_| "python3".into());
-    let run = Command::new(&python)
-        .arg(root.join("tools/train/test_train.py"))
-        .arg(env!("CARGO_BIN_EXE_humanflow"))
-        .arg(&data)
-        .arg(&out)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run {python}: {e}"));
-    let stdout = String::from_utf8_lossy(&run.stdout);
-    let stderr = String::from_utf8_lossy(&run.stderr);
-    eprintln!("{stdout}");
-    assert!(
-        run.status.success(),
-        "tools/train/test_train.py failed ({}):\n{stdout}\n{stderr}",
-        run.status
+    let stdout = common::run_python(
+        "tools/train/test_train.py",
+        &[
+            std::ffi::OsStr::new(env!("CARGO_BIN_EXE_humanflow")),
+            data.as_os_str(),
+            out.as_os_str(),
+        ],
     );
     assert!(stdout.contains(" 0 failed"), "{stdout}");
     let _ = std::fs::remove_dir_all(&out);

@@ -90,3 +90,24 @@ pub fn data_dir() -> Option<std::path::PathBuf> {
     );
     Some(dir)
 }
+
+/// Run `python3` (or `HUMANFLOW_PYTHON`) on a script of the repository with arguments; panics
+/// with its output unless it exits 0. Returns its stdout.
+pub fn run_python(script: &str, args: &[&std::ffi::OsStr]) -> String {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let python = std::env::var("HUMANFLOW_PYTHON").unwrap_or_else(|_| "python3".into());
+    let run = std::process::Command::new(&python)
+        .arg(root.join(script))
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {python}: {e} (install python3, then pip install -r tools/requirements.txt)"));
+    let stdout = String::from_utf8_lossy(&run.stdout).into_owned();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    eprintln!("{stdout}");
+    assert!(
+        run.status.success(),
+        "{script} failed ({}):\n{stdout}\n{stderr}\n(needs torch and safetensors: pip install -r tools/requirements.txt)",
+        run.status
+    );
+    stdout
+}
