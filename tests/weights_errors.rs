@@ -119,7 +119,7 @@ fn every_tensor_problem_is_reported_at_once() {
         "{all}"
     );
     assert!(
-        all.contains("decoder.proj.bias has dtype F64, expected F32"),
+        all.contains("decoder.proj.bias has dtype F64, expected F32 (or F16 storage)"),
         "{all}"
     );
     assert!(
@@ -185,5 +185,37 @@ fn not_a_safetensors_file() {
     assert!(
         matches!(e, Error::Io { .. }) && e.to_string().contains("/nonexistent/model.safetensors"),
         "{e}"
+    );
+}
+
+#[test]
+fn f16_storage_loads_as_the_same_values_rounded() {
+    let bytes = fixture();
+    let reference = Weights::from_bytes("f32", &bytes).unwrap();
+    let (mut tensors, meta) = parts(&bytes);
+    let name = "decoder.proj.weight";
+    let entry = &mut tensors.iter_mut().find(|(n, _)| n == name).unwrap().1;
+    let values: Vec<f32> = entry
+        .data
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
+    entry.dtype = Dtype::F16;
+    entry.data = values
+        .iter()
+        .flat_map(|v| half::f16::from_f32(*v).to_le_bytes())
+        .collect();
+    let w = Weights::from_bytes("f16", &write(&tensors, meta)).unwrap();
+    let got = w.get(name).unwrap();
+    let want = reference.get(name).unwrap();
+    assert_eq!(got.len(), want.len());
+    for (g, r) in got.iter().zip(want) {
+        assert_eq!(*g, half::f16::from_f32(*r).to_f32());
+        assert!((g - r).abs() <= 1e-3 * r.abs().max(6e-5));
+    }
+    // The other tensors are untouched.
+    assert_eq!(
+        w.get("decoder.proj.bias").unwrap(),
+        reference.get("decoder.proj.bias").unwrap()
     );
 }

@@ -108,8 +108,14 @@ def read_checkpoint(path):
     return mapped, config
 
 
-def write_engine_file(state, config, out, training=None):
-    tensors = {k: v.detach().to(torch.float32).contiguous() for k, v in state.items()}
+# Kept in f32 whatever --dtype says: the sampler's ᾱ table, the mean pose (millimetres) and the
+# policy's normalisation are small and precision-critical.
+F32_ALWAYS = ("schedule.", "mean_pose", "policy_norm.")
+
+
+def write_engine_file(state, config, out, training=None, dtype=torch.float32):
+    tensors = {k: v.detach().to(torch.float32 if k.startswith(F32_ALWAYS) else dtype).contiguous()
+               for k, v in state.items()}
     meta = {"format": "humanflow", "format_version": str(FORMAT_VERSION), "config": json.dumps(config)}
     if training is not None:
         meta["training"] = training
@@ -176,6 +182,9 @@ def main(argv=None):
     ap.add_argument("--samples", type=int, default=4, help="samples S of the golden sampling run")
     ap.add_argument("--training", help="training record (JSON) to store in the engine file's metadata; "
                     "files without one are reported as untrained by the engine's commands")
+    ap.add_argument("--dtype", choices=["f32", "f16"], default="f32",
+                    help="storage of the engine file's tensors (f16 halves it; the engine computes in f32). "
+                         "The golden file is then written from the f16-rounded weights")
     args = ap.parse_args(argv)
     if args.training is not None:
         try:
@@ -188,7 +197,15 @@ def main(argv=None):
     except ExportError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    write_engine_file(state, config, args.output, args.training)
+    dtype = {"f32": torch.float32, "f16": torch.float16}[args.dtype]
+    if args.dtype == "f16":
+        big = [k for k, v in state.items() if v.abs().max().item() > 65504]
+        if big:
+            print(f"error: --dtype f16: {', '.join(big)} exceed the f16 range", file=sys.stderr)
+            return 2
+        state = {k: v if k.startswith(F32_ALWAYS) else v.to(torch.float16).to(torch.float32)
+                 for k, v in state.items()}
+    write_engine_file(state, config, args.output, args.training, dtype)
     print(f"wrote {args.output}: {len(state)} tensors, {sum(v.numel() for v in state.values()):,} values")
     if args.golden:
         torch.set_num_threads(max(1, torch.get_num_threads()))

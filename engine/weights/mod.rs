@@ -117,9 +117,11 @@ impl Weights {
                     Err(_) => problems.push(format!("missing tensor {name} {shape:?}")),
                     Ok(view) => {
                         let mut ok = true;
-                        if view.dtype() != Dtype::F32 {
-                            problems
-                                .push(format!("{name} has dtype {:?}, expected F32", view.dtype()));
+                        if !matches!(view.dtype(), Dtype::F32 | Dtype::F16) {
+                            problems.push(format!(
+                                "{name} has dtype {:?}, expected F32 (or F16 storage)",
+                                view.dtype()
+                            ));
                             ok = false;
                         }
                         if view.shape() != shape.as_slice() {
@@ -130,7 +132,15 @@ impl Weights {
                             ok = false;
                         }
                         if ok {
-                            let data = f32_values(view.data());
+                            // F16 storage halves the file; the engine computes in f32.
+                            let data = if view.dtype() == Dtype::F16 {
+                                view.data()
+                                    .chunks_exact(2)
+                                    .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())
+                                    .collect()
+                            } else {
+                                f32_values(view.data())
+                            };
                             if let Some(i) = data.iter().position(|v| !v.is_finite()) {
                                 problems.push(format!(
                                     "{name} holds a non-finite value ({}) at flat index {i}",

@@ -539,7 +539,7 @@ def seed_run_from_export(path, run, cfg):
         path = tmp.name
     with safe_open(path, "pt") as f:
         meta = f.metadata()
-        sd = {k: f.get_tensor(k) for k in f.keys()}
+        sd = {k: f.get_tensor(k).float() for k in f.keys()}
     if json.loads(meta["config"]) != cfg:
         raise SystemExit(f"{path}: its config differs from {run}/config.json")
     rec = json.loads(meta.get("training", "null") or "null")
