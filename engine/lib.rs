@@ -21,6 +21,7 @@
 pub mod control;
 pub mod error;
 pub mod gpu;
+pub mod io;
 pub mod models;
 pub mod motion;
 pub mod ops;

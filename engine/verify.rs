@@ -87,11 +87,17 @@ impl Golden {
     /// Read a golden file (plain or gzip-compressed, as weights files).
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let (file, bytes) = crate::weights::read_file(path.as_ref())?;
+        Self::from_bytes(&file, &bytes)
+    }
+
+    /// Validate the bytes of a golden file; `file` names it in errors.
+    pub fn from_bytes(file: &str, bytes: &[u8]) -> Result<Self> {
+        let file = file.to_string();
         let fail = |p: Vec<String>| Error::Weights {
             file: file.clone(),
             problems: p,
         };
-        let st = SafeTensors::deserialize(&bytes)
+        let st = SafeTensors::deserialize(bytes)
             .map_err(|e| fail(vec![format!("not a safetensors file: {e}")]))?;
         let mut problems = Vec::new();
         let mut tensors = BTreeMap::new();
@@ -102,7 +108,9 @@ impl Golden {
                 Dtype::I64 => GoldenData::I64(
                     view.data()
                         .chunks_exact(8)
-                        .map(|c| i64::from_le_bytes(c.try_into().unwrap()))
+                        .map(|c| {
+                            i64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]])
+                        })
                         .collect(),
                 ),
                 other => {
@@ -211,8 +219,18 @@ fn compare(output: &str, got: &[f32], want: &[f32]) -> Result<Comparison> {
 }
 
 /// Run every group of `golden` on `model` and compare each output.
+/// A golden file with no complete group compares nothing: that is an error, not a pass.
 pub fn verify(gpu: &Gpu, model: &HumanFlow, golden: &Golden) -> Result<Vec<Comparison>> {
     let mut out = Vec::new();
+    if golden.groups().is_empty() {
+        return Err(Error::Weights {
+            file: golden.file.clone(),
+            problems: vec![format!(
+                "the golden file holds no group to compare (expected one of {})",
+                GROUPS.iter().map(|g| g.0).collect::<Vec<_>>().join(", ")
+            )],
+        });
+    }
     for group in golden.groups() {
         match group {
             "encoder" | "noisy_encoder" | "decoder" | "scene_encoder" => {
@@ -274,10 +292,26 @@ pub fn verify(gpu: &Gpu, model: &HumanFlow, golden: &Golden) -> Result<Vec<Compa
             }
             "policy" => {
                 let (gs, goal) = golden.f32("policy.goal")?;
-                let b = gs[0];
+                let b = gs.first().copied().unwrap_or(0);
                 let vel = golden.f32("policy.velocity")?.1;
                 let pitch = golden.f32("policy.pitch")?.1;
                 let roll = golden.f32("policy.roll")?.1;
+                for (name, len, per) in [
+                    ("policy.goal", goal.len(), 3),
+                    ("policy.velocity", vel.len(), 3),
+                    ("policy.pitch", pitch.len(), 1),
+                    ("policy.roll", roll.len(), 1),
+                ] {
+                    if b == 0 || len != b * per {
+                        return Err(Error::Weights {
+                            file: golden.file.clone(),
+                            problems: vec![format!(
+                                "{name} holds {len} values; a batch of {b} (policy.goal's first dimension, ≥ 1) needs {}",
+                                b * per
+                            )],
+                        });
+                    }
+                }
                 let mut state = Vec::with_capacity(8 * b);
                 for i in 0..b {
                     state.extend_from_slice(&goal[3 * i..3 * i + 3]);

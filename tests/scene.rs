@@ -25,7 +25,9 @@ fn room_scans_load() {
         return;
     };
     for scan in ["room_scan1.pcd", "room_scan2.pcd"] {
-        let pts = read_points(dir.join("scenes").join(scan)).unwrap_or_else(|e| panic!("{e}"));
+        let pts = read_points(dir.join("scenes").join(scan))
+            .unwrap_or_else(|e| panic!("{e}"))
+            .points;
         assert!(pts.len() > 100_000, "{scan}: {} points", pts.len());
         assert!(pts.iter().all(|p| p.iter().all(|c| c.is_finite())));
         let mut z: Vec<f32> = pts.iter().map(|p| p[2]).collect();
@@ -210,7 +212,7 @@ fn meshes_load_and_parry_measures_distances() {
         voxel: 0.1,
         dims: [30, 30, 30],
     };
-    let (occ, outside) = occupancy_from_points(&spec, &obj.sample_surface(0.05));
+    let (occ, outside) = occupancy_from_points(&spec, &obj.sample_surface(0.05).unwrap());
     assert_eq!(outside, 0);
     let esdf = Esdf::new(spec, &occ);
     for p in [[1.6, 0.5, 0.5], [-0.5, -0.5, 0.3], [0.5, 1.7, 1.4]] {

@@ -196,7 +196,9 @@ fn room_scans_are_placed_with_the_motion_in_free_space() {
     let Some(dir) = common::data_dir() else {
         return;
     };
-    let pts = humanflow::scene::load_points(&dir.join("scenes/room_scan1.pcd")).unwrap();
+    let pts = humanflow::scene::load_points(&dir.join("scenes/room_scan1.pcd"))
+        .unwrap()
+        .points;
     let room = RoomScan::new("room_scan1", &pts).unwrap();
     let motion = walking(30);
     let settings = SceneSettings::default();

@@ -123,6 +123,10 @@ pub struct Gpu {
     report: AdapterReport,
     modules: Mutex<HashMap<&'static str, Arc<wgpu::ShaderModule>>>,
     pipelines: PipelineCache,
+    /// wgpu errors raised outside an error scope (the default handler would panic), and
+    /// tensors refused for the adapter's limits: drained into an [`Error::Gpu`] by
+    /// [`Gpu::check_errors`] (every program run and plan does).
+    errors: Arc<Mutex<Vec<String>>>,
 }
 
 fn describe(a: &wgpu::Adapter) -> String {
@@ -231,12 +235,20 @@ impl Gpu {
             timestamp_period_ns: queue.get_timestamp_period(),
             subgroups: features.contains(wgpu::Features::SUBGROUP),
         };
+        let errors = Arc::new(Mutex::new(Vec::new()));
+        let sink = errors.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            if let Ok(mut v) = sink.lock() {
+                v.push(e.to_string());
+            }
+        }));
         Ok(Gpu {
             device,
             queue,
             report,
             modules: Mutex::new(HashMap::new()),
             pipelines: PipelineCache::default(),
+            errors,
         })
     }
 
@@ -280,6 +292,30 @@ impl Gpu {
     }
 
     /// Wait until the queue is idle.
+    /// Record a problem found while creating GPU objects (reported by the next
+    /// [`Gpu::check_errors`]).
+    pub(crate) fn record_error(&self, message: String) {
+        if let Ok(mut v) = self.errors.lock() {
+            v.push(message);
+        }
+    }
+
+    /// Every wgpu error raised since the last check (outside an error scope), and every tensor
+    /// refused for the adapter's limits, as one [`Error::Gpu`] naming `during`; Ok when none.
+    pub fn check_errors(&self, during: &str) -> Result<()> {
+        let found: Vec<String> = match self.errors.lock() {
+            Ok(mut v) => std::mem::take(&mut *v),
+            Err(_) => vec!["the GPU error log is poisoned".into()],
+        };
+        if found.is_empty() {
+            return Ok(());
+        }
+        Err(Error::Gpu {
+            during: during.into(),
+            message: found.join("; "),
+        })
+    }
+
     pub fn wait(&self) -> Result<()> {
         self.device
             .poll(wgpu::PollType::wait_indefinitely())

@@ -194,6 +194,8 @@ impl Program {
         self.submit(gpu);
         let err = pollster::block_on(scope.pop());
         gpu.wait()?;
+        // Errors raised while the program was recorded (outside this scope) come first.
+        gpu.check_errors("planning")?;
         if let Some(e) = err {
             return Err(Error::Gpu {
                 during: "program run".into(),

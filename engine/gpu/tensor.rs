@@ -19,7 +19,8 @@ pub struct Tensor {
 }
 
 fn numel(shape: &[usize]) -> usize {
-    shape.iter().product()
+    // Saturating: an overflowing shape is refused by `Tensor::fits` before it is used.
+    crate::io::checked_product(shape).unwrap_or(usize::MAX)
 }
 
 const USAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
@@ -30,6 +31,7 @@ impl Tensor {
     /// Upload `data` as a tensor of `shape`.
     pub fn from_f32(gpu: &Gpu, name: &str, shape: &[usize], data: &[f32]) -> Result<Self> {
         Self::check_len(name, shape, data.len())?;
+        check_finite(name, data)?;
         Ok(Self::from_bytes(
             gpu,
             name,
@@ -61,7 +63,43 @@ impl Tensor {
         Ok(())
     }
 
+    /// Whether a tensor of `bytes` fits the adapter's buffer and binding limits; when not, the
+    /// problem is recorded on `gpu` (the plan or run reports it) and a placeholder is made.
+    fn fits(gpu: &Gpu, name: &str, shape: &[usize], bytes: Option<u64>) -> bool {
+        let l = &gpu.report().limits;
+        let max = l.max_buffer_size.min(l.max_storage_buffer_binding_size);
+        match bytes {
+            Some(b) if b <= max => true,
+            _ => {
+                gpu.record_error(format!(
+                    "tensor {name} {shape:?} needs {} bytes, over the adapter's limit of {} per buffer \
+                     (max_buffer_size / max_storage_buffer_binding_size): use fewer samples or a smaller batch",
+                    bytes.map_or("more than 2^64".to_string(), |b| b.to_string()),
+                    max
+                ));
+                false
+            }
+        }
+    }
+
+    fn placeholder(gpu: &Gpu, name: &str, shape: &[usize]) -> Self {
+        let buffer = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(name),
+            size: 16,
+            usage: USAGE,
+            mapped_at_creation: false,
+        });
+        Tensor {
+            buffer: Arc::new(buffer),
+            shape: shape.to_vec(),
+            name: name.into(),
+        }
+    }
+
     fn from_bytes(gpu: &Gpu, name: &str, shape: &[usize], bytes: &[u8]) -> Self {
+        if !Self::fits(gpu, name, shape, Some(bytes.len() as u64)) {
+            return Self::placeholder(gpu, name, shape);
+        }
         // Bindings cannot be empty: a zero-sized tensor still owns 16 bytes.
         let buffer = if bytes.len() < 16 {
             let mut padded = [0u8; 16];
@@ -89,6 +127,12 @@ impl Tensor {
 
     /// A zero-filled tensor.
     pub fn zeros(gpu: &Gpu, name: &str, shape: &[usize]) -> Self {
+        let bytes = crate::io::checked_product(shape)
+            .and_then(|n| n.checked_mul(4))
+            .map(|b| b as u64);
+        if !Self::fits(gpu, name, shape, bytes) {
+            return Self::placeholder(gpu, name, shape);
+        }
         let size = (numel(shape) * 4).max(16) as u64;
         let buffer = gpu.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(name),
@@ -106,6 +150,7 @@ impl Tensor {
     /// Overwrite the contents (same length as the shape).
     pub fn write_f32(&self, gpu: &Gpu, data: &[f32]) -> Result<()> {
         Self::check_len(&self.name, &self.shape, data.len())?;
+        check_finite(&self.name, data)?;
         gpu.queue
             .write_buffer(&self.buffer, 0, bytemuck::cast_slice(data));
         Ok(())
@@ -224,5 +269,25 @@ impl Tensor {
         let mut data = data;
         data.truncate(self.bytes() as usize);
         Ok(data)
+    }
+}
+
+/// The engine's rule for non-finite values: every f32 that goes from the host to the GPU
+/// (weights, observations, grids, latents, noise, policy states — through [`Tensor::from_f32`]
+/// and [`Tensor::write_f32`], so planned calls too) must be finite; a NaN or infinity is an
+/// error naming the tensor and the first bad element, never a plausible-looking output. The
+/// check is one pass over the host slice, small beside the upload itself.
+pub fn check_finite(name: &str, data: &[f32]) -> Result<()> {
+    match data.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(Error::Input {
+            call: name.to_string(),
+            problem: format!(
+                "element {i} is {} ({} of {} values are not finite); inputs must be finite",
+                data[i],
+                data.iter().filter(|v| !v.is_finite()).count(),
+                data.len()
+            ),
+        }),
     }
 }

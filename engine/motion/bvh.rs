@@ -6,7 +6,6 @@
 //! (`Zrotation Xrotation Yrotation` is R = Rz·Rx·Ry), each about the joint's local axes.
 //! Malformed files give a [`BvhError`] naming the file and the line (or frame and column).
 
-use std::io::Read;
 use std::path::Path;
 
 use glam::{DMat3, DVec3};
@@ -83,6 +82,10 @@ pub struct Bvh {
     pub channels: usize,
 }
 
+/// The longest frame time read, in seconds: slower than 1 frame per second is not motion
+/// capture, and resampling it to 10 fps would multiply the frames without bound.
+pub const MAX_FRAME_TIME: f64 = 1.0;
+
 fn rotation(axis: usize, degrees: f64) -> DMat3 {
     let a = degrees.to_radians();
     match axis {
@@ -101,16 +104,8 @@ impl Bvh {
             file: file.clone(),
             message,
         };
-        let bytes = std::fs::read(path).map_err(|e| io(e.to_string()))?;
-        let text = if bytes.starts_with(&[0x1f, 0x8b]) {
-            let mut s = String::new();
-            flate2::read::GzDecoder::new(&bytes[..])
-                .read_to_string(&mut s)
-                .map_err(|e| io(format!("gzip: {e}")))?;
-            s
-        } else {
-            String::from_utf8(bytes).map_err(|e| io(format!("not UTF-8 text: {e}")))?
-        };
+        let bytes = crate::io::read_file(path).map_err(io)?;
+        let text = String::from_utf8(bytes).map_err(|e| io(format!("not UTF-8 text: {e}")))?;
         Self::parse(&file, &text)
     }
 
@@ -227,7 +222,7 @@ impl Bvh {
                         .get(1)
                         .and_then(|s| s.parse().ok())
                         .ok_or_else(|| syntax(l, "CHANNELS needs a count".into()))?;
-                    if t.len() != n + 2 {
+                    if t.len().checked_sub(2) != Some(n) {
                         return Err(syntax(
                             l,
                             format!("CHANNELS says {n} but lists {}", t.len() - 2),
@@ -278,6 +273,21 @@ impl Bvh {
         let frames: usize = t[1]
             .parse()
             .map_err(|_| syntax(l, format!("frame count {:?} is not a number", t[1])))?;
+        if frames == 0 {
+            return Err(syntax(l, "the file declares 0 frames (`Frames: 0`)".into()));
+        }
+        if channels == 0 {
+            return Err(syntax(l, "the hierarchy has no CHANNELS".into()));
+        }
+        // Every frame is a line of its own: a count above the lines left is a lie, refused
+        // before anything is allocated for it.
+        let lines_left = lines.len().saturating_sub(i);
+        if frames > lines_left {
+            return Err(syntax(
+                l,
+                format!("`Frames: {frames}` but only {lines_left} line(s) follow"),
+            ));
+        }
         let (l, t) =
             next_nonempty(&mut i).ok_or_else(|| syntax(i, "MOTION without Frame Time".into()))?;
         if t.len() != 3 || t[0] != "Frame" || t[1] != "Time:" {
@@ -289,13 +299,13 @@ impl Bvh {
         let frame_time: f64 = t[2]
             .parse()
             .map_err(|_| syntax(l, format!("frame time {:?} is not a number", t[2])))?;
-        if !(frame_time > 0.0 && frame_time.is_finite()) {
+        if !(frame_time > 0.0 && frame_time <= MAX_FRAME_TIME) {
             return Err(syntax(
                 l,
-                format!("frame time {frame_time} must be positive"),
+                format!("frame time {frame_time} s must be in (0, {MAX_FRAME_TIME}] (1 frame per second or faster)"),
             ));
         }
-        let mut values = Vec::with_capacity(frames * channels);
+        let mut values = Vec::with_capacity(frames.saturating_mul(channels).min(text.len()));
         for f in 0..frames {
             let Some((l, t)) = next_nonempty(&mut i) else {
                 return Err(BvhError::Frame {

@@ -65,8 +65,11 @@ pub fn load_motion(path: &Path, map: &JointMap, fps: f64) -> Result<MotionInput,
     if lower.ends_with(".npy") || lower.ends_with(".npz") {
         let jf = JointsFile::load(path).map_err(|e| e.to_string())?;
         let rate = jf.fps.unwrap_or(fps);
-        if !(rate.is_finite() && rate > 0.0) {
-            return Err(format!("{file}: frame rate {rate} must be positive"));
+        use super::joints_file::{MAX_FPS, MIN_FPS};
+        if !(MIN_FPS..=MAX_FPS).contains(&rate) {
+            return Err(format!(
+                "{file}: frame rate {rate} must be in [{MIN_FPS}, {MAX_FPS}] frames per second"
+            ));
         }
         let (frames, visible) = if (rate - FPS).abs() < 1e-9 {
             (jf.frames, jf.visible)

@@ -3,7 +3,6 @@
 //! AMASS with their own body model. Positions are metres, z up, in SMPL joint order; the rate
 //! is given by the caller (or an `fps` / `mocap_framerate` scalar in the `.npz`).
 
-use std::io::Read;
 use std::path::Path;
 
 use super::skeleton::J;
@@ -41,7 +40,7 @@ fn parse_npy(file: &str, bytes: &[u8]) -> Result<(Vec<usize>, Vec<f64>), JointsF
         return Err(err("not a .npy array (no \\x93NUMPY magic)".into()));
     }
     let (hlen, start) = match bytes[6] {
-        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10usize),
         2 | 3 if bytes.len() >= 12 => (
             u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
             12,
@@ -50,7 +49,7 @@ fn parse_npy(file: &str, bytes: &[u8]) -> Result<(Vec<usize>, Vec<f64>), JointsF
     };
     let header = std::str::from_utf8(
         bytes
-            .get(start..start + hlen)
+            .get(start..start.saturating_add(hlen))
             .ok_or_else(|| err("truncated header".into()))?,
     )
     .map_err(|_| err("header is not text".into()))?;
@@ -80,38 +79,36 @@ fn parse_npy(file: &str, bytes: &[u8]) -> Result<(Vec<usize>, Vec<f64>), JointsF
                 .map_err(|_| err(format!("shape entry {s:?} is not a number")))
         })
         .collect::<Result<_, _>>()?;
-    let n: usize = shape.iter().product();
     let data = &bytes[start + hlen..];
-    let values: Vec<f64> = match descr {
-        "<f4" => {
-            if data.len() < 4 * n {
-                return Err(err(format!(
-                    "{} bytes of data for {n} float32 values",
-                    data.len()
-                )));
-            }
-            data.chunks_exact(4)
-                .take(n)
-                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]) as f64)
-                .collect()
-        }
-        "<f8" => {
-            if data.len() < 8 * n {
-                return Err(err(format!(
-                    "{} bytes of data for {n} float64 values",
-                    data.len()
-                )));
-            }
-            data.chunks_exact(8)
-                .take(n)
-                .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
-                .collect()
-        }
+    let width = match descr {
+        "<f4" => 4,
+        "<f8" => 8,
         other => {
             return Err(err(format!(
                 "dtype {other:?}: expected little-endian float32 (<f4) or float64 (<f8)"
             )))
         }
+    };
+    // The declared shape is checked against the bytes present before anything is allocated.
+    let n = crate::io::checked_product(&shape)
+        .filter(|n| n.checked_mul(width).is_some())
+        .ok_or_else(|| err(format!("shape {shape:?} overflows")))?;
+    if data.len() != n * width {
+        return Err(err(format!(
+            "shape {shape:?} needs {} bytes of {descr} data, the file has {}",
+            n * width,
+            data.len()
+        )));
+    }
+    let values: Vec<f64> = match width {
+        4 => data
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]) as f64)
+            .collect(),
+        _ => data
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
+            .collect(),
     };
     Ok((shape, values))
 }
@@ -149,6 +146,12 @@ fn visibility(frames: &[Frame]) -> Vec<[bool; J]> {
         .map(|f| std::array::from_fn(|j| f[j].iter().all(|c| c.is_finite())))
         .collect()
 }
+
+/// The slowest frame rate read (frames per second): slower is not motion capture, and
+/// resampling it to 10 fps would multiply the frames without bound.
+pub const MIN_FPS: f64 = 1.0;
+/// The fastest frame rate read.
+pub const MAX_FPS: f64 = 10_000.0;
 
 /// One array of an `.npz` to write: name (without `.npy`), shape, values.
 pub type NpzArray<'a> = (&'a str, Vec<usize>, &'a [f32]);
@@ -212,7 +215,17 @@ impl JointsFile {
             file: file.clone(),
             message: m,
         };
-        let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
+        let bytes = crate::io::read_file(path).map_err(&err)?;
+        Self::from_bytes(&file, bytes)
+    }
+
+    /// Parse the bytes of a `.npy` or `.npz` file; `file` names it in errors.
+    pub fn from_bytes(file: &str, bytes: Vec<u8>) -> Result<Self, JointsFileError> {
+        let file = file.to_string();
+        let err = |m: String| JointsFileError {
+            file: file.clone(),
+            message: m,
+        };
         if bytes.starts_with(b"PK") {
             let mut zip = zip::ZipArchive::new(std::io::Cursor::new(bytes))
                 .map_err(|e| err(format!("not a readable .npz: {e}")))?;
@@ -225,12 +238,8 @@ impl JointsFile {
                 return Err(err(format!("no `joints` array among {names:?}")));
             };
             let mut read = |name: &str| -> Result<Vec<u8>, JointsFileError> {
-                let mut b = Vec::new();
-                zip.by_name(name)
-                    .map_err(|e| err(e.to_string()))?
-                    .read_to_end(&mut b)
-                    .map_err(|e| err(e.to_string()))?;
-                Ok(b)
+                let entry = zip.by_name(name).map_err(|e| err(e.to_string()))?;
+                crate::io::read_limited(entry, crate::io::max_input_bytes(), name).map_err(err)
             };
             let (shape, v) = parse_npy(&format!("{file}:{pick}"), &read(&pick)?)?;
             let frames = frames_of(&format!("{file}:{pick}"), &shape, &v)?;
@@ -261,8 +270,8 @@ impl JointsFile {
                 }
             }
             if let Some(f) = fps {
-                if !(f.is_finite() && f > 0.0 && f <= 10_000.0) {
-                    return Err(err(format!("fps {f} must be in (0, 10000]")));
+                if !(MIN_FPS..=MAX_FPS).contains(&f) {
+                    return Err(err(format!("fps {f} must be in [{MIN_FPS}, {MAX_FPS}]")));
                 }
             }
             Ok(JointsFile {
@@ -299,9 +308,10 @@ impl JointsFile {
         (frames, visible)
     }
 
-    /// Resample to 10 fps by linear interpolation from `fps`.
+    /// Resample to 10 fps by linear interpolation from `fps` (an `fps` outside
+    /// [`MIN_FPS`]..=[`MAX_FPS`], or no frames, gives no frames: callers check the rate).
     pub fn resampled(&self, fps: f64) -> Vec<Frame> {
-        if self.frames.is_empty() || fps <= 0.0 {
+        if self.frames.is_empty() || !(MIN_FPS..=MAX_FPS).contains(&fps) {
             return Vec::new();
         }
         let duration = (self.frames.len() - 1) as f64 / fps;

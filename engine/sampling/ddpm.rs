@@ -112,6 +112,53 @@ pub(crate) fn record_loop(
     Ok((latent, motion))
 }
 
+/// The most bytes one tensor of a plan takes per sample (a bound: every activation of the
+/// encoders, the denoiser and the decoder is at most this), for refusing a sample count the
+/// adapter cannot bind before anything is recorded.
+pub fn bytes_per_sample(c: &crate::weights::config::MotionConfig) -> u64 {
+    let stacks = [
+        &c.encoder.transformer,
+        &c.noisy_encoder.transformer,
+        &c.decoder.transformer,
+        &c.denoiser.transformer,
+    ];
+    let per_frame = [
+        c.encoder.in_features,
+        c.noisy_encoder.in_features,
+        c.decoder.out_features,
+        c.latent_dim,
+    ]
+    .into_iter()
+    .chain(stacks.iter().map(|t| t.d_model))
+    .max()
+    .unwrap_or(0) as u64;
+    let per_token = stacks
+        .iter()
+        .map(|t| (3 * t.d_model).max(t.ff).max(t.heads * c.window))
+        .max()
+        .unwrap_or(0) as u64;
+    4 * (c.window as u64 * per_frame).max(c.window as u64 * per_token)
+}
+
+/// Refuse `samples` when a tensor of the plan would exceed the adapter's binding limit.
+pub fn check_samples_fit(gpu: &Gpu, model: &MotionModel, samples: usize, call: &str) -> Result<()> {
+    let l = &gpu.report().limits;
+    let limit = l.max_buffer_size.min(l.max_storage_buffer_binding_size);
+    let per = bytes_per_sample(model.config()).max(1);
+    let most = limit / per;
+    if samples as u64 > most {
+        return Err(Error::Input {
+            call: call.into(),
+            problem: format!(
+                "{samples} samples need up to {} bytes in one tensor, over the adapter's \
+                 max_storage_buffer_binding_size / max_buffer_size of {limit}: at most {most} samples per call",
+                (samples as u64).saturating_mul(per)
+            ),
+        });
+    }
+    Ok(())
+}
+
 impl SamplingPlan {
     /// Plan the loop for `samples` samples; z_S has `scene_rows` rows (1, shared by all samples,
     /// or one per sample).
@@ -130,6 +177,7 @@ impl SamplingPlan {
                 ),
             });
         }
+        check_samples_fit(gpu, model, samples, "sample")?;
         let c = model.config();
         let (tokens, d) = (c.latent_tokens, c.latent_dim);
         let mut program = Program::new();
@@ -157,6 +205,7 @@ impl SamplingPlan {
             &noise,
             samples,
         )?;
+        gpu.check_errors("planning SamplingPlan")?;
         Ok(SamplingPlan {
             program,
             samples,
@@ -255,6 +304,7 @@ impl TrackForecastPlan {
                 problem: "needs ≥ 1 sample".into(),
             });
         }
+        check_samples_fit(gpu, model, samples, "track_forecast")?;
         let c = model.config();
         let (tokens, d) = (c.latent_tokens, c.latent_dim);
         let mut program = Program::new();
@@ -283,6 +333,7 @@ impl TrackForecastPlan {
             &noise,
             samples,
         )?;
+        gpu.check_errors("planning TrackForecastPlan")?;
         Ok(TrackForecastPlan {
             program,
             observation,

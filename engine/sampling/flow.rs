@@ -28,6 +28,27 @@ impl ActPlan {
             });
         }
         let p = policy.config();
+        let l = &gpu.report().limits;
+        let limit = l.max_buffer_size.min(l.max_storage_buffer_binding_size);
+        let widest = p
+            .hidden
+            .iter()
+            .chain(&p.token_mlp)
+            .copied()
+            .chain([p.input_features(), p.latent_tokens * p.latent_dim])
+            .max()
+            .unwrap_or(1) as u64;
+        let per_row = 4 * widest.max(p.latent_tokens as u64 * p.token_out() as u64);
+        if batch as u64 > limit / per_row.max(1) {
+            return Err(Error::Input {
+                call: "act".into(),
+                problem: format!(
+                    "a batch of {batch} needs {} bytes in one tensor, over the adapter's binding limit of {limit}: at most {} rows per call",
+                    (batch as u64).saturating_mul(per_row),
+                    limit / per_row.max(1)
+                ),
+            });
+        }
         let mut program = Program::new();
         let z_noisy = Tensor::zeros(
             gpu,
@@ -46,6 +67,7 @@ impl ActPlan {
         };
         let controls =
             policy.record_act(gpu, &mut program, &z_noisy, &z_scene, &state, &y0, batch)?;
+        gpu.check_errors("planning ActPlan")?;
         Ok(ActPlan {
             program,
             batch,

@@ -28,12 +28,13 @@ impl GridSpec {
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
-    /// The voxel containing a point, if inside.
+    /// The voxel containing a point, if inside (a non-finite point is never inside).
     pub fn voxel_of(&self, p: [f64; 3]) -> Option<[usize; 3]> {
         let mut v = [0usize; 3];
         for a in 0..3 {
             let f = ((p[a] - self.origin[a]) / self.voxel).floor();
-            if f < 0.0 || f >= self.dims[a] as f64 {
+            // Written so that NaN (a non-finite point) is outside too.
+            if !(f >= 0.0 && f < self.dims[a] as f64) {
                 return None;
             }
             v[a] = f as usize;
@@ -46,7 +47,8 @@ impl GridSpec {
     }
 }
 
-/// Occupied voxels from points (points outside the grid are counted, not silently dropped).
+/// Occupied voxels from points (points outside the grid, and non-finite points, are counted
+/// in the second value, not silently dropped).
 pub fn occupancy_from_points(spec: &GridSpec, points: &[[f32; 3]]) -> (Vec<bool>, usize) {
     let mut occ = vec![false; spec.len()];
     let mut outside = 0;

@@ -17,6 +17,9 @@ pub struct MeshError {
     pub message: String,
 }
 
+/// The most surface points [`Mesh::sample_surface`] makes (20 M, 240 MB).
+pub const MAX_SURFACE_SAMPLES: usize = 20_000_000;
+
 /// A triangle mesh.
 #[derive(Debug, Clone)]
 pub struct Mesh {
@@ -46,7 +49,7 @@ impl Mesh {
             file: file.clone(),
             message: m,
         };
-        let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
+        let bytes = crate::io::read_file(path).map_err(&err)?;
         let mesh = match path
             .extension()
             .and_then(|e| e.to_str())
@@ -57,6 +60,14 @@ impl Mesh {
             Some("ply") => Self::parse_ply(&bytes).map_err(err)?,
             other => return Err(err(format!("unknown mesh extension {other:?} (obj, ply)"))),
         };
+        if let Some((i, v)) = mesh
+            .vertices
+            .iter()
+            .enumerate()
+            .find(|(_, v)| v.iter().any(|c| !c.is_finite()))
+        {
+            return Err(err(format!("vertex {i} is not finite: {v:?}")));
+        }
         if let Some(t) = mesh
             .triangles
             .iter()
@@ -174,9 +185,6 @@ impl Mesh {
                 _ => {}
             }
         }
-        if format == "other" {
-            return Err("only ascii and binary_little_endian PLY are read".into());
-        }
         let size = |ty: &str| -> Result<usize, String> {
             Ok(match ty {
                 "char" | "uchar" | "int8" | "uint8" => 1,
@@ -186,6 +194,51 @@ impl Mesh {
                 other => return Err(format!("unknown PLY type {other:?}")),
             })
         };
+        if format == "other" {
+            return Err("only ascii and binary_little_endian PLY are read".into());
+        }
+        if format.is_empty() {
+            return Err("no `format` line in the header".into());
+        }
+        // Every row of an element takes at least a byte per property (binary: its scalar sizes
+        // and list counts; ascii: a character and a separator per value): counts that the bytes
+        // present cannot hold are refused before anything is read or allocated.
+        if let Some((_, _, props)) = elements.iter().find(|e| e.0 == "vertex") {
+            for axis in ["x", "y", "z"] {
+                if !props.iter().any(|p| p.0 == axis && p.2.is_none()) {
+                    return Err(format!("element vertex has no scalar property {axis}"));
+                }
+            }
+        }
+        let mut min_bytes = 0usize;
+        for (name, count, props) in &elements {
+            if props.is_empty() && *count > 0 {
+                return Err(format!(
+                    "element {name} declares {count} rows but no properties"
+                ));
+            }
+            let mut row = 0usize;
+            for (_, ty, list) in props {
+                row += if format == "ascii" {
+                    2
+                } else {
+                    match list {
+                        Some((ct, _)) => size(ct)?,
+                        None => size(ty)?,
+                    }
+                };
+            }
+            min_bytes = count
+                .checked_mul(row)
+                .and_then(|b| b.checked_add(min_bytes))
+                .ok_or_else(|| format!("element {name}: {count} rows overflow"))?;
+        }
+        let present = bytes.len() - body.min(bytes.len());
+        if min_bytes > present + 1 {
+            return Err(format!(
+                "the header declares rows needing at least {min_bytes} bytes, the file has {present}"
+            ));
+        }
         let read_le = |b: &[u8], ty: &str| -> f64 {
             match ty {
                 "char" | "int8" => b[0] as i8 as f64,
@@ -243,6 +296,11 @@ impl Mesh {
                                 v
                             };
                             if pname == "vertex_indices" || pname == "vertex_index" {
+                                if !(v >= 0.0 && v <= u32::MAX as f64 && v.fract() == 0.0) {
+                                    return Err(format!(
+                                        "{name} {e}: vertex index {v} is not a non-negative integer"
+                                    ));
+                                }
                                 face.push(v as u32);
                             }
                         }
@@ -293,15 +351,34 @@ impl Mesh {
     }
 
     /// Points on the surface, at most `spacing` apart along each triangle's edges (for
-    /// occupancy grids and the ESDF).
-    pub fn sample_surface(&self, spacing: f32) -> Vec<[f32; 3]> {
-        let mut out = Vec::new();
+    /// occupancy grids and the ESDF). A mesh that would need more than
+    /// [`MAX_SURFACE_SAMPLES`] points at this spacing (a huge extent) is an error, counted
+    /// before anything is allocated.
+    pub fn sample_surface(&self, spacing: f32) -> Result<Vec<[f32; 3]>, String> {
+        if !(spacing.is_finite() && spacing > 0.0) {
+            return Err(format!("sample spacing {spacing} must be positive"));
+        }
+        let len = |p: [f32; 3], q: [f32; 3]| {
+            ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+        };
+        let mut per_triangle = Vec::with_capacity(self.triangles.len());
+        let mut total = 0f64;
         for t in &self.triangles {
             let [a, b, c] = t.map(|i| self.vertices[i as usize]);
-            let len = |p: [f32; 3], q: [f32; 3]| {
-                ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
-            };
-            let n = ((len(a, b).max(len(a, c)).max(len(b, c)) / spacing).ceil() as usize).max(1);
+            let n = (len(a, b).max(len(a, c)).max(len(b, c)) / spacing)
+                .ceil()
+                .max(1.0) as f64;
+            total += (n + 1.0) * (n + 2.0) / 2.0;
+            if total.is_nan() || total > MAX_SURFACE_SAMPLES as f64 {
+                return Err(format!(
+                    "sampling the surface every {spacing} m needs more than {MAX_SURFACE_SAMPLES} points (the mesh spans too far)"
+                ));
+            }
+            per_triangle.push(n as usize);
+        }
+        let mut out = Vec::with_capacity(total as usize);
+        for (t, &n) in self.triangles.iter().zip(&per_triangle) {
+            let [a, b, c] = t.map(|i| self.vertices[i as usize]);
             for i in 0..=n {
                 for j in 0..=n - i {
                     let (u, v) = (i as f32 / n as f32, j as f32 / n as f32);
@@ -309,7 +386,7 @@ impl Mesh {
                 }
             }
         }
-        out
+        Ok(out)
     }
 }
 

@@ -7,20 +7,26 @@ pub mod occupancy;
 pub mod pcd;
 pub mod synth;
 
-/// The points of a scan or mesh file: `.pcd` points as they are; `.ply` / `.obj` meshes
-/// sampled on their surface every 5 cm (a PLY without faces gives its vertices). Errors name
-/// the file.
-pub fn load_points(path: &std::path::Path) -> Result<Vec<[f32; 3]>, String> {
+/// The points of a scan or mesh file: `.pcd` points as they are (points with a NaN or
+/// infinite coordinate left out and counted in [`pcd::Cloud::non_finite`]); `.ply` / `.obj`
+/// meshes sampled on their surface every 5 cm (a PLY without faces gives its vertices; a
+/// non-finite vertex is an error). Errors name the file.
+pub fn load_points(path: &std::path::Path) -> Result<pcd::Cloud, String> {
     let name = path.to_string_lossy().to_ascii_lowercase();
-    if name.ends_with(".pcd") {
+    if name.ends_with(".pcd") || name.ends_with(".pcd.gz") {
         return pcd::read_points(path).map_err(|e| e.to_string());
     }
     if name.ends_with(".ply") || name.ends_with(".obj") {
         let m = mesh::Mesh::load(path).map_err(|e| e.to_string())?;
-        return Ok(if m.triangles.is_empty() {
+        let points = if m.triangles.is_empty() {
             m.vertices
         } else {
             m.sample_surface(0.05)
+                .map_err(|e| format!("{}: {e}", path.display()))?
+        };
+        return Ok(pcd::Cloud {
+            points,
+            non_finite: 0,
         });
     }
     Err(format!(

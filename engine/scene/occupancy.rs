@@ -38,9 +38,20 @@ impl OccupancyGrid {
     }
 
     /// Integrate one scan: `points` seen from `sensor`, both already in the grid's frame.
-    pub fn integrate(&mut self, sensor: [f64; 3], points: &[[f64; 3]]) {
+    /// Points with a non-finite coordinate mark nothing and are counted in the returned value;
+    /// a non-finite sensor marks nothing at all (every point is counted).
+    pub fn integrate(&mut self, sensor: [f64; 3], points: &[[f64; 3]]) -> usize {
+        let finite = |p: &[f64; 3]| p.iter().all(|c| c.is_finite());
+        if !finite(&sensor) {
+            return points.len();
+        }
+        let mut skipped = 0;
         for p in points {
-            self.cast(sensor, *p);
+            if finite(p) {
+                self.cast(sensor, *p);
+            } else {
+                skipped += 1;
+            }
         }
         for p in points {
             if let Some([i, j, k]) = self.spec.voxel_of(*p) {
@@ -48,6 +59,7 @@ impl OccupancyGrid {
                 self.cells[idx] = Occupancy::Occupied;
             }
         }
+        skipped
     }
 
     /// Mark the voxels a ray passes through before `end` as free (occupied voxels stay).
@@ -103,8 +115,8 @@ impl OccupancyGrid {
                 self.cells[idx] = Occupancy::Free;
             }
             let a = (0..3)
-                .min_by(|&x, &y| t_max[x].partial_cmp(&t_max[y]).unwrap())
-                .unwrap();
+                .min_by(|&x, &y| t_max[x].total_cmp(&t_max[y]))
+                .unwrap_or(0);
             if t_max[a] > t1 {
                 return;
             }
@@ -146,6 +158,8 @@ pub fn human_centric_grid(
     let mut g = OccupancyGrid::unknown(spec);
     for (sensor, points) in scans {
         let pts: Vec<[f64; 3]> = points.iter().map(|p| transform.to_canonical(*p)).collect();
+        // Non-finite points mark nothing (OccupancyGrid::integrate); the loaders have already
+        // left them out and counted them.
         g.integrate(transform.to_canonical(*sensor), &pts);
     }
     g

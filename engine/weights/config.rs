@@ -253,9 +253,243 @@ fn check_transformer(problems: &mut Vec<String>, at: &str, t: &TransformerConfig
     }
 }
 
+/// The largest value of each size the engine plans (bounds that keep every derived size, buffer
+/// and loop finite before anything is allocated): layers per stack, model width, feed-forward
+/// width, heads, down/up blocks, window frames, grid voxels per axis, conv layers and channels,
+/// diffusion training steps, policy MLP layers and widths, Euler steps, horizon and controls.
+pub mod limits {
+    /// Transformer layers per stack.
+    pub const LAYERS: usize = 64;
+    /// Model width (d_model, latent_dim, t_embed_dim, out_features, MLP widths).
+    pub const WIDTH: usize = 8192;
+    /// Feed-forward width.
+    pub const FF: usize = 65536;
+    /// Attention heads.
+    pub const HEADS: usize = 256;
+    /// Down or up blocks (each halves or doubles the frames).
+    pub const BLOCKS: usize = 8;
+    /// Frames of a window.
+    pub const WINDOW: usize = 4096;
+    /// Joints.
+    pub const JOINTS: usize = 256;
+    /// Voxels of the scene grid along one axis.
+    pub const GRID_AXIS: usize = 512;
+    /// Voxels of the scene grid in all.
+    pub const GRID_VOXELS: usize = 1 << 24;
+    /// Conv3d layers of the scene encoder.
+    pub const CONV_LAYERS: usize = 8;
+    /// Diffusion training steps.
+    pub const TRAIN_STEPS: usize = 100_000;
+    /// Policy MLP layers (token MLP or hidden).
+    pub const MLP_LAYERS: usize = 32;
+    /// Euler steps of the policy.
+    pub const EULER_STEPS: usize = 10_000;
+    /// Policy horizon and controls (each).
+    pub const HORIZON: usize = 4096;
+}
+
+fn bound(p: &mut Vec<String>, key: &str, v: usize, lo: usize, hi: usize) {
+    if v < lo || v > hi {
+        p.push(format!("{key} = {v} is outside {lo}..={hi}"));
+    }
+}
+
+fn bound_transformer(p: &mut Vec<String>, at: &str, t: &TransformerConfig) {
+    use limits::*;
+    bound(p, &format!("{at}.d_model"), t.d_model, 1, WIDTH);
+    bound(p, &format!("{at}.layers"), t.layers, 1, LAYERS);
+    bound(p, &format!("{at}.heads"), t.heads, 1, HEADS);
+    bound(p, &format!("{at}.ff"), t.ff, 1, FF);
+    if !(t.layer_norm_eps.is_finite() && t.layer_norm_eps > 0.0 && t.layer_norm_eps < 1.0) {
+        p.push(format!(
+            "{at}.layer_norm_eps = {} must be in (0, 1)",
+            t.layer_norm_eps
+        ));
+    }
+    if !(t.dropout >= 0.0 && t.dropout < 1.0) {
+        p.push(format!("{at}.dropout = {} must be in [0, 1)", t.dropout));
+    }
+}
+
 impl Config {
-    /// Every inconsistency of the configuration, or none.
+    /// Sizes and values out of the ranges the engine can plan ([`limits`]); these are checked
+    /// first, since the other checks compute with them.
+    fn out_of_bounds(&self) -> Vec<String> {
+        use limits::*;
+        let mut p = Vec::new();
+        if let Some(m) = &self.motion {
+            bound(&mut p, "motion.joints", m.joints, 1, JOINTS);
+            bound(&mut p, "motion.window", m.window, 1, WINDOW);
+            bound(&mut p, "motion.latent_dim", m.latent_dim, 1, WIDTH);
+            bound(&mut p, "motion.latent_tokens", m.latent_tokens, 1, WINDOW);
+            for (name, e) in [
+                ("motion.encoder", &m.encoder),
+                ("motion.noisy_encoder", &m.noisy_encoder),
+            ] {
+                bound(
+                    &mut p,
+                    &format!("{name}.in_features"),
+                    e.in_features,
+                    1,
+                    WIDTH,
+                );
+                bound(
+                    &mut p,
+                    &format!("{name}.down_blocks"),
+                    e.down_blocks,
+                    0,
+                    BLOCKS,
+                );
+                bound_transformer(&mut p, &format!("{name}.transformer"), &e.transformer);
+            }
+            let d = &m.decoder;
+            bound(
+                &mut p,
+                "motion.decoder.out_features",
+                d.out_features,
+                1,
+                WIDTH,
+            );
+            bound(&mut p, "motion.decoder.up_blocks", d.up_blocks, 0, BLOCKS);
+            bound_transformer(&mut p, "motion.decoder.transformer", &d.transformer);
+            let s = &m.scene_encoder;
+            for (a, &n) in ["x", "y", "z"].iter().zip(&s.grid) {
+                bound(
+                    &mut p,
+                    &format!("motion.scene_encoder.grid.{a}"),
+                    n,
+                    1,
+                    GRID_AXIS,
+                );
+            }
+            if s.grid.iter().all(|&n| (1..=GRID_AXIS).contains(&n)) {
+                bound(
+                    &mut p,
+                    "motion.scene_encoder.grid voxels",
+                    s.grid.iter().product(),
+                    1,
+                    GRID_VOXELS,
+                );
+            }
+            if !(s.voxel_size.is_finite() && s.voxel_size > 0.0) {
+                p.push(format!(
+                    "motion.scene_encoder.voxel_size = {} must be a positive number of metres",
+                    s.voxel_size
+                ));
+            }
+            if s.origin.iter().any(|c| !c.is_finite()) {
+                p.push(format!(
+                    "motion.scene_encoder.origin {:?} is not finite",
+                    s.origin
+                ));
+            }
+            let v = &s.values;
+            if ![v.occupied, v.unknown, v.free]
+                .iter()
+                .all(|x| x.is_finite())
+            {
+                p.push(format!("motion.scene_encoder.values {v:?} are not finite"));
+            }
+            bound(
+                &mut p,
+                "motion.scene_encoder.channels (layers)",
+                s.channels.len(),
+                1,
+                CONV_LAYERS,
+            );
+            for (i, &c) in s.channels.iter().enumerate() {
+                bound(
+                    &mut p,
+                    &format!("motion.scene_encoder.channels[{i}]"),
+                    c,
+                    1,
+                    WIDTH,
+                );
+            }
+            bound(
+                &mut p,
+                "motion.scene_encoder.out_features",
+                s.out_features,
+                1,
+                WIDTH,
+            );
+            bound(
+                &mut p,
+                "motion.denoiser.t_embed_dim",
+                m.denoiser.t_embed_dim,
+                1,
+                WIDTH,
+            );
+            bound_transformer(
+                &mut p,
+                "motion.denoiser.transformer",
+                &m.denoiser.transformer,
+            );
+            let d = &m.diffusion;
+            bound(
+                &mut p,
+                "motion.diffusion.train_steps",
+                d.train_steps,
+                1,
+                TRAIN_STEPS,
+            );
+            bound(
+                &mut p,
+                "motion.diffusion.inference_timesteps (count)",
+                d.inference_timesteps.len(),
+                1,
+                d.train_steps.clamp(1, TRAIN_STEPS),
+            );
+            if !(d.beta_start.is_finite()
+                && d.beta_end.is_finite()
+                && d.beta_start > 0.0
+                && d.beta_end < 1.0
+                && d.beta_start <= d.beta_end)
+            {
+                p.push(format!(
+                    "motion.diffusion: beta_start {} and beta_end {} must satisfy 0 < beta_start ≤ beta_end < 1",
+                    d.beta_start, d.beta_end
+                ));
+            }
+        }
+        if let Some(pc) = &self.policy {
+            bound(&mut p, "policy.latent_dim", pc.latent_dim, 1, WIDTH);
+            bound(&mut p, "policy.latent_tokens", pc.latent_tokens, 1, WINDOW);
+            bound(&mut p, "policy.horizon", pc.horizon, 1, HORIZON);
+            bound(&mut p, "policy.controls", pc.controls, 1, HORIZON);
+            bound(&mut p, "policy.euler_steps", pc.euler_steps, 1, EULER_STEPS);
+            for (key, list) in [
+                ("policy.token_mlp", &pc.token_mlp),
+                ("policy.hidden", &pc.hidden),
+            ] {
+                bound(
+                    &mut p,
+                    &format!("{key} (layers)"),
+                    list.len(),
+                    1,
+                    MLP_LAYERS,
+                );
+                for (i, &w) in list.iter().enumerate() {
+                    bound(&mut p, &format!("{key}[{i}]"), w, 1, WIDTH);
+                }
+            }
+        }
+        p
+    }
+
+    /// Whether every size is within [`limits`] (so that the tensor list and every plan are
+    /// bounded).
+    pub fn within_limits(&self) -> bool {
+        self.out_of_bounds().is_empty()
+    }
+
+    /// Every inconsistency of the configuration, or none. Sizes out of [`limits`] are
+    /// reported alone (the other checks would compute with them).
     pub fn problems(&self) -> Vec<String> {
+        let bounds = self.out_of_bounds();
+        if !bounds.is_empty() {
+            return bounds;
+        }
         let mut p = Vec::new();
         if self.format_version != FORMAT_VERSION {
             p.push(format!(

@@ -41,14 +41,11 @@ pub(crate) fn read_file(path: &Path) -> Result<(String, Vec<u8>)> {
         file: file.clone(),
         source,
     };
-    let bytes = std::fs::read(path).map_err(io)?;
-    if !bytes.starts_with(&[0x1f, 0x8b]) {
-        return Ok((file, bytes));
+    if path.is_dir() {
+        return Err(io(std::io::Error::other("is a folder, not a weights file")));
     }
-    let mut raw = Vec::new();
-    std::io::Read::read_to_end(&mut flate2::read::GzDecoder::new(&bytes[..]), &mut raw)
-        .map_err(io)?;
-    Ok((file, raw))
+    let bytes = crate::io::read_file(path).map_err(|m| io(std::io::Error::other(m)))?;
+    Ok((file, bytes))
 }
 
 /// Little-endian f32 values of a tensor's bytes.
@@ -109,7 +106,12 @@ impl Weights {
         let mut tensors = BTreeMap::new();
         if let Some(cfg) = &config {
             problems.extend(cfg.problems());
-            let expected = cfg.expected_tensors();
+            // Sizes out of bounds would make the tensor list itself unbounded.
+            let expected = if cfg.within_limits() {
+                cfg.expected_tensors()
+            } else {
+                Vec::new()
+            };
             let names: std::collections::HashSet<&str> =
                 expected.iter().map(|(n, _)| n.as_str()).collect();
             for (name, shape) in &expected {

@@ -464,8 +464,21 @@ fn report(r: Result<(), String>) -> ExitCode {
     }
 }
 
+/// A scan's points; points with a non-finite coordinate are left out, and said so on stderr.
 fn load_scan_points(path: &std::path::Path) -> Result<Vec<[f32; 3]>, String> {
-    humanflow::scene::load_points(path)
+    let cloud = humanflow::scene::load_points(path)?;
+    if cloud.non_finite > 0 {
+        eprintln!(
+            "note: {}: {} point(s) with a NaN or infinite coordinate (no return) left out; {} used",
+            path.display(),
+            cloud.non_finite,
+            cloud.points.len()
+        );
+    }
+    if cloud.points.is_empty() {
+        return Err(format!("{}: the scan has no finite point", path.display()));
+    }
+    Ok(cloud.points)
 }
 
 fn load_clips(

@@ -88,8 +88,11 @@ pub fn run(a: Args) -> Result<(), String> {
     if a.samples == 0 {
         return Err("--samples must be ≥ 1".into());
     }
-    if !(a.fps.is_finite() && a.fps > 0.0) {
-        return Err(format!("--fps {} must be positive", a.fps));
+    {
+        use humanflow::motion::joints_file::{MAX_FPS, MIN_FPS};
+        if !(MIN_FPS..=MAX_FPS).contains(&a.fps) {
+            return Err(format!("--fps {} must be in [{MIN_FPS}, {MAX_FPS}]", a.fps));
+        }
     }
     let map = match &a.map {
         Some(p) => {

@@ -240,6 +240,9 @@ def main(argv=None):
                     help="diffusion stage: samples per batch that keep their scene grid (the rest see an unknown grid)")
     ap.add_argument("--resume-from-export",
                     help="engine file written by this trainer (.safetensors[.gz]): start the run from it when the run folder has no checkpoint")
+    ap.add_argument("--init-diffusion-from", metavar="CKPT",
+                    help="start the diffusion stage's E_B, E_S and denoiser from another run's diffusion.pt "
+                         "(e.g. after retraining the autoencoder) instead of E_B = E and fresh E_S, denoiser")
     ap.add_argument("--ckpt-minutes", type=float, default=5.0)
     ap.add_argument("--log-every", type=int, default=25)
     ap.add_argument("--val-every", type=int, default=500)
@@ -307,6 +310,16 @@ def main(argv=None):
                 w[:, :v.shape[1]] = v
                 dst[k] = w
         model.noisy_encoder.load_state_dict(dst)
+        if a.init_diffusion_from:
+            src = torch.load(a.init_diffusion_from, map_location="cpu", weights_only=True)
+            if src.get("config", cfg)["motion"] != cfg["motion"]:
+                raise SystemExit(f"{a.init_diffusion_from}: its motion config differs from {cfg_path}")
+            sd = src["model"]
+            for part in STAGES["diffusion"]:
+                getattr(model, part).load_state_dict(
+                    {k[len(part) + 1:]: v for k, v in sd.items() if k.startswith(part + ".")})
+            if rank == 0:
+                print(f"diffusion stage starts from {a.init_diffusion_from} (step {src.get('step')})", flush=True)
     trained = [getattr(model, n) for n in names]
     params = [p for mod in trained for p in mod.parameters()]
     for p in model.parameters():
