@@ -86,6 +86,11 @@ pub fn load_motion(path: &Path, map: &JointMap, fps: f64) -> Result<MotionInput,
             clip: None,
         });
     }
+    if !(lower.ends_with(".bvh") || lower.ends_with(".bvh.gz")) {
+        return Err(format!(
+            "{file}: not a motion file (.bvh, .bvh.gz, .npy or .npz)"
+        ));
+    }
     let clip = SkeletalClip::load(path, map).map_err(|e| e.to_string())?;
     let frames = clip.joints(None).map_err(|e| e.to_string())?;
     Ok(MotionInput {

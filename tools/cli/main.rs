@@ -37,6 +37,10 @@ use humanflow::{selfcheck, Gpu};
 #[derive(Parser)]
 #[command(name = "humanflow", version, about = "HumanFlow GPU inference engine")]
 struct Cli {
+    /// Largest input file, after decompression, in MiB (weights, clips, arrays, scans): a
+    /// larger file, or a gzip/zip member inflating past it, is refused.
+    #[arg(long, global = true, default_value_t = 1024)]
+    max_input_mb: u64,
     #[command(subcommand)]
     command: Command,
 }
@@ -76,9 +80,12 @@ enum Command {
         /// Output file.
         #[arg(short, long, default_value = "weights/splits/bandai.json")]
         output: std::path::PathBuf,
-        /// Percent of the clips for validation.
+        /// Percent of the clips for validation (1–99).
         #[arg(long, default_value_t = 10)]
         val_percent: u64,
+        /// Replace OUTPUT when it holds a different split.
+        #[arg(long)]
+        force: bool,
     },
     /// Tracking evaluation like the paper's Table I on the validation clips of a split:
     /// baselines, and the model when --weights is given. Writes JSON and Markdown.
@@ -251,6 +258,11 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if cli.max_input_mb == 0 {
+        eprintln!("error: --max-input-mb must be ≥ 1");
+        return ExitCode::FAILURE;
+    }
+    humanflow::io::set_max_input_bytes(cli.max_input_mb.saturating_mul(1 << 20));
     match cli.command {
         Command::Info { self_check, seed } => info(self_check, seed),
         Command::MakeTrainData(a) => report(train_data::run(a)),
@@ -264,7 +276,8 @@ fn main() -> ExitCode {
             data,
             output,
             val_percent,
-        } => report(split(&data, &output, val_percent)),
+            force,
+        } => report(split(&data, &output, val_percent, force)),
         Command::Render {
             data,
             clip,
@@ -510,17 +523,42 @@ fn load_clips(
     (clips, left)
 }
 
-fn split(data: &std::path::Path, output: &std::path::Path, val_percent: u64) -> Result<(), String> {
+fn split(
+    data: &std::path::Path,
+    output: &std::path::Path,
+    val_percent: u64,
+    force: bool,
+) -> Result<(), String> {
     use humanflow::motion::eval::{find_clips, is_validation, mean_configuration, Split};
+    if !(1..=99).contains(&val_percent) {
+        return Err(format!(
+            "--val-percent {val_percent}: must be in 1..=99 (a split needs training clips for the mean pose, and validation clips)"
+        ));
+    }
     let all = find_clips(data).map_err(|e| format!("{}: {e}", data.display()))?;
     if all.is_empty() {
         return Err(format!("{}: no .bvh or .bvh.gz files", data.display()));
     }
     let (val, train): (Vec<String>, Vec<String>) =
         all.into_iter().partition(|c| is_validation(c, val_percent));
+    if train.is_empty() || val.is_empty() {
+        return Err(format!(
+            "{}: {} training and {} validation clips at --val-percent {val_percent}; both must be ≥ 1",
+            data.display(),
+            train.len(),
+            val.len()
+        ));
+    }
     let (clips, left) = load_clips(data, &train);
     for l in &left {
         eprintln!("left out of the mean pose: {}: {}", l.clip, l.reason);
+    }
+    if clips.is_empty() {
+        return Err(format!(
+            "{}: none of the {} training clips loaded, so there is no mean pose",
+            data.display(),
+            train.len()
+        ));
     }
     let mean = mean_configuration(&clips).map_err(|e| e.to_string())?;
     let s = Split {
@@ -529,11 +567,19 @@ fn split(data: &std::path::Path, output: &std::path::Path, val_percent: u64) -> 
         val,
         mean_pose: mean.to_vec(),
     };
+    let text = serde_json::to_string_pretty(&s).map_err(|e| e.to_string())?;
+    if let Ok(old) = std::fs::read_to_string(output) {
+        if old != text && !force {
+            return Err(format!(
+                "{} exists and holds a different split; write elsewhere with -o, or pass --force to replace it",
+                output.display()
+            ));
+        }
+    }
     if let Some(dir) = output.parent() {
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     }
-    std::fs::write(output, serde_json::to_string_pretty(&s).unwrap())
-        .map_err(|e| format!("{}: {e}", output.display()))?;
+    std::fs::write(output, text).map_err(|e| format!("{}: {e}", output.display()))?;
     println!(
         "{}: {} training clips, {} validation clips",
         output.display(),
@@ -670,8 +716,7 @@ fn eval(a: EvalArgs) -> Result<(), String> {
         out,
         ..
     } = a;
-    let protocol = Protocol::parse(protocol, observed)
-        .ok_or_else(|| format!("unknown protocol {protocol:?} (occ-l, occ-10, forecast)"))?;
+    let protocol = checked_protocol(protocol, observed, noise, samples)?;
     if stride == 0 {
         return Err("--stride must be ≥ 1".into());
     }
@@ -868,6 +913,34 @@ fn eval(a: EvalArgs) -> Result<(), String> {
     Ok(())
 }
 
+/// The protocol, noise level and sample count of `eval` and `render`, checked: each bad value
+/// is an error naming its flag and range.
+fn checked_protocol(
+    protocol: &str,
+    observed: usize,
+    noise: f64,
+    samples: usize,
+) -> Result<humanflow::motion::protocol::Protocol, String> {
+    use humanflow::motion::window::WINDOW;
+    let p = humanflow::motion::protocol::Protocol::parse(protocol, observed)
+        .ok_or_else(|| format!("unknown protocol {protocol:?} (occ-l, occ-10, forecast)"))?;
+    if protocol == "forecast" && !(1..WINDOW).contains(&observed) {
+        return Err(format!(
+            "--observed {observed}: the forecast protocol observes 1..={} of the {WINDOW} frames of a window",
+            WINDOW - 1
+        ));
+    }
+    if !(0.0..=10.0).contains(&noise) {
+        return Err(format!(
+            "--noise {noise}: the noise level must be in 0..=10"
+        ));
+    }
+    if samples == 0 {
+        return Err("--samples must be ≥ 1".into());
+    }
+    Ok(p)
+}
+
 #[allow(clippy::too_many_arguments)]
 fn render(
     data: &std::path::Path,
@@ -884,11 +957,10 @@ fn render(
 ) -> Result<(), String> {
     use humanflow::motion::baselines::Baseline;
     use humanflow::motion::eval::Method;
-    use humanflow::motion::protocol::{GaussianPoseNoise, Protocol};
+    use humanflow::motion::protocol::GaussianPoseNoise;
     use humanflow::motion::render::{panel, strip, write_gif, Scene};
     use humanflow::motion::window::{build_observation, Frame, WINDOW};
-    let protocol = Protocol::parse(protocol, observed)
-        .ok_or_else(|| format!("unknown protocol {protocol:?}"))?;
+    let protocol = checked_protocol(protocol, observed, noise, samples)?;
     let (_, mean) = humanflow::motion::eval::Split::load(split_file)?;
     let map = humanflow::motion::skeleton::JointMap::bandai();
     let c = humanflow::motion::clip::SkeletalClip::load(data.join(clip), &map)
@@ -1000,6 +1072,20 @@ fn fly(
         percentile, run_episode, sample_start_goal, DcBaseline, DcPlanner, Planner, SimSettings,
     };
     use humanflow::motion::protocol::uniform;
+    if episodes == 0 {
+        return Err("--episodes 0: a run of no episode measures nothing (≥ 1)".into());
+    }
+    if max_steps == 0 {
+        return Err("--max-steps 0: an episode needs ≥ 1 step".into());
+    }
+    if !(0.0..=10.0).contains(&noise) {
+        return Err(format!(
+            "--noise {noise}: the noise level must be in 0..=10"
+        ));
+    }
+    if samples == 0 {
+        return Err("--samples must be ≥ 1".into());
+    }
     let (split, mean) = humanflow::motion::eval::Split::load(split_file)?;
     let needs =
         || weights.ok_or_else(|| format!("planner {planner} needs --weights (a motion model)"));
@@ -1139,6 +1225,9 @@ fn make_policy_data(
         .ok_or_else(|| format!("--shard {shard:?} must be i/n with 0 ≤ i < n"))?;
     if chunk == 0 || samples == 0 {
         return Err("--chunk and --samples must be ≥ 1".into());
+    }
+    if items == 0 {
+        return Err("--items 0: a run that writes no item is an error (≥ 1)".into());
     }
     let (split, mean) = humanflow::motion::eval::Split::load(split_file)?;
     let (clips, left) = load_clips(data, &split.train);
