@@ -251,3 +251,40 @@ fn a_planner_returning_nan_fails_the_episode() {
         ep.failure
     );
 }
+
+#[test]
+fn non_finite_inputs_are_refused() {
+    let model = MavModel::new(MavParams::default());
+    let t = 5;
+    let mut human = vec![standing(0.0, 0.0); t];
+    let humans = vec![human.clone()];
+    let base = ScenarioProblem {
+        model: &model,
+        x0: state([-1.5, 0.05, 1.0]),
+        goal: [1.5, 0.0, 1.0],
+        horizon: t,
+        humans: &humans,
+        esdf: None,
+        margin: 0.5,
+        growth: &[],
+    };
+    assert!(solve(&base, &MpcSettings::default()).is_ok());
+    let nan_goal = ScenarioProblem {
+        goal: [f64::NAN, 0.0, 1.0],
+        ..base
+    };
+    assert!(matches!(
+        solve(&nan_goal, &MpcSettings::default()),
+        Err(MpcError::Input(m)) if m.contains("must be finite")
+    ));
+    human[3][7][1] = f64::INFINITY;
+    let bad = vec![human];
+    let nan_human = ScenarioProblem {
+        humans: &bad,
+        ..base
+    };
+    assert!(matches!(
+        solve(&nan_human, &MpcSettings::default()),
+        Err(MpcError::Input(m)) if m.contains("scenario 0, frame 3")
+    ));
+}

@@ -27,7 +27,8 @@ import torch  # noqa: E402
 from safetensors.torch import save_file  # noqa: E402
 
 from humanflow_ref import HumanFlow, expected_tensors, policy_act, sample_latent  # noqa: E402
-from humanflow_ref.config import FORMAT_VERSION  # noqa: E402
+from humanflow_ref import validate  # noqa: E402
+from humanflow_ref.config import FORMAT_VERSION, default_config  # noqa: E402
 
 ROOTS = {"encoder", "noisy_encoder", "decoder", "scene_encoder", "denoiser", "schedule",
          "mean_pose", "policy", "policy_norm"}
@@ -87,7 +88,23 @@ def read_checkpoint(path):
             continue
         mapped[name] = value
 
+    # The engine's own checks (tools/humanflow_ref/validate.py mirrors Config::problems(), with
+    # the limits of engine/weights/limits.json): the exporter never writes a file the engine
+    # refuses. Sizes out of bounds stop here, before the tensor list is built from them.
+    config_ok = bool(config)
     if config:
+        unknown = validate.unknown_keys(config, default_config())
+        problems += [f"unknown config key {k!r} (the engine refuses unknown keys)" for k in unknown]
+        if not unknown:
+            try:
+                engine = validate.problems(config)
+            except (KeyError, TypeError) as e:
+                engine = [f"config is missing {e}"]
+            problems += engine
+            config_ok = not engine
+        else:
+            config_ok = False
+    if config_ok:
         try:
             expected = expected_tensors(config)
         except (KeyError, TypeError) as e:
@@ -100,6 +117,10 @@ def read_checkpoint(path):
                 problems.append(f"shape mismatch for {name}: expected {shape}, got {list(mapped[name].shape)}")
             elif not mapped[name].is_floating_point():
                 problems.append(f"{name} has dtype {mapped[name].dtype}, expected a float type")
+            elif not torch.isfinite(mapped[name]).all():
+                bad = (~torch.isfinite(mapped[name].reshape(-1))).nonzero()[0].item()
+                problems.append(f"{name} holds a non-finite value ({mapped[name].reshape(-1)[bad].item()}) "
+                                f"at flat index {bad}")
         for name in mapped:
             if expected and name not in expected:
                 problems.append(f"unexpected entry {(prefix + '.' if prefix else '') + name!r}")

@@ -90,6 +90,27 @@ def main(out):
         check(needle in r.stderr, f"its error names {needle!r}")
     check(not os.path.exists(target), "nothing is written for a malformed checkpoint")
 
+    # What the engine would refuse, the exporter refuses first, in the engine's words.
+    import copy
+    for what, edit, needle in [
+        ("NaN weights", lambda sd, c: sd["denoiser.out.bias"].fill_(float("nan")),
+         "denoiser.out.bias holds a non-finite value (nan) at flat index 0"),
+        ("an unknown config key", lambda sd, c: c["motion"].update(shiny=True),
+         "unknown config key 'motion.shiny'"),
+        ("heads not dividing d_model", lambda sd, c: c["motion"]["denoiser"]["transformer"].update(heads=7),
+         "does not divide into 7 heads"),
+        ("layers 10^9", lambda sd, c: c["motion"]["encoder"]["transformer"].update(layers=10**9),
+         "motion.encoder.transformer.layers = 1000000000 is outside 1..=64"),
+    ]:
+        sd, cfg = {k: v.clone() for k, v in ck["state_dict"].items()}, copy.deepcopy(ck["config"])
+        edit(sd, cfg)
+        hpath = os.path.join(out, "hostile.pt")
+        torch.save({"state_dict": sd, "config": cfg}, hpath)
+        target = os.path.join(out, "hostile.safetensors")
+        r = run_export(hpath, "-o", target)
+        check(r.returncode == 2 and needle in r.stderr, f"{what}: refused, naming {needle!r} ({r.stderr.strip()[-200:]})")
+        check(not os.path.exists(target), f"{what}: nothing written")
+
     ppath = os.path.join(out, "paper.pt")
     torch.save({"state_dict": make_fixtures.seeded_state(default_config(), 12), "config": default_config()}, ppath)
     r = run_export(ppath, "-o", os.path.join(out, "paper.safetensors"))

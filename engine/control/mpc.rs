@@ -143,6 +143,28 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
             h.len()
         )));
     }
+    // Finite inputs only: a NaN state, goal or human joint would give a "solution" (or a
+    // constraint that is silently always satisfied).
+    let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+    if !finite(&problem.x0) || !finite(&problem.goal) {
+        return Err(MpcError::Input(format!(
+            "the state {:?} and goal {:?} must be finite",
+            problem.x0, problem.goal
+        )));
+    }
+    if !(problem.margin.is_finite() && problem.margin >= 0.0) || !finite(problem.growth) {
+        return Err(MpcError::Input(format!(
+            "the margin {} must be finite and ≥ 0, and the growth terms finite",
+            problem.margin
+        )));
+    }
+    for (i, h) in problem.humans.iter().enumerate() {
+        if let Some(k) = h.iter().position(|f| f.iter().any(|j| !finite(j))) {
+            return Err(MpcError::Input(format!(
+                "scenario {i}, frame {k}: a human joint is not finite"
+            )));
+        }
+    }
     let p = &problem.model.params;
     let (phi, gamma) = problem.model.stacked(t);
     let free = phi.apply(&problem.x0);

@@ -276,7 +276,23 @@ pub fn run_episode(
     let mut steps = 0usize;
     let mut failure = None;
     let mut reached = None;
-    for k in 0..s.max_steps.min(human.len().saturating_sub(1)) {
+    // Non-finite input is refused (never judged safe): a NaN joint is never "within the margin".
+    let finite = |v: &[f64]| v.iter().all(|c| c.is_finite());
+    if !finite(&start) || !finite(&goal) {
+        failure = Some(format!("start {start:?} or goal {goal:?} is not finite"));
+    } else if let Some(k) = human
+        .iter()
+        .chain(observed.unwrap_or(&[]))
+        .position(|f| f.iter().any(|j| !finite(j)))
+    {
+        failure = Some(format!("human frame {k} holds a non-finite joint"));
+    }
+    let steps_to_run = if failure.is_some() {
+        0
+    } else {
+        s.max_steps.min(human.len().saturating_sub(1))
+    };
+    for k in 0..steps_to_run {
         let mut now = seen[k.min(seen.len() - 1)];
         if s.occlusion {
             let vis = visible_joints([x[0], x[1], x[2]], &human[k]);

@@ -235,11 +235,11 @@ fn check_transformer(problems: &mut Vec<String>, at: &str, t: &TransformerConfig
             "{at}: d_model {} does not divide into {} heads",
             t.d_model, t.heads
         ));
-    } else if t.d_model / t.heads > crate::ops::attention::MAX_HEAD_DIM {
+    } else if t.d_model / t.heads > limits().head_dim {
         problems.push(format!(
             "{at}: head dimension {} exceeds the engine's {}",
             t.d_model / t.heads,
-            crate::ops::attention::MAX_HEAD_DIM
+            limits().head_dim
         ));
     }
     if activation(&t.activation).is_none() {
@@ -254,38 +254,62 @@ fn check_transformer(problems: &mut Vec<String>, at: &str, t: &TransformerConfig
 }
 
 /// The largest value of each size the engine plans (bounds that keep every derived size, buffer
-/// and loop finite before anything is allocated): layers per stack, model width, feed-forward
-/// width, heads, down/up blocks, window frames, grid voxels per axis, conv layers and channels,
-/// diffusion training steps, policy MLP layers and widths, Euler steps, horizon and controls.
-pub mod limits {
+/// and loop finite before anything is allocated), from `engine/weights/limits.json` — the file
+/// the exporter (`tools/humanflow_ref/validate.py`) reads too.
+#[derive(Debug, Clone, Deserialize)]
+pub struct Limits {
     /// Transformer layers per stack.
-    pub const LAYERS: usize = 64;
-    /// Model width (d_model, latent_dim, t_embed_dim, out_features, MLP widths).
-    pub const WIDTH: usize = 8192;
+    pub layers: usize,
+    /// Model width (d_model, latent_dim, t_embed_dim, out_features, MLP widths, channels).
+    pub width: usize,
     /// Feed-forward width.
-    pub const FF: usize = 65536;
+    pub ff: usize,
     /// Attention heads.
-    pub const HEADS: usize = 256;
+    pub heads: usize,
+    /// Head dimension (d_model / heads) the attention kernel handles.
+    pub head_dim: usize,
     /// Down or up blocks (each halves or doubles the frames).
-    pub const BLOCKS: usize = 8;
-    /// Frames of a window.
-    pub const WINDOW: usize = 4096;
+    pub blocks: usize,
+    /// Frames of a window (and latent tokens).
+    pub window: usize,
     /// Joints.
-    pub const JOINTS: usize = 256;
+    pub joints: usize,
     /// Voxels of the scene grid along one axis.
-    pub const GRID_AXIS: usize = 512;
+    pub grid_axis: usize,
     /// Voxels of the scene grid in all.
-    pub const GRID_VOXELS: usize = 1 << 24;
+    pub grid_voxels: usize,
     /// Conv3d layers of the scene encoder.
-    pub const CONV_LAYERS: usize = 8;
+    pub conv_layers: usize,
     /// Diffusion training steps.
-    pub const TRAIN_STEPS: usize = 100_000;
+    pub train_steps: usize,
     /// Policy MLP layers (token MLP or hidden).
-    pub const MLP_LAYERS: usize = 32;
+    pub mlp_layers: usize,
     /// Euler steps of the policy.
-    pub const EULER_STEPS: usize = 10_000;
+    pub euler_steps: usize,
     /// Policy horizon and controls (each).
-    pub const HORIZON: usize = 4096;
+    pub horizon: usize,
+}
+
+/// The limits of `engine/weights/limits.json` (compiled in).
+pub fn limits() -> &'static Limits {
+    static L: std::sync::OnceLock<Limits> = std::sync::OnceLock::new();
+    L.get_or_init(|| {
+        #[derive(Deserialize)]
+        struct File {
+            #[serde(rename = "_comment")]
+            _comment: String,
+            #[serde(flatten)]
+            limits: Limits,
+        }
+        let f: File = serde_json::from_str(include_str!("limits.json"))
+            .expect("engine/weights/limits.json is part of the crate and parses");
+        assert_eq!(
+            f.limits.head_dim,
+            crate::ops::attention::MAX_HEAD_DIM,
+            "limits.json head_dim must equal the attention kernel's MAX_HEAD_DIM"
+        );
+        f.limits
+    })
 }
 
 fn bound(p: &mut Vec<String>, key: &str, v: usize, lo: usize, hi: usize) {
@@ -295,11 +319,11 @@ fn bound(p: &mut Vec<String>, key: &str, v: usize, lo: usize, hi: usize) {
 }
 
 fn bound_transformer(p: &mut Vec<String>, at: &str, t: &TransformerConfig) {
-    use limits::*;
-    bound(p, &format!("{at}.d_model"), t.d_model, 1, WIDTH);
-    bound(p, &format!("{at}.layers"), t.layers, 1, LAYERS);
-    bound(p, &format!("{at}.heads"), t.heads, 1, HEADS);
-    bound(p, &format!("{at}.ff"), t.ff, 1, FF);
+    let l = limits();
+    bound(p, &format!("{at}.d_model"), t.d_model, 1, l.width);
+    bound(p, &format!("{at}.layers"), t.layers, 1, l.layers);
+    bound(p, &format!("{at}.heads"), t.heads, 1, l.heads);
+    bound(p, &format!("{at}.ff"), t.ff, 1, l.ff);
     if !(t.layer_norm_eps.is_finite() && t.layer_norm_eps > 0.0 && t.layer_norm_eps < 1.0) {
         p.push(format!(
             "{at}.layer_norm_eps = {} must be in (0, 1)",
@@ -312,16 +336,20 @@ fn bound_transformer(p: &mut Vec<String>, at: &str, t: &TransformerConfig) {
 }
 
 impl Config {
-    /// Sizes and values out of the ranges the engine can plan ([`limits`]); these are checked
+    /// Sizes and values out of the ranges the engine can plan ([`limits()`]); these are checked
     /// first, since the other checks compute with them.
     fn out_of_bounds(&self) -> Vec<String> {
-        use limits::*;
+        let l = limits();
+        let (joints, window, width, blocks) = (l.joints, l.window, l.width, l.blocks);
+        let (grid_axis, grid_voxels, conv_layers) = (l.grid_axis, l.grid_voxels, l.conv_layers);
+        let (train_steps, horizon, euler_steps, mlp_layers) =
+            (l.train_steps, l.horizon, l.euler_steps, l.mlp_layers);
         let mut p = Vec::new();
         if let Some(m) = &self.motion {
-            bound(&mut p, "motion.joints", m.joints, 1, JOINTS);
-            bound(&mut p, "motion.window", m.window, 1, WINDOW);
-            bound(&mut p, "motion.latent_dim", m.latent_dim, 1, WIDTH);
-            bound(&mut p, "motion.latent_tokens", m.latent_tokens, 1, WINDOW);
+            bound(&mut p, "motion.joints", m.joints, 1, joints);
+            bound(&mut p, "motion.window", m.window, 1, window);
+            bound(&mut p, "motion.latent_dim", m.latent_dim, 1, width);
+            bound(&mut p, "motion.latent_tokens", m.latent_tokens, 1, window);
             for (name, e) in [
                 ("motion.encoder", &m.encoder),
                 ("motion.noisy_encoder", &m.noisy_encoder),
@@ -331,14 +359,14 @@ impl Config {
                     &format!("{name}.in_features"),
                     e.in_features,
                     1,
-                    WIDTH,
+                    width,
                 );
                 bound(
                     &mut p,
                     &format!("{name}.down_blocks"),
                     e.down_blocks,
                     0,
-                    BLOCKS,
+                    blocks,
                 );
                 bound_transformer(&mut p, &format!("{name}.transformer"), &e.transformer);
             }
@@ -348,9 +376,9 @@ impl Config {
                 "motion.decoder.out_features",
                 d.out_features,
                 1,
-                WIDTH,
+                width,
             );
-            bound(&mut p, "motion.decoder.up_blocks", d.up_blocks, 0, BLOCKS);
+            bound(&mut p, "motion.decoder.up_blocks", d.up_blocks, 0, blocks);
             bound_transformer(&mut p, "motion.decoder.transformer", &d.transformer);
             let s = &m.scene_encoder;
             for (a, &n) in ["x", "y", "z"].iter().zip(&s.grid) {
@@ -359,16 +387,16 @@ impl Config {
                     &format!("motion.scene_encoder.grid.{a}"),
                     n,
                     1,
-                    GRID_AXIS,
+                    grid_axis,
                 );
             }
-            if s.grid.iter().all(|&n| (1..=GRID_AXIS).contains(&n)) {
+            if s.grid.iter().all(|&n| (1..=grid_axis).contains(&n)) {
                 bound(
                     &mut p,
                     "motion.scene_encoder.grid voxels",
                     s.grid.iter().product(),
                     1,
-                    GRID_VOXELS,
+                    grid_voxels,
                 );
             }
             if !(s.voxel_size.is_finite() && s.voxel_size > 0.0) {
@@ -378,24 +406,21 @@ impl Config {
                 ));
             }
             if s.origin.iter().any(|c| !c.is_finite()) {
-                p.push(format!(
-                    "motion.scene_encoder.origin {:?} is not finite",
-                    s.origin
-                ));
+                p.push("motion.scene_encoder.origin is not finite".into());
             }
             let v = &s.values;
             if ![v.occupied, v.unknown, v.free]
                 .iter()
                 .all(|x| x.is_finite())
             {
-                p.push(format!("motion.scene_encoder.values {v:?} are not finite"));
+                p.push("motion.scene_encoder.values are not finite".into());
             }
             bound(
                 &mut p,
                 "motion.scene_encoder.channels (layers)",
                 s.channels.len(),
                 1,
-                CONV_LAYERS,
+                conv_layers,
             );
             for (i, &c) in s.channels.iter().enumerate() {
                 bound(
@@ -403,7 +428,7 @@ impl Config {
                     &format!("motion.scene_encoder.channels[{i}]"),
                     c,
                     1,
-                    WIDTH,
+                    width,
                 );
             }
             bound(
@@ -411,14 +436,14 @@ impl Config {
                 "motion.scene_encoder.out_features",
                 s.out_features,
                 1,
-                WIDTH,
+                width,
             );
             bound(
                 &mut p,
                 "motion.denoiser.t_embed_dim",
                 m.denoiser.t_embed_dim,
                 1,
-                WIDTH,
+                width,
             );
             bound_transformer(
                 &mut p,
@@ -431,14 +456,14 @@ impl Config {
                 "motion.diffusion.train_steps",
                 d.train_steps,
                 1,
-                TRAIN_STEPS,
+                train_steps,
             );
             bound(
                 &mut p,
                 "motion.diffusion.inference_timesteps (count)",
                 d.inference_timesteps.len(),
                 1,
-                d.train_steps.clamp(1, TRAIN_STEPS),
+                d.train_steps.clamp(1, train_steps),
             );
             if !(d.beta_start.is_finite()
                 && d.beta_end.is_finite()
@@ -453,11 +478,11 @@ impl Config {
             }
         }
         if let Some(pc) = &self.policy {
-            bound(&mut p, "policy.latent_dim", pc.latent_dim, 1, WIDTH);
-            bound(&mut p, "policy.latent_tokens", pc.latent_tokens, 1, WINDOW);
-            bound(&mut p, "policy.horizon", pc.horizon, 1, HORIZON);
-            bound(&mut p, "policy.controls", pc.controls, 1, HORIZON);
-            bound(&mut p, "policy.euler_steps", pc.euler_steps, 1, EULER_STEPS);
+            bound(&mut p, "policy.latent_dim", pc.latent_dim, 1, width);
+            bound(&mut p, "policy.latent_tokens", pc.latent_tokens, 1, window);
+            bound(&mut p, "policy.horizon", pc.horizon, 1, horizon);
+            bound(&mut p, "policy.controls", pc.controls, 1, horizon);
+            bound(&mut p, "policy.euler_steps", pc.euler_steps, 1, euler_steps);
             for (key, list) in [
                 ("policy.token_mlp", &pc.token_mlp),
                 ("policy.hidden", &pc.hidden),
@@ -467,23 +492,23 @@ impl Config {
                     &format!("{key} (layers)"),
                     list.len(),
                     1,
-                    MLP_LAYERS,
+                    mlp_layers,
                 );
                 for (i, &w) in list.iter().enumerate() {
-                    bound(&mut p, &format!("{key}[{i}]"), w, 1, WIDTH);
+                    bound(&mut p, &format!("{key}[{i}]"), w, 1, width);
                 }
             }
         }
         p
     }
 
-    /// Whether every size is within [`limits`] (so that the tensor list and every plan are
+    /// Whether every size is within [`limits()`] (so that the tensor list and every plan are
     /// bounded).
     pub fn within_limits(&self) -> bool {
         self.out_of_bounds().is_empty()
     }
 
-    /// Every inconsistency of the configuration, or none. Sizes out of [`limits`] are
+    /// Every inconsistency of the configuration, or none. Sizes out of [`limits()`] are
     /// reported alone (the other checks would compute with them).
     pub fn problems(&self) -> Vec<String> {
         let bounds = self.out_of_bounds();
