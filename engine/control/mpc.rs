@@ -152,7 +152,7 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
             problem.x0, problem.goal
         )));
     }
-    if !(problem.margin.is_finite() && problem.margin >= 0.0) || !finite(problem.growth) {
+    if !(problem.margin.is_finite() && problem.margin >= 0.0 && finite(problem.growth)) {
         return Err(MpcError::Input(format!(
             "the margin {} must be finite and ≥ 0, and the growth terms finite",
             problem.margin
