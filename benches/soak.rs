@@ -28,11 +28,17 @@ fn main() {
             .position(|a| a == flag)
             .and_then(|i| args.get(i + 1).cloned())
     };
-    let calls: usize = value("--calls").and_then(|v| v.parse().ok()).unwrap_or(10_000);
+    let calls: usize = value("--calls")
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(10_000);
     let samples: usize = value("--samples").and_then(|v| v.parse().ok()).unwrap_or(2);
     let act = args.iter().any(|a| a == "--act");
     let weights = value("--weights").unwrap_or_else(|| {
-        concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/small/model.safetensors").into()
+        concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/small/model.safetensors"
+        )
+        .into()
     });
     let gpu = Gpu::new().expect("adapter");
     let r = gpu.report();

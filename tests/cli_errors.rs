@@ -88,3 +88,55 @@ fn bad_arguments_are_named_errors() {
     );
     std::fs::remove_dir_all(&tmp).ok();
 }
+
+/// Every file of the malformed corpus through the CLI (as motion input, or as the scene of the
+/// bundled clip), under a 4 GiB address-space cap: a non-zero exit with an error naming the
+/// file — never a panic, an abort, a signal or a hang.
+#[test]
+fn the_malformed_corpus_through_the_cli_under_a_memory_cap() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let bin = env!("CARGO_BIN_EXE_humanflow");
+    let clip = "examples/data/dataset-2_walk-turn-left_normal_022.bvh.gz";
+    let mut files: Vec<_> = std::fs::read_dir(root.join("tests/corpus"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .filter(|n| !n.ends_with(".py"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 25, "corpus has {} files", files.len());
+    let out = std::env::temp_dir().join(format!("humanflow-corpus-{}", std::process::id()));
+    let mut tried = 0;
+    for f in &files {
+        let path = format!("tests/corpus/{f}");
+        let motion = [".bvh", ".bvh.gz", ".npy", ".npz"]
+            .iter()
+            .any(|e| f.ends_with(e));
+        if f == "pcd_nan_points.pcd" {
+            continue; // a valid scan with NaN points left out: tests/corpus.rs
+        }
+        let cmd = if motion {
+            format!("{bin} --max-input-mb 64 track {path} -o {}", out.display())
+        } else {
+            format!(
+                "{bin} --max-input-mb 64 track {clip} --scene {path} -o {}",
+                out.display()
+            )
+        };
+        let o = std::process::Command::new("sh")
+            .arg("-c")
+            .arg(format!("ulimit -v 4194304; exec {cmd}"))
+            .current_dir(root)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{f}: {:?}: {err}", o.status);
+        assert!(
+            err.contains(&path),
+            "{f}: the error does not name the file: {err}"
+        );
+        assert!(!err.contains("panicked"), "{f}: {err}");
+        tried += 1;
+    }
+    assert!(tried >= 25);
+    std::fs::remove_dir_all(&out).ok();
+}

@@ -7,7 +7,7 @@ use std::path::Path;
 
 use humanflow::motion::baselines::Baseline;
 use humanflow::motion::clip::SkeletalClip;
-use humanflow::motion::eval::{evaluate, BaselineMethod, EvalSettings, Method, Split};
+use humanflow::motion::eval::{evaluate, BaselineMethod, EvalClip, EvalSettings, Method, Split};
 use humanflow::motion::protocol::{GaussianPoseNoise, Protocol};
 use humanflow::motion::skeleton::{JointMap, J, LOWER_BODY};
 use humanflow::motion::window::{CanonicalTransform, Frame};
@@ -221,8 +221,55 @@ fn evaluation_walks_windows_and_reports_what_it_left_out() {
         near_obstacles: None,
     };
     let mut calls = 0;
-    let (results, left) = evaluate(&clips, &settings, &mean, &mut methods, |_| calls += 1).unwrap();
+    let skeletal: Vec<EvalClip> = clips.iter().cloned().map(EvalClip::from).collect();
+    let (results, left) =
+        evaluate(&skeletal, &settings, &mean, &mut methods, |_| calls += 1).unwrap();
     assert_eq!(calls, 3);
+    // The same clips as joint arrays (what a .npy of them holds) give the same table.
+    let arrays: Vec<EvalClip> = clips
+        .iter()
+        .map(|c| {
+            let frames = c.joints(None).unwrap();
+            EvalClip::Joints {
+                file: c.file.clone(),
+                visible: vec![[true; J]; frames.len()],
+                frames,
+            }
+        })
+        .collect();
+    let (again, left_again) = evaluate(&arrays, &settings, &mean, &mut methods, |_| {}).unwrap();
+    assert_eq!(left_again.len(), left.len());
+    let metrics = |r: &humanflow::motion::eval::MethodResult| {
+        let mut v = serde_json::to_value(r).unwrap();
+        v.as_object_mut().unwrap().remove("runtime_ms");
+        v
+    };
+    for (a, b) in results.iter().zip(&again) {
+        assert_eq!(metrics(a), metrics(b), "joint arrays vs skeletal clips");
+    }
+    // Pose noise needs rotations: a joints array at noise > 0 is a named error.
+    let noisy = EvalSettings {
+        noise: 3.0,
+        ..settings
+    };
+    let e = evaluate(&arrays, &noisy, &mean, &mut methods, |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("pose noise") && e.contains("--noise 0"), "{e}");
+    // A window where the file leaves a joint unobserved has no ground truth: left out, said so.
+    let mut holes = arrays[0].clone();
+    if let EvalClip::Joints {
+        visible, frames, ..
+    } = &mut holes
+    {
+        visible[5][3] = false;
+        frames[5][3] = [f64::NAN; 3];
+    }
+    let (_, l) = evaluate(&[holes], &settings, &mean, &mut methods, |_| {}).unwrap();
+    assert!(
+        l.iter().any(|l| l.reason.contains("no ground truth")),
+        "{l:?}"
+    );
     assert_eq!(left.len(), 1, "{left:?}");
     assert!(
         left[0].clip.contains("run_normal")

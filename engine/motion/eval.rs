@@ -10,6 +10,99 @@ use super::protocol::{GaussianPoseNoise, Protocol};
 use super::skeleton::J;
 use super::window::{build_observation, CanonicalTransform, Frame, Observation, WINDOW};
 
+/// A clip to evaluate: a skeletal clip (BVH: pose noise can be applied to its rotations), or
+/// joint positions from a `.npy` / `.npz` file (noise level 0 only; windows where the file
+/// leaves joints unobserved have no ground truth and are left out, with the reason).
+#[derive(Debug, Clone)]
+pub enum EvalClip {
+    /// A BVH clip bound to SMPL-22.
+    Skeletal(SkeletalClip),
+    /// Joints at 10 fps, metres, z up, with which of them the file observes.
+    Joints {
+        /// Where it came from.
+        file: String,
+        /// `[T][J]` (NaN where unobserved).
+        frames: Vec<Frame>,
+        /// `[T][J]` observed.
+        visible: Vec<[bool; J]>,
+    },
+}
+
+impl From<SkeletalClip> for EvalClip {
+    fn from(c: SkeletalClip) -> Self {
+        EvalClip::Skeletal(c)
+    }
+}
+
+impl EvalClip {
+    /// From any motion file read by [`super::input::load_motion`].
+    pub fn from_input(m: super::input::MotionInput) -> Self {
+        match m.clip {
+            Some(c) => EvalClip::Skeletal(c),
+            None => EvalClip::Joints {
+                file: m.file,
+                frames: m.frames,
+                visible: m.visible,
+            },
+        }
+    }
+
+    /// The file.
+    pub fn file(&self) -> &str {
+        match self {
+            EvalClip::Skeletal(c) => &c.file,
+            EvalClip::Joints { file, .. } => file,
+        }
+    }
+
+    /// Frames at 10 fps.
+    pub fn frames(&self) -> usize {
+        match self {
+            EvalClip::Skeletal(c) => c.frames(),
+            EvalClip::Joints { frames, .. } => frames.len(),
+        }
+    }
+
+    /// Whether every joint of frames `range` is observed (has ground truth).
+    fn complete(&self, range: std::ops::Range<usize>) -> bool {
+        match self {
+            EvalClip::Skeletal(_) => true,
+            EvalClip::Joints { visible, .. } => visible[range].iter().all(|v| v.iter().all(|&b| b)),
+        }
+    }
+
+    /// The clean joints, and the joints with pose noise `level` (seeded) where `level` > 0.
+    fn joints(&self, level: f64, seed: u64) -> Result<(Vec<Frame>, Vec<Frame>), MotionError> {
+        match self {
+            EvalClip::Skeletal(clip) => {
+                let clean = clip.joints(None)?;
+                let mut noise = GaussianPoseNoise {
+                    level,
+                    seed,
+                    units_per_metre: 1.0 / clip.map().units,
+                };
+                let noisy = if level > 0.0 {
+                    clip.joints(Some(&mut noise))?
+                } else {
+                    clean.clone()
+                };
+                Ok((clean, noisy))
+            }
+            EvalClip::Joints { file, frames, .. } => {
+                if level > 0.0 {
+                    return Err(MotionError::Method {
+                        method: "pose noise".into(),
+                        message: format!(
+                            "{file}: pose noise is applied to joint rotations before forward kinematics (SPEC §6), and a joints array has none: evaluate it at --noise 0, or give BVH clips"
+                        ),
+                    });
+                }
+                Ok((frames.clone(), frames.clone()))
+            }
+        }
+    }
+}
+
 /// What to evaluate.
 #[derive(Debug, Clone, Copy)]
 pub struct EvalSettings {
@@ -95,7 +188,7 @@ impl<B: Fill> Method for BaselineMethod<B> {
 /// The smoothing width (frames) among `candidates` with the lowest GMPJPE-all on `clips` (the
 /// training clips) under `settings`; returns it with every candidate's error (mm).
 pub fn choose_smoothing(
-    clips: &[SkeletalClip],
+    clips: &[EvalClip],
     settings: &EvalSettings,
     mean_pose: &Frame,
     candidates: &[f64],
@@ -186,7 +279,7 @@ pub struct LeftOut {
 /// Evaluate `methods` on every window of `clips`; observations are filled with `mean_pose`;
 /// `progress` is called after each clip.
 pub fn evaluate(
-    clips: &[SkeletalClip],
+    clips: &[EvalClip],
     settings: &EvalSettings,
     mean_pose: &Frame,
     methods: &mut [Box<dyn Method>],
@@ -206,7 +299,7 @@ pub fn evaluate(
 /// With `settings.near_obstacles`, windows whose scene stays farther away are left out, and
 /// counted in one [`LeftOut`] entry.
 pub fn evaluate_in_scenes(
-    clips: &[SkeletalClip],
+    clips: &[EvalClip],
     settings: &EvalSettings,
     mean_pose: &Frame,
     methods: &mut [Box<dyn Method>],
@@ -220,25 +313,24 @@ pub fn evaluate_in_scenes(
         let frames = clip.frames();
         if frames < WINDOW {
             left_out.push(LeftOut {
-                clip: clip.file.clone(),
+                clip: clip.file().to_string(),
                 reason: format!("{frames} frames at 10 fps, shorter than a {WINDOW}-frame window"),
             });
             progress(ci);
             continue;
         }
-        let clean = clip.joints(None)?;
-        let mut noise = GaussianPoseNoise {
-            level: settings.noise,
-            seed: settings.seed ^ (ci as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
-            units_per_metre: 1.0 / clip_units(clip),
-        };
-        let noisy = if settings.noise > 0.0 {
-            clip.joints(Some(&mut noise))?
-        } else {
-            clean.clone()
-        };
+        let (clean, noisy) = clip.joints(
+            settings.noise,
+            settings.seed ^ (ci as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+        )?;
         let mut start = 0;
+        let mut incomplete = 0usize;
         while start + WINDOW <= frames {
+            if !clip.complete(start..start + WINDOW) {
+                incomplete += 1;
+                start += settings.stride;
+                continue;
+            }
             let gt = &clean[start..start + WINDOW];
             let observed = &noisy[start..start + WINDOW];
             let wseed = settings.seed ^ ((ci as u64) << 32) ^ start as u64;
@@ -247,7 +339,7 @@ pub fn evaluate_in_scenes(
                 Ok(o) => o,
                 Err(e) => {
                     left_out.push(LeftOut {
-                        clip: format!("{} @ frame {start}", clip.file),
+                        clip: format!("{} @ frame {start}", clip.file()),
                         reason: e.to_string(),
                     });
                     start += settings.stride;
@@ -299,6 +391,13 @@ pub fn evaluate_in_scenes(
             }
             start += settings.stride;
         }
+        if incomplete > 0 {
+            left_out.push(LeftOut {
+                clip: format!("{} ({incomplete} windows)", clip.file()),
+                reason: "the file leaves joints unobserved there, so there is no ground truth"
+                    .into(),
+            });
+        }
         progress(ci);
     }
     if far > 0 {
@@ -334,10 +433,6 @@ pub fn evaluate_in_scenes(
         })
         .collect();
     Ok((results, left_out))
-}
-
-fn clip_units(clip: &SkeletalClip) -> f64 {
-    clip.map().units
 }
 
 fn mean_of(samples: &[Vec<Frame>]) -> Vec<Frame> {

@@ -87,10 +87,12 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
-    /// Tracking evaluation like the paper's Table I on the validation clips of a split:
-    /// baselines, and the model when --weights is given. Writes JSON and Markdown.
+    /// Tracking evaluation like the paper's Table I: baselines, and the model when --weights
+    /// is given, on every motion file under --data, or on a split's validation clips with
+    /// --split. Writes JSON and Markdown.
     Eval {
-        /// Folder of .bvh / .bvh.gz clips.
+        /// A motion file or a folder of them (searched recursively): .bvh, .bvh.gz, .npy and
+        /// .npz in any mix (joint arrays at --noise 0 only: pose noise needs rotations).
         #[arg(long)]
         data: std::path::PathBuf,
         /// occ-l, occ-10 or forecast.
@@ -102,9 +104,13 @@ enum Command {
         /// Observed frames for the forecast protocol.
         #[arg(long, default_value_t = 24)]
         observed: usize,
-        /// Split file (from `humanflow split`); its validation clips are evaluated.
-        #[arg(long, default_value = "weights/splits/bandai.json")]
-        split: std::path::PathBuf,
+        /// Split file (from `humanflow split`): evaluate its validation clips (found under
+        /// --data) instead of everything under --data.
+        #[arg(long)]
+        split: Option<std::path::PathBuf>,
+        /// Frame rate of .npy files (and .npz files without an fps entry).
+        #[arg(long, default_value_t = 30.0)]
+        fps: f64,
         /// Engine weights: adds the model to the table.
         #[arg(long)]
         weights: Option<std::path::PathBuf>,
@@ -135,7 +141,8 @@ enum Command {
         #[arg(long)]
         scene_ablation: bool,
         /// Smoothing width of the smoothed baseline in frames; chosen on the split's training
-        /// clips when not given.
+        /// clips when not given (without --split and without it, the smoothed baseline is
+        /// left out, and said so).
         #[arg(long)]
         smooth_sigma: Option<f64>,
     },
@@ -347,6 +354,7 @@ fn main() -> ExitCode {
             noise,
             observed,
             split,
+            fps,
             weights,
             samples,
             seed,
@@ -362,7 +370,8 @@ fn main() -> ExitCode {
             protocol: &protocol,
             noise,
             observed,
-            split_file: &split,
+            split_file: split.as_deref(),
+            fps,
             weights: weights.as_deref(),
             samples,
             seed,
@@ -492,6 +501,44 @@ fn load_scan_points(path: &std::path::Path) -> Result<Vec<[f32; 3]>, String> {
         return Err(format!("{}: the scan has no finite point", path.display()));
     }
     Ok(cloud.points)
+}
+
+/// Every motion file under `data` (a file or a folder, recursively) as evaluation clips; the
+/// ones that do not load are listed with why. Returns (clips, left out, files found).
+fn load_motion_clips(
+    data: &std::path::Path,
+    fps: f64,
+) -> Result<
+    (
+        Vec<humanflow::motion::eval::EvalClip>,
+        Vec<humanflow::motion::eval::LeftOut>,
+        usize,
+    ),
+    String,
+> {
+    use humanflow::motion::eval::{EvalClip, LeftOut};
+    let files = humanflow::motion::input::find_motion_files(data)?;
+    if files.is_empty() {
+        return Err(format!(
+            "{}: no motion file (.bvh, .bvh.gz, .npy, .npz) found",
+            data.display()
+        ));
+    }
+    let map = humanflow::motion::skeleton::JointMap::bandai();
+    let bar = progress::Progress::new(files.len() as u64, "loading clips");
+    let (mut clips, mut left) = (Vec::new(), Vec::new());
+    for (i, f) in files.iter().enumerate() {
+        match humanflow::motion::input::load_motion(f, &map, fps) {
+            Ok(m) => clips.push(EvalClip::from_input(m)),
+            Err(e) => left.push(LeftOut {
+                clip: f.display().to_string(),
+                reason: e,
+            }),
+        }
+        bar.set(i as u64 + 1);
+    }
+    bar.finish();
+    Ok((clips, left, files.len()))
 }
 
 fn load_clips(
@@ -683,7 +730,8 @@ struct EvalArgs<'a> {
     protocol: &'a str,
     noise: f64,
     observed: usize,
-    split_file: &'a std::path::Path,
+    split_file: Option<&'a std::path::Path>,
+    fps: f64,
     weights: Option<&'a std::path::Path>,
     samples: usize,
     seed: u64,
@@ -699,8 +747,8 @@ struct EvalArgs<'a> {
 fn eval(a: EvalArgs) -> Result<(), String> {
     use humanflow::motion::baselines::{Baseline, Smoothed};
     use humanflow::motion::eval::{
-        choose_smoothing, evaluate_in_scenes, markdown, BaselineMethod, EvalSettings, Method,
-        SmoothedMethod, Split, WindowScene,
+        choose_smoothing, evaluate_in_scenes, markdown, BaselineMethod, EvalClip, EvalSettings,
+        LeftOut, Method, SmoothedMethod, Split, WindowScene,
     };
     use humanflow::motion::protocol::Protocol;
     let EvalArgs {
@@ -728,8 +776,40 @@ fn eval(a: EvalArgs) -> Result<(), String> {
     if a.near_obstacles.is_some() && !use_scenes {
         return Err("--near-obstacles needs --scenes synthetic".into());
     }
-    let (split, mean) = Split::load(split_file)?;
-    let (clips, mut left) = load_clips(data, &split.val);
+    // What to evaluate: a split's validation clips, or every motion file under --data.
+    let (clips, mut left, split, found): (Vec<EvalClip>, Vec<LeftOut>, Option<(Split, _)>, usize) =
+        match split_file {
+            Some(f) => {
+                let (split, mean) = Split::load(f)?;
+                let (clips, left) = load_clips(data, &split.val);
+                let n = split.val.len();
+                (
+                    clips.into_iter().map(EvalClip::from).collect(),
+                    left,
+                    Some((split, mean)),
+                    n,
+                )
+            }
+            None => {
+                let (clips, left, n) = load_motion_clips(data, a.fps)?;
+                (clips, left, None, n)
+            }
+        };
+    // The mean pose of the observations: the weights' (SPEC §1), else the split's.
+    let mean: humanflow::motion::window::Frame = match (weights, &split) {
+        (Some(w), _) => {
+            let m = load_weights(w)?
+                .get("mean_pose")
+                .map_err(|e| e.to_string())?
+                .to_vec();
+            std::array::from_fn(|j| [m[3 * j] as f64, m[3 * j + 1] as f64, m[3 * j + 2] as f64])
+        }
+        (None, Some((_, mean))) => *mean,
+        (None, None) => return Err(
+            "the observations need a mean pose (SPEC §1): give --weights (it holds one) or --split"
+                .into(),
+        ),
+    };
     let settings = EvalSettings {
         protocol,
         noise,
@@ -737,16 +817,21 @@ fn eval(a: EvalArgs) -> Result<(), String> {
         stride,
         near_obstacles: a.near_obstacles,
     };
-    let sigma = match a.smooth_sigma {
-        Some(s) if s >= 0.0 && s.is_finite() => s,
-        Some(s) => return Err(format!("--smooth-sigma {s} must be ≥ 0")),
-        None => {
+    let sigma = match (a.smooth_sigma, &split) {
+        (Some(s), _) if s >= 0.0 && s.is_finite() => Some(s),
+        (Some(s), _) => return Err(format!("--smooth-sigma {s} must be ≥ 0")),
+        (None, None) => {
+            eprintln!("note: the smoothed baseline is left out: its width is chosen on a split's training clips (give --split, or --smooth-sigma)");
+            None
+        }
+        (None, Some((split, _))) => {
             let names: Vec<String> = split.train.iter().step_by(5).cloned().collect();
             let (train, _) = load_clips(data, &names);
+            let train: Vec<EvalClip> = train.into_iter().map(EvalClip::from).collect();
             if train.is_empty() {
                 return Err(format!(
                     "{}: none of the split's training clips loads from {}, so the smoothing width cannot be chosen on them; give --smooth-sigma",
-                    split_file.display(),
+                    split_file.map_or(String::new(), |f| f.display().to_string()),
                     data.display()
                 ));
             }
@@ -767,7 +852,7 @@ fn eval(a: EvalArgs) -> Result<(), String> {
                     .collect::<Vec<_>>()
                     .join(", ")
             );
-            best
+            Some(best)
         }
     };
     let mut methods: Vec<Box<dyn Method>> = Baseline::ALL
@@ -779,10 +864,12 @@ fn eval(a: EvalArgs) -> Result<(), String> {
             }) as Box<dyn Method>
         })
         .collect();
-    methods.push(Box::new(SmoothedMethod {
-        baseline: Smoothed { sigma },
-        mean_pose: mean,
-    }));
+    if let Some(sigma) = sigma {
+        methods.push(Box::new(SmoothedMethod {
+            baseline: Smoothed { sigma },
+            mean_pose: mean,
+        }));
+    }
     if let Some(w) = weights {
         methods.push(Box::new(ModelMethod::load(w, samples, 0)?));
         if a.scene_ablation {
@@ -841,8 +928,13 @@ fn eval(a: EvalArgs) -> Result<(), String> {
     let unloadable = left.len();
     left.extend(skipped);
     let windows = results.first().map_or(0, |r| r.windows);
+    let what = if split.is_some() {
+        "validation clips"
+    } else {
+        "clips"
+    };
     let title = format!(
-        "{} · noise {noise} · {} validation clips, {windows} windows · seed {seed}",
+        "{} · noise {noise} · {} {what}, {windows} windows · seed {seed}",
         protocol.name(),
         clips.len()
     );
@@ -859,8 +951,8 @@ fn eval(a: EvalArgs) -> Result<(), String> {
     let md = markdown(&title, &results);
     println!("{md}");
     println!(
-        "{} validation clips in the split: {} loaded, {unloadable} could not be loaded; {} clips or windows left out:",
-        split.val.len(),
+        "{found} {what} {}: {} loaded, {unloadable} could not be loaded; {} clips or windows left out:",
+        if split.is_some() { "in the split" } else { "found" },
         clips.len(),
         left.len() - unloadable
     );
@@ -881,8 +973,19 @@ fn eval(a: EvalArgs) -> Result<(), String> {
         (true, None) => "-scenes".into(),
         (true, Some(d)) => format!("-near{d}"),
     };
+    // The data (path and split) in the name too, so that runs on other data never overwrite.
+    let data_tag = {
+        use sha2::Digest;
+        let key = format!(
+            "{}|{}",
+            data.display(),
+            split_file.map_or(String::new(), |f| f.display().to_string())
+        );
+        let h = sha2::Sha256::digest(key.as_bytes());
+        format!("{:02x}{:02x}{:02x}{:02x}", h[0], h[1], h[2], h[3])
+    };
     let stem = format!(
-        "eval-{tag}-noise{noise}-seed{seed}-stride{stride}-s{samples}{scene_tag}-{weights_tag}"
+        "eval-{tag}-noise{noise}-seed{seed}-stride{stride}-s{samples}{scene_tag}-{weights_tag}-d{data_tag}"
     );
     let json = serde_json::json!({
         "title": title,
@@ -893,7 +996,8 @@ fn eval(a: EvalArgs) -> Result<(), String> {
         "stride": stride,
         "samples": samples,
         "data": data.display().to_string(),
-        "split": {"path": split_file.display().to_string(), "sha256": provenance::sha256_file(split_file)},
+        "split": split_file.map(|f| serde_json::json!({"path": f.display().to_string(), "sha256": provenance::sha256_file(f)})),
+        "mean_pose_from": if weights.is_some() { "weights" } else { "split" },
         "scenes": a.scenes,
         "rooms": a.rooms.iter().map(|r| r.display().to_string()).collect::<Vec<_>>(),
         "near_obstacles": a.near_obstacles,
