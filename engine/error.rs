@@ -77,6 +77,18 @@ pub enum Error {
         problem: String,
     },
     /// Reading a buffer back failed.
+    /// Motion input (BVH, joint arrays, evaluation) failed.
+    #[error(transparent)]
+    Motion(#[from] crate::motion::clip::MotionError),
+    /// A point cloud failed to load.
+    #[error(transparent)]
+    Pcd(#[from] crate::scene::pcd::PcdError),
+    /// A mesh failed to load.
+    #[error(transparent)]
+    Mesh(#[from] crate::scene::mesh::MeshError),
+    /// The scenario MPC refused its input or failed.
+    #[error(transparent)]
+    Mpc(#[from] crate::control::mpc::MpcError),
     #[error("reading back {name} failed: {message}")]
     Readback {
         /// Tensor name.
@@ -93,5 +105,17 @@ impl Error {
             op: op.into(),
             problem: problem.into(),
         }
+    }
+}
+
+impl From<crate::motion::bvh::BvhError> for Error {
+    fn from(e: crate::motion::bvh::BvhError) -> Self {
+        Error::Motion(e.into())
+    }
+}
+
+impl From<crate::motion::joints_file::JointsFileError> for Error {
+    fn from(e: crate::motion::joints_file::JointsFileError) -> Self {
+        Error::Motion(e.into())
     }
 }

@@ -44,6 +44,17 @@ pub enum MotionError {
         /// What went wrong.
         message: String,
     },
+    /// A motion file that is not one this crate reads, or a joints array that cannot be used.
+    #[error("{file}: {message}")]
+    File {
+        /// File (or folder).
+        file: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A `.npy` / `.npz` joints file is malformed.
+    #[error(transparent)]
+    Joints(#[from] super::joints_file::JointsFileError),
     /// A joint position is not finite.
     #[error("{file}: frame {frame}, joint {joint}: non-finite position")]
     NotFinite {

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use super::clip::{SkeletalClip, FPS};
+use super::clip::{MotionError, SkeletalClip, FPS};
 use super::joints_file::JointsFile;
 use super::skeleton::{JointMap, J};
 use super::window::Frame;
@@ -29,23 +29,27 @@ pub fn is_motion_file(path: &Path) -> bool {
 }
 
 /// Every motion file under `dir` (recursively), or `dir` itself when it is a file; sorted.
-pub fn find_motion_files(path: &Path) -> Result<Vec<PathBuf>, String> {
+pub fn find_motion_files(path: &Path) -> Result<Vec<PathBuf>, MotionError> {
+    let fail = |p: &Path, message: String| MotionError::File {
+        file: p.display().to_string(),
+        message,
+    };
     if path.is_file() {
         return if is_motion_file(path) {
             Ok(vec![path.to_path_buf()])
         } else {
-            Err(format!(
-                "{}: not a motion file (.bvh, .bvh.gz, .npy or .npz)",
-                path.display()
+            Err(fail(
+                path,
+                "not a motion file (.bvh, .bvh.gz, .npy or .npz)".into(),
             ))
         };
     }
     let mut out = Vec::new();
     let mut stack = vec![path.to_path_buf()];
     while let Some(d) = stack.pop() {
-        let entries = std::fs::read_dir(&d).map_err(|e| format!("{}: {e}", d.display()))?;
+        let entries = std::fs::read_dir(&d).map_err(|e| fail(&d, e.to_string()))?;
         for e in entries {
-            let p = e.map_err(|e| format!("{}: {e}", d.display()))?.path();
+            let p = e.map_err(|e| fail(&d, e.to_string()))?.path();
             if p.is_dir() {
                 stack.push(p);
             } else if is_motion_file(&p) {
@@ -59,17 +63,21 @@ pub fn find_motion_files(path: &Path) -> Result<Vec<PathBuf>, String> {
 
 /// Load one motion file. `map` binds BVH skeletons; `fps` is the frame rate of `.npy` files
 /// (and of `.npz` files that do not say), resampled to 10 fps.
-pub fn load_motion(path: &Path, map: &JointMap, fps: f64) -> Result<MotionInput, String> {
+pub fn load_motion(path: &Path, map: &JointMap, fps: f64) -> Result<MotionInput, MotionError> {
     let file = path.display().to_string();
+    let fail = |message: String| MotionError::File {
+        file: file.clone(),
+        message,
+    };
     let lower = file.to_ascii_lowercase();
     if lower.ends_with(".npy") || lower.ends_with(".npz") {
-        let jf = JointsFile::load(path).map_err(|e| e.to_string())?;
+        let jf = JointsFile::load(path)?;
         let rate = jf.fps.unwrap_or(fps);
         use super::joints_file::{MAX_FPS, MIN_FPS};
         if !(MIN_FPS..=MAX_FPS).contains(&rate) {
-            return Err(format!(
-                "{file}: frame rate {rate} must be in [{MIN_FPS}, {MAX_FPS}] frames per second"
-            ));
+            return Err(fail(format!(
+                "frame rate {rate} must be in [{MIN_FPS}, {MAX_FPS}] frames per second"
+            )));
         }
         let (frames, visible) = if (rate - FPS).abs() < 1e-9 {
             (jf.frames, jf.visible)
@@ -77,7 +85,7 @@ pub fn load_motion(path: &Path, map: &JointMap, fps: f64) -> Result<MotionInput,
             jf.resampled_with_visibility(rate)
         };
         if frames.is_empty() {
-            return Err(format!("{file}: no frames"));
+            return Err(fail("no frames".into()));
         }
         return Ok(MotionInput {
             file,
@@ -87,12 +95,12 @@ pub fn load_motion(path: &Path, map: &JointMap, fps: f64) -> Result<MotionInput,
         });
     }
     if !(lower.ends_with(".bvh") || lower.ends_with(".bvh.gz")) {
-        return Err(format!(
-            "{file}: not a motion file (.bvh, .bvh.gz, .npy or .npz)"
+        return Err(fail(
+            "not a motion file (.bvh, .bvh.gz, .npy or .npz)".into(),
         ));
     }
-    let clip = SkeletalClip::load(path, map).map_err(|e| e.to_string())?;
-    let frames = clip.joints(None).map_err(|e| e.to_string())?;
+    let clip = SkeletalClip::load(path, map)?;
+    let frames = clip.joints(None)?;
     Ok(MotionInput {
         file,
         visible: vec![[true; J]; frames.len()],

@@ -4,6 +4,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod convert;
 mod progress;
 mod provenance;
 mod track;
@@ -219,6 +220,9 @@ enum Command {
     /// copies (pose noise, frame and body-part dropout, forecast masking) and scenes built
     /// around the motion, as safetensors shards; resumable (finished shards are skipped).
     MakeTrainData(train_data::Args),
+    /// Convert a motion file (BVH, or joint arrays at any rate) to SMPL-22 joints at 10 fps as
+    /// a .npz (`joints`, `mask`, `fps`).
+    Convert(convert::Args),
     /// Track and forecast a person from a motion file (BVH or joint arrays, any length) in an
     /// optional scene scan, on the shipped default weights: writes the samples, their mean and
     /// spread (.npz), what produced them (.json), and a picture (PNG strip and GIF).
@@ -273,6 +277,7 @@ fn main() -> ExitCode {
     match cli.command {
         Command::Info { self_check, seed } => info(self_check, seed),
         Command::MakeTrainData(a) => report(train_data::run(a)),
+        Command::Convert(a) => report(convert::run(a)),
         Command::Track(a) => report(track::run(a)),
         Command::Verify {
             weights,
@@ -517,7 +522,7 @@ fn load_motion_clips(
     String,
 > {
     use humanflow::motion::eval::{EvalClip, LeftOut};
-    let files = humanflow::motion::input::find_motion_files(data)?;
+    let files = humanflow::motion::input::find_motion_files(data).map_err(|e| e.to_string())?;
     if files.is_empty() {
         return Err(format!(
             "{}: no motion file (.bvh, .bvh.gz, .npy, .npz) found",
@@ -532,7 +537,7 @@ fn load_motion_clips(
             Ok(m) => clips.push(EvalClip::from_input(m)),
             Err(e) => left.push(LeftOut {
                 clip: f.display().to_string(),
-                reason: e,
+                reason: e.to_string(),
             }),
         }
         bar.set(i as u64 + 1);

@@ -101,7 +101,7 @@ pub fn run(a: Args) -> Result<(), String> {
         }
         None => JointMap::bandai(),
     };
-    let motion = load_motion(&a.input, &map, a.fps)?;
+    let motion = load_motion(&a.input, &map, a.fps).map_err(|e| e.to_string())?;
     let frames = motion.frames.len();
     if let Some(n) = a.observed {
         if n == 0 || n > frames {
