@@ -18,6 +18,7 @@
 //!
 //! Kernels know nothing of models; models know nothing of files; the CLI only wires them.
 
+#[cfg(feature = "control")]
 pub mod control;
 pub mod error;
 pub mod gpu;

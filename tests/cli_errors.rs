@@ -1,5 +1,6 @@
 //! Bad arguments and hostile files through the CLI: each is a non-zero exit with an error that
 //! names the flag (and its range) or the file, and nothing is written over an existing result.
+#![cfg(feature = "cli")] // runs the binary
 
 use std::process::Command;
 

@@ -297,6 +297,7 @@ fn evaluation_walks_windows_and_reports_what_it_left_out() {
     assert!(md.contains("| zero-order hold |") && md.contains("GMPJPE vis"));
 }
 
+#[cfg(feature = "render")]
 #[test]
 fn render_draws_truth_observation_and_prediction() {
     use humanflow::motion::render::{panel, strip, write_gif, Scene};

@@ -1,5 +1,6 @@
 //! The MAV model's exact zero-order-hold discretisation against a fine-step numerical
 //! integration, and the stacked prediction against step-by-step rollout.
+#![cfg(feature = "control")] // the MAV and its controllers
 
 use humanflow::control::mav::{MavModel, MavParams, NU, NX};
 

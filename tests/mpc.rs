@@ -1,5 +1,6 @@
 //! The scenario MPC on known geometry: it goes around a standing human, certifies u0 safe for
 //! every scenario, stops before a wall, and reports an infeasible start as a solver failure.
+#![cfg(feature = "control")] // the scenario MPC on Clarabel
 
 use humanflow::control::mav::{MavModel, MavParams, NX};
 use humanflow::control::mpc::{solve, Joints, MpcError, MpcSettings, ScenarioProblem};

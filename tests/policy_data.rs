@@ -1,5 +1,6 @@
 //! `humanflow make-policy-data` end to end on the small fixture model: chunked safetensors with
 //! the documented tensors, and a second run resumes instead of redoing the work.
+#![cfg(feature = "cli")] // runs the binary
 
 mod common;
 

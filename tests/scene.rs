@@ -161,9 +161,11 @@ fn ray_cast_occupancy_leaves_space_behind_walls_unknown() {
     assert!(v.contains(&1.0) && v.contains(&-1.0) && v.contains(&0.0));
 }
 
+#[cfg(feature = "mesh")]
 const CUBE_OBJ: &str = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nv 1 0 1\nv 1 1 1\nv 0 1 1\n\
 f 1 2 3 4\nf 5 8 7 6\nf 1 5 6 2\nf 2 6 7 3\nf 3 7 8 4\nf 4 8 5 1\n";
 
+#[cfg(feature = "mesh")]
 #[test]
 fn meshes_load_and_parry_measures_distances() {
     use humanflow::scene::mesh::{distance_to, Mesh};

@@ -2,6 +2,7 @@
 //! training material with this crate's `make-train-data`, trains both stages, resumes, exports
 //! and verifies. Needs python3 with torch (`.ci/run` installs it) and the mocap of
 //! `../shared/data` (or `HUMANFLOW_DATA`); without them it fails, it does not skip.
+#![cfg(feature = "cli")] // runs the binary
 
 mod common;
 

@@ -4,5 +4,6 @@
 
 pub mod mav;
 pub mod mpc;
+#[cfg(feature = "render")]
 pub mod picture;
 pub mod sim;

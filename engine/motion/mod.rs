@@ -11,6 +11,7 @@ pub mod input;
 pub mod joints_file;
 pub mod metrics;
 pub mod protocol;
+#[cfg(feature = "render")]
 pub mod render;
 pub mod skeleton;
 pub mod window;

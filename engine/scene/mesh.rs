@@ -3,8 +3,11 @@
 
 use std::path::Path;
 
+#[cfg(feature = "mesh")]
 use parry3d::math::Vector;
+#[cfg(feature = "mesh")]
 use parry3d::query::PointQuery;
+#[cfg(feature = "mesh")]
 use parry3d::shape::TriMesh;
 
 /// A problem reading a mesh.
@@ -340,7 +343,8 @@ impl Mesh {
         })
     }
 
-    /// The parry3d shape of the mesh.
+    /// The parry3d shape of the mesh (feature `mesh`).
+    #[cfg(feature = "mesh")]
     pub fn trimesh(&self) -> Result<TriMesh, String> {
         let v = self
             .vertices
@@ -390,7 +394,8 @@ impl Mesh {
     }
 }
 
-/// Exact distance from a point to a mesh's surface (parry3d).
+/// Exact distance from a point to a mesh's surface (parry3d; feature `mesh`).
+#[cfg(feature = "mesh")]
 pub fn distance_to(mesh: &TriMesh, p: [f32; 3]) -> f32 {
     mesh.distance_to_local_point(Vector::new(p[0], p[1], p[2]), false)
 }
