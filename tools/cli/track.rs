@@ -18,7 +18,8 @@ use humanflow::Gpu;
 #[derive(clap::Args)]
 pub struct Args {
     /// Motion: .bvh / .bvh.gz (through --map), or .npy / .npz joints [T, 22, 3] in metres,
-    /// z up (NaN = unobserved, or a `mask` [T, 22] array in the .npz).
+    /// z up (NaN = unobserved, or a `mask` [T, 22] array in the .npz); or a folder of them
+    /// (searched recursively), each tracked in turn.
     input: PathBuf,
     /// Scene scan or mesh (.pcd, .ply, .obj) in the motion's world frame.
     #[arg(long)]
@@ -101,26 +102,111 @@ pub fn run(a: Args) -> Result<(), String> {
         }
         None => JointMap::bandai(),
     };
-    let motion = load_motion(&a.input, &map, a.fps).map_err(|e| e.to_string())?;
+    let files = if a.input.is_dir() {
+        humanflow::motion::input::find_motion_files(&a.input).map_err(|e| e.to_string())?
+    } else {
+        vec![a.input.clone()]
+    };
+    if files.is_empty() {
+        return Err(format!(
+            "{}: no motion file (.bvh, .bvh.gz, .npy, .npz) in the folder",
+            a.input.display()
+        ));
+    }
+    if !a.scene_yaw.is_finite() {
+        return Err(format!("--scene-yaw {} must be finite", a.scene_yaw));
+    }
+    let raw_scene = match &a.scene {
+        Some(p) => Some(crate::load_scan_points(p)?),
+        None => None,
+    };
+    let gpu = Gpu::new().map_err(|e| e.to_string())?;
+    let wf = crate::load_weights(&a.weights)?;
+    let model = HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
+    let m = model.motion().map_err(|e| e.to_string())?;
+    let plan = TrackForecastPlan::new(&gpu, m, a.samples).map_err(|e| e.to_string())?;
+    let weights_tag = crate::provenance::sha256_file(&a.weights)
+        .map_or("w".to_string(), |h| format!("w{}", &h[..8]));
+    let mut failed = Vec::new();
+    for f in &files {
+        // In a folder, the path below it names the outputs (so equal names never collide).
+        let label = if a.input.is_dir() {
+            f.strip_prefix(&a.input)
+                .unwrap_or(f)
+                .to_string_lossy()
+                .replace(['/', '\\'], "_")
+        } else {
+            f.file_name()
+                .map_or("input".into(), |n| n.to_string_lossy().into_owned())
+        };
+        let one = Job {
+            input: f,
+            label: &label,
+            weights_tag: &weights_tag,
+            map: &map,
+            raw_scene: raw_scene.as_deref(),
+            gpu: &gpu,
+            m,
+            plan: &plan,
+        };
+        if let Err(e) = track_file(&a, one) {
+            if files.len() == 1 {
+                return Err(e);
+            }
+            eprintln!("error: {e}");
+            failed.push(f.display().to_string());
+        }
+    }
+    if !failed.is_empty() {
+        return Err(format!(
+            "{} of {} files could not be tracked: {}",
+            failed.len(),
+            files.len(),
+            failed.join(", ")
+        ));
+    }
+    Ok(())
+}
+
+/// One file's tracking, with what every file of a run shares.
+struct Job<'a> {
+    input: &'a std::path::Path,
+    label: &'a str,
+    weights_tag: &'a str,
+    map: &'a JointMap,
+    raw_scene: Option<&'a [[f32; 3]]>,
+    gpu: &'a Gpu,
+    m: &'a humanflow::models::humanflow::MotionModel,
+    plan: &'a TrackForecastPlan,
+}
+
+fn track_file(a: &Args, job: Job) -> Result<(), String> {
+    let Job {
+        input,
+        label,
+        weights_tag,
+        map,
+        raw_scene,
+        gpu,
+        m,
+        plan,
+    } = job;
+    let motion = load_motion(input, map, a.fps).map_err(|e| e.to_string())?;
     let frames = motion.frames.len();
     if let Some(n) = a.observed {
         if n == 0 || n > frames {
             return Err(format!(
                 "--observed {n}: {} has {frames} frames at 10 fps, so 1–{frames}",
-                a.input.display()
+                input.display()
             ));
         }
-    }
-    if !a.scene_yaw.is_finite() {
-        return Err(format!("--scene-yaw {} must be finite", a.scene_yaw));
     }
     let mut placement = ScanPlacement {
         yaw: a.scene_yaw.to_radians(),
         offset: a.scene_offset,
     };
-    let scene = match &a.scene {
-        Some(p) => {
-            let raw = crate::load_scan_points(p)?;
+    let scene = match (&a.scene, raw_scene) {
+        (Some(p), Some(raw)) => {
             let bad = raw
                 .iter()
                 .filter(|q| !q.iter().all(|c| c.is_finite()))
@@ -144,7 +230,7 @@ pub fn run(a: Args) -> Result<(), String> {
                 if finite.is_empty() {
                     return Err(format!(
                         "--place-scene: {} has no frame with every joint observed to place the scene around",
-                        a.input.display()
+                        input.display()
                     ));
                 }
                 placement = room
@@ -161,19 +247,14 @@ pub fn run(a: Args) -> Result<(), String> {
             Some(SceneScan {
                 sensor: placement.apply(a.sensor),
                 points: raw
-                    .into_iter()
+                    .iter()
                     .filter(|q| q.iter().all(|c| c.is_finite()))
                     .map(|q| placement.apply(q.map(|c| c as f64)))
                     .collect(),
             })
         }
-        None => None,
+        _ => None,
     };
-    let gpu = Gpu::new().map_err(|e| e.to_string())?;
-    let wf = crate::load_weights(&a.weights)?;
-    let model = HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
-    let m = model.motion().map_err(|e| e.to_string())?;
-    let plan = TrackForecastPlan::new(&gpu, m, a.samples).map_err(|e| e.to_string())?;
     let settings = TrackSettings {
         stride: a.stride,
         forecast: a.forecast,
@@ -195,17 +276,14 @@ pub fn run(a: Args) -> Result<(), String> {
     let total = tr.mean.len();
     std::fs::create_dir_all(&a.output).map_err(|e| format!("{}: {e}", a.output.display()))?;
     let stem = {
-        let name = a
-            .input
-            .file_name()
-            .map_or("input".into(), |f| f.to_string_lossy().into_owned());
+        let name = label.to_string();
         let base = [".bvh.gz", ".bvh", ".npz", ".npy"]
             .iter()
             .find_map(|e| name.strip_suffix(e))
             .unwrap_or(&name)
             .to_string();
         format!(
-            "{base}_obs{}_fc{}_s{}_seed{}{}",
+            "{base}_obs{}_fc{}_s{}_seed{}{}_{weights_tag}",
             a.observed.unwrap_or(frames),
             a.forecast,
             a.samples,
