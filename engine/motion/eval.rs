@@ -64,15 +64,20 @@ impl EvalClip {
     }
 
     /// Whether every joint of frames `range` is observed (has ground truth).
-    fn complete(&self, range: std::ops::Range<usize>) -> bool {
+    pub fn complete(&self, range: std::ops::Range<usize>) -> bool {
         match self {
             EvalClip::Skeletal(_) => true,
             EvalClip::Joints { visible, .. } => visible[range].iter().all(|v| v.iter().all(|&b| b)),
         }
     }
 
-    /// The clean joints, and the joints with pose noise `level` (seeded) where `level` > 0.
-    fn joints(&self, level: f64, seed: u64) -> Result<(Vec<Frame>, Vec<Frame>), MotionError> {
+    /// The clean joints, and the joints with pose noise `level` (seeded) where `level` > 0
+    /// (a joints array has no rotations: noise > 0 is an error).
+    pub fn clean_and_noisy(
+        &self,
+        level: f64,
+        seed: u64,
+    ) -> Result<(Vec<Frame>, Vec<Frame>), MotionError> {
         match self {
             EvalClip::Skeletal(clip) => {
                 let clean = clip.joints(None)?;
@@ -319,7 +324,7 @@ pub fn evaluate_in_scenes(
             progress(ci);
             continue;
         }
-        let (clean, noisy) = clip.joints(
+        let (clean, noisy) = clip.clean_and_noisy(
             settings.noise,
             settings.seed ^ (ci as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
         )?;

@@ -233,9 +233,10 @@ enum Command {
         /// Folder of clips.
         #[arg(long)]
         data: std::path::PathBuf,
-        /// The clip, relative to --data.
+        /// The clip, relative to --data; without it, --data is a motion file or a folder of
+        /// them (any mix of .bvh, .bvh.gz, .npy, .npz), each drawn in turn.
         #[arg(long)]
-        clip: String,
+        clip: Option<String>,
         /// First frame (10 fps) of the 48-frame window.
         #[arg(long, default_value_t = 0)]
         start: usize,
@@ -258,9 +259,12 @@ enum Command {
         /// Samples drawn from the model.
         #[arg(long, default_value_t = 3)]
         samples: usize,
-        /// Split file (for the mean pose).
+        /// Split file: the mean pose when no --weights are given (with weights, theirs).
         #[arg(long, default_value = "weights/splits/bandai.json")]
         split: std::path::PathBuf,
+        /// Frame rate of .npy files (and .npz files without an fps entry).
+        #[arg(long, default_value_t = 30.0)]
+        fps: f64,
         /// Output folder.
         #[arg(short, long, default_value = "out/render")]
         output: std::path::PathBuf,
@@ -301,10 +305,11 @@ fn main() -> ExitCode {
             weights,
             samples,
             split,
+            fps,
             output,
         } => report(render(
             &data,
-            &clip,
+            clip.as_deref(),
             start,
             &protocol,
             observed,
@@ -313,6 +318,7 @@ fn main() -> ExitCode {
             weights.as_deref(),
             samples,
             &split,
+            fps,
             &output,
         )),
         Command::Fly {
@@ -802,13 +808,7 @@ fn eval(a: EvalArgs) -> Result<(), String> {
         };
     // The mean pose of the observations: the weights' (SPEC §1), else the split's.
     let mean: humanflow::motion::window::Frame = match (weights, &split) {
-        (Some(w), _) => {
-            let m = load_weights(w)?
-                .get("mean_pose")
-                .map_err(|e| e.to_string())?
-                .to_vec();
-            std::array::from_fn(|j| [m[3 * j] as f64, m[3 * j + 1] as f64, m[3 * j + 2] as f64])
-        }
+        (Some(w), _) => weights_mean_pose(w)?,
         (None, Some((_, mean))) => *mean,
         (None, None) => return Err(
             "the observations need a mean pose (SPEC §1): give --weights (it holds one) or --split"
@@ -1022,6 +1022,24 @@ fn eval(a: EvalArgs) -> Result<(), String> {
     Ok(())
 }
 
+/// The mean pose a weights file holds (SPEC §1), as a frame.
+fn weights_mean_pose(w: &std::path::Path) -> Result<humanflow::motion::window::Frame, String> {
+    let m = load_weights(w)?
+        .get("mean_pose")
+        .map_err(|e| e.to_string())?
+        .to_vec();
+    if m.len() != 3 * humanflow::motion::skeleton::J {
+        return Err(format!(
+            "{}: mean_pose holds {} values, not 66",
+            w.display(),
+            m.len()
+        ));
+    }
+    Ok(std::array::from_fn(|j| {
+        [m[3 * j] as f64, m[3 * j + 1] as f64, m[3 * j + 2] as f64]
+    }))
+}
+
 /// The protocol, noise level and sample count of `eval` and `render`, checked: each bad value
 /// is an error naming its flag and range.
 fn checked_protocol(
@@ -1053,7 +1071,7 @@ fn checked_protocol(
 #[allow(clippy::too_many_arguments)]
 fn render(
     data: &std::path::Path,
-    clip: &str,
+    clip: Option<&str>,
     start: usize,
     protocol: &str,
     observed: usize,
@@ -1062,40 +1080,130 @@ fn render(
     weights: Option<&std::path::Path>,
     samples: usize,
     split_file: &std::path::Path,
+    fps: f64,
+    output: &std::path::Path,
+) -> Result<(), String> {
+    use humanflow::motion::eval::EvalClip;
+    let protocol_p = checked_protocol(protocol, observed, noise, samples)?;
+    let map = humanflow::motion::skeleton::JointMap::bandai();
+    let files = match clip {
+        Some(c) => vec![data.join(c)],
+        None => humanflow::motion::input::find_motion_files(data).map_err(|e| e.to_string())?,
+    };
+    if files.is_empty() {
+        return Err(format!("{}: no motion file found", data.display()));
+    }
+    // The mean pose of the observation: the weights' (SPEC §1), else the split's.
+    let mut model = match weights {
+        Some(w) => Some(ModelMethod::load(w, samples, seed)?),
+        None => None,
+    };
+    let mean: humanflow::motion::window::Frame = match weights {
+        Some(w) => weights_mean_pose(w)?,
+        None => humanflow::motion::eval::Split::load(split_file)?.1,
+    };
+    let weights_tag = weights
+        .and_then(provenance::sha256_file)
+        .map_or("baseline".to_string(), |h| format!("w{}", &h[..8]));
+    let mut failed = Vec::new();
+    for f in &files {
+        let label = match clip {
+            Some(c) => c.to_string(),
+            None if data.is_dir() => f
+                .strip_prefix(data)
+                .unwrap_or(f)
+                .to_string_lossy()
+                .into_owned(),
+            None => f
+                .file_name()
+                .map_or("clip".into(), |n| n.to_string_lossy().into_owned()),
+        };
+        let r = humanflow::motion::input::load_motion(f, &map, fps)
+            .map_err(|e| e.to_string())
+            .and_then(|m| {
+                render_one(
+                    &EvalClip::from_input(m),
+                    &label,
+                    RenderWindow {
+                        start,
+                        protocol: protocol_p,
+                        noise,
+                        seed,
+                        mean: &mean,
+                    },
+                    model.as_mut(),
+                    &weights_tag,
+                    output,
+                )
+            });
+        if let Err(e) = r {
+            if files.len() == 1 {
+                return Err(e);
+            }
+            eprintln!("error: {e}");
+            failed.push(f.display().to_string());
+        }
+    }
+    if !failed.is_empty() {
+        return Err(format!(
+            "{} of {} files could not be drawn: {}",
+            failed.len(),
+            files.len(),
+            failed.join(", ")
+        ));
+    }
+    Ok(())
+}
+
+/// The window to draw and how it is corrupted.
+struct RenderWindow<'a> {
+    start: usize,
+    protocol: humanflow::motion::protocol::Protocol,
+    noise: f64,
+    seed: u64,
+    mean: &'a humanflow::motion::window::Frame,
+}
+
+fn render_one(
+    c: &humanflow::motion::eval::EvalClip,
+    label: &str,
+    w: RenderWindow,
+    model: Option<&mut ModelMethod>,
+    weights_tag: &str,
     output: &std::path::Path,
 ) -> Result<(), String> {
     use humanflow::motion::baselines::Baseline;
     use humanflow::motion::eval::Method;
-    use humanflow::motion::protocol::GaussianPoseNoise;
     use humanflow::motion::render::{panel, strip, write_gif, Scene};
     use humanflow::motion::window::{build_observation, Frame, WINDOW};
-    let protocol = checked_protocol(protocol, observed, noise, samples)?;
-    let (_, mean) = humanflow::motion::eval::Split::load(split_file)?;
-    let map = humanflow::motion::skeleton::JointMap::bandai();
-    let c = humanflow::motion::clip::SkeletalClip::load(data.join(clip), &map)
-        .map_err(|e| e.to_string())?;
+    let RenderWindow {
+        start,
+        protocol,
+        noise,
+        seed,
+        mean,
+    } = w;
     if start + WINDOW > c.frames() {
         return Err(format!(
-            "{clip}: {} frames at 10 fps, no 48-frame window starts at {start}",
+            "{}: {} frames at 10 fps, no 48-frame window starts at {start}",
+            c.file(),
             c.frames()
         ));
     }
-    let clean = c.joints(None).map_err(|e| e.to_string())?;
-    let mut n = GaussianPoseNoise {
-        level: noise,
-        seed,
-        units_per_metre: 1.0 / map.units,
-    };
-    let noisy = if noise > 0.0 {
-        c.joints(Some(&mut n)).map_err(|e| e.to_string())?
-    } else {
-        clean.clone()
-    };
+    if !c.complete(start..start + WINDOW) {
+        return Err(format!(
+            "{}: the file leaves joints unobserved in frames {start}..{}, so there is no ground truth to draw the protocol against",
+            c.file(),
+            start + WINDOW
+        ));
+    }
+    let (clean, noisy) = c.clean_and_noisy(noise, seed).map_err(|e| e.to_string())?;
     let (gt, obs) = (&clean[start..start + WINDOW], &noisy[start..start + WINDOW]);
     let (visible, t_obs) = protocol.visibility(WINDOW, seed);
-    let observation = build_observation(obs, &visible, t_obs, &mean).map_err(|e| e.to_string())?;
-    let predicted: Vec<Vec<Frame>> = if let Some(w) = weights {
-        ModelMethod::load(w, samples, seed)?.predict(&humanflow::motion::eval::WindowInput {
+    let observation = build_observation(obs, &visible, t_obs, mean).map_err(|e| e.to_string())?;
+    let with_model = model.is_some();
+    let predicted: Vec<Vec<Frame>> = if let Some(m) = model {
+        m.predict(&humanflow::motion::eval::WindowInput {
             observed: obs,
             visible: &visible,
             t_obs,
@@ -1110,7 +1218,7 @@ fn render(
         } else {
             Baseline::Linear
         };
-        vec![b.predict(obs, &visible, t_obs, &observation.transform, &mean)]
+        vec![b.predict(obs, &visible, t_obs, &observation.transform, mean)]
     };
     let tr = &observation.transform;
     let canon = |f: &Frame| tr.frame_to_canonical(f);
@@ -1128,22 +1236,28 @@ fn render(
         panel(&scene, [truth[0][0], truth[0][1]], &label)
     };
     std::fs::create_dir_all(output).map_err(|e| format!("{}: {e}", output.display()))?;
-    let stem = std::path::Path::new(clip)
-        .file_name()
-        .map_or("clip".into(), |f| {
-            f.to_string_lossy()
-                .replace(".bvh.gz", "")
-                .replace(".bvh", "")
-        });
+    let base = [".bvh.gz", ".bvh", ".npz", ".npy"]
+        .iter()
+        .find_map(|e| label.strip_suffix(e))
+        .unwrap_or(label)
+        .replace(['/', '\\'], "_");
+    let tag = match protocol {
+        humanflow::motion::protocol::Protocol::OccL => "occ-l".to_string(),
+        humanflow::motion::protocol::Protocol::Occ10 => "occ-10".to_string(),
+        humanflow::motion::protocol::Protocol::Forecast { observed } => {
+            format!("forecast{observed}")
+        }
+    };
+    let stem = format!("{base}_{start}_{tag}_noise{noise}_seed{seed}_{weights_tag}");
     let keys: Vec<usize> = (0..WINDOW)
         .step_by(8)
         .chain(std::iter::once(WINDOW - 1))
         .collect();
-    let png = output.join(format!("{stem}_{start}.png"));
+    let png = output.join(format!("{stem}.png"));
     strip(&keys.iter().map(|&k| frame_panel(k)).collect::<Vec<_>>())
         .save(&png)
         .map_err(|e| format!("{}: {e}", png.display()))?;
-    let gif = output.join(format!("{stem}_{start}.gif"));
+    let gif = output.join(format!("{stem}.gif"));
     write_gif(&gif, (0..WINDOW).map(frame_panel).collect(), 10)
         .map_err(|e| format!("{}: {e}", gif.display()))?;
     println!(
@@ -1151,7 +1265,7 @@ fn render(
         png.display(),
         gif.display(),
         protocol.name(),
-        if weights.is_some() {
+        if with_model {
             "model samples"
         } else if t_obs < WINDOW {
             "constant-velocity baseline"

@@ -218,7 +218,7 @@ fn track_file(a: &Args, job: Job) -> Result<(), String> {
                 );
             }
             if let Some(seed) = a.place_scene {
-                let room = RoomScan::new("scan", &raw)
+                let room = RoomScan::new("scan", raw)
                     .ok_or_else(|| format!("{}: fewer than 100 finite points", p.display()))?;
                 let finite: Vec<Frame> = motion
                     .frames
@@ -263,9 +263,9 @@ fn track_file(a: &Args, job: Job) -> Result<(), String> {
     };
     let t0 = std::time::Instant::now();
     let tr = track(
-        &gpu,
+        gpu,
         m,
-        &plan,
+        plan,
         &motion.frames,
         &motion.visible,
         scene.as_ref(),
@@ -331,7 +331,7 @@ fn track_file(a: &Args, job: Job) -> Result<(), String> {
         "seed": a.seed,
         "windows": tr.windows,
         "seconds": seconds,
-        "engine": crate::provenance::engine(&gpu),
+        "engine": crate::provenance::engine(gpu),
         "arrays": {"samples": "[S, T, 22, 3] m, world frame", "mean": "[T, 22, 3]", "spread": "[T, 22] RMS distance of the samples from their mean, m", "mask": "[T, 22] 1 = observed", "fps": "10"},
     });
     let json = a.output.join(format!("{stem}.json"));
