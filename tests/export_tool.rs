@@ -92,3 +92,117 @@ fn exporter_and_engine_refuse_the_same_configs_with_the_same_words() {
         }
     }
 }
+
+/// Key paths of a config (objects walked, arrays and scalars are leaves).
+fn key_paths(v: &serde_json::Value, at: &str, out: &mut Vec<String>) {
+    if let Some(o) = v.as_object() {
+        for (k, x) in o {
+            let p = if at.is_empty() {
+                k.clone()
+            } else {
+                format!("{at}.{k}")
+            };
+            out.push(p.clone());
+            key_paths(x, &p, out);
+        }
+    }
+}
+
+/// Key paths of a JSON Schema's `properties`, with every object's path.
+fn schema_paths(s: &serde_json::Value, at: &str, out: &mut Vec<String>, objects: &mut Vec<String>) {
+    if let Some(props) = s.get("properties").and_then(|p| p.as_object()) {
+        objects.push(at.to_string());
+        assert_eq!(
+            s.get("additionalProperties"),
+            Some(&serde_json::Value::Bool(false)),
+            "schema object {at:?} must refuse other keys, as the engine does"
+        );
+        for (k, x) in props {
+            let p = if at.is_empty() {
+                k.clone()
+            } else {
+                format!("{at}.{k}")
+            };
+            out.push(p.clone());
+            schema_paths(x, &p, out, objects);
+        }
+    }
+}
+
+fn pointer_mut<'a>(v: &'a mut serde_json::Value, path: &str) -> &'a mut serde_json::Value {
+    if path.is_empty() {
+        return v;
+    }
+    path.split('.').fold(v, |v, k| &mut v[k])
+}
+
+/// weights/config.schema.json documents exactly the keys the engine (Rust) and the exporter
+/// (Python reference) read: the same key paths; an unknown key at any level is refused by both;
+/// every enumerated value is accepted and an unlisted one refused; every maximum + 1 refused.
+#[test]
+fn the_published_config_schema_matches_the_engine_and_the_exporter() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let schema: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(root.join("weights/config.schema.json")).unwrap(),
+    )
+    .unwrap();
+    let (mut paths, mut objects) = (Vec::new(), Vec::new());
+    schema_paths(&schema, "", &mut paths, &mut objects);
+    paths.sort();
+    let w = Weights::load(root.join("tests/fixtures/small/model.safetensors")).unwrap();
+    let rust_cfg: serde_json::Value = serde_json::from_str(w.metadata("config").unwrap()).unwrap();
+    let py_cfg: serde_json::Value = serde_json::from_str(
+        common::run_python(
+            "tools/humanflow_ref/validate.py",
+            &[std::ffi::OsStr::new("--default")],
+        )
+        .trim(),
+    )
+    .unwrap();
+    for (side, cfg) in [("engine fixture", &rust_cfg), ("Python reference", &py_cfg)] {
+        let mut p = Vec::new();
+        key_paths(cfg, "", &mut p);
+        p.sort();
+        assert_eq!(p, paths, "{side}'s config keys vs the schema's");
+    }
+    let parse = |v: &serde_json::Value| {
+        serde_json::from_value::<humanflow::weights::config::Config>(v.clone())
+    };
+    for obj in &objects {
+        let mut c = rust_cfg.clone();
+        pointer_mut(&mut c, obj)["not_a_key"] = 1.into();
+        let e = parse(&c).unwrap_err().to_string();
+        assert!(e.contains("unknown field `not_a_key`"), "{obj}: {e}");
+    }
+    // Enumerations and maxima, wherever the schema has them.
+    for path in &paths {
+        let node = path.split('.').fold(&schema, |s, k| &s["properties"][k]);
+        if let Some(values) = node.get("enum").and_then(|e| e.as_array()) {
+            for v in values {
+                let mut c = rust_cfg.clone();
+                *pointer_mut(&mut c, path) = v.clone();
+                assert!(
+                    parse(&c).unwrap().problems().is_empty(),
+                    "{path} = {v}: refused"
+                );
+            }
+            let mut c = rust_cfg.clone();
+            *pointer_mut(&mut c, path) = "not_listed".into();
+            assert!(
+                !parse(&c).unwrap().problems().is_empty(),
+                "{path} = not_listed: accepted"
+            );
+        }
+        if let Some(max) = node.get("maximum").and_then(|m| m.as_u64()) {
+            let mut c = rust_cfg.clone();
+            *pointer_mut(&mut c, path) = (max + 1).into();
+            let p = parse(&c).unwrap().problems();
+            assert!(
+                p.iter()
+                    .any(|m| m.contains(&format!("{path} = {}", max + 1))),
+                "{path} = {}: {p:?}",
+                max + 1
+            );
+        }
+    }
+}

@@ -27,7 +27,7 @@ import torch  # noqa: E402
 from safetensors.torch import save_file  # noqa: E402
 
 from humanflow_ref import HumanFlow, expected_tensors, policy_act, sample_latent  # noqa: E402
-from humanflow_ref import validate  # noqa: E402
+from humanflow_ref import infer, validate  # noqa: E402
 from humanflow_ref.config import FORMAT_VERSION, default_config  # noqa: E402
 
 ROOTS = {"encoder", "noisy_encoder", "decoder", "scene_encoder", "denoiser", "schedule",
@@ -49,16 +49,36 @@ def _strip(key):
     return None, key
 
 
-def read_checkpoint(path):
-    """(state_dict with SPEC names, config); raises ExportError listing every problem."""
+def _missing_keys(c, reference, at=""):
+    """Key paths of `reference` that config `c` lacks, within the sections `c` has."""
+    out = []
+    for k, v in reference.items():
+        path = f"{at}.{k}" if at else k
+        if k not in c:
+            if at or k not in ("motion", "policy"):
+                out.append(path)
+        elif isinstance(v, dict) and isinstance(c[k], dict):
+            out += _missing_keys(c[k], v, path)
+    return out
+
+
+def read_checkpoint(path, user_config=None):
+    """(state_dict with SPEC names, config, notes); raises ExportError listing every problem.
+
+    The config is the checkpoint's own when it uses this project's keys (weights/config.schema.json);
+    otherwise (another training code's names, or none) it is inferred from the tensor shapes, with
+    SPEC's defaults for what shapes cannot tell. `user_config` (--config FILE.json, this project's
+    keys) is laid over either; an unknown key, or one the shapes contradict, is an error."""
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # noqa: BLE001 - report any unreadable file the same way
         raise ExportError(path, [f"cannot read checkpoint: {e}"])
-    problems = []
+    problems, notes = [], []
     if not isinstance(ckpt, dict):
         raise ExportError(path, [f"checkpoint is a {type(ckpt).__name__}, expected a dict with state_dict and config"])
     state = ckpt.get("state_dict")
+    if state is None and all(torch.is_tensor(v) for v in ckpt.values()) and ckpt:
+        state = ckpt  # a bare state dict
     if state is None:
         problems.append("no `state_dict` entry")
         state = {}
@@ -66,13 +86,6 @@ def read_checkpoint(path):
     if config is None and isinstance(ckpt.get("hyper_parameters"), dict):
         hp = ckpt["hyper_parameters"]
         config = hp.get("config", hp if "motion" in hp or "policy" in hp else None)
-    if not isinstance(config, dict):
-        problems.append("no `config` dict (nor hyper_parameters.config)")
-        config = {}
-    if config and config.get("format_version") != FORMAT_VERSION:
-        problems.append(f"config format_version {config.get('format_version')!r}, this exporter writes {FORMAT_VERSION}")
-    if config and "motion" not in config and "policy" not in config:
-        problems.append("config has neither `motion` nor `policy`")
 
     prefixes = Counter(_strip(k)[0] for k in state)
     prefixes.pop(None, None)
@@ -88,12 +101,46 @@ def read_checkpoint(path):
             continue
         mapped[name] = value
 
+    reference = default_config()
+    user_config = user_config or {}
+    try:
+        infer.merge(reference, user_config, reference)
+    except ValueError as e:
+        raise ExportError(path, [f"--config: {e}"])
+    # This project's configs have a `motion` and/or `policy` section: such a config is read (and
+    # an unknown or missing key in it is an error); any other is another training code's.
+    own = isinstance(config, dict) and ("motion" in config or "policy" in config)
+    if own:
+        missing = _missing_keys(config, reference)
+        if missing:
+            problems.append(f"config is missing {', '.join(missing[:8])}{', …' if len(missing) > 8 else ''}")
+        if config.get("format_version") != FORMAT_VERSION:
+            problems.append(f"config format_version {config.get('format_version')!r}, this exporter writes {FORMAT_VERSION}")
+        config = infer.merge(config, user_config, reference)
+    elif mapped:
+        if isinstance(config, dict) and config:
+            foreign = sorted(set(validate.unknown_keys(config, reference)) | set(_missing_keys(config, reference)))
+            notes.append(f"the checkpoint's config does not use this project's keys ({', '.join(foreign[:6])}"
+                         f"{', …' if len(foreign) > 6 else ''}): it is not read; the config comes from the tensor shapes")
+        else:
+            notes.append("no config in the checkpoint: the config comes from the tensor shapes")
+        try:
+            config, more = infer.infer_config(mapped, infer.merge(reference, user_config, reference), user_config)
+            notes += more
+        except (KeyError, IndexError) as e:
+            raise ExportError(path, problems + [f"cannot infer the config: tensor {e} is missing"])
+        except ValueError as e:
+            raise ExportError(path, problems + [f"cannot infer the config: {e}"])
+    else:
+        problems.append("no `config` dict (nor hyper_parameters.config), and no tensors to infer one from")
+        config = {}
+
     # The engine's own checks (tools/humanflow_ref/validate.py mirrors Config::problems(), with
     # the limits of engine/weights/limits.json): the exporter never writes a file the engine
     # refuses. Sizes out of bounds stop here, before the tensor list is built from them.
     config_ok = bool(config)
     if config:
-        unknown = validate.unknown_keys(config, default_config())
+        unknown = validate.unknown_keys(config, reference)
         problems += [f"unknown config key {k!r} (the engine refuses unknown keys)" for k in unknown]
         if not unknown:
             try:
@@ -126,7 +173,7 @@ def read_checkpoint(path):
                 problems.append(f"unexpected entry {(prefix + '.' if prefix else '') + name!r}")
     if problems:
         raise ExportError(path, problems)
-    return mapped, config
+    return mapped, config, notes
 
 
 # Kept in f32 whatever --dtype says: the sampler's ᾱ table, the mean pose (millimetres) and the
@@ -203,6 +250,10 @@ def main(argv=None):
     ap.add_argument("--samples", type=int, default=4, help="samples S of the golden sampling run")
     ap.add_argument("--training", help="training record (JSON) to store in the engine file's metadata; "
                     "files without one are reported as untrained by the engine's commands")
+    ap.add_argument("--config", metavar="FILE.json",
+                    help="config entries (this project's keys, weights/config.schema.json) laid over the "
+                         "checkpoint's config, or over SPEC's defaults when the config is inferred from "
+                         "the tensor shapes (another training code's checkpoint)")
     ap.add_argument("--dtype", choices=["f32", "f16"], default="f32",
                     help="storage of the engine file's tensors (f16 halves it; the engine computes in f32). "
                          "The golden file is then written from the f16-rounded weights")
@@ -213,11 +264,24 @@ def main(argv=None):
         except ValueError as e:
             print(f"error: --training is not JSON: {e}", file=sys.stderr)
             return 2
+    user_config = None
+    if args.config:
+        try:
+            with open(args.config) as f:
+                user_config = json.load(f)
+        except (OSError, ValueError) as e:
+            print(f"error: --config {args.config}: {e}", file=sys.stderr)
+            return 2
+        if not isinstance(user_config, dict):
+            print(f"error: --config {args.config}: expected a JSON object", file=sys.stderr)
+            return 2
     try:
-        state, config = read_checkpoint(args.checkpoint)
+        state, config, notes = read_checkpoint(args.checkpoint, user_config)
     except ExportError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    for n in notes:
+        print(f"note: {n}", file=sys.stderr)
     dtype = {"f32": torch.float32, "f16": torch.float16}[args.dtype]
     if args.dtype == "f16":
         big = [k for k, v in state.items() if v.abs().max().item() > 65504]

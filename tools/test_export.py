@@ -111,6 +111,60 @@ def main(out):
         check(r.returncode == 2 and needle in r.stderr, f"{what}: refused, naming {needle!r} ({r.stderr.strip()[-200:]})")
         check(not os.path.exists(target), f"{what}: nothing written")
 
+    # Another training code's checkpoint: its config uses other key names (and a bare state dict
+    # has none), so the exporter infers every dimension from the tensor shapes and takes what no
+    # shape holds from --config (this project's keys). The result must be the committed file.
+    cfg = ck["config"]
+    m, pol = cfg["motion"], cfg["policy"]
+    tfs = {p: {k: m[p]["transformer"][k] for k in ("heads", "activation", "norm_first", "layer_norm_eps", "dropout")}
+           for p in ("encoder", "noisy_encoder", "decoder")}
+    not_in_shapes = {
+        "joint_order": cfg["joint_order"],
+        "motion": {
+            "latent_tokens": m["latent_tokens"],
+            **{p: {"transformer": tfs[p]} for p in tfs},
+            "denoiser": {"transformer": {k: m["denoiser"]["transformer"][k]
+                                         for k in ("heads", "activation", "norm_first", "layer_norm_eps", "dropout")}},
+            "scene_encoder": {k: m["scene_encoder"][k] for k in ("grid", "voxel_size", "origin", "values")},
+            "diffusion": {k: m["diffusion"][k] for k in ("inference_timesteps", "start", "beta_schedule")},
+        },
+        "policy": {k: pol[k] for k in ("controls", "euler_steps", "token_mlp_final_relu")},
+    }
+    cpath = os.path.join(out, "not-in-shapes.json")
+    json.dump(not_in_shapes, open(cpath, "w"))
+    for layout, ckpt in [
+        ("other key names", {"state_dict": {"net." + k: v for k, v in ck["state_dict"].items()},
+                             "config": {"d_latent": m["latent_dim"], "n_heads": 4, "lr": 3e-4}}),
+        ("a bare state dict", dict(ck["state_dict"])),
+    ]:
+        fpath = os.path.join(out, "foreign.pt")
+        torch.save(ckpt, fpath)
+        target = os.path.join(out, "foreign.safetensors")
+        r = run_export(fpath, "-o", target, "--config", cpath)
+        check(r.returncode == 0, f"{layout}: exported ({r.stderr.strip()[-300:]})")
+        check("from the tensor shapes" in r.stderr, f"{layout}: says the config was inferred ({r.stderr.strip()[-200:]})")
+        if r.returncode == 0:
+            fa, fb = safe_open(target, "pt"), safe_open(os.path.join(FIXTURES, "small", "model.safetensors"), "pt")
+            ca, cb = json.loads(fa.metadata()["config"]), json.loads(fb.metadata()["config"])
+            da, db = ca["motion"].pop("diffusion"), cb["motion"].pop("diffusion")
+            betas_close = all(abs(da[k] - db[k]) <= 1e-6 * max(1.0, abs(db[k])) for k in ("beta_start", "beta_end"))
+            same_rest = {k: v for k, v in da.items() if not k.startswith("beta_")} == \
+                {k: v for k, v in db.items() if not k.startswith("beta_")}
+            check(ca == cb and betas_close and same_rest, f"{layout}: the inferred config is the committed one")
+            check(all(torch.equal(fa.get_tensor(k), fb.get_tensor(k)) for k in fb.keys()) and
+                  sorted(fa.keys()) == sorted(fb.keys()), f"{layout}: the same tensors")
+    # A --config entry the shapes contradict, and an unknown --config key, are named errors.
+    bad = copy.deepcopy(not_in_shapes)
+    bad["motion"]["latent_dim"] = 999
+    json.dump(bad, open(cpath, "w"))
+    r = run_export(fpath, "-o", os.path.join(out, "contradiction.safetensors"), "--config", cpath)
+    check(r.returncode == 2 and "motion.latent_dim = 999" in r.stderr, f"a contradicting --config is refused ({r.stderr.strip()[-200:]})")
+    bad = copy.deepcopy(not_in_shapes)
+    bad["motion"]["shiny"] = 1
+    json.dump(bad, open(cpath, "w"))
+    r = run_export(fpath, "-o", os.path.join(out, "unknown.safetensors"), "--config", cpath)
+    check(r.returncode == 2 and "unknown config key 'motion.shiny'" in r.stderr, f"an unknown --config key is refused ({r.stderr.strip()[-200:]})")
+
     ppath = os.path.join(out, "paper.pt")
     torch.save({"state_dict": make_fixtures.seeded_state(default_config(), 12), "config": default_config()}, ppath)
     r = run_export(ppath, "-o", os.path.join(out, "paper.safetensors"))

@@ -204,7 +204,13 @@ def unknown_keys(c, reference):
 if __name__ == "__main__":
     # python tools/humanflow_ref/validate.py CONFIGS.json: a JSON list of configs in, the list of
     # each one's problems out (what tests/export_tool.rs compares with the engine's).
+    # python tools/humanflow_ref/validate.py --default: the reference's default config (SPEC).
     import sys
+    if sys.argv[1] == "--default":
+        sys.path.insert(0, os.path.dirname(HERE))
+        from humanflow_ref.config import default_config
+        print(json.dumps(default_config()))
+        sys.exit(0)
     with open(sys.argv[1]) as f:
         configs = json.load(f)
     print(json.dumps([problems(c) for c in configs], ensure_ascii=False))
