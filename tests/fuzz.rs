@@ -386,9 +386,30 @@ fn fuzz_obj() {
     });
 }
 
+/// The small fixture's policy alone (its config without `motion`): a seed small enough that a
+/// parse takes microseconds, so the header and config get most of the mutations.
+fn policy_only_weights() -> Vec<u8> {
+    let full = repo("tests/fixtures/small/model.safetensors");
+    let st = safetensors::SafeTensors::deserialize(&full).unwrap();
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&full).unwrap();
+    let mut meta = meta.metadata().clone().unwrap();
+    let mut cfg: serde_json::Value = serde_json::from_str(&meta["config"]).unwrap();
+    cfg.as_object_mut().unwrap().remove("motion");
+    meta.insert("config".into(), cfg.to_string());
+    let views: Vec<(String, safetensors::tensor::TensorView)> = st
+        .tensors()
+        .into_iter()
+        .filter(|(n, _)| n.starts_with("policy"))
+        .collect();
+    safetensors::serialize(views, Some(meta)).unwrap()
+}
+
 #[test]
 fn fuzz_weights() {
-    let seeds = vec![repo("tests/fixtures/small/model.safetensors")];
+    let policy = policy_only_weights();
+    // Mostly the small policy-only file; sometimes the whole small model.
+    let mut seeds = vec![policy; 9];
+    seeds.push(repo("tests/fixtures/small/model.safetensors"));
     fuzz("weights", &seeds, true, |b| {
         Weights::from_bytes("fuzz.safetensors", b)
             .map(|_| ())
