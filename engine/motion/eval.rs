@@ -455,16 +455,21 @@ fn mean_of(samples: &[Vec<Frame>]) -> Vec<Frame> {
 
 /// The mean configuration of a set of clips: every frame in its own canonical frame (its pelvis
 /// at x = y = 0, facing +x), pelvis-relative, averaged. This is the `mean_pose` of SPEC §1.
-pub fn mean_configuration(clips: &[SkeletalClip]) -> Result<Frame, MotionError> {
+pub fn mean_configuration(clips: &[EvalClip]) -> Result<Frame, MotionError> {
     let mut sum = [[0.0; 3]; J];
     let mut n = 0usize;
     let vis = [[true; J]];
     for clip in clips {
-        for f in clip.joints(None)? {
-            let Ok(t) = CanonicalTransform::from_observation(std::slice::from_ref(&f), &vis) else {
+        let (frames, _) = clip.clean_and_noisy(0.0, 0)?;
+        for (k, f) in frames.iter().enumerate() {
+            // Only frames with every joint observed (joint arrays may leave some out).
+            if !clip.complete(k..k + 1) {
+                continue;
+            }
+            let Ok(t) = CanonicalTransform::from_observation(std::slice::from_ref(f), &vis) else {
                 continue;
             };
-            let c = t.frame_to_canonical(&f);
+            let c = t.frame_to_canonical(f);
             for j in 0..J {
                 for k in 0..3 {
                     sum[j][k] += c[j][k] - c[0][k];
@@ -473,7 +478,13 @@ pub fn mean_configuration(clips: &[SkeletalClip]) -> Result<Frame, MotionError> 
             n += 1;
         }
     }
-    Ok(sum.map(|p| p.map(|v| v / n.max(1) as f64)))
+    if n == 0 {
+        return Err(MotionError::File {
+            file: format!("{} clip(s)", clips.len()),
+            message: "no frame with every joint observed, so there is no mean pose".into(),
+        });
+    }
+    Ok(sum.map(|p| p.map(|v| v / n as f64)))
 }
 
 /// Markdown table shaped like the paper's Table I.
@@ -534,7 +545,7 @@ impl Split {
     }
 }
 
-/// Every `.bvh` / `.bvh.gz` file under `dir`, as sorted paths relative to it.
+/// Every motion file (`.bvh`, `.bvh.gz`, `.npy`, `.npz`) under `dir`, as sorted paths relative to it.
 pub fn find_clips(dir: &std::path::Path) -> std::io::Result<Vec<String>> {
     let mut out = Vec::new();
     let mut stack = vec![dir.to_path_buf()];
@@ -544,8 +555,7 @@ pub fn find_clips(dir: &std::path::Path) -> std::io::Result<Vec<String>> {
             if p.is_dir() {
                 stack.push(p);
             } else {
-                let name = p.to_string_lossy();
-                if name.ends_with(".bvh") || name.ends_with(".bvh.gz") {
+                if super::input::is_motion_file(&p) {
                     out.push(
                         p.strip_prefix(dir)
                             .unwrap_or(&p)

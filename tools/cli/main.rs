@@ -75,7 +75,7 @@ enum Command {
     /// Split a mocap folder into training and validation by clip and compute the training
     /// clips' mean configuration; writes the split as JSON.
     Split {
-        /// Folder of .bvh / .bvh.gz clips (searched recursively).
+        /// Folder of motion files (.bvh, .bvh.gz, .npy, .npz; searched recursively).
         #[arg(long)]
         data: std::path::PathBuf,
         /// Output file.
@@ -87,6 +87,9 @@ enum Command {
         /// Replace OUTPUT when it holds a different split.
         #[arg(long)]
         force: bool,
+        /// Frame rate of .npy files (and .npz files without an fps entry).
+        #[arg(long, default_value_t = 30.0)]
+        fps: f64,
     },
     /// Tracking evaluation like the paper's Table I: baselines, and the model when --weights
     /// is given, on every motion file under --data, or on a split's validation clips with
@@ -293,7 +296,8 @@ fn main() -> ExitCode {
             output,
             val_percent,
             force,
-        } => report(split(&data, &output, val_percent, force)),
+            fps,
+        } => report(split(&data, &output, val_percent, force, fps)),
         Command::Render {
             data,
             clip,
@@ -581,11 +585,39 @@ fn load_clips(
     (clips, left)
 }
 
+/// `names` (relative to `data`) as evaluation clips through the motion loader (BVH or joint
+/// arrays, `.npy` at `fps`); the ones that do not load are listed with why.
+fn load_eval_clips(
+    data: &std::path::Path,
+    names: &[String],
+    fps: f64,
+) -> (
+    Vec<humanflow::motion::eval::EvalClip>,
+    Vec<humanflow::motion::eval::LeftOut>,
+) {
+    let map = humanflow::motion::skeleton::JointMap::bandai();
+    let bar = progress::Progress::new(names.len() as u64, "loading clips");
+    let (mut clips, mut left) = (Vec::new(), Vec::new());
+    for (i, n) in names.iter().enumerate() {
+        match humanflow::motion::input::load_motion(&data.join(n), &map, fps) {
+            Ok(m) => clips.push(humanflow::motion::eval::EvalClip::from_input(m)),
+            Err(e) => left.push(humanflow::motion::eval::LeftOut {
+                clip: n.clone(),
+                reason: e.to_string(),
+            }),
+        }
+        bar.set(i as u64 + 1);
+    }
+    bar.finish();
+    (clips, left)
+}
+
 fn split(
     data: &std::path::Path,
     output: &std::path::Path,
     val_percent: u64,
     force: bool,
+    fps: f64,
 ) -> Result<(), String> {
     use humanflow::motion::eval::{find_clips, is_validation, mean_configuration, Split};
     if !(1..=99).contains(&val_percent) {
@@ -595,7 +627,10 @@ fn split(
     }
     let all = find_clips(data).map_err(|e| format!("{}: {e}", data.display()))?;
     if all.is_empty() {
-        return Err(format!("{}: no .bvh or .bvh.gz files", data.display()));
+        return Err(format!(
+            "{}: no motion files (.bvh, .bvh.gz, .npy, .npz)",
+            data.display()
+        ));
     }
     let (val, train): (Vec<String>, Vec<String>) =
         all.into_iter().partition(|c| is_validation(c, val_percent));
@@ -607,7 +642,7 @@ fn split(
             val.len()
         ));
     }
-    let (clips, left) = load_clips(data, &train);
+    let (clips, left) = load_eval_clips(data, &train, fps);
     for l in &left {
         eprintln!("left out of the mean pose: {}: {}", l.clip, l.reason);
     }
@@ -792,14 +827,9 @@ fn eval(a: EvalArgs) -> Result<(), String> {
         match split_file {
             Some(f) => {
                 let (split, mean) = Split::load(f)?;
-                let (clips, left) = load_clips(data, &split.val);
+                let (clips, left) = load_eval_clips(data, &split.val, a.fps);
                 let n = split.val.len();
-                (
-                    clips.into_iter().map(EvalClip::from).collect(),
-                    left,
-                    Some((split, mean)),
-                    n,
-                )
+                (clips, left, Some((split, mean)), n)
             }
             None => {
                 let (clips, left, n) = load_motion_clips(data, a.fps)?;
@@ -831,8 +861,7 @@ fn eval(a: EvalArgs) -> Result<(), String> {
         }
         (None, Some((split, _))) => {
             let names: Vec<String> = split.train.iter().step_by(5).cloned().collect();
-            let (train, _) = load_clips(data, &names);
-            let train: Vec<EvalClip> = train.into_iter().map(EvalClip::from).collect();
+            let (train, _) = load_eval_clips(data, &names, a.fps);
             if train.is_empty() {
                 return Err(format!(
                     "{}: none of the split's training clips loads from {}, so the smoothing width cannot be chosen on them; give --smooth-sigma",
