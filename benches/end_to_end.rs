@@ -10,11 +10,11 @@
 
 use std::time::Instant;
 
-use humanflow::models::humanflow::HumanFlow;
 use humanflow::ops::probe;
 use humanflow::sampling::ddpm::TrackForecastPlan;
 use humanflow::sampling::flow::ActPlan;
 use humanflow::weights::Weights;
+use humanflow::HumanFlow;
 use humanflow::{Gpu, Program, Tensor};
 
 fn median(mut v: Vec<f64>) -> f64 {

@@ -8,11 +8,11 @@
 
 use std::time::Instant;
 
-use humanflow::models::humanflow::HumanFlow;
 use humanflow::sampling::ddpm::TrackForecastPlan;
 use humanflow::sampling::flow::ActPlan;
 use humanflow::weights::Weights;
 use humanflow::Gpu;
+use humanflow::HumanFlow;
 
 /// Resident set size in MiB (Linux /proc), or None elsewhere.
 fn rss_mib() -> Option<f64> {

@@ -23,6 +23,7 @@ pub mod control;
 pub mod error;
 pub mod gpu;
 pub mod io;
+pub mod model;
 pub mod models;
 pub mod motion;
 pub mod ops;
@@ -38,3 +39,4 @@ pub mod weights;
 
 pub use error::{Error, Result};
 pub use gpu::{Gpu, Program, Tensor};
+pub use model::HumanFlow;

@@ -9,7 +9,7 @@ use safetensors::{Dtype, SafeTensors};
 
 use crate::error::{Error, Result};
 use crate::gpu::Gpu;
-use crate::models::humanflow::HumanFlow;
+use crate::model::HumanFlow;
 
 /// A golden tensor: f32 values, or int64 for timesteps.
 #[derive(Debug, Clone)]

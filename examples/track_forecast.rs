@@ -3,10 +3,10 @@
 //!
 //! `cargo run --release --example track_forecast [WEIGHTS]` (default: the paper-size fixture).
 
-use humanflow::models::humanflow::HumanFlow;
 use humanflow::sampling::ddpm::TrackForecastPlan;
 use humanflow::weights::Weights;
 use humanflow::Gpu;
+use humanflow::HumanFlow;
 
 fn main() -> humanflow::Result<()> {
     let path = std::env::args()

@@ -4,10 +4,10 @@
 //! `cargo run --release --example track_joints [FILE.npz]` (default: the bundled clip as joints,
 //! written by `humanflow convert`).
 
-use humanflow::models::humanflow::HumanFlow;
 use humanflow::motion::{input::load_motion, skeleton::JointMap};
 use humanflow::sampling::ddpm::TrackForecastPlan;
 use humanflow::tracking::{track, TrackSettings};
+use humanflow::HumanFlow;
 use humanflow::{weights::Weights, Gpu};
 
 fn main() -> humanflow::Result<()> {

@@ -6,9 +6,9 @@
 
 mod common;
 
-use humanflow::models::humanflow::HumanFlow;
 use humanflow::verify::{verify, Golden};
 use humanflow::weights::Weights;
+use humanflow::HumanFlow;
 
 #[test]
 fn export_tool_round_trips_the_fixtures_and_parity_holds_on_a_fresh_golden() {

@@ -9,10 +9,10 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use common::gpu;
-use humanflow::models::humanflow::HumanFlow;
 use humanflow::sampling::ddpm::TrackForecastPlan;
 use humanflow::verify::{verify, Golden};
 use humanflow::weights::Weights;
+use humanflow::HumanFlow;
 
 fn small() -> HumanFlow {
     let w = Weights::load(

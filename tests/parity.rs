@@ -7,10 +7,10 @@
 mod common;
 
 use common::gpu;
-use humanflow::models::humanflow::HumanFlow;
 use humanflow::sampling::ddpm::TrackForecastPlan;
 use humanflow::verify::{verify, Golden};
 use humanflow::weights::Weights;
+use humanflow::HumanFlow;
 
 const TOLERANCE: f64 = 1e-4;
 

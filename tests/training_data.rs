@@ -339,10 +339,10 @@ fn joint_arrays_with_nans_and_masks_round_trip_through_npz() {
 
 #[test]
 fn tracking_covers_every_frame_and_maps_back_to_the_world() {
-    use humanflow::models::humanflow::HumanFlow;
     use humanflow::sampling::ddpm::TrackForecastPlan;
     use humanflow::tracking::{track, TrackSettings};
     use humanflow::weights::Weights;
+    use humanflow::HumanFlow;
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let w = Weights::load(root.join("tests/fixtures/small/model.safetensors")).unwrap();
     let gpu = common::gpu();

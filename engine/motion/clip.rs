@@ -9,8 +9,7 @@ use glam::{DMat3, DVec3};
 use super::bvh::{Bvh, BvhError};
 use super::skeleton::{JointMap, Source, J};
 
-/// Frames per second of every clip the engine uses.
-pub const FPS: f64 = 10.0;
+pub use super::window::FPS;
 
 /// A problem loading motion.
 #[derive(Debug, thiserror::Error)]

@@ -315,10 +315,10 @@ impl JointsFile {
             return Vec::new();
         }
         let duration = (self.frames.len() - 1) as f64 / fps;
-        let n = (duration * super::clip::FPS + 1e-6).floor() as usize + 1;
+        let n = (duration * super::window::FPS + 1e-6).floor() as usize + 1;
         (0..n)
             .map(|k| {
-                let s = k as f64 / super::clip::FPS * fps;
+                let s = k as f64 / super::window::FPS * fps;
                 let i0 = (s + 1e-9).floor() as usize;
                 let a = s - i0 as f64;
                 let (f0, f1) = (

@@ -22,6 +22,9 @@ use super::skeleton::{J, LEFT_HIP, LEFT_SHOULDER, PELVIS, RIGHT_HIP, RIGHT_SHOUL
 /// Frames per window T.
 pub const WINDOW: usize = 48;
 
+/// Frames per second of every clip the engine uses (SPEC §1).
+pub const FPS: f64 = 10.0;
+
 /// One frame of joints, metres.
 pub type Frame = [[f64; 3]; J];
 

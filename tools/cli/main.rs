@@ -414,7 +414,7 @@ fn verify(weights: &std::path::Path, golden: &std::path::Path, tolerance: f64) -
             g.groups().join(", ")
         );
         let t0 = std::time::Instant::now();
-        let model = humanflow::models::humanflow::HumanFlow::load(&gpu, &w)?;
+        let model = humanflow::HumanFlow::load(&gpu, &w)?;
         let results = humanflow::verify::verify(&gpu, &model, &g)?;
         println!(
             "{:<24} {:>10} {:>12} {:>12}  ",
@@ -697,8 +697,7 @@ impl ModelMethod {
     fn load(weights: &std::path::Path, samples: usize, first_seed: u64) -> Result<Self, String> {
         let gpu = Gpu::new().map_err(|e| e.to_string())?;
         let wf = load_weights(weights)?;
-        let model =
-            humanflow::models::humanflow::HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
+        let model = humanflow::HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
         let m = model.motion().map_err(|e| e.to_string())?;
         let grid = vec![
             m.config().scene_encoder.values.unknown;
@@ -1492,8 +1491,7 @@ fn make_policy_data(
     }
     let gpu = Gpu::new().map_err(|e| e.to_string())?;
     let wf = load_weights(weights)?;
-    let model =
-        humanflow::models::humanflow::HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
+    let model = humanflow::HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
     let m = model.motion().map_err(|e| e.to_string())?;
     let c = m.config().clone();
     let horizon = 20usize.min(WINDOW - 1);
@@ -1747,7 +1745,7 @@ impl humanflow::control::sim::Planner for ForecastPlanner {
 /// E_S of the (unknown) scene, then act() on the GPU; the first control is applied.
 struct PolicyPlanner {
     gpu: Gpu,
-    model: humanflow::models::humanflow::HumanFlow,
+    model: humanflow::HumanFlow,
     mean: humanflow::motion::window::Frame,
     z_scene: Vec<f32>,
     calls: u64,
@@ -1760,8 +1758,7 @@ impl PolicyPlanner {
     ) -> Result<Self, String> {
         let gpu = Gpu::new().map_err(|e| e.to_string())?;
         let wf = load_weights(weights)?;
-        let model =
-            humanflow::models::humanflow::HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
+        let model = humanflow::HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
         model.policy().map_err(|e| e.to_string())?;
         let c = model.motion().map_err(|e| e.to_string())?.config().clone();
         let grid = vec![c.scene_encoder.values.unknown; c.scene_encoder.grid.iter().product()];

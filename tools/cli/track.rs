@@ -3,7 +3,6 @@
 
 use std::path::PathBuf;
 
-use humanflow::models::humanflow::HumanFlow;
 use humanflow::motion::input::load_motion;
 use humanflow::motion::joints_file::write_npz;
 use humanflow::motion::render::{panel, strip, write_gif, Scene};
@@ -13,6 +12,7 @@ use humanflow::sampling::ddpm::TrackForecastPlan;
 use humanflow::scene::synth::{RoomScan, ScanPlacement, SceneSettings};
 use humanflow::tracking::{track, SceneScan, TrackSettings};
 use humanflow::Gpu;
+use humanflow::HumanFlow;
 
 /// Arguments of `track`.
 #[derive(clap::Args)]
