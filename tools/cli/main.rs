@@ -564,11 +564,7 @@ fn load_clips(
     Vec<humanflow::motion::eval::LeftOut>,
 ) {
     let map = humanflow::motion::skeleton::JointMap::bandai();
-    let bar = indicatif::ProgressBar::new(names.len() as u64).with_message("loading clips");
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{msg} {bar:40} {pos}/{len} [{elapsed}<{eta}]")
-            .unwrap(),
-    );
+    let bar = progress::Progress::new(names.len() as u64, "loading clips");
     let mut clips = Vec::new();
     let mut left = Vec::new();
     for n in names {
@@ -581,7 +577,7 @@ fn load_clips(
         }
         bar.inc(1);
     }
-    bar.finish_and_clear();
+    bar.finish();
     (clips, left)
 }
 
@@ -1363,13 +1359,7 @@ fn fly(
         return Err("no clip of more than 4 s to replay".into());
     }
     let model = MavModel::new(MavParams::default());
-    let bar = indicatif::ProgressBar::new(episodes as u64).with_message(planner.to_string());
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{msg} {bar:40} {pos}/{len} episodes [{elapsed}<{eta}]",
-        )
-        .unwrap(),
-    );
+    let bar = progress::Progress::new(episodes as u64, &format!("{planner}: episodes"));
     let mut results = Vec::new();
     let mut first: Option<(
         humanflow::control::sim::Episode,
@@ -1412,7 +1402,7 @@ fn fly(
         results.push(ep);
         bar.inc(1);
     }
-    bar.finish_and_clear();
+    bar.finish();
     let safe = results.iter().filter(|r| r.safe).count();
     let mut ttg: Vec<f64> = results.iter().filter_map(|r| r.time_to_goal).collect();
     ttg.sort_by(|a, b| a.partial_cmp(b).unwrap());
@@ -1501,14 +1491,7 @@ fn make_policy_data(
     let mav = MavModel::new(MavParams::default());
     std::fs::create_dir_all(output).map_err(|e| format!("{}: {e}", output.display()))?;
     let mine: Vec<usize> = (0..items).filter(|k| k % sn == si).collect();
-    let bar =
-        indicatif::ProgressBar::new(mine.len() as u64).with_message(format!("shard {si}/{sn}"));
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{msg} {bar:40} {pos}/{len} items [{elapsed}<{eta}]",
-        )
-        .unwrap(),
-    );
+    let bar = progress::Progress::new(mine.len() as u64, &format!("shard {si}/{sn}: items"));
     let (mut written, mut resumed, mut failed) = (0usize, 0usize, 0usize);
     for (ci, group) in mine.chunks(chunk).enumerate() {
         let stem = output.join(format!("policy-data-{si}of{sn}-{ci:05}"));
@@ -1654,7 +1637,7 @@ fn make_policy_data(
             bar.suspend(|| eprintln!("item {}: {}", f["item"], f["reason"].as_str().unwrap_or("")));
         }
     }
-    bar.finish_and_clear();
+    bar.finish();
     println!("shard {si}/{sn}: {written} items written, {failed} failed (listed in each file's metadata), {resumed} already done");
     Ok(())
 }

@@ -11,6 +11,7 @@ pub struct Progress {
     what: String,
     start: Instant,
     last: Mutex<Instant>,
+    done: std::sync::atomic::AtomicU64,
 }
 
 impl Progress {
@@ -32,10 +33,17 @@ impl Progress {
             what: what.into(),
             start: Instant::now(),
             last: Mutex::new(Instant::now()),
+            done: std::sync::atomic::AtomicU64::new(0),
         }
+    }
+    /// `n` more units are finished.
+    pub fn inc(&self, n: u64) {
+        let done = self.done.fetch_add(n, std::sync::atomic::Ordering::Relaxed) + n;
+        self.set(done);
     }
     /// `done` units are finished.
     pub fn set(&self, done: u64) {
+        self.done.store(done, std::sync::atomic::Ordering::Relaxed);
         match &self.bar {
             Some(b) => b.set_position(done),
             None => {
@@ -50,6 +58,13 @@ impl Progress {
                     );
                 }
             }
+        }
+    }
+    /// Print a line without breaking the bar.
+    pub fn suspend(&self, f: impl FnOnce()) {
+        match &self.bar {
+            Some(b) => b.suspend(f),
+            None => f(),
         }
     }
     /// Done.
