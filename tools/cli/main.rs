@@ -899,8 +899,11 @@ fn eval(a: EvalArgs) -> Result<(), String> {
             mean_pose: mean,
         }));
     }
+    let mut adapter = None;
     if let Some(w) = weights {
-        methods.push(Box::new(ModelMethod::load(w, samples, 0)?));
+        let mm = ModelMethod::load(w, samples, 0)?;
+        adapter = Some(mm.gpu.adapter_name().to_string());
+        methods.push(Box::new(mm));
         if a.scene_ablation {
             let mut m = ModelMethod::load(w, samples, 0)?;
             m.use_scene = false;
@@ -1032,7 +1035,7 @@ fn eval(a: EvalArgs) -> Result<(), String> {
         "near_obstacles": a.near_obstacles,
         "smoothing_sigma_frames": sigma,
         "weights": weights.map(provenance::weights),
-        "engine": {"version": env!("CARGO_PKG_VERSION")},
+        "engine": {"version": env!("CARGO_PKG_VERSION"), "adapter": adapter},
         "results": results,
         "left_out": left,
     });
