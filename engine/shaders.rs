@@ -1,17 +1,22 @@
 //! The WGSL sources of every kernel family, compiled into the binary from `shaders/`.
 
 macro_rules! shaders {
-    ($($name:literal),* $(,)?) => {
-        /// (name, source) of every shader, in `shaders/NAME.wgsl`.
+    ($($name:literal $(with $prelude:literal)?),* $(,)?) => {
+        /// (name, source) of every shader, in `shaders/NAME.wgsl`, with the prelude it uses
+        /// (`shaders/prelude/*.wgsl`) joined after it (WGSL declarations may come in any order,
+        /// directives must come first): one final module each.
         pub const ALL: &[(&str, &str)] = &[
-            $(($name, include_str!(concat!("../shaders/", $name, ".wgsl")))),*
+            $(($name, concat!(
+                include_str!(concat!("../shaders/", $name, ".wgsl")),
+                $("\n", include_str!(concat!("../shaders/prelude/", $prelude, ".wgsl")),)?
+            ))),*
         ];
     };
 }
 
 shaders!(
-    "linear",
-    "linear_subgroup",
+    "linear" with "activations",
+    "linear_subgroup" with "activations",
     "layer_norm",
     "attention",
     "film",

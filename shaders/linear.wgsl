@@ -28,30 +28,7 @@ override COLS4: u32 = 1u;
 @group(0) @binding(5) var<storage, read> addend: array<f32>;
 override HAS_ADDEND: bool = false;
 
-// erf by Abramowitz & Stegun 7.1.26 (absolute error ≤ 1.5e-7).
-fn erf_approx(v: f32) -> f32 {
-    let a = abs(v);
-    let t = 1.0 / (1.0 + 0.3275911 * a);
-    let poly = t * (0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429))));
-    let r = 1.0 - poly * exp(-a * a);
-    return select(r, -r, v < 0.0);
-}
-
-fn tanh_safe(v: f32) -> f32 {
-    let e = exp(-2.0 * abs(v));
-    let r = (1.0 - e) / (1.0 + e);
-    return select(r, -r, v < 0.0);
-}
-
-fn activate(v: f32) -> f32 {
-    switch ACT {
-        case 1u: { return max(v, 0.0); }
-        case 2u: { return 0.5 * v * (1.0 + erf_approx(v * 0.70710678118654752)); }
-        case 3u: { return 0.5 * v * (1.0 + tanh_safe(0.7978845608028654 * (v + 0.044715 * v * v * v))); }
-        case 4u: { return v / (1.0 + exp(-v)); }
-        default: { return v; }
-    }
-}
+// erf_approx, tanh_safe and activate(): shaders/prelude/activations.wgsl.
 
 // Write an invocation's tile: + addend, activation, bounds-checked.
 fn store_tile(acc: array<vec4<f32>, 16>, jbase: u32, m0: u32) {
