@@ -1,5 +1,6 @@
 //! The flow-matching MAV policy (SPEC §4): token MLPs on z_noisy and z_S, then a velocity MLP
-//! on `[cm(z_noisy), cs(z_S), goal, velocity, pitch, roll, y, t]`, integrated by Euler steps.
+//! on `[cm(z_noisy), cs(z_S), goal, velocity, pitch, roll, y, t]`; the Euler loop that integrates
+//! it is in `crate::sampling::flow` (models only record their layers).
 //!
 //! The first layer of the velocity MLP is split by input columns: the conditioning part
 //! (latents and state) is computed once per act(), the t part is a constant row per step
@@ -8,7 +9,7 @@
 use crate::error::{Error, Result};
 use crate::gpu::{Gpu, Program, Tensor};
 use crate::models::scope::Scope;
-use crate::ops::{columns, elementwise, film, linear::Linear, sampler, Activation};
+use crate::ops::{columns, elementwise, film, linear::Linear, Activation};
 use crate::weights::PolicyConfig;
 
 /// The policy's weights on the GPU.
@@ -161,22 +162,21 @@ impl Policy {
         Ok(h)
     }
 
-    /// Record a whole act(): z_noisy `[batch, tokens, d]`, z_S `[batch, d]`, state `[batch, 8]` =
-    /// `[goal (3), velocity (3), pitch, roll]` in the body frame, y0 `[batch, horizon·controls]`;
-    /// returns the de-normalised controls `[batch, horizon, controls]`.
-    #[allow(clippy::too_many_arguments)]
-    pub fn record_act(
+    /// Record the conditioning of act(): z_noisy `[batch, tokens, d]`, z_S `[batch, d]`, state
+    /// `[batch, 8]` = `[goal (3), velocity (3), pitch, roll]` in the body frame, through the
+    /// token MLPs and the first layer's condition part; returns `[batch, hidden₀]`, the same for
+    /// every Euler step.
+    pub fn record_conditioning(
         &self,
         gpu: &Gpu,
         program: &mut Program,
         z_noisy: &Tensor,
         z_scene: &Tensor,
         state: &Tensor,
-        y0: &Tensor,
         batch: usize,
     ) -> Result<Tensor> {
         let p = &self.cfg;
-        let (h, ylen) = (p.hidden[0], p.y_len());
+        let h = p.hidden[0];
         if state.numel() != 8 * batch {
             return Err(Error::shape(
                 "policy",
@@ -193,48 +193,68 @@ impl Policy {
         let cond = Tensor::zeros(gpu, "policy.cond", &[batch, h]);
         self.first_state
             .record_with_addend(gpu, program, state, Some(&c1), &cond, batch)?;
-        let dt = 1.0 / p.euler_steps as f32;
-        let mut y = y0.clone();
-        for (k, t_row) in self.t_rows.iter().enumerate() {
-            let ck = Tensor::zeros(gpu, "policy.cond_t", &[batch, h]);
-            elementwise::record_add_broadcast(
-                gpu,
-                program,
-                &format!("policy.step{k}.t"),
-                &cond,
-                t_row,
-                &ck,
-                batch,
-                h,
-                batch,
-            )?;
-            let h1 = Tensor::zeros(gpu, "policy.h1", &[batch, h]);
-            self.first_y
-                .record_with_addend(gpu, program, &y, Some(&ck), &h1, batch)?;
-            let v = Self::record_mlp(gpu, program, &self.rest, &h1, batch)?;
-            let next = Tensor::zeros(gpu, "policy.y", &[batch, ylen]);
-            sampler::record_euler_step(
-                gpu,
-                program,
-                &format!("policy.step{k}.euler"),
-                dt,
-                &v,
-                &y,
-                &next,
-            )?;
-            y = next;
-        }
+        Ok(cond)
+    }
+
+    /// Euler steps of the flow (the config's).
+    pub fn steps(&self) -> usize {
+        self.t_rows.len()
+    }
+
+    /// Record the velocity v(y, t_k | condition) of Euler step `k`: y `[batch, horizon·controls]`
+    /// (normalised), `cond` from [`Policy::record_conditioning`]; returns v like y.
+    pub fn record_velocity(
+        &self,
+        gpu: &Gpu,
+        program: &mut Program,
+        cond: &Tensor,
+        y: &Tensor,
+        k: usize,
+        batch: usize,
+    ) -> Result<Tensor> {
+        let h = self.cfg.hidden[0];
+        let t_row = self.t_rows.get(k).ok_or_else(|| {
+            Error::shape("policy", format!("Euler step {k} of {}", self.t_rows.len()))
+        })?;
+        let ck = Tensor::zeros(gpu, "policy.cond_t", &[batch, h]);
+        elementwise::record_add_broadcast(
+            gpu,
+            program,
+            &format!("policy.step{k}.t"),
+            cond,
+            t_row,
+            &ck,
+            batch,
+            h,
+            batch,
+        )?;
+        let h1 = Tensor::zeros(gpu, "policy.h1", &[batch, h]);
+        self.first_y
+            .record_with_addend(gpu, program, y, Some(&ck), &h1, batch)?;
+        Self::record_mlp(gpu, program, &self.rest, &h1, batch)
+    }
+
+    /// Record the de-normalisation of the final y `[batch, horizon·controls]` into controls
+    /// `[batch, horizon, controls]` (policy_norm).
+    pub fn record_denormalise(
+        &self,
+        gpu: &Gpu,
+        program: &mut Program,
+        y: &Tensor,
+        batch: usize,
+    ) -> Result<Tensor> {
+        let p = &self.cfg;
         let out = Tensor::zeros(gpu, "policy.controls", &[batch, p.horizon, p.controls]);
         film::record(
             gpu,
             program,
             "policy.denormalise",
-            &y,
+            y,
             &self.denormalise,
             &out,
             batch,
             1,
-            ylen,
+            p.y_len(),
         )?;
         Ok(out)
     }

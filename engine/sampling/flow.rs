@@ -3,7 +3,7 @@
 use crate::error::{Error, Result};
 use crate::gpu::{Gpu, Program, Tensor};
 use crate::models::policy::Policy;
-use crate::ops::random;
+use crate::ops::{random, sampler};
 
 /// act() for a batch of B observations, planned once.
 pub struct ActPlan {
@@ -65,8 +65,16 @@ impl ActPlan {
         } else {
             None
         };
-        let controls =
-            policy.record_act(gpu, &mut program, &z_noisy, &z_scene, &state, &y0, batch)?;
+        let controls = record_act(
+            gpu,
+            &mut program,
+            policy,
+            &z_noisy,
+            &z_scene,
+            &state,
+            &y0,
+            batch,
+        )?;
         gpu.check_errors("planning ActPlan")?;
         Ok(ActPlan {
             program,
@@ -123,4 +131,39 @@ impl ActPlan {
         self.program.run(gpu)?;
         self.controls.read_f32(gpu)
     }
+}
+
+/// Record a whole act(): the policy's conditioning once, then its Euler loop from y(0)
+/// `[batch, horizon·controls]` over t = 0 … 1 (each step one velocity evaluation and one Euler
+/// update), then the de-normalisation; returns the controls `[batch, horizon, controls]`.
+#[allow(clippy::too_many_arguments)]
+pub fn record_act(
+    gpu: &Gpu,
+    program: &mut Program,
+    policy: &Policy,
+    z_noisy: &Tensor,
+    z_scene: &Tensor,
+    state: &Tensor,
+    y0: &Tensor,
+    batch: usize,
+) -> Result<Tensor> {
+    let cond = policy.record_conditioning(gpu, program, z_noisy, z_scene, state, batch)?;
+    let ylen = policy.config().y_len();
+    let dt = 1.0 / policy.steps() as f32;
+    let mut y = y0.clone();
+    for k in 0..policy.steps() {
+        let v = policy.record_velocity(gpu, program, &cond, &y, k, batch)?;
+        let next = Tensor::zeros(gpu, "policy.y", &[batch, ylen]);
+        sampler::record_euler_step(
+            gpu,
+            program,
+            &format!("policy.step{k}.euler"),
+            dt,
+            &v,
+            &y,
+            &next,
+        )?;
+        y = next;
+    }
+    policy.record_denormalise(gpu, program, &y, batch)
 }
