@@ -3,9 +3,9 @@
 
 use crate::error::Result;
 use crate::gpu::Gpu;
+use crate::models::transformer::EncoderLayerWeights;
 use crate::models::transformer::{EncoderLayer, EncoderLayerConfig};
 use crate::ops::{conv1d::Conv1d, conv3d::Conv3d, linear::Linear, Activation};
-use crate::reference::EncoderLayerWeights;
 use crate::weights::{config, TransformerConfig, Weights};
 
 /// A view of the weights under one name prefix.
