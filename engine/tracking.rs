@@ -250,3 +250,85 @@ pub fn track(
         windows: used,
     })
 }
+
+/// The model as a tracking-evaluation method ([`crate::motion::eval::Method`]): tracking +
+/// forecasting planned once for `samples` samples, each window's scene ray cast into its grid
+/// (or the grid unknown), one run per window with the next seed.
+pub struct TrackingMethod {
+    plan: TrackForecastPlan,
+    gpu: Gpu,
+    unknown: Vec<f32>,
+    scene_cfg: crate::weights::config::SceneConfig,
+    use_scene: bool,
+    samples: usize,
+    seed: u64,
+}
+
+impl TrackingMethod {
+    /// Plan for `model` on `gpu`; window i runs with seed `first_seed + i + 1`.
+    pub fn new(gpu: Gpu, model: &MotionModel, samples: usize, first_seed: u64) -> Result<Self> {
+        let c = model.config();
+        let plan = TrackForecastPlan::new(&gpu, model, samples)?;
+        Ok(TrackingMethod {
+            plan,
+            unknown: vec![c.scene_encoder.values.unknown; c.scene_encoder.grid.iter().product()],
+            scene_cfg: c.scene_encoder.clone(),
+            gpu,
+            use_scene: true,
+            samples,
+            seed: first_seed,
+        })
+    }
+
+    /// The same with every window's scene withheld (grid unknown): the scene ablation.
+    pub fn without_scene(mut self) -> Self {
+        self.use_scene = false;
+        self
+    }
+
+    /// The adapter it runs on.
+    pub fn gpu(&self) -> &Gpu {
+        &self.gpu
+    }
+
+    /// Samples per window.
+    pub fn samples(&self) -> usize {
+        self.samples
+    }
+}
+
+impl crate::motion::eval::Method for TrackingMethod {
+    fn name(&self) -> String {
+        format!(
+            "HumanFlow (engine, {} samples{})",
+            self.samples,
+            if self.use_scene {
+                ""
+            } else {
+                ", scene unknown"
+            }
+        )
+    }
+
+    fn predict(
+        &mut self,
+        w: &crate::motion::eval::WindowInput,
+    ) -> std::result::Result<Vec<Vec<Frame>>, String> {
+        let obs = w.observation;
+        let grid = match (w.scene, self.use_scene) {
+            (Some(scene), true) => human_centric_grid(
+                &self.scene_cfg,
+                &obs.transform,
+                &[(scene.sensor, scene.points.clone())],
+            )
+            .encode(&self.scene_cfg.values),
+            _ => self.unknown.clone(),
+        };
+        self.seed += 1;
+        let out = self
+            .plan
+            .run(&self.gpu, &obs.encoder_input(), &grid, self.seed)
+            .map_err(|e| e.to_string())?;
+        Ok(obs.transform.motions_to_world(&out, self.samples))
+    }
+}

@@ -114,6 +114,24 @@ impl CanonicalTransform {
     pub fn frame_to_world(&self, f: &Frame) -> Frame {
         f.map(|p| self.to_world(p))
     }
+
+    /// Flat canonical motions `[S, T, J, 3]` (what the decoder writes) as S world-frame motions
+    /// of T frames.
+    pub fn motions_to_world(&self, flat: &[f32], samples: usize) -> Vec<Vec<Frame>> {
+        let t = flat.len() / (samples.max(1) * J * 3);
+        (0..samples)
+            .map(|s| {
+                (0..t)
+                    .map(|k| {
+                        std::array::from_fn(|j| {
+                            let o = ((s * t + k) * J + j) * 3;
+                            self.to_world([flat[o] as f64, flat[o + 1] as f64, flat[o + 2] as f64])
+                        })
+                    })
+                    .collect()
+            })
+            .collect()
+    }
 }
 
 /// What E_B reads, with the transform back to the world.

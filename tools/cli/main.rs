@@ -678,92 +678,17 @@ fn split(
     Ok(())
 }
 
-struct ModelMethod {
-    plan: humanflow::sampling::ddpm::TrackForecastPlan,
-    gpu: Gpu,
-    grid: Vec<f32>,
-    scene_cfg: humanflow::weights::config::SceneConfig,
-    use_scene: bool,
+/// The model as an evaluation method, from a weights file (see `humanflow::tracking::TrackingMethod`).
+fn model_method(
+    weights: &std::path::Path,
     samples: usize,
-    calls: u64,
-}
-
-impl ModelMethod {
-    /// Load weights and plan tracking + forecasting for `samples` samples, scene unknown.
-    fn load(weights: &std::path::Path, samples: usize, first_seed: u64) -> Result<Self, String> {
-        let gpu = Gpu::new().map_err(|e| e.to_string())?;
-        let wf = load_weights(weights)?;
-        let model = humanflow::HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
-        let m = model.motion().map_err(|e| e.to_string())?;
-        let grid = vec![
-            m.config().scene_encoder.values.unknown;
-            m.config().scene_encoder.grid.iter().product()
-        ];
-        let plan = humanflow::sampling::ddpm::TrackForecastPlan::new(&gpu, m, samples)
-            .map_err(|e| e.to_string())?;
-        Ok(ModelMethod {
-            plan,
-            gpu,
-            grid,
-            scene_cfg: m.config().scene_encoder.clone(),
-            use_scene: true,
-            samples,
-            calls: first_seed,
-        })
-    }
-}
-
-impl humanflow::motion::eval::Method for ModelMethod {
-    fn name(&self) -> String {
-        format!(
-            "HumanFlow (engine, {} samples{})",
-            self.samples,
-            if self.use_scene {
-                ""
-            } else {
-                ", scene unknown"
-            }
-        )
-    }
-    fn predict(
-        &mut self,
-        w: &humanflow::motion::eval::WindowInput,
-    ) -> Result<Vec<Vec<humanflow::motion::window::Frame>>, String> {
-        let obs = w.observation;
-        let grid = match (w.scene, self.use_scene) {
-            (Some(scene), true) => humanflow::scene::occupancy::human_centric_grid(
-                &self.scene_cfg,
-                &obs.transform,
-                &[(scene.sensor, scene.points.clone())],
-            )
-            .encode(&self.scene_cfg.values),
-            _ => self.grid.clone(),
-        };
-        self.calls += 1;
-        let out = self
-            .plan
-            .run(&self.gpu, &obs.encoder_input(), &grid, self.calls)
-            .map_err(|e| e.to_string())?;
-        let t = obs.joints.len();
-        Ok((0..self.samples)
-            .map(|s| {
-                (0..t)
-                    .map(|k| {
-                        let mut f = [[0.0; 3]; 22];
-                        for (j, p) in f.iter_mut().enumerate() {
-                            let o = ((s * t + k) * 22 + j) * 3;
-                            *p = obs.transform.to_world([
-                                out[o] as f64,
-                                out[o + 1] as f64,
-                                out[o + 2] as f64,
-                            ]);
-                        }
-                        f
-                    })
-                    .collect()
-            })
-            .collect())
-    }
+    first_seed: u64,
+) -> Result<humanflow::tracking::TrackingMethod, String> {
+    let gpu = Gpu::new().map_err(|e| e.to_string())?;
+    let wf = load_weights(weights)?;
+    let model = humanflow::HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
+    let m = model.motion().map_err(|e| e.to_string())?;
+    humanflow::tracking::TrackingMethod::new(gpu, m, samples, first_seed).map_err(|e| e.to_string())
 }
 
 struct EvalArgs<'a> {
@@ -901,13 +826,11 @@ fn eval(a: EvalArgs) -> Result<(), String> {
     }
     let mut adapter = None;
     if let Some(w) = weights {
-        let mm = ModelMethod::load(w, samples, 0)?;
-        adapter = Some(mm.gpu.adapter_name().to_string());
+        let mm = model_method(w, samples, 0)?;
+        adapter = Some(mm.gpu().adapter_name().to_string());
         methods.push(Box::new(mm));
         if a.scene_ablation {
-            let mut m = ModelMethod::load(w, samples, 0)?;
-            m.use_scene = false;
-            methods.push(Box::new(m));
+            methods.push(Box::new(model_method(w, samples, 0)?.without_scene()));
         }
     }
     let mut rooms = Vec::new();
@@ -1122,7 +1045,7 @@ fn render(
     }
     // The mean pose of the observation: the weights' (SPEC §1), else the split's.
     let mut model = match weights {
-        Some(w) => Some(ModelMethod::load(w, samples, seed)?),
+        Some(w) => Some(model_method(w, samples, seed)?),
         None => None,
     };
     let mean: humanflow::motion::window::Frame = match weights {
@@ -1195,7 +1118,7 @@ fn render_one(
     c: &humanflow::motion::eval::EvalClip,
     label: &str,
     w: RenderWindow,
-    model: Option<&mut ModelMethod>,
+    model: Option<&mut humanflow::tracking::TrackingMethod>,
     weights_tag: &str,
     output: &std::path::Path,
 ) -> Result<(), String> {
@@ -1648,7 +1571,7 @@ fn make_policy_data(
 /// Distance-constraint MPC against the model's forecasts: one sample (`dc-forecast`) or S
 /// samples as the scenarios of the scenario MPC (`scenario`).
 struct ForecastPlanner {
-    method: ModelMethod,
+    method: humanflow::tracking::TrackingMethod,
     mean: humanflow::motion::window::Frame,
 }
 
@@ -1659,7 +1582,7 @@ impl ForecastPlanner {
         samples: usize,
     ) -> Result<Self, String> {
         Ok(ForecastPlanner {
-            method: ModelMethod::load(weights, samples, 0)?,
+            method: model_method(weights, samples, 0)?,
             mean,
         })
     }
@@ -1667,10 +1590,10 @@ impl ForecastPlanner {
 
 impl humanflow::control::sim::Planner for ForecastPlanner {
     fn name(&self) -> String {
-        if self.method.samples == 1 {
+        if self.method.samples() == 1 {
             "DC MPC, HumanFlow forecast".into()
         } else {
-            format!("scenario MPC, {} HumanFlow futures", self.method.samples)
+            format!("scenario MPC, {} HumanFlow futures", self.method.samples())
         }
     }
 
