@@ -6,4 +6,5 @@ pub mod mav;
 pub mod mpc;
 #[cfg(feature = "render")]
 pub mod picture;
+pub mod planners;
 pub mod sim;

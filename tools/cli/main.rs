@@ -1241,6 +1241,7 @@ fn fly(
     output: &std::path::Path,
 ) -> Result<(), String> {
     use humanflow::control::mav::{MavModel, MavParams};
+    use humanflow::control::planners::{ForecastPlanner, PolicyPlanner};
     use humanflow::control::sim::{
         percentile, run_episode, sample_start_goal, DcBaseline, DcPlanner, Planner, SimSettings,
     };
@@ -1266,9 +1267,14 @@ fn fly(
         "dc-static" => Box::new(DcPlanner { kind: DcBaseline::Static, esdf: None }),
         "dc-cv" => Box::new(DcPlanner { kind: DcBaseline::ConstantVelocity, esdf: None }),
         "reachable" => Box::new(DcPlanner { kind: DcBaseline::Reachable, esdf: None }),
-        "dc-forecast" => Box::new(ForecastPlanner::load(needs()?, mean, 1)?),
-        "scenario" => Box::new(ForecastPlanner::load(needs()?, mean, samples)?),
-        "policy" => Box::new(PolicyPlanner::load(needs()?, mean)?),
+        "dc-forecast" => Box::new(ForecastPlanner::new(model_method(needs()?, 1, 0)?, mean)),
+        "scenario" => Box::new(ForecastPlanner::new(model_method(needs()?, samples, 0)?, mean)),
+        "policy" => {
+            let gpu = Gpu::new().map_err(|e| e.to_string())?;
+            let model = humanflow::HumanFlow::load(&gpu, &load_weights(needs()?)?)
+                .map_err(|e| e.to_string())?;
+            Box::new(PolicyPlanner::new(gpu, &model, mean).map_err(|e| e.to_string())?)
+        }
         other => return Err(format!("unknown planner {other:?} (dc-static, dc-cv, reachable, dc-forecast, scenario, policy)")),
     };
     let settings = SimSettings {
@@ -1566,166 +1572,4 @@ fn make_policy_data(
     bar.finish();
     println!("shard {si}/{sn}: {written} items written, {failed} failed (listed in each file's metadata), {resumed} already done");
     Ok(())
-}
-
-/// Distance-constraint MPC against the model's forecasts: one sample (`dc-forecast`) or S
-/// samples as the scenarios of the scenario MPC (`scenario`).
-struct ForecastPlanner {
-    method: humanflow::tracking::TrackingMethod,
-    mean: humanflow::motion::window::Frame,
-}
-
-impl ForecastPlanner {
-    fn load(
-        weights: &std::path::Path,
-        mean: humanflow::motion::window::Frame,
-        samples: usize,
-    ) -> Result<Self, String> {
-        Ok(ForecastPlanner {
-            method: model_method(weights, samples, 0)?,
-            mean,
-        })
-    }
-}
-
-impl humanflow::control::sim::Planner for ForecastPlanner {
-    fn name(&self) -> String {
-        if self.method.samples() == 1 {
-            "DC MPC, HumanFlow forecast".into()
-        } else {
-            format!("scenario MPC, {} HumanFlow futures", self.method.samples())
-        }
-    }
-
-    fn plan(
-        &mut self,
-        input: &humanflow::control::sim::PlanInput,
-        model: &humanflow::control::mav::MavModel,
-        s: &humanflow::control::sim::SimSettings,
-    ) -> Result<([f64; 3], f64), String> {
-        use humanflow::motion::eval::Method;
-        use humanflow::motion::window::{build_observation, WINDOW};
-        let t0 = std::time::Instant::now();
-        let t_obs = WINDOW - s.horizon;
-        let n = input.observed.len();
-        let last = *input.observed.last().ok_or("no human observed")?;
-        // The last t_obs observed frames (the first one repeated before the clip's start).
-        let frames: Vec<_> = (0..WINDOW)
-            .map(|k| {
-                if k < t_obs {
-                    input.observed[(n as isize - t_obs as isize + k as isize).max(0) as usize]
-                } else {
-                    last
-                }
-            })
-            .collect();
-        let visible = vec![[true; 22]; WINDOW];
-        let obs =
-            build_observation(&frames, &visible, t_obs, &self.mean).map_err(|e| e.to_string())?;
-        let samples = self.method.predict(&humanflow::motion::eval::WindowInput {
-            observed: &frames,
-            visible: &visible,
-            t_obs,
-            observation: &obs,
-            scene: None,
-        })?;
-        let futures: Vec<Vec<humanflow::control::mpc::Joints>> =
-            samples.iter().map(|f| f[t_obs..].to_vec()).collect();
-        let problem = humanflow::control::mpc::ScenarioProblem {
-            model,
-            x0: input.x,
-            goal: input.goal,
-            horizon: s.horizon,
-            humans: &futures,
-            esdf: None,
-            margin: s.margin,
-            growth: &[],
-        };
-        let sol = humanflow::control::mpc::solve(
-            &problem,
-            &humanflow::control::mpc::MpcSettings::default(),
-        )
-        .map_err(|e| e.to_string())?;
-        Ok((sol.u0, t0.elapsed().as_secs_f64()))
-    }
-}
-
-/// The learned flow-matching policy (SPEC §4) as a planner: E_B of the last observed frames,
-/// E_S of the (unknown) scene, then act() on the GPU; the first control is applied.
-struct PolicyPlanner {
-    gpu: Gpu,
-    model: humanflow::HumanFlow,
-    mean: humanflow::motion::window::Frame,
-    z_scene: Vec<f32>,
-    calls: u64,
-}
-
-impl PolicyPlanner {
-    fn load(
-        weights: &std::path::Path,
-        mean: humanflow::motion::window::Frame,
-    ) -> Result<Self, String> {
-        let gpu = Gpu::new().map_err(|e| e.to_string())?;
-        let wf = load_weights(weights)?;
-        let model = humanflow::HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
-        model.policy().map_err(|e| e.to_string())?;
-        let c = model.motion().map_err(|e| e.to_string())?.config().clone();
-        let grid = vec![c.scene_encoder.values.unknown; c.scene_encoder.grid.iter().product()];
-        let z_scene = model.encode_scene(&gpu, &grid).map_err(|e| e.to_string())?;
-        Ok(PolicyPlanner {
-            gpu,
-            model,
-            mean,
-            z_scene,
-            calls: 0,
-        })
-    }
-}
-
-impl humanflow::control::sim::Planner for PolicyPlanner {
-    fn name(&self) -> String {
-        "HumanFlow policy (flow matching)".into()
-    }
-
-    fn plan(
-        &mut self,
-        input: &humanflow::control::sim::PlanInput,
-        _model: &humanflow::control::mav::MavModel,
-        _s: &humanflow::control::sim::SimSettings,
-    ) -> Result<([f64; 3], f64), String> {
-        use humanflow::motion::window::{build_observation, WINDOW};
-        let t0 = std::time::Instant::now();
-        self.calls += 1;
-        let n = input.observed.len();
-        let frames: Vec<_> = (0..WINDOW)
-            .map(|k| input.observed[(n as isize - WINDOW as isize + k as isize).max(0) as usize])
-            .collect();
-        let visible = vec![[true; 22]; WINDOW];
-        let obs =
-            build_observation(&frames, &visible, WINDOW, &self.mean).map_err(|e| e.to_string())?;
-        let z = self
-            .model
-            .encode_noisy(&self.gpu, &obs.encoder_input())
-            .map_err(|e| e.to_string())?;
-        let x = input.x;
-        let state = [
-            input.goal[0] - x[0],
-            input.goal[1] - x[1],
-            input.goal[2] - x[2],
-            x[3],
-            x[4],
-            x[5],
-            x[6],
-            x[7],
-        ]
-        .map(|v| v as f32);
-        let controls = self
-            .model
-            .act(&self.gpu, &z, &self.z_scene, &state, None, self.calls)
-            .map_err(|e| e.to_string())?;
-        Ok((
-            [controls[0] as f64, controls[1] as f64, controls[2] as f64],
-            t0.elapsed().as_secs_f64(),
-        ))
-    }
 }
