@@ -1,0 +1,284 @@
+//! `humanflow eval`: the tracking evaluation (Table I) of the baselines and the model on the user's files or a split.
+
+use super::*;
+
+pub(crate) struct EvalArgs<'a> {
+    pub(crate) data: &'a std::path::Path,
+    pub(crate) protocol: &'a str,
+    pub(crate) noise: f64,
+    pub(crate) observed: usize,
+    pub(crate) split_file: Option<&'a std::path::Path>,
+    pub(crate) fps: f64,
+    pub(crate) weights: Option<&'a std::path::Path>,
+    pub(crate) samples: usize,
+    pub(crate) seed: u64,
+    pub(crate) stride: usize,
+    pub(crate) out: &'a std::path::Path,
+    pub(crate) scenes: &'a str,
+    pub(crate) rooms: &'a [std::path::PathBuf],
+    pub(crate) near_obstacles: Option<f64>,
+    pub(crate) scene_ablation: bool,
+    pub(crate) smooth_sigma: Option<f64>,
+}
+
+pub(crate) fn eval(a: EvalArgs) -> Result<(), String> {
+    use humanflow::motion::baselines::{Baseline, Smoothed};
+    use humanflow::motion::eval::{
+        choose_smoothing, evaluate_in_scenes, markdown, BaselineMethod, EvalClip, EvalSettings,
+        LeftOut, Method, SmoothedMethod, Split, WindowScene,
+    };
+    use humanflow::motion::protocol::Protocol;
+    let EvalArgs {
+        data,
+        protocol,
+        noise,
+        observed,
+        split_file,
+        weights,
+        samples,
+        seed,
+        stride,
+        out,
+        ..
+    } = a;
+    let protocol = checked_protocol(protocol, observed, noise, samples)?;
+    if stride == 0 {
+        return Err("--stride must be ≥ 1".into());
+    }
+    let use_scenes = match a.scenes {
+        "synthetic" => true,
+        "none" => false,
+        s => return Err(format!("--scenes {s:?}: expected synthetic or none")),
+    };
+    if a.near_obstacles.is_some() && !use_scenes {
+        return Err("--near-obstacles needs --scenes synthetic".into());
+    }
+    // What to evaluate: a split's validation clips, or every motion file under --data.
+    let (clips, mut left, split, found): (Vec<EvalClip>, Vec<LeftOut>, Option<(Split, _)>, usize) =
+        match split_file {
+            Some(f) => {
+                let (split, mean) = Split::load(f)?;
+                let (clips, left) = load_eval_clips(data, &split.val, a.fps);
+                let n = split.val.len();
+                (clips, left, Some((split, mean)), n)
+            }
+            None => {
+                let (clips, left, n) = load_motion_clips(data, a.fps)?;
+                (clips, left, None, n)
+            }
+        };
+    // The mean pose of the observations: the weights' (SPEC §1), else the split's.
+    let mean: humanflow::motion::window::Frame = match (weights, &split) {
+        (Some(w), _) => weights_mean_pose(w)?,
+        (None, Some((_, mean))) => *mean,
+        (None, None) => return Err(
+            "the observations need a mean pose (SPEC §1): give --weights (it holds one) or --split"
+                .into(),
+        ),
+    };
+    let settings = EvalSettings {
+        protocol,
+        noise,
+        seed,
+        stride,
+        near_obstacles: a.near_obstacles,
+    };
+    let sigma = match (a.smooth_sigma, &split) {
+        (Some(s), _) if s >= 0.0 && s.is_finite() => Some(s),
+        (Some(s), _) => return Err(format!("--smooth-sigma {s} must be ≥ 0")),
+        (None, None) => {
+            eprintln!("note: the smoothed baseline is left out: its width is chosen on a split's training clips (give --split, or --smooth-sigma)");
+            None
+        }
+        (None, Some((split, _))) => {
+            let names: Vec<String> = split.train.iter().step_by(5).cloned().collect();
+            let (train, _) = load_eval_clips(data, &names, a.fps);
+            if train.is_empty() {
+                return Err(format!(
+                    "{}: none of the split's training clips loads from {}, so the smoothing width cannot be chosen on them; give --smooth-sigma",
+                    split_file.map_or(String::new(), |f| f.display().to_string()),
+                    data.display()
+                ));
+            }
+            let tune = EvalSettings {
+                near_obstacles: None,
+                seed: seed ^ 0x7471_6e65,
+                ..settings
+            };
+            let (best, scored) =
+                choose_smoothing(&train, &tune, &mean, &[0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0])
+                    .map_err(|e| e.to_string())?;
+            eprintln!(
+                "smoothing width chosen on {} training clips: σ = {best} frames (GMPJPE-all {})",
+                train.len(),
+                scored
+                    .iter()
+                    .map(|(s, e)| format!("{s}: {e:.1} mm"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+            Some(best)
+        }
+    };
+    let mut methods: Vec<Box<dyn Method>> = Baseline::ALL
+        .iter()
+        .map(|&b| {
+            Box::new(BaselineMethod {
+                baseline: b,
+                mean_pose: mean,
+            }) as Box<dyn Method>
+        })
+        .collect();
+    if let Some(sigma) = sigma {
+        methods.push(Box::new(SmoothedMethod {
+            baseline: Smoothed { sigma },
+            mean_pose: mean,
+        }));
+    }
+    let mut adapter = None;
+    if let Some(w) = weights {
+        let mm = model_method(w, samples, 0)?;
+        adapter = Some(mm.gpu().adapter_name().to_string());
+        methods.push(Box::new(mm));
+        if a.scene_ablation {
+            methods.push(Box::new(model_method(w, samples, 0)?.without_scene()));
+        }
+    }
+    let mut rooms = Vec::new();
+    for r in a.rooms {
+        let pts = load_scan_points(r)?;
+        let name = r
+            .file_stem()
+            .map_or("room".into(), |s| s.to_string_lossy().into_owned());
+        rooms.push(
+            humanflow::scene::synth::RoomScan::new(&name, &pts)
+                .ok_or_else(|| format!("{}: fewer than 100 finite points", r.display()))?,
+        );
+    }
+    let scene_settings = humanflow::scene::synth::SceneSettings::default();
+    let scene_source = |ci: usize, start: usize, gt: &[humanflow::motion::window::Frame]| {
+        use_scenes.then(|| {
+            let scene = humanflow::scene::synth::scene_around(
+                gt,
+                &rooms,
+                &scene_settings,
+                seed ^ (ci as u64) << 32 ^ (start as u64) << 8 ^ 0xE7A1,
+            );
+            let points = if scene.kind.starts_with("room") {
+                scene.points.clone()
+            } else {
+                scene.visible_points(1.0)
+            };
+            WindowScene {
+                sensor: scene.sensor,
+                clearance: scene.clearance(gt),
+                points,
+            }
+        })
+    };
+    let bar = progress::Progress::new(clips.len() as u64, "evaluating clips");
+    let mut done = 0u64;
+    let (results, skipped) = evaluate_in_scenes(
+        &clips,
+        &settings,
+        &mean,
+        &mut methods,
+        &scene_source,
+        |_| {
+            done += 1;
+            bar.set(done)
+        },
+    )
+    .map_err(|e| e.to_string())?;
+    bar.finish();
+    let unloadable = left.len();
+    left.extend(skipped);
+    let windows = results.first().map_or(0, |r| r.windows);
+    let what = if split.is_some() {
+        "validation clips"
+    } else {
+        "clips"
+    };
+    let title = format!(
+        "{} · noise {noise} · {} {what}, {windows} windows · seed {seed}",
+        protocol.name(),
+        clips.len()
+    );
+    if windows == 0 {
+        for l in &left {
+            eprintln!("  left out: {}: {}", l.clip, l.reason);
+        }
+        return Err(format!(
+            "no window was evaluated ({} clips loaded, {} left out; see above)",
+            clips.len(),
+            left.len()
+        ));
+    }
+    let md = markdown(&title, &results);
+    println!("{md}");
+    println!(
+        "{found} {what} {}: {} loaded, {unloadable} could not be loaded; {} clips or windows left out:",
+        if split.is_some() { "in the split" } else { "found" },
+        clips.len(),
+        left.len() - unloadable
+    );
+    for l in &left {
+        println!("  {}: {}", l.clip, l.reason);
+    }
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let tag = match protocol {
+        Protocol::OccL => "occ-l".to_string(),
+        Protocol::Occ10 => "occ-10".to_string(),
+        Protocol::Forecast { observed } => format!("forecast{observed}"),
+    };
+    let weights_tag = weights
+        .and_then(provenance::sha256_file)
+        .map_or("baselines".to_string(), |h| format!("w{}", &h[..8]));
+    let scene_tag = match (use_scenes, a.near_obstacles) {
+        (false, _) => String::new(),
+        (true, None) => "-scenes".into(),
+        (true, Some(d)) => format!("-near{d}"),
+    };
+    // The data (path and split) in the name too, so that runs on other data never overwrite.
+    let data_tag = {
+        use sha2::Digest;
+        let key = format!(
+            "{}|{}",
+            data.display(),
+            split_file.map_or(String::new(), |f| f.display().to_string())
+        );
+        let h = sha2::Sha256::digest(key.as_bytes());
+        format!("{:02x}{:02x}{:02x}{:02x}", h[0], h[1], h[2], h[3])
+    };
+    let stem = format!(
+        "eval-{tag}-noise{noise}-seed{seed}-stride{stride}-s{samples}{scene_tag}-{weights_tag}-d{data_tag}"
+    );
+    let json = serde_json::json!({
+        "title": title,
+        "command": provenance::command(),
+        "protocol": protocol.name(),
+        "noise": noise,
+        "seed": seed,
+        "stride": stride,
+        "samples": samples,
+        "data": data.display().to_string(),
+        "split": split_file.map(|f| serde_json::json!({"path": f.display().to_string(), "sha256": provenance::sha256_file(f)})),
+        "mean_pose_from": if weights.is_some() { "weights" } else { "split" },
+        "scenes": a.scenes,
+        "rooms": a.rooms.iter().map(|r| r.display().to_string()).collect::<Vec<_>>(),
+        "near_obstacles": a.near_obstacles,
+        "smoothing_sigma_frames": sigma,
+        "weights": weights.map(provenance::weights),
+        "engine": {"version": env!("CARGO_PKG_VERSION"), "adapter": adapter},
+        "results": results,
+        "left_out": left,
+    });
+    std::fs::write(
+        out.join(format!("{stem}.json")),
+        serde_json::to_string_pretty(&json).unwrap(),
+    )
+    .map_err(|e| e.to_string())?;
+    std::fs::write(out.join(format!("{stem}.md")), md).map_err(|e| e.to_string())?;
+    println!("wrote {}/{stem}.json and {stem}.md", out.display());
+    Ok(())
+}

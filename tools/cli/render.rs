@@ -1,0 +1,211 @@
+//! `humanflow render`: pictures of truth, observation and prediction for windows of the user's files.
+
+use super::*;
+
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn render(
+    data: &std::path::Path,
+    clip: Option<&str>,
+    start: usize,
+    protocol: &str,
+    observed: usize,
+    noise: f64,
+    seed: u64,
+    weights: Option<&std::path::Path>,
+    samples: usize,
+    split_file: &std::path::Path,
+    fps: f64,
+    output: &std::path::Path,
+) -> Result<(), String> {
+    use humanflow::motion::eval::EvalClip;
+    let protocol_p = checked_protocol(protocol, observed, noise, samples)?;
+    let map = humanflow::motion::skeleton::JointMap::bandai();
+    let files = match clip {
+        Some(c) => vec![data.join(c)],
+        None => humanflow::motion::input::find_motion_files(data).map_err(|e| e.to_string())?,
+    };
+    if files.is_empty() {
+        return Err(format!("{}: no motion file found", data.display()));
+    }
+    // The mean pose of the observation: the weights' (SPEC §1), else the split's.
+    let mut model = match weights {
+        Some(w) => Some(model_method(w, samples, seed)?),
+        None => None,
+    };
+    let mean: humanflow::motion::window::Frame = match weights {
+        Some(w) => weights_mean_pose(w)?,
+        None => humanflow::motion::eval::Split::load(split_file)?.1,
+    };
+    let weights_tag = weights
+        .and_then(provenance::sha256_file)
+        .map_or("baseline".to_string(), |h| format!("w{}", &h[..8]));
+    let mut failed = Vec::new();
+    for f in &files {
+        let label = match clip {
+            Some(c) => c.to_string(),
+            None if data.is_dir() => f
+                .strip_prefix(data)
+                .unwrap_or(f)
+                .to_string_lossy()
+                .into_owned(),
+            None => f
+                .file_name()
+                .map_or("clip".into(), |n| n.to_string_lossy().into_owned()),
+        };
+        let r = humanflow::motion::input::load_motion(f, &map, fps)
+            .map_err(|e| e.to_string())
+            .and_then(|m| {
+                render_one(
+                    &EvalClip::from_input(m),
+                    &label,
+                    RenderWindow {
+                        start,
+                        protocol: protocol_p,
+                        noise,
+                        seed,
+                        mean: &mean,
+                    },
+                    model.as_mut(),
+                    &weights_tag,
+                    output,
+                )
+            });
+        if let Err(e) = r {
+            if files.len() == 1 {
+                return Err(e);
+            }
+            eprintln!("error: {e}");
+            failed.push(f.display().to_string());
+        }
+    }
+    if !failed.is_empty() {
+        return Err(format!(
+            "{} of {} files could not be drawn: {}",
+            failed.len(),
+            files.len(),
+            failed.join(", ")
+        ));
+    }
+    Ok(())
+}
+
+/// The window to draw and how it is corrupted.
+struct RenderWindow<'a> {
+    start: usize,
+    protocol: humanflow::motion::protocol::Protocol,
+    noise: f64,
+    seed: u64,
+    mean: &'a humanflow::motion::window::Frame,
+}
+
+fn render_one(
+    c: &humanflow::motion::eval::EvalClip,
+    label: &str,
+    w: RenderWindow,
+    model: Option<&mut humanflow::tracking::TrackingMethod>,
+    weights_tag: &str,
+    output: &std::path::Path,
+) -> Result<(), String> {
+    use humanflow::motion::baselines::Baseline;
+    use humanflow::motion::eval::Method;
+    use humanflow::motion::render::{panel, strip, write_gif, Scene};
+    use humanflow::motion::window::{build_observation, Frame, WINDOW};
+    let RenderWindow {
+        start,
+        protocol,
+        noise,
+        seed,
+        mean,
+    } = w;
+    if start + WINDOW > c.frames() {
+        return Err(format!(
+            "{}: {} frames at 10 fps, no 48-frame window starts at {start}",
+            c.file(),
+            c.frames()
+        ));
+    }
+    if !c.complete(start..start + WINDOW) {
+        return Err(format!(
+            "{}: the file leaves joints unobserved in frames {start}..{}, so there is no ground truth to draw the protocol against",
+            c.file(),
+            start + WINDOW
+        ));
+    }
+    let (clean, noisy) = c.clean_and_noisy(noise, seed).map_err(|e| e.to_string())?;
+    let (gt, obs) = (&clean[start..start + WINDOW], &noisy[start..start + WINDOW]);
+    let (visible, t_obs) = protocol.visibility(WINDOW, seed);
+    let observation = build_observation(obs, &visible, t_obs, mean).map_err(|e| e.to_string())?;
+    let with_model = model.is_some();
+    let predicted: Vec<Vec<Frame>> = if let Some(m) = model {
+        m.predict(&humanflow::motion::eval::WindowInput {
+            observed: obs,
+            visible: &visible,
+            t_obs,
+            observation: &observation,
+            scene: None,
+        })?
+    } else {
+        // Tracking: linear interpolation; forecasting: constant velocity (per-joint linear
+        // extrapolation over 24 frames flies apart).
+        let b = if t_obs < WINDOW {
+            Baseline::ConstantVelocity
+        } else {
+            Baseline::Linear
+        };
+        vec![b.predict(obs, &visible, t_obs, &observation.transform, mean)]
+    };
+    let tr = &observation.transform;
+    let canon = |f: &Frame| tr.frame_to_canonical(f);
+    let frame_panel = |k: usize| {
+        let truth = canon(&gt[k]);
+        let o = canon(&obs[k]);
+        let vis = observation.visible[k];
+        let preds: Vec<Frame> = predicted.iter().map(|p| canon(&p[k])).collect();
+        let scene = Scene {
+            truth: Some(&truth),
+            observed: Some((&o, &vis)),
+            predicted: &preds,
+        };
+        let label = format!("t={}{}", k, if k >= t_obs { "*" } else { "" });
+        panel(&scene, [truth[0][0], truth[0][1]], &label)
+    };
+    std::fs::create_dir_all(output).map_err(|e| format!("{}: {e}", output.display()))?;
+    let base = [".bvh.gz", ".bvh", ".npz", ".npy"]
+        .iter()
+        .find_map(|e| label.strip_suffix(e))
+        .unwrap_or(label)
+        .replace(['/', '\\'], "_");
+    let tag = match protocol {
+        humanflow::motion::protocol::Protocol::OccL => "occ-l".to_string(),
+        humanflow::motion::protocol::Protocol::Occ10 => "occ-10".to_string(),
+        humanflow::motion::protocol::Protocol::Forecast { observed } => {
+            format!("forecast{observed}")
+        }
+    };
+    let stem = format!("{base}_{start}_{tag}_noise{noise}_seed{seed}_{weights_tag}");
+    let keys: Vec<usize> = (0..WINDOW)
+        .step_by(8)
+        .chain(std::iter::once(WINDOW - 1))
+        .collect();
+    let png = output.join(format!("{stem}.png"));
+    strip(&keys.iter().map(|&k| frame_panel(k)).collect::<Vec<_>>())
+        .save(&png)
+        .map_err(|e| format!("{}: {e}", png.display()))?;
+    let gif = output.join(format!("{stem}.gif"));
+    write_gif(&gif, (0..WINDOW).map(frame_panel).collect(), 10)
+        .map_err(|e| format!("{}: {e}", gif.display()))?;
+    println!(
+        "wrote {} and {} ({}; grey truth, blue observed, red {})",
+        png.display(),
+        gif.display(),
+        protocol.name(),
+        if with_model {
+            "model samples"
+        } else if t_obs < WINDOW {
+            "constant-velocity baseline"
+        } else {
+            "linear baseline"
+        }
+    );
+    Ok(())
+}

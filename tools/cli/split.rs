@@ -1,0 +1,73 @@
+//! `humanflow split`: a folder of motion files into training and validation by clip, with the training clips' mean pose.
+
+use super::*;
+
+pub(crate) fn split(
+    data: &std::path::Path,
+    output: &std::path::Path,
+    val_percent: u64,
+    force: bool,
+    fps: f64,
+) -> Result<(), String> {
+    use humanflow::motion::eval::{find_clips, is_validation, mean_configuration, Split};
+    if !(1..=99).contains(&val_percent) {
+        return Err(format!(
+            "--val-percent {val_percent}: must be in 1..=99 (a split needs training clips for the mean pose, and validation clips)"
+        ));
+    }
+    let all = find_clips(data).map_err(|e| format!("{}: {e}", data.display()))?;
+    if all.is_empty() {
+        return Err(format!(
+            "{}: no motion files (.bvh, .bvh.gz, .npy, .npz)",
+            data.display()
+        ));
+    }
+    let (val, train): (Vec<String>, Vec<String>) =
+        all.into_iter().partition(|c| is_validation(c, val_percent));
+    if train.is_empty() || val.is_empty() {
+        return Err(format!(
+            "{}: {} training and {} validation clips at --val-percent {val_percent}; both must be ≥ 1",
+            data.display(),
+            train.len(),
+            val.len()
+        ));
+    }
+    let (clips, left) = load_eval_clips(data, &train, fps);
+    for l in &left {
+        eprintln!("left out of the mean pose: {}: {}", l.clip, l.reason);
+    }
+    if clips.is_empty() {
+        return Err(format!(
+            "{}: none of the {} training clips loaded, so there is no mean pose",
+            data.display(),
+            train.len()
+        ));
+    }
+    let mean = mean_configuration(&clips).map_err(|e| e.to_string())?;
+    let s = Split {
+        rule: format!("validation when a hash of the file name falls in the lowest {val_percent} % (humanflow split)"),
+        train,
+        val,
+        mean_pose: mean.to_vec(),
+    };
+    let text = serde_json::to_string_pretty(&s).map_err(|e| e.to_string())?;
+    if let Ok(old) = std::fs::read_to_string(output) {
+        if old != text && !force {
+            return Err(format!(
+                "{} exists and holds a different split; write elsewhere with -o, or pass --force to replace it",
+                output.display()
+            ));
+        }
+    }
+    if let Some(dir) = output.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    std::fs::write(output, text).map_err(|e| format!("{}: {e}", output.display()))?;
+    println!(
+        "{}: {} training clips, {} validation clips",
+        output.display(),
+        s.train.len(),
+        s.val.len()
+    );
+    Ok(())
+}
