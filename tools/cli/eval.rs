@@ -2,6 +2,87 @@
 
 use super::*;
 
+/// Arguments of the subcommand.
+#[derive(clap::Args)]
+pub(crate) struct Args {
+    /// A motion file or a folder of them (searched recursively): .bvh, .bvh.gz, .npy and
+    /// .npz in any mix (joint arrays at --noise 0 only: pose noise needs rotations).
+    #[arg(long)]
+    pub(crate) data: std::path::PathBuf,
+    /// occ-l, occ-10 or forecast.
+    #[arg(long, default_value = "occ-l")]
+    pub(crate) protocol: String,
+    /// Noise level k: k° on rotations, k cm on the root (0 for none).
+    #[arg(long, default_value_t = 3.0)]
+    pub(crate) noise: f64,
+    /// Observed frames for the forecast protocol.
+    #[arg(long, default_value_t = 24)]
+    pub(crate) observed: usize,
+    /// Split file (from `humanflow split`): evaluate its validation clips (found under
+    /// --data) instead of everything under --data.
+    #[arg(long)]
+    pub(crate) split: Option<std::path::PathBuf>,
+    /// Frame rate of .npy files (and .npz files without an fps entry).
+    #[arg(long, default_value_t = 30.0)]
+    pub(crate) fps: f64,
+    /// Engine weights: adds the model to the table.
+    #[arg(long)]
+    pub(crate) weights: Option<std::path::PathBuf>,
+    /// Samples per window for the model.
+    #[arg(long, default_value_t = 10)]
+    pub(crate) samples: usize,
+    /// Seed of masks and noise.
+    #[arg(long, default_value_t = 0)]
+    pub(crate) seed: u64,
+    /// Frames between window starts.
+    #[arg(long, default_value_t = 48)]
+    pub(crate) stride: usize,
+    /// Folder for the JSON and Markdown tables.
+    #[arg(long, default_value = "out")]
+    pub(crate) out: std::path::PathBuf,
+    /// Scenes around the validation motion for the model: `synthetic` (walls, boxes and
+    /// the --room scans placed outside the motion, seen from a sensor near the human, as in
+    /// training) or `none` (every grid unknown).
+    #[arg(long, default_value = "none")]
+    pub(crate) scenes: String,
+    /// Room scans to place around the motion with --scenes synthetic (repeatable).
+    #[arg(long)]
+    pub(crate) room: Vec<std::path::PathBuf>,
+    /// Evaluate only windows whose scene comes within this many metres of the motion.
+    #[arg(long)]
+    pub(crate) near_obstacles: Option<f64>,
+    /// Also run the model with the scene withheld (grid unknown): the scene ablation.
+    #[arg(long)]
+    pub(crate) scene_ablation: bool,
+    /// Smoothing width of the smoothed baseline in frames; chosen on the split's training
+    /// clips when not given (without --split and without it, the smoothed baseline is
+    /// left out, and said so).
+    #[arg(long)]
+    pub(crate) smooth_sigma: Option<f64>,
+}
+
+/// Run it.
+pub(crate) fn run(a: Args) -> Result<(), String> {
+    eval(EvalArgs {
+        data: &a.data,
+        protocol: &a.protocol,
+        noise: a.noise,
+        observed: a.observed,
+        split_file: a.split.as_deref(),
+        fps: a.fps,
+        weights: a.weights.as_deref(),
+        samples: a.samples,
+        seed: a.seed,
+        stride: a.stride,
+        out: &a.out,
+        scenes: &a.scenes,
+        rooms: &a.room,
+        near_obstacles: a.near_obstacles,
+        scene_ablation: a.scene_ablation,
+        smooth_sigma: a.smooth_sigma,
+    })
+}
+
 pub(crate) struct EvalArgs<'a> {
     pub(crate) data: &'a std::path::Path,
     pub(crate) protocol: &'a str,

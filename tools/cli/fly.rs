@@ -2,6 +2,61 @@
 
 use super::*;
 
+/// Arguments of the subcommand.
+#[derive(clap::Args)]
+pub(crate) struct Args {
+    /// dc-static, dc-cv, reachable, dc-forecast or scenario (the last two with --weights).
+    #[arg(long, default_value = "dc-static")]
+    pub(crate) planner: String,
+    /// Episodes.
+    #[arg(long, default_value_t = 50)]
+    pub(crate) episodes: usize,
+    /// Seed of clips, start frames, starts and goals.
+    #[arg(long, default_value_t = 0)]
+    pub(crate) seed: u64,
+    /// Folder of clips.
+    #[arg(long, default_value = "../shared/data")]
+    pub(crate) data: std::path::PathBuf,
+    /// Split file: its validation clips are replayed.
+    #[arg(long, default_value = "weights/splits/bandai.json")]
+    pub(crate) split: std::path::PathBuf,
+    /// Steps (0.1 s) before an episode times out.
+    #[arg(long, default_value_t = 150)]
+    pub(crate) max_steps: usize,
+    /// Observation noise level of the human as the planner sees it (e.g. 5), 0 for none.
+    #[arg(long, default_value_t = 0.0)]
+    pub(crate) noise: f64,
+    /// The human's body hides joints from the MAV (hidden joints keep their last seen place).
+    #[arg(long)]
+    pub(crate) occlusion: bool,
+    /// Motion-model weights, for dc-forecast (one sample) and scenario (--samples samples).
+    #[arg(long)]
+    pub(crate) weights: Option<std::path::PathBuf>,
+    /// Human futures of the scenario planner.
+    #[arg(long, default_value_t = 10)]
+    pub(crate) samples: usize,
+    /// Output folder.
+    #[arg(short, long, default_value = "out")]
+    pub(crate) output: std::path::PathBuf,
+}
+
+/// Run it.
+pub(crate) fn run(a: Args) -> Result<(), String> {
+    fly(
+        &a.planner,
+        a.episodes,
+        a.seed,
+        &a.data,
+        &a.split,
+        a.max_steps,
+        a.noise,
+        a.occlusion,
+        a.weights.as_deref(),
+        a.samples,
+        &a.output,
+    )
+}
+
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn fly(
     planner: &str,

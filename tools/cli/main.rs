@@ -79,151 +79,18 @@ enum Command {
     },
     /// Split a mocap folder into training and validation by clip and compute the training
     /// clips' mean configuration; writes the split as JSON.
-    Split {
-        /// Folder of motion files (.bvh, .bvh.gz, .npy, .npz; searched recursively).
-        #[arg(long)]
-        data: std::path::PathBuf,
-        /// Output file.
-        #[arg(short, long, default_value = "weights/splits/bandai.json")]
-        output: std::path::PathBuf,
-        /// Percent of the clips for validation (1–99).
-        #[arg(long, default_value_t = 10)]
-        val_percent: u64,
-        /// Replace OUTPUT when it holds a different split.
-        #[arg(long)]
-        force: bool,
-        /// Frame rate of .npy files (and .npz files without an fps entry).
-        #[arg(long, default_value_t = 30.0)]
-        fps: f64,
-    },
+    Split(split::Args),
     /// Tracking evaluation like the paper's Table I: baselines, and the model when --weights
     /// is given, on every motion file under --data, or on a split's validation clips with
     /// --split. Writes JSON and Markdown.
-    Eval {
-        /// A motion file or a folder of them (searched recursively): .bvh, .bvh.gz, .npy and
-        /// .npz in any mix (joint arrays at --noise 0 only: pose noise needs rotations).
-        #[arg(long)]
-        data: std::path::PathBuf,
-        /// occ-l, occ-10 or forecast.
-        #[arg(long, default_value = "occ-l")]
-        protocol: String,
-        /// Noise level k: k° on rotations, k cm on the root (0 for none).
-        #[arg(long, default_value_t = 3.0)]
-        noise: f64,
-        /// Observed frames for the forecast protocol.
-        #[arg(long, default_value_t = 24)]
-        observed: usize,
-        /// Split file (from `humanflow split`): evaluate its validation clips (found under
-        /// --data) instead of everything under --data.
-        #[arg(long)]
-        split: Option<std::path::PathBuf>,
-        /// Frame rate of .npy files (and .npz files without an fps entry).
-        #[arg(long, default_value_t = 30.0)]
-        fps: f64,
-        /// Engine weights: adds the model to the table.
-        #[arg(long)]
-        weights: Option<std::path::PathBuf>,
-        /// Samples per window for the model.
-        #[arg(long, default_value_t = 10)]
-        samples: usize,
-        /// Seed of masks and noise.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Frames between window starts.
-        #[arg(long, default_value_t = 48)]
-        stride: usize,
-        /// Folder for the JSON and Markdown tables.
-        #[arg(long, default_value = "out")]
-        out: std::path::PathBuf,
-        /// Scenes around the validation motion for the model: `synthetic` (walls, boxes and
-        /// the --room scans placed outside the motion, seen from a sensor near the human, as in
-        /// training) or `none` (every grid unknown).
-        #[arg(long, default_value = "none")]
-        scenes: String,
-        /// Room scans to place around the motion with --scenes synthetic (repeatable).
-        #[arg(long)]
-        room: Vec<std::path::PathBuf>,
-        /// Evaluate only windows whose scene comes within this many metres of the motion.
-        #[arg(long)]
-        near_obstacles: Option<f64>,
-        /// Also run the model with the scene withheld (grid unknown): the scene ablation.
-        #[arg(long)]
-        scene_ablation: bool,
-        /// Smoothing width of the smoothed baseline in frames; chosen on the split's training
-        /// clips when not given (without --split and without it, the smoothed baseline is
-        /// left out, and said so).
-        #[arg(long)]
-        smooth_sigma: Option<f64>,
-    },
+    Eval(eval::Args),
     /// Closed-loop MAV navigation among replayed human motion; prints a table like the paper's
     /// Table III and draws top-down and side views of the first episode.
-    Fly {
-        /// dc-static, dc-cv, reachable, dc-forecast or scenario (the last two with --weights).
-        #[arg(long, default_value = "dc-static")]
-        planner: String,
-        /// Episodes.
-        #[arg(long, default_value_t = 50)]
-        episodes: usize,
-        /// Seed of clips, start frames, starts and goals.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Folder of clips.
-        #[arg(long, default_value = "../shared/data")]
-        data: std::path::PathBuf,
-        /// Split file: its validation clips are replayed.
-        #[arg(long, default_value = "weights/splits/bandai.json")]
-        split: std::path::PathBuf,
-        /// Steps (0.1 s) before an episode times out.
-        #[arg(long, default_value_t = 150)]
-        max_steps: usize,
-        /// Observation noise level of the human as the planner sees it (e.g. 5), 0 for none.
-        #[arg(long, default_value_t = 0.0)]
-        noise: f64,
-        /// The human's body hides joints from the MAV (hidden joints keep their last seen place).
-        #[arg(long)]
-        occlusion: bool,
-        /// Motion-model weights, for dc-forecast (one sample) and scenario (--samples samples).
-        #[arg(long)]
-        weights: Option<std::path::PathBuf>,
-        /// Human futures of the scenario planner.
-        #[arg(long, default_value_t = 10)]
-        samples: usize,
-        /// Output folder.
-        #[arg(short, long, default_value = "out")]
-        output: std::path::PathBuf,
-    },
+    Fly(fly::Args),
     /// Offline training data for the policy: for training windows, HumanFlow's S futures, a
     /// sampled MAV start and goal near the human, and the scenario-MPC controls; written in
     /// safetensors chunks, resumable, spread over machines with --shard i/n.
-    MakePolicyData {
-        /// Folder of clips.
-        #[arg(long, default_value = "../shared/data")]
-        data: std::path::PathBuf,
-        /// Split file: its training clips are used.
-        #[arg(long, default_value = "weights/splits/bandai.json")]
-        split: std::path::PathBuf,
-        /// Engine weights of the motion model.
-        #[arg(long)]
-        weights: std::path::PathBuf,
-        /// Items in all shards together.
-        #[arg(long, default_value_t = 1000)]
-        items: usize,
-        /// This machine's shard, `i/n`: items with index ≡ i (mod n).
-        #[arg(long, default_value = "0/1")]
-        shard: String,
-        /// Human futures per item (scenarios).
-        #[arg(long, default_value_t = 10)]
-        samples: usize,
-        /// Items per output file.
-        #[arg(long, default_value_t = 64)]
-        chunk: usize,
-        /// Seed.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Output folder.
-        #[arg(short, long, default_value = "out/policy-data")]
-        output: std::path::PathBuf,
-    },
+    MakePolicyData(policy_data::Args),
     /// Training material for the motion model: every window of the split's clips with corrupted
     /// copies (pose noise, frame and body-part dropout, forecast masking) and scenes built
     /// around the motion, as safetensors shards; resumable (finished shards are skipped).
@@ -237,46 +104,7 @@ enum Command {
     Track(track::Args),
     /// Draw a window's ground truth (grey), observation (blue) and prediction (red) as a PNG
     /// strip of key frames and an animated GIF.
-    Render {
-        /// Folder of clips.
-        #[arg(long)]
-        data: std::path::PathBuf,
-        /// The clip, relative to --data; without it, --data is a motion file or a folder of
-        /// them (any mix of .bvh, .bvh.gz, .npy, .npz), each drawn in turn.
-        #[arg(long)]
-        clip: Option<String>,
-        /// First frame (10 fps) of the 48-frame window.
-        #[arg(long, default_value_t = 0)]
-        start: usize,
-        /// occ-l, occ-10 or forecast.
-        #[arg(long, default_value = "occ-10")]
-        protocol: String,
-        /// Observed frames for forecast.
-        #[arg(long, default_value_t = 24)]
-        observed: usize,
-        /// Noise level.
-        #[arg(long, default_value_t = 3.0)]
-        noise: f64,
-        /// Seed of mask and noise.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Engine weights; without them a baseline is drawn (linear for tracking, constant
-        /// velocity for forecasting).
-        #[arg(long)]
-        weights: Option<std::path::PathBuf>,
-        /// Samples drawn from the model.
-        #[arg(long, default_value_t = 3)]
-        samples: usize,
-        /// Split file: the mean pose when no --weights are given (with weights, theirs).
-        #[arg(long, default_value = "weights/splits/bandai.json")]
-        split: std::path::PathBuf,
-        /// Frame rate of .npy files (and .npz files without an fps entry).
-        #[arg(long, default_value_t = 30.0)]
-        fps: f64,
-        /// Output folder.
-        #[arg(short, long, default_value = "out/render")]
-        output: std::path::PathBuf,
-    },
+    Render(render::Args),
 }
 
 fn main() -> ExitCode {
@@ -296,113 +124,11 @@ fn main() -> ExitCode {
             golden,
             tolerance,
         } => verify(&weights, &golden, tolerance),
-        Command::Split {
-            data,
-            output,
-            val_percent,
-            force,
-            fps,
-        } => report(split::split(&data, &output, val_percent, force, fps)),
-        Command::Render {
-            data,
-            clip,
-            start,
-            protocol,
-            observed,
-            noise,
-            seed,
-            weights,
-            samples,
-            split,
-            fps,
-            output,
-        } => report(render::render(
-            &data,
-            clip.as_deref(),
-            start,
-            &protocol,
-            observed,
-            noise,
-            seed,
-            weights.as_deref(),
-            samples,
-            &split,
-            fps,
-            &output,
-        )),
-        Command::Fly {
-            planner,
-            episodes,
-            seed,
-            data,
-            split,
-            max_steps,
-            noise,
-            occlusion,
-            weights,
-            samples,
-            output,
-        } => report(fly::fly(
-            &planner,
-            episodes,
-            seed,
-            &data,
-            &split,
-            max_steps,
-            noise,
-            occlusion,
-            weights.as_deref(),
-            samples,
-            &output,
-        )),
-        Command::MakePolicyData {
-            data,
-            split,
-            weights,
-            items,
-            shard,
-            samples,
-            chunk,
-            seed,
-            output,
-        } => report(policy_data::make_policy_data(
-            &data, &split, &weights, items, &shard, samples, chunk, seed, &output,
-        )),
-        Command::Eval {
-            data,
-            protocol,
-            noise,
-            observed,
-            split,
-            fps,
-            weights,
-            samples,
-            seed,
-            stride,
-            out,
-            scenes,
-            room,
-            near_obstacles,
-            scene_ablation,
-            smooth_sigma,
-        } => report(eval::eval(eval::EvalArgs {
-            data: &data,
-            protocol: &protocol,
-            noise,
-            observed,
-            split_file: split.as_deref(),
-            fps,
-            weights: weights.as_deref(),
-            samples,
-            seed,
-            stride,
-            out: &out,
-            scenes: &scenes,
-            rooms: &room,
-            near_obstacles,
-            scene_ablation,
-            smooth_sigma,
-        })),
+        Command::Split(a) => report(split::run(a)),
+        Command::Render(a) => report(render::run(a)),
+        Command::Fly(a) => report(fly::run(a)),
+        Command::MakePolicyData(a) => report(policy_data::run(a)),
+        Command::Eval(a) => report(eval::run(a)),
     }
 }
 

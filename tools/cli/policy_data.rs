@@ -2,6 +2,45 @@
 
 use super::*;
 
+/// Arguments of the subcommand.
+#[derive(clap::Args)]
+pub(crate) struct Args {
+    /// Folder of clips.
+    #[arg(long, default_value = "../shared/data")]
+    pub(crate) data: std::path::PathBuf,
+    /// Split file: its training clips are used.
+    #[arg(long, default_value = "weights/splits/bandai.json")]
+    pub(crate) split: std::path::PathBuf,
+    /// Engine weights of the motion model.
+    #[arg(long)]
+    pub(crate) weights: std::path::PathBuf,
+    /// Items in all shards together.
+    #[arg(long, default_value_t = 1000)]
+    pub(crate) items: usize,
+    /// This machine's shard, `i/n`: items with index ≡ i (mod n).
+    #[arg(long, default_value = "0/1")]
+    pub(crate) shard: String,
+    /// Human futures per item (scenarios).
+    #[arg(long, default_value_t = 10)]
+    pub(crate) samples: usize,
+    /// Items per output file.
+    #[arg(long, default_value_t = 64)]
+    pub(crate) chunk: usize,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub(crate) seed: u64,
+    /// Output folder.
+    #[arg(short, long, default_value = "out/policy-data")]
+    pub(crate) output: std::path::PathBuf,
+}
+
+/// Run it.
+pub(crate) fn run(a: Args) -> Result<(), String> {
+    make_policy_data(
+        &a.data, &a.split, &a.weights, a.items, &a.shard, a.samples, a.chunk, a.seed, &a.output,
+    )
+}
+
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn make_policy_data(
     data: &std::path::Path,

@@ -2,6 +2,67 @@
 
 use super::*;
 
+/// Arguments of the subcommand.
+#[derive(clap::Args)]
+pub(crate) struct Args {
+    /// Folder of clips.
+    #[arg(long)]
+    pub(crate) data: std::path::PathBuf,
+    /// The clip, relative to --data; without it, --data is a motion file or a folder of
+    /// them (any mix of .bvh, .bvh.gz, .npy, .npz), each drawn in turn.
+    #[arg(long)]
+    pub(crate) clip: Option<String>,
+    /// First frame (10 fps) of the 48-frame window.
+    #[arg(long, default_value_t = 0)]
+    pub(crate) start: usize,
+    /// occ-l, occ-10 or forecast.
+    #[arg(long, default_value = "occ-10")]
+    pub(crate) protocol: String,
+    /// Observed frames for forecast.
+    #[arg(long, default_value_t = 24)]
+    pub(crate) observed: usize,
+    /// Noise level.
+    #[arg(long, default_value_t = 3.0)]
+    pub(crate) noise: f64,
+    /// Seed of mask and noise.
+    #[arg(long, default_value_t = 0)]
+    pub(crate) seed: u64,
+    /// Engine weights; without them a baseline is drawn (linear for tracking, constant
+    /// velocity for forecasting).
+    #[arg(long)]
+    pub(crate) weights: Option<std::path::PathBuf>,
+    /// Samples drawn from the model.
+    #[arg(long, default_value_t = 3)]
+    pub(crate) samples: usize,
+    /// Split file: the mean pose when no --weights are given (with weights, theirs).
+    #[arg(long, default_value = "weights/splits/bandai.json")]
+    pub(crate) split: std::path::PathBuf,
+    /// Frame rate of .npy files (and .npz files without an fps entry).
+    #[arg(long, default_value_t = 30.0)]
+    pub(crate) fps: f64,
+    /// Output folder.
+    #[arg(short, long, default_value = "out/render")]
+    pub(crate) output: std::path::PathBuf,
+}
+
+/// Run it.
+pub(crate) fn run(a: Args) -> Result<(), String> {
+    render(
+        &a.data,
+        a.clip.as_deref(),
+        a.start,
+        &a.protocol,
+        a.observed,
+        a.noise,
+        a.seed,
+        a.weights.as_deref(),
+        a.samples,
+        &a.split,
+        a.fps,
+        &a.output,
+    )
+}
+
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn render(
     data: &std::path::Path,

@@ -2,6 +2,31 @@
 
 use super::*;
 
+/// Arguments of the subcommand.
+#[derive(clap::Args)]
+pub(crate) struct Args {
+    /// Folder of motion files (.bvh, .bvh.gz, .npy, .npz; searched recursively).
+    #[arg(long)]
+    pub(crate) data: std::path::PathBuf,
+    /// Output file.
+    #[arg(short, long, default_value = "weights/splits/bandai.json")]
+    pub(crate) output: std::path::PathBuf,
+    /// Percent of the clips for validation (1–99).
+    #[arg(long, default_value_t = 10)]
+    pub(crate) val_percent: u64,
+    /// Replace OUTPUT when it holds a different split.
+    #[arg(long)]
+    pub(crate) force: bool,
+    /// Frame rate of .npy files (and .npz files without an fps entry).
+    #[arg(long, default_value_t = 30.0)]
+    pub(crate) fps: f64,
+}
+
+/// Run it.
+pub(crate) fn run(a: Args) -> Result<(), String> {
+    split(&a.data, &a.output, a.val_percent, a.force, a.fps)
+}
+
 pub(crate) fn split(
     data: &std::path::Path,
     output: &std::path::Path,
