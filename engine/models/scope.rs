@@ -6,7 +6,8 @@ use crate::gpu::Gpu;
 use crate::models::transformer::EncoderLayerWeights;
 use crate::models::transformer::{EncoderLayer, EncoderLayerConfig};
 use crate::ops::{conv1d::Conv1d, conv3d::Conv3d, linear::Linear, Activation};
-use crate::weights::{config, TransformerConfig, Weights};
+use crate::weights::{TransformerConfig, Weights};
+use crate::Error;
 
 /// A view of the weights under one name prefix.
 #[derive(Clone)]
@@ -142,7 +143,10 @@ impl<'a> Scope<'a> {
             heads: t.heads,
             ff: t.ff,
             norm_first: t.norm_first,
-            activation: config::activation(&t.activation).unwrap_or(Activation::Relu),
+            activation: Activation::from_config(&t.activation).ok_or_else(|| Error::Weights {
+                file: s.weights.file().into(),
+                problems: vec![format!("{name}: unknown activation {:?}", t.activation)],
+            })?,
             eps: t.layer_norm_eps as f32,
         };
         EncoderLayer::new(gpu, &s.prefix, cfg, &w)

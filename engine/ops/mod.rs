@@ -45,16 +45,15 @@ impl Activation {
         }
     }
 
-    /// Parse a config name: `none`/`identity`, `relu`, `gelu`, `gelu_tanh`/`tanh`, `silu`.
-    pub fn from_name(name: &str) -> Option<Self> {
-        Some(match name.to_ascii_lowercase().as_str() {
-            "none" | "identity" | "linear" => Activation::None,
-            "relu" => Activation::Relu,
-            "gelu" | "gelu_erf" => Activation::Gelu,
-            "gelu_tanh" | "tanh" => Activation::GeluTanh,
-            "silu" | "swish" => Activation::Silu,
-            _ => return None,
-        })
+    /// The activation a config names (`relu`, `gelu`, `gelu_tanh`): the one parser of those
+    /// names (config validation and the model loaders use it; an unknown name is `None`).
+    pub fn from_config(name: &str) -> Option<Self> {
+        match name {
+            "relu" => Some(Activation::Relu),
+            "gelu" => Some(Activation::Gelu),
+            "gelu_tanh" => Some(Activation::GeluTanh),
+            _ => None,
+        }
     }
 }
 

@@ -219,16 +219,6 @@ impl PolicyConfig {
     }
 }
 
-/// Parse an activation name of the config.
-pub fn activation(name: &str) -> Option<Activation> {
-    match name {
-        "relu" => Some(Activation::Relu),
-        "gelu" => Some(Activation::Gelu),
-        "gelu_tanh" => Some(Activation::GeluTanh),
-        _ => None,
-    }
-}
-
 fn check_transformer(problems: &mut Vec<String>, at: &str, t: &TransformerConfig) {
     if t.heads == 0 || !t.d_model.is_multiple_of(t.heads) {
         problems.push(format!(
@@ -242,7 +232,7 @@ fn check_transformer(problems: &mut Vec<String>, at: &str, t: &TransformerConfig
             limits().head_dim
         ));
     }
-    if activation(&t.activation).is_none() {
+    if Activation::from_config(&t.activation).is_none() {
         problems.push(format!(
             "{at}: unknown activation {:?} (relu, gelu, gelu_tanh)",
             t.activation
