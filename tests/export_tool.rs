@@ -206,3 +206,36 @@ fn the_published_config_schema_matches_the_engine_and_the_exporter() {
         }
     }
 }
+
+/// One tensor list on each side, and the two agree: the engine's `Config::expected_tensors()`
+/// (what validation and the loaders use) against the Python reference's, which is derived from
+/// its modules' state dict, for the paper, small and shipped (cpu preset) configs.
+#[test]
+fn engine_and_reference_tensor_lists_agree() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut configs: Vec<serde_json::Value> = Vec::new();
+    for f in [
+        "tests/fixtures/small/model.safetensors",
+        "tests/fixtures/paper/model.safetensors.gz",
+        "weights/humanflow-default.safetensors.gz",
+    ] {
+        let w = Weights::load(root.join(f)).unwrap();
+        configs.push(serde_json::from_str(w.metadata("config").unwrap()).unwrap());
+    }
+    let file = std::env::temp_dir().join(format!("humanflow-tensors-{}.json", std::process::id()));
+    std::fs::write(&file, serde_json::to_string(&configs).unwrap()).unwrap();
+    let out = common::run_python(
+        "tools/humanflow_ref/validate.py",
+        &[std::ffi::OsStr::new("--tensors"), file.as_os_str()],
+    );
+    std::fs::remove_file(&file).ok();
+    let python: Vec<std::collections::BTreeMap<String, Vec<usize>>> =
+        serde_json::from_str(out.trim()).unwrap();
+    for (c, py) in configs.iter().zip(&python) {
+        let cfg: humanflow::weights::config::Config = serde_json::from_value(c.clone()).unwrap();
+        let rust: std::collections::BTreeMap<String, Vec<usize>> =
+            cfg.expected_tensors().into_iter().collect();
+        assert!(rust.len() > 100, "{} tensors", rust.len());
+        assert_eq!(&rust, py, "engine vs reference tensor lists");
+    }
+}

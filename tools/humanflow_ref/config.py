@@ -105,100 +105,15 @@ def small_config():
     return cfg
 
 
-def transformer_layer_tensors(prefix, t):
-    d, ff = t["d_model"], t["ff"]
-    return {
-        f"{prefix}self_attn.in_proj_weight": [3 * d, d],
-        f"{prefix}self_attn.in_proj_bias": [3 * d],
-        f"{prefix}self_attn.out_proj.weight": [d, d],
-        f"{prefix}self_attn.out_proj.bias": [d],
-        f"{prefix}linear1.weight": [ff, d],
-        f"{prefix}linear1.bias": [ff],
-        f"{prefix}linear2.weight": [d, ff],
-        f"{prefix}linear2.bias": [d],
-        f"{prefix}norm1.weight": [d],
-        f"{prefix}norm1.bias": [d],
-        f"{prefix}norm2.weight": [d],
-        f"{prefix}norm2.bias": [d],
-    }
-
-
-def _linear(name, i, o, bias=True):
-    out = {f"{name}.weight": [o, i]}
-    if bias:
-        out[f"{name}.bias"] = [o]
-    return out
-
-
-def _conv1d(name, i, o, k):
-    return {f"{name}.weight": [o, i, k], f"{name}.bias": [o]}
-
-
-def _token_mlp(name, i, dims):
-    out = {}
-    for n, o in enumerate(dims):
-        out.update(_linear(f"{name}.{2 * n}", i, o))
-        i = o
-    return out
-
-
 def expected_tensors(cfg):
-    """name → shape of every tensor a checkpoint of `cfg` holds (SPEC §8), in a stable order."""
-    out = {}
-    if "motion" in cfg:
-        m = cfg["motion"]
-        d = m["latent_dim"]
-        for part in ("encoder", "noisy_encoder"):
-            e = m[part]
-            i = e["in_features"]
-            for b in range(e["down_blocks"]):
-                out.update(_conv1d(f"{part}.down.{b}.c1", i, d, 3))
-                out.update(_conv1d(f"{part}.down.{b}.c2", d, d, 1))
-                i = d
-            for layer in range(e["transformer"]["layers"]):
-                out.update(transformer_layer_tensors(f"{part}.tf.layers.{layer}.", e["transformer"]))
-        dec = m["decoder"]
-        for layer in range(dec["transformer"]["layers"]):
-            out.update(transformer_layer_tensors(f"decoder.tf.layers.{layer}.", dec["transformer"]))
-        for b in range(dec["up_blocks"]):
-            out.update(_conv1d(f"decoder.up.{b}.c1", d, d, 3))
-            out.update(_conv1d(f"decoder.up.{b}.c2", d, d, 1))
-        out.update(_conv1d("decoder.proj", d, dec["out_features"], 1))
-        s = m["scene_encoder"]
-        i = 1
-        for n, c in enumerate(s["channels"]):
-            out[f"scene_encoder.net.{2 * n}.weight"] = [c, i, 3, 3, 3]
-            out[f"scene_encoder.net.{2 * n}.bias"] = [c]
-            i = c
-        out.update(_linear("scene_encoder.fc", i, s["out_features"]))
-        den = m["denoiser"]
-        t = den["transformer"]
-        dm = t["d_model"]
-        steps = m["diffusion"]["train_steps"]
-        out.update(_linear("denoiser.inp", 2 * d, dm))
-        out["denoiser.t_emb.weight"] = [steps, den["t_embed_dim"]]
-        out.update(_linear("denoiser.t_mlp.0", den["t_embed_dim"], dm))
-        out.update(_linear("denoiser.t_mlp.2", dm, dm))
-        for layer in range(t["layers"]):
-            out.update(transformer_layer_tensors(f"denoiser.layers.{layer}.", t))
-        if den.get("film", True):
-            for layer in range(t["layers"]):
-                out.update(_linear(f"denoiser.film.{layer}", s["out_features"], 2 * dm))
-        out.update(_linear("denoiser.out", dm, d))
-        out["schedule.alphas_cumprod"] = [steps]
-        out["mean_pose"] = [m["joints"], 3]
-    if "policy" in cfg:
-        p = cfg["policy"]
-        out.update(_token_mlp("policy.cm", p["latent_dim"], p["token_mlp"]))
-        out.update(_token_mlp("policy.cs", p["latent_dim"], p["token_mlp"]))
-        y = p["controls"] * p["horizon"]
-        i = policy_input_features(p)
-        for n, o in enumerate(p["hidden"] + [y]):
-            out.update(_linear(f"policy.net.{2 * n}", i, o))
-            i = o
-        out["policy_norm.y_mean"] = [y]
-        out["policy_norm.y_std"] = [y]
-    return out
+    """name → shape of every tensor a checkpoint of `cfg` holds (SPEC §8), derived from the
+    reference modules themselves: their state dict, built on the meta device (nothing is
+    allocated). tests/export_tool.rs checks that the engine's own list agrees."""
+    import torch
+    from .model import HumanFlow
+    with torch.device("meta"):
+        model = HumanFlow(cfg)
+    return {k: list(v.shape) for k, v in model.state_dict().items()}
 
 
 def policy_input_features(p):

@@ -206,6 +206,14 @@ if __name__ == "__main__":
     # each one's problems out (what tests/export_tool.rs compares with the engine's).
     # python tools/humanflow_ref/validate.py --default: the reference's default config (SPEC).
     import sys
+    if sys.argv[1] == "--tensors":
+        # python tools/humanflow_ref/validate.py --tensors CONFIGS.json: each config's tensor
+        # list (name → shape) from the reference modules.
+        sys.path.insert(0, os.path.dirname(HERE))
+        from humanflow_ref.config import expected_tensors
+        with open(sys.argv[2]) as f:
+            print(json.dumps([expected_tensors(c) for c in json.load(f)]))
+        sys.exit(0)
     if sys.argv[1] == "--default":
         sys.path.insert(0, os.path.dirname(HERE))
         from humanflow_ref.config import default_config
