@@ -289,3 +289,51 @@ fn non_finite_inputs_are_refused() {
         Err(MpcError::Input(m)) if m.contains("scenario 0, frame 3")
     ));
 }
+
+/// The episode runner of `fly` as a library call: the same seed gives the same episodes, and
+/// the summary counts what the episodes say.
+#[test]
+fn episodes_are_repeatable_and_summarised() {
+    use humanflow::control::episodes::{run_episodes, EpisodeSettings, Summary};
+    use humanflow::control::sim::{DcBaseline, DcPlanner, SimSettings};
+    let clip = humanflow::motion::clip::SkeletalClip::load(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("examples/data/dataset-2_walk-turn-left_normal_022.bvh.gz"),
+        &humanflow::motion::skeleton::JointMap::bandai(),
+    )
+    .unwrap();
+    let model = MavModel::new(MavParams::default());
+    let s = EpisodeSettings {
+        episodes: 2,
+        seed: 3,
+        noise: 3.0,
+        sim: SimSettings {
+            max_steps: 30,
+            ..SimSettings::default()
+        },
+    };
+    let fly = || {
+        let mut p = DcPlanner {
+            kind: DcBaseline::Static,
+            esdf: None,
+        };
+        let mut seen = 0;
+        let runs = run_episodes(&mut p, &model, &[&clip], &s, |_, _| seen += 1).unwrap();
+        assert_eq!(seen, 2);
+        runs
+    };
+    let (a, b) = (fly(), fly());
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x.episode.path, y.episode.path, "same seed, same flight");
+        assert_eq!(x.episode.human_start, y.episode.human_start);
+    }
+    let sum = Summary::of("dc-static", &a);
+    assert_eq!(sum.episodes, 2);
+    assert_eq!(
+        sum.reached_goal,
+        a.iter()
+            .filter(|r| r.episode.time_to_goal.is_some())
+            .count()
+    );
+    assert!(sum.markdown().contains("| dc-static | 2 |"));
+}

@@ -71,12 +71,10 @@ pub(crate) fn fly(
     samples: usize,
     output: &std::path::Path,
 ) -> Result<(), String> {
+    use humanflow::control::episodes::{run_episodes, EpisodeSettings, Summary};
     use humanflow::control::mav::{MavModel, MavParams};
     use humanflow::control::planners::{ForecastPlanner, PolicyPlanner};
-    use humanflow::control::sim::{
-        percentile, run_episode, sample_start_goal, DcBaseline, DcPlanner, Planner, SimSettings,
-    };
-    use humanflow::motion::protocol::uniform;
+    use humanflow::control::sim::{DcBaseline, DcPlanner, Planner, SimSettings};
     if episodes == 0 {
         return Err("--episodes 0: a run of no episode measures nothing (≥ 1)".into());
     }
@@ -123,78 +121,61 @@ pub(crate) fn fly(
     }
     let model = MavModel::new(MavParams::default());
     let bar = progress::Progress::new(episodes as u64, &format!("{planner}: episodes"));
-    let mut results = Vec::new();
-    let mut first: Option<(
-        humanflow::control::sim::Episode,
-        Vec<humanflow::control::mpc::Joints>,
-    )> = None;
-    for e in 0..episodes {
-        let clip = long[(uniform(seed, e as u64, 1, 0) * long.len() as f64) as usize];
-        let joints = clip.joints(None).map_err(|e| e.to_string())?;
-        let room = joints.len().saturating_sub(max_steps + 1);
-        let start_frame = (uniform(seed, e as u64, 2, 0) * (room + 1) as f64) as usize;
-        let human: Vec<_> = joints[start_frame..].to_vec();
-        // Observation noise of level k through forward kinematics, as in the tracking protocols.
-        let noisy = if noise > 0.0 {
-            let mut n = humanflow::motion::protocol::GaussianPoseNoise {
-                level: noise,
-                seed: seed ^ e as u64,
-                units_per_metre: 1.0 / clip.map().units,
-            };
-            Some(clip.joints(Some(&mut n)).map_err(|e| e.to_string())?[start_frame..].to_vec())
-        } else {
-            None
-        };
-        let (start, goal) = sample_start_goal(&human[0], seed ^ (e as u64) << 20, settings.margin);
-        let mut ep = run_episode(
-            p.as_mut(),
-            &model,
-            &human,
-            noisy.as_deref(),
-            start,
-            goal,
-            &settings,
-        );
-        ep.human_start = start_frame;
-        if let Some(f) = &ep.failure {
-            bar.suspend(|| eprintln!("episode {e} ({}): {f}", clip.file));
-        }
-        if first.is_none() {
-            first = Some((ep.clone(), human.clone()));
-        }
-        results.push(ep);
-        bar.inc(1);
-    }
-    bar.finish();
-    let safe = results.iter().filter(|r| r.safe).count();
-    let mut ttg: Vec<f64> = results.iter().filter_map(|r| r.time_to_goal).collect();
-    ttg.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    let solver_ms =
-        1e3 * results.iter().map(|r| r.solver_time).sum::<f64>() / results.len().max(1) as f64;
-    let f = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.1}"));
-    let md = format!(
-        "| Planner | episodes | collision-free | reached goal | time-to-goal p25 / p50 / p75 (s) | planning ms/step |\n|---|---|---|---|---|---|\n| {} | {} | {:.0} % | {} | {} / {} / {} | {:.1} |\n",
-        p.name(),
-        results.len(),
-        100.0 * safe as f64 / results.len().max(1) as f64,
-        ttg.len(),
-        f(percentile(&ttg, 25.0)),
-        f(percentile(&ttg, 50.0)),
-        f(percentile(&ttg, 75.0)),
-        solver_ms
-    );
-    println!("{md}");
-    std::fs::create_dir_all(output).map_err(|e| format!("{}: {e}", output.display()))?;
-    let json = serde_json::json!({"planner": p.name(), "seed": seed, "episodes": results});
-    std::fs::write(
-        output.join(format!("fly-{planner}.json")),
-        serde_json::to_string_pretty(&json).unwrap(),
+    let runs = run_episodes(
+        p.as_mut(),
+        &model,
+        &long,
+        &EpisodeSettings {
+            episodes,
+            seed,
+            noise,
+            sim: settings,
+        },
+        |e, run| {
+            if let Some(f) = &run.episode.failure {
+                bar.suspend(|| eprintln!("episode {e} ({}): {f}", run.clip));
+            }
+            bar.inc(1);
+        },
     )
     .map_err(|e| e.to_string())?;
-    std::fs::write(output.join(format!("fly-{planner}.md")), &md).map_err(|e| e.to_string())?;
-    if let Some((ep, human)) = first {
-        let img = humanflow::control::picture::episode_views(&ep, &human);
-        let png = output.join(format!("fly-{planner}-episode0.png"));
+    bar.finish();
+    let summary = Summary::of(&p.name(), &runs);
+    let md = summary.markdown();
+    println!("{md}");
+    std::fs::create_dir_all(output).map_err(|e| format!("{}: {e}", output.display()))?;
+    // Every parameter that tells runs apart is in the name, so no run overwrites another's.
+    let weights_tag = weights
+        .and_then(provenance::sha256_file)
+        .map_or(String::new(), |h| format!("-w{}", &h[..8]));
+    let stem = format!(
+        "fly-{planner}-noise{noise}{}-seed{seed}-n{episodes}-s{samples}{weights_tag}",
+        if occlusion { "-occlusion" } else { "" }
+    );
+    let json = serde_json::json!({
+        "command": provenance::command(),
+        "planner": p.name(),
+        "summary": summary,
+        "seed": seed,
+        "noise": noise,
+        "occlusion": occlusion,
+        "max_steps": max_steps,
+        "samples": samples,
+        "weights": weights.map(provenance::weights),
+        "data": data.display().to_string(),
+        "split": {"path": split_file.display().to_string(), "sha256": provenance::sha256_file(split_file)},
+        "engine": {"version": env!("CARGO_PKG_VERSION")},
+        "episodes": runs.iter().map(|r| &r.episode).collect::<Vec<_>>(),
+    });
+    std::fs::write(
+        output.join(format!("{stem}.json")),
+        serde_json::to_string_pretty(&json).map_err(|e| e.to_string())?,
+    )
+    .map_err(|e| e.to_string())?;
+    std::fs::write(output.join(format!("{stem}.md")), &md).map_err(|e| e.to_string())?;
+    if let Some(first) = runs.first() {
+        let img = humanflow::control::picture::episode_views(&first.episode, &first.human);
+        let png = output.join(format!("{stem}-episode0.png"));
         img.save(&png)
             .map_err(|e| format!("{}: {e}", png.display()))?;
         println!(
