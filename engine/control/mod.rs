@@ -8,4 +8,5 @@ pub mod mpc;
 #[cfg(feature = "render")]
 pub mod picture;
 pub mod planners;
+pub mod policy_data;
 pub mod sim;

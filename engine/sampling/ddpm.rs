@@ -291,6 +291,7 @@ pub struct TrackForecastPlan {
     observation: Tensor,
     grid: Tensor,
     seed: Tensor,
+    z_noisy: Tensor,
     motion: Tensor,
     samples: usize,
 }
@@ -339,6 +340,7 @@ impl TrackForecastPlan {
             observation,
             grid,
             seed,
+            z_noisy: z1,
             motion,
             samples,
         })
@@ -352,6 +354,11 @@ impl TrackForecastPlan {
     /// Samples per run.
     pub fn samples(&self) -> usize {
         self.samples
+    }
+
+    /// E_B(observation) `[T', d]` of the last run (one more readback).
+    pub fn last_z_noisy(&self, gpu: &Gpu) -> Result<Vec<f32>> {
+        self.z_noisy.read_f32(gpu)
     }
 
     /// Run on an observation `[T, F_in + J]` (filled joints ++ visibility mask, canonical frame)
