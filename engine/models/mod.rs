@@ -1,6 +1,7 @@
 //! The models, assembled from the ops and read like SPEC §2 and §4: the motion autoencoder
-//! (E, E_B, D), the scene encoder E_S, the denoiser, the policy, and [`humanflow::HumanFlow`]
-//! which loads them all from a weights file.
+//! (E, E_B, D), the scene encoder E_S, the denoiser and the policy — layers only; the motion
+//! model is [`humanflow::MotionModel`], and [`crate::HumanFlow`] (above models and sampling)
+//! loads everything from a weights file.
 
 pub mod autoencoder;
 pub mod denoiser;
