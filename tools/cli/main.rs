@@ -222,6 +222,54 @@ fn info(self_check: bool, seed: u64) -> ExitCode {
     }
 }
 
+/// Run `one` on every file; a single file's error is the command's, and in a folder every
+/// failure is said on stderr, the others go on, and the command fails at the end naming them.
+fn for_each_file(
+    files: &[std::path::PathBuf],
+    done: &str,
+    mut one: impl FnMut(&std::path::Path) -> Result<(), String>,
+) -> Result<(), String> {
+    let mut failed = Vec::new();
+    for f in files {
+        if let Err(e) = one(f) {
+            if files.len() == 1 {
+                return Err(e);
+            }
+            eprintln!("error: {e}");
+            failed.push(f.display().to_string());
+        }
+    }
+    if !failed.is_empty() {
+        return Err(format!(
+            "{} of {} files could not be {done}: {}",
+            failed.len(),
+            files.len(),
+            failed.join(", ")
+        ));
+    }
+    Ok(())
+}
+
+/// What names a file's outputs: its path below `root` when `root` is a folder (so that equal
+/// names in different subfolders never collide), else its file name; without the motion
+/// extension, `/` as `_`.
+fn output_label(root: &std::path::Path, f: &std::path::Path) -> String {
+    let name = if root.is_dir() {
+        f.strip_prefix(root)
+            .unwrap_or(f)
+            .to_string_lossy()
+            .into_owned()
+    } else {
+        f.file_name()
+            .map_or("input".into(), |n| n.to_string_lossy().into_owned())
+    };
+    [".bvh.gz", ".bvh", ".npz", ".npy"]
+        .iter()
+        .find_map(|e| name.strip_suffix(e))
+        .unwrap_or(&name)
+        .replace(['/', '\\'], "_")
+}
+
 fn report(r: Result<(), String>) -> ExitCode {
     match r {
         Ok(()) => ExitCode::SUCCESS,

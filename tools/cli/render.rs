@@ -100,54 +100,24 @@ pub(crate) fn render(
     let weights_tag = weights
         .and_then(provenance::sha256_file)
         .map_or("baseline".to_string(), |h| format!("w{}", &h[..8]));
-    let mut failed = Vec::new();
-    for f in &files {
-        let label = match clip {
-            Some(c) => c.to_string(),
-            None if data.is_dir() => f
-                .strip_prefix(data)
-                .unwrap_or(f)
-                .to_string_lossy()
-                .into_owned(),
-            None => f
-                .file_name()
-                .map_or("clip".into(), |n| n.to_string_lossy().into_owned()),
-        };
-        let r = humanflow::motion::input::load_motion(f, &map, fps)
-            .map_err(|e| e.to_string())
-            .and_then(|m| {
-                render_one(
-                    &EvalClip::from_input(m),
-                    &label,
-                    RenderWindow {
-                        start,
-                        protocol: protocol_p,
-                        noise,
-                        seed,
-                        mean: &mean,
-                    },
-                    model.as_mut(),
-                    &weights_tag,
-                    output,
-                )
-            });
-        if let Err(e) = r {
-            if files.len() == 1 {
-                return Err(e);
-            }
-            eprintln!("error: {e}");
-            failed.push(f.display().to_string());
-        }
-    }
-    if !failed.is_empty() {
-        return Err(format!(
-            "{} of {} files could not be drawn: {}",
-            failed.len(),
-            files.len(),
-            failed.join(", ")
-        ));
-    }
-    Ok(())
+    for_each_file(&files, "drawn", |f| {
+        let label = output_label(data, f);
+        let m = humanflow::motion::input::load_motion(f, &map, fps).map_err(|e| e.to_string())?;
+        render_one(
+            &EvalClip::from_input(m),
+            &label,
+            RenderWindow {
+                start,
+                protocol: protocol_p,
+                noise,
+                seed,
+                mean: &mean,
+            },
+            model.as_mut(),
+            &weights_tag,
+            output,
+        )
+    })
 }
 
 /// The window to draw and how it is corrupted.
@@ -231,11 +201,7 @@ fn render_one(
         panel(&scene, [truth[0][0], truth[0][1]], &label)
     };
     std::fs::create_dir_all(output).map_err(|e| format!("{}: {e}", output.display()))?;
-    let base = [".bvh.gz", ".bvh", ".npz", ".npy"]
-        .iter()
-        .find_map(|e| label.strip_suffix(e))
-        .unwrap_or(label)
-        .replace(['/', '\\'], "_");
+    let base = label;
     let tag = match protocol {
         humanflow::motion::protocol::Protocol::OccL => "occ-l".to_string(),
         humanflow::motion::protocol::Protocol::Occ10 => "occ-10".to_string(),

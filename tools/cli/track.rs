@@ -127,45 +127,22 @@ pub fn run(a: Args) -> Result<(), String> {
     let plan = TrackForecastPlan::new(&gpu, m, a.samples).map_err(|e| e.to_string())?;
     let weights_tag = crate::provenance::sha256_file(&a.weights)
         .map_or("w".to_string(), |h| format!("w{}", &h[..8]));
-    let mut failed = Vec::new();
-    for f in &files {
-        // In a folder, the path below it names the outputs (so equal names never collide).
-        let label = if a.input.is_dir() {
-            f.strip_prefix(&a.input)
-                .unwrap_or(f)
-                .to_string_lossy()
-                .replace(['/', '\\'], "_")
-        } else {
-            f.file_name()
-                .map_or("input".into(), |n| n.to_string_lossy().into_owned())
-        };
-        let one = Job {
-            input: f,
-            label: &label,
-            weights_tag: &weights_tag,
-            map: &map,
-            raw_scene: raw_scene.as_deref(),
-            gpu: &gpu,
-            m,
-            plan: &plan,
-        };
-        if let Err(e) = track_file(&a, one) {
-            if files.len() == 1 {
-                return Err(e);
-            }
-            eprintln!("error: {e}");
-            failed.push(f.display().to_string());
-        }
-    }
-    if !failed.is_empty() {
-        return Err(format!(
-            "{} of {} files could not be tracked: {}",
-            failed.len(),
-            files.len(),
-            failed.join(", ")
-        ));
-    }
-    Ok(())
+    crate::for_each_file(&files, "tracked", |f| {
+        let label = crate::output_label(&a.input, f);
+        track_file(
+            &a,
+            Job {
+                input: f,
+                label: &label,
+                weights_tag: &weights_tag,
+                map: &map,
+                raw_scene: raw_scene.as_deref(),
+                gpu: &gpu,
+                m,
+                plan: &plan,
+            },
+        )
+    })
 }
 
 /// One file's tracking, with what every file of a run shares.
@@ -276,12 +253,7 @@ fn track_file(a: &Args, job: Job) -> Result<(), String> {
     let total = tr.mean.len();
     std::fs::create_dir_all(&a.output).map_err(|e| format!("{}: {e}", a.output.display()))?;
     let stem = {
-        let name = label.to_string();
-        let base = [".bvh.gz", ".bvh", ".npz", ".npy"]
-            .iter()
-            .find_map(|e| name.strip_suffix(e))
-            .unwrap_or(&name)
-            .to_string();
+        let base = label;
         format!(
             "{base}_obs{}_fc{}_s{}_seed{}{}_{weights_tag}",
             a.observed.unwrap_or(frames),
