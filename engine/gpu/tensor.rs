@@ -82,10 +82,11 @@ impl Tensor {
         }
     }
 
-    fn placeholder(gpu: &Gpu, name: &str, shape: &[usize]) -> Self {
+    /// A tensor of `shape` on a fresh zeroed buffer of `size` bytes.
+    fn with_buffer(gpu: &Gpu, name: &str, shape: &[usize], size: u64) -> Self {
         let buffer = gpu.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(name),
-            size: 16,
+            size,
             usage: USAGE,
             mapped_at_creation: false,
         });
@@ -94,6 +95,11 @@ impl Tensor {
             shape: shape.to_vec(),
             name: name.into(),
         }
+    }
+
+    /// A 16-byte stand-in for a tensor refused by [`Tensor::fits`] (the plan reports it).
+    fn placeholder(gpu: &Gpu, name: &str, shape: &[usize]) -> Self {
+        Self::with_buffer(gpu, name, shape, 16)
     }
 
     fn from_bytes(gpu: &Gpu, name: &str, shape: &[usize], bytes: &[u8]) -> Self {
@@ -134,17 +140,7 @@ impl Tensor {
             return Self::placeholder(gpu, name, shape);
         }
         let size = (numel(shape) * 4).max(16) as u64;
-        let buffer = gpu.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some(name),
-            size: size.next_multiple_of(4),
-            usage: USAGE,
-            mapped_at_creation: false,
-        });
-        Tensor {
-            buffer: Arc::new(buffer),
-            shape: shape.to_vec(),
-            name: name.into(),
-        }
+        Self::with_buffer(gpu, name, shape, size.next_multiple_of(4))
     }
 
     /// Overwrite the contents (same length as the shape).
