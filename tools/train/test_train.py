@@ -10,6 +10,7 @@ convolutions), and that `humanflow verify` passes on the export. Prints 'N passe
 """
 
 import json
+import shutil
 import os
 import subprocess
 import sys
@@ -96,6 +97,21 @@ def main():
     d = max((seeded.state_dict()[k] - v).abs().max().item() for k, v in ck["model"].items()
             if k.startswith(("encoder.", "noisy_encoder.", "decoder.", "scene_encoder.", "denoiser.")))
     check("the seeded weights are the trained ones (folding undone)", d < 1e-5, f"max abs difference {d:.2e}")
+
+    # Re-fitting the diffusion stage onto another autoencoder starts from the given run's E_B,
+    # E_S and denoiser (here the same autoencoder, one step at a negligible learning rate).
+    run3 = os.path.join(out, "run3")
+    os.makedirs(run3)
+    json.dump(cfg, open(os.path.join(run3, "config.json"), "w"))
+    shutil.copy(os.path.join(run, "ae.pt"), os.path.join(run3, "ae.pt"))
+    common3 = [x if x != run else run3 for x in common]
+    common3[common3.index("--lr") + 1] = "1e-12"
+    train.main(["--stage", "diffusion", "--steps", "1",
+                "--init-diffusion-from", os.path.join(run, "diffusion.pt")] + common3)
+    ck3 = torch.load(os.path.join(run3, "diffusion.pt"), weights_only=True)
+    d3 = max((ck3["model"][k] - v).abs().max().item() for k, v in ck["model"].items()
+             if k.startswith(("noisy_encoder.", "scene_encoder.", "denoiser.")))
+    check("--init-diffusion-from starts from the given run's diffusion stage", d3 < 1e-6, f"max abs difference {d3:.2e}")
 
     golden = os.path.join(out, "tiny_golden.safetensors")
     sys.path.insert(0, os.path.dirname(HERE))
