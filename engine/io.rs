@@ -46,9 +46,8 @@ pub fn gunzip(bytes: &[u8]) -> Result<Vec<u8>, String> {
     read_limited(
         flate2::read::GzDecoder::new(bytes),
         max_input_bytes(),
-        "gzip data",
+        "the gzip stream",
     )
-    .map_err(|e| e.replacen("gzip data: ", "gzip: ", 1))
 }
 
 /// Whether bytes start with the gzip magic.

@@ -292,6 +292,13 @@ impl Gpu {
     }
 
     /// Wait until the queue is idle.
+    /// The most bytes one tensor may hold on this adapter: its buffer and its storage binding
+    /// limits, whichever is lower.
+    pub fn max_tensor_bytes(&self) -> u64 {
+        let l = &self.report.limits;
+        l.max_buffer_size.min(l.max_storage_buffer_binding_size)
+    }
+
     /// Record a problem found while creating GPU objects (reported by the next
     /// [`Gpu::check_errors`]).
     pub(crate) fn record_error(&self, message: String) {

@@ -66,8 +66,7 @@ impl Tensor {
     /// Whether a tensor of `bytes` fits the adapter's buffer and binding limits; when not, the
     /// problem is recorded on `gpu` (the plan or run reports it) and a placeholder is made.
     fn fits(gpu: &Gpu, name: &str, shape: &[usize], bytes: Option<u64>) -> bool {
-        let l = &gpu.report().limits;
-        let max = l.max_buffer_size.min(l.max_storage_buffer_binding_size);
+        let max = gpu.max_tensor_bytes();
         match bytes {
             Some(b) if b <= max => true,
             _ => {

@@ -546,28 +546,16 @@ impl Split {
 }
 
 /// Every motion file (`.bvh`, `.bvh.gz`, `.npy`, `.npz`) under `dir`, as sorted paths relative to it.
-pub fn find_clips(dir: &std::path::Path) -> std::io::Result<Vec<String>> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d)? {
-            let p = e?.path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                if super::input::is_motion_file(&p) {
-                    out.push(
-                        p.strip_prefix(dir)
-                            .unwrap_or(&p)
-                            .to_string_lossy()
-                            .into_owned(),
-                    );
-                }
-            }
-        }
-    }
-    out.sort();
-    Ok(out)
+pub fn find_clips(dir: &std::path::Path) -> Result<Vec<String>, MotionError> {
+    Ok(super::input::find_motion_files(dir)?
+        .iter()
+        .map(|p| {
+            p.strip_prefix(dir)
+                .unwrap_or(p)
+                .to_string_lossy()
+                .into_owned()
+        })
+        .collect())
 }
 
 /// Whether a clip goes to validation: a stable hash of its file name, about `val_percent` %.

@@ -142,8 +142,7 @@ pub fn bytes_per_sample(c: &crate::weights::config::MotionConfig) -> u64 {
 
 /// Refuse `samples` when a tensor of the plan would exceed the adapter's binding limit.
 pub fn check_samples_fit(gpu: &Gpu, model: &MotionModel, samples: usize, call: &str) -> Result<()> {
-    let l = &gpu.report().limits;
-    let limit = l.max_buffer_size.min(l.max_storage_buffer_binding_size);
+    let limit = gpu.max_tensor_bytes();
     let per = bytes_per_sample(model.config()).max(1);
     let most = limit / per;
     if samples as u64 > most {

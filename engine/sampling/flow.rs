@@ -28,8 +28,7 @@ impl ActPlan {
             });
         }
         let p = policy.config();
-        let l = &gpu.report().limits;
-        let limit = l.max_buffer_size.min(l.max_storage_buffer_binding_size);
+        let limit = gpu.max_tensor_bytes();
         let widest = p
             .hidden
             .iter()

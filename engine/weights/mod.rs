@@ -41,9 +41,6 @@ pub(crate) fn read_file(path: &Path) -> Result<(String, Vec<u8>)> {
         file: file.clone(),
         source,
     };
-    if path.is_dir() {
-        return Err(io(std::io::Error::other("is a folder, not a weights file")));
-    }
     let bytes = crate::io::read_file(path).map_err(|m| io(std::io::Error::other(m)))?;
     Ok((file, bytes))
 }

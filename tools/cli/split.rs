@@ -40,7 +40,7 @@ pub(crate) fn split(
             "--val-percent {val_percent}: must be in 1..=99 (a split needs training clips for the mean pose, and validation clips)"
         ));
     }
-    let all = find_clips(data).map_err(|e| format!("{}: {e}", data.display()))?;
+    let all = find_clips(data).map_err(|e| e.to_string())?;
     if all.is_empty() {
         return Err(format!(
             "{}: no motion files (.bvh, .bvh.gz, .npy, .npz)",

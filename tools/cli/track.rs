@@ -184,16 +184,6 @@ fn track_file(a: &Args, job: Job) -> Result<(), String> {
     };
     let scene = match (&a.scene, raw_scene) {
         (Some(p), Some(raw)) => {
-            let bad = raw
-                .iter()
-                .filter(|q| !q.iter().all(|c| c.is_finite()))
-                .count();
-            if bad > 0 {
-                eprintln!(
-                    "{}: {bad} points with non-finite coordinates left out",
-                    p.display()
-                );
-            }
             if let Some(seed) = a.place_scene {
                 let room = RoomScan::new("scan", raw)
                     .ok_or_else(|| format!("{}: fewer than 100 finite points", p.display()))?;
@@ -223,9 +213,9 @@ fn track_file(a: &Args, job: Job) -> Result<(), String> {
             }
             Some(SceneScan {
                 sensor: placement.apply(a.sensor),
+                // load_scan_points has left out (and reported) non-finite points.
                 points: raw
                     .iter()
-                    .filter(|q| q.iter().all(|c| c.is_finite()))
                     .map(|q| placement.apply(q.map(|c| c as f64)))
                     .collect(),
             })
