@@ -310,7 +310,6 @@ fn load_motion_clips(
     ),
     String,
 > {
-    use humanflow::motion::eval::{EvalClip, LeftOut};
     let files = humanflow::motion::input::find_motion_files(data).map_err(|e| e.to_string())?;
     if files.is_empty() {
         return Err(format!(
@@ -318,20 +317,11 @@ fn load_motion_clips(
             data.display()
         ));
     }
-    let map = humanflow::motion::skeleton::JointMap::bandai();
-    let bar = progress::Progress::new(files.len() as u64, "loading clips");
-    let (mut clips, mut left) = (Vec::new(), Vec::new());
-    for (i, f) in files.iter().enumerate() {
-        match humanflow::motion::input::load_motion(f, &map, fps) {
-            Ok(m) => clips.push(EvalClip::from_input(m)),
-            Err(e) => left.push(LeftOut {
-                clip: f.display().to_string(),
-                reason: e.to_string(),
-            }),
-        }
-        bar.set(i as u64 + 1);
-    }
-    bar.finish();
+    let named: Vec<_> = files
+        .iter()
+        .map(|f| (f.clone(), f.display().to_string()))
+        .collect();
+    let (clips, left) = load_eval_files(&named, fps);
     Ok((clips, left, files.len()))
 }
 
@@ -370,14 +360,27 @@ fn load_eval_clips(
     Vec<humanflow::motion::eval::EvalClip>,
     Vec<humanflow::motion::eval::LeftOut>,
 ) {
+    let files: Vec<_> = names.iter().map(|n| (data.join(n), n.clone())).collect();
+    load_eval_files(&files, fps)
+}
+
+/// Files (path, name to report) as evaluation clips; the ones that do not load are listed with
+/// why.
+fn load_eval_files(
+    files: &[(std::path::PathBuf, String)],
+    fps: f64,
+) -> (
+    Vec<humanflow::motion::eval::EvalClip>,
+    Vec<humanflow::motion::eval::LeftOut>,
+) {
     let map = humanflow::motion::skeleton::JointMap::bandai();
-    let bar = progress::Progress::new(names.len() as u64, "loading clips");
+    let bar = progress::Progress::new(files.len() as u64, "loading clips");
     let (mut clips, mut left) = (Vec::new(), Vec::new());
-    for (i, n) in names.iter().enumerate() {
-        match humanflow::motion::input::load_motion(&data.join(n), &map, fps) {
+    for (i, (path, name)) in files.iter().enumerate() {
+        match humanflow::motion::input::load_motion(path, &map, fps) {
             Ok(m) => clips.push(humanflow::motion::eval::EvalClip::from_input(m)),
             Err(e) => left.push(humanflow::motion::eval::LeftOut {
-                clip: n.clone(),
+                clip: name.clone(),
                 reason: e.to_string(),
             }),
         }
