@@ -12,7 +12,7 @@ use std::time::Instant;
 
 use humanflow::ops::probe;
 use humanflow::sampling::ddpm::TrackForecastPlan;
-use humanflow::sampling::flow::ActPlan;
+use humanflow::sampling::flow::{ActPath, ActPlan};
 use humanflow::weights::Weights;
 use humanflow::HumanFlow;
 use humanflow::{Gpu, Program, Tensor};
@@ -20,6 +20,12 @@ use humanflow::{Gpu, Program, Tensor};
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.partial_cmp(b).unwrap());
     v[v.len() / 2]
+}
+
+/// The 99th percentile (nearest rank).
+fn p99(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    v[((v.len() as f64 * 0.99).ceil() as usize).clamp(1, v.len()) - 1]
 }
 
 fn stages(gpu: &Gpu, program: &Program, steps: usize) {
@@ -142,7 +148,18 @@ fn main() {
         .map(|_| rng.uniform(0.0, 3.0).floor() - 1.0)
         .collect();
     let steps = c.diffusion.inference_timesteps.len();
-    println!("{:<34} {:>12} {:>12}", "call", "median ms", "min ms");
+    println!(
+        "{:<40} {:>10} {:>10} {:>10} {:>10}",
+        "call", "dispatches", "median ms", "p99 ms", "min ms"
+    );
+    let row = |name: String, dispatches: usize, times: Vec<f64>| {
+        let min = times.iter().cloned().fold(f64::INFINITY, f64::min);
+        println!(
+            "{name:<40} {dispatches:>10} {:>10.3} {:>10.3} {min:>10.3}",
+            median(times.clone()),
+            p99(times)
+        );
+    };
     for samples in [1usize, 10] {
         let plan = TrackForecastPlan::new(&gpu, m, samples).unwrap();
         plan.run(&gpu, &obs, &grid, 0).unwrap();
@@ -153,37 +170,47 @@ fn main() {
                 t0.elapsed().as_secs_f64() * 1e3
             })
             .collect();
-        let min = times.iter().cloned().fold(f64::INFINITY, f64::min);
-        println!(
-            "{:<34} {:>12.2} {:>12.2}",
+        row(
             format!("track+forecast, {samples} sample(s)"),
-            median(times),
-            min
+            plan.program().len(),
+            times,
         );
         stages(&gpu, plan.program(), steps);
     }
     if let Ok(policy) = model.policy() {
         let pc = policy.config().clone();
-        let plan = ActPlan::new(&gpu, policy, 1, true).unwrap();
         let zn = rng.vec(pc.latent_tokens * pc.latent_dim, -1.0, 1.0);
         let zs = rng.vec(pc.latent_dim, -1.0, 1.0);
         let state = rng.vec(8, -1.0, 1.0);
-        plan.write_inputs(&gpu, &zn, &zs, &state, None, 0).unwrap();
-        plan.run(&gpu).unwrap();
-        let times: Vec<f64> = (0..runs.max(20))
-            .map(|_| {
-                let t0 = Instant::now();
-                plan.run(&gpu).unwrap();
-                t0.elapsed().as_secs_f64() * 1e3
-            })
-            .collect();
-        let min = times.iter().cloned().fold(f64::INFINITY, f64::min);
-        println!(
-            "{:<34} {:>12.3} {:>12.3}",
-            "act() (10 Euler steps), batch 1",
-            median(times),
-            min
-        );
-        stages(&gpu, plan.program(), 0);
+        // The per-layer path first: the baseline of the fused kernel, in the same process.
+        let mut medians = Vec::new();
+        for path in [ActPath::Layers, ActPath::Fused] {
+            let Ok(plan) = ActPlan::with_path(&gpu, policy, 1, true, path) else {
+                println!("act(): the policy does not fit the fused kernel");
+                continue;
+            };
+            plan.write_inputs(&gpu, &zn, &zs, &state, None, 0).unwrap();
+            plan.run(&gpu).unwrap();
+            let times: Vec<f64> = (0..runs.max(50))
+                .map(|_| {
+                    let t0 = Instant::now();
+                    plan.run(&gpu).unwrap();
+                    t0.elapsed().as_secs_f64() * 1e3
+                })
+                .collect();
+            medians.push(median(times.clone()));
+            row(
+                format!("act() (10 Euler steps), batch 1, {path:?}"),
+                plan.program().len(),
+                times,
+            );
+            stages(&gpu, plan.program(), 0);
+        }
+        if let [layers, fused] = medians[..] {
+            println!(
+                "act(): fused {:.2}× faster than per-layer (median wall-clock, same process)",
+                layers / fused
+            );
+        }
     }
 }

@@ -29,6 +29,7 @@ shaders!(
     "sampler",
     "random",
     "probe",
+    "policy_act" with "activations",
 );
 
 /// The source of shader `name`, if it is in the registry.

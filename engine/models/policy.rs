@@ -7,12 +7,128 @@
 //! (t_k = k/n is known at load), and only the y part runs every step.
 
 use crate::error::{Error, Result};
-use crate::gpu::{Gpu, Program, Tensor};
+use crate::gpu::{Binding, Gpu, PipelineKey, Program, Tensor};
 use crate::models::scope::Scope;
-use crate::ops::{columns, elementwise, film, linear::Linear, Activation};
+use crate::ops::{
+    columns, elementwise, expect_distinct, expect_numel, film, linear::Linear, Activation,
+};
 use crate::weights::PolicyConfig;
 
-/// The policy's weights on the GPU.
+/// A linear layer's host weights in PyTorch's layout: weight `[out, in]`, bias `[out]`.
+#[derive(Debug, Clone)]
+pub struct DenseWeights {
+    /// `[out, in]`, row-major.
+    pub weight: Vec<f32>,
+    /// `[out]`.
+    pub bias: Vec<f32>,
+}
+
+/// The policy's weights on the host, as the checkpoint names them (SPEC §8): `cm.{2k}`,
+/// `cs.{2k}` and `net.{2k}` linear layers, and `policy_norm.y_mean`, `y_std`.
+#[derive(Debug, Clone)]
+pub struct PolicyWeights {
+    /// The token MLP applied to every z_noisy token.
+    pub cm: Vec<DenseWeights>,
+    /// The token MLP applied to z_S.
+    pub cs: Vec<DenseWeights>,
+    /// The velocity MLP; `net[0]` reads the whole input `[cm flat, cs, state, y, t]`.
+    pub net: Vec<DenseWeights>,
+    /// Mean of the normalised flow state.
+    pub y_mean: Vec<f32>,
+    /// Standard deviation of the normalised flow state.
+    pub y_std: Vec<f32>,
+}
+
+impl PolicyWeights {
+    /// Read `policy` (scope) and `policy_norm` (norm) for `p`.
+    pub fn read(scope: &Scope, norm: &Scope, p: &PolicyConfig) -> Result<Self> {
+        let dense = |name: String| -> Result<DenseWeights> {
+            let s = scope.sub(&name);
+            Ok(DenseWeights {
+                weight: s.get("weight")?.to_vec(),
+                bias: s.get("bias")?.to_vec(),
+            })
+        };
+        let tokens = |name: &str| -> Result<Vec<DenseWeights>> {
+            (0..p.token_mlp.len())
+                .map(|k| dense(format!("{name}.{}", 2 * k)))
+                .collect()
+        };
+        Ok(PolicyWeights {
+            cm: tokens("cm")?,
+            cs: tokens("cs")?,
+            net: (0..=p.hidden.len())
+                .map(|k| dense(format!("net.{}", 2 * k)))
+                .collect::<Result<_>>()?,
+            y_mean: norm.get("y_mean")?.to_vec(),
+            y_std: norm.get("y_std")?.to_vec(),
+        })
+    }
+
+    /// Check every shape against `p`, naming the first layer that does not fit.
+    pub fn check(&self, p: &PolicyConfig) -> Result<()> {
+        let fit = |name: String, w: &DenseWeights, i: usize, o: usize| -> Result<()> {
+            if w.weight.len() != i * o || w.bias.len() != o {
+                return Err(Error::shape(
+                    "policy",
+                    format!(
+                        "{name} must be [{o}, {i}] with bias [{o}], got {} and {} values",
+                        w.weight.len(),
+                        w.bias.len()
+                    ),
+                ));
+            }
+            Ok(())
+        };
+        for (name, mlp) in [("cm", &self.cm), ("cs", &self.cs)] {
+            if mlp.len() != p.token_mlp.len() {
+                return Err(Error::shape(
+                    "policy",
+                    format!(
+                        "{name} has {} layers, the config {}",
+                        mlp.len(),
+                        p.token_mlp.len()
+                    ),
+                ));
+            }
+            let mut i = p.latent_dim;
+            for (k, (w, &o)) in mlp.iter().zip(&p.token_mlp).enumerate() {
+                fit(format!("{name}.{}", 2 * k), w, i, o)?;
+                i = o;
+            }
+        }
+        let dims: Vec<usize> = std::iter::once(p.input_features())
+            .chain(p.hidden.iter().copied())
+            .chain(std::iter::once(p.y_len()))
+            .collect();
+        if self.net.len() + 1 != dims.len() {
+            return Err(Error::shape(
+                "policy",
+                format!(
+                    "net has {} layers, the config {}",
+                    self.net.len(),
+                    dims.len() - 1
+                ),
+            ));
+        }
+        for (k, w) in self.net.iter().enumerate() {
+            fit(format!("net.{}", 2 * k), w, dims[k], dims[k + 1])?;
+        }
+        for (name, v) in [("y_mean", &self.y_mean), ("y_std", &self.y_std)] {
+            if v.len() != p.y_len() {
+                return Err(Error::shape(
+                    "policy_norm",
+                    format!("{name} must hold {} values, got {}", p.y_len(), v.len()),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The policy's weights on the GPU: the per-layer path (one dispatch per layer, the reference)
+/// and, where its activations fit one workgroup's memory, the fused path of
+/// `shaders/policy_act.wgsl` (one dispatch for the whole act()).
 pub struct Policy {
     cfg: PolicyConfig,
     cm: Vec<Linear>,
@@ -24,45 +140,70 @@ pub struct Policy {
     t_rows: Vec<Tensor>,
     rest: Vec<Linear>,
     denormalise: Tensor,
+    fused: Option<FusedPolicy>,
 }
 
-fn token_mlp(gpu: &Gpu, scope: &Scope, name: &str, p: &PolicyConfig) -> Result<Vec<Linear>> {
+fn token_mlp(gpu: &Gpu, name: &str, mlp: &[DenseWeights], p: &PolicyConfig) -> Result<Vec<Linear>> {
     let mut i = p.latent_dim;
     let n = p.token_mlp.len();
     p.token_mlp
         .iter()
+        .zip(mlp)
         .enumerate()
-        .map(|(k, &o)| {
-            let act = if k + 1 < n || p.token_mlp_final_relu {
-                Activation::Relu
-            } else {
-                Activation::None
-            };
-            let l = scope.linear(gpu, &format!("{name}.{}", 2 * k), i, o, act);
+        .map(|(k, (&o, w))| {
+            let l = Linear::new(
+                gpu,
+                &format!("policy.{name}.{}", 2 * k),
+                &w.weight,
+                Some(&w.bias),
+                i,
+                o,
+                token_activation(p, k, n),
+            );
             i = o;
             l
         })
         .collect()
 }
 
+fn token_activation(p: &PolicyConfig, k: usize, n: usize) -> Activation {
+    if k + 1 < n || p.token_mlp_final_relu {
+        Activation::Relu
+    } else {
+        Activation::None
+    }
+}
+
+/// The column ranges of the first layer's input: cm flat, cs, state, y, t.
+fn first_columns(p: &PolicyConfig) -> [usize; 5] {
+    let tok = p.token_out();
+    let a0 = p.latent_tokens * tok;
+    [
+        a0,
+        a0 + tok,
+        a0 + tok + 8,
+        p.input_features() - 1,
+        p.input_features(),
+    ]
+}
+
 impl Policy {
     /// Load `policy` and `policy_norm`.
     pub fn load(gpu: &Gpu, scope: &Scope, norm: &Scope, p: &PolicyConfig) -> Result<Self> {
-        let tok = p.token_out();
+        Self::new(gpu, p, &PolicyWeights::read(scope, norm, p)?)
+    }
+
+    /// Upload host weights for `p`.
+    pub fn new(gpu: &Gpu, p: &PolicyConfig, w: &PolicyWeights) -> Result<Self> {
+        w.check(p)?;
         let h = p.hidden[0];
         let cols = p.input_features();
-        let w = scope.get("net.0.weight")?;
-        let b = scope.get("net.0.bias")?;
-        let (a0, a1, a2, a3) = (
-            p.latent_tokens * tok,
-            p.latent_tokens * tok + tok,
-            p.latent_tokens * tok + tok + 8,
-            cols - 1,
-        );
+        let (net0, b) = (&w.net[0].weight, &w.net[0].bias);
+        let [a0, a1, a2, a3, _] = first_columns(p);
         let first_latents = Linear::new(
             gpu,
             "policy.net.0[cm]",
-            &columns(w, h, cols, 0, a0),
+            &columns(net0, h, cols, 0, a0),
             Some(b),
             a0,
             h,
@@ -71,16 +212,16 @@ impl Policy {
         let first_scene = Linear::new(
             gpu,
             "policy.net.0[cs]",
-            &columns(w, h, cols, a0, a1),
+            &columns(net0, h, cols, a0, a1),
             None,
-            tok,
+            a1 - a0,
             h,
             Activation::None,
         )?;
         let first_state = Linear::new(
             gpu,
             "policy.net.0[state]",
-            &columns(w, h, cols, a1, a2),
+            &columns(net0, h, cols, a1, a2),
             None,
             8,
             h,
@@ -89,13 +230,13 @@ impl Policy {
         let first_y = Linear::new(
             gpu,
             "policy.net.0[y]",
-            &columns(w, h, cols, a2, a3),
+            &columns(net0, h, cols, a2, a3),
             None,
             p.y_len(),
             h,
             Activation::Relu,
         )?;
-        let w_t = columns(w, h, cols, a3, cols);
+        let w_t = columns(net0, h, cols, a3, cols);
         let n = p.euler_steps;
         let t_rows = (0..n)
             .map(|k| {
@@ -104,33 +245,31 @@ impl Policy {
                 Tensor::from_f32(gpu, "policy.net.0[t]", &[1, h], &row)
             })
             .collect::<Result<_>>()?;
-        let mut rest = Vec::new();
-        let dims: Vec<usize> = p
-            .hidden
-            .iter()
-            .copied()
-            .chain(std::iter::once(p.y_len()))
-            .collect();
-        for k in 1..dims.len() {
-            let act = if k + 1 < dims.len() {
-                Activation::Relu
-            } else {
-                Activation::None
-            };
-            rest.push(scope.linear(gpu, &format!("net.{}", 2 * k), dims[k - 1], dims[k], act)?);
-        }
+        let dims = rest_dims(p);
+        let rest = (1..dims.len())
+            .map(|k| {
+                Linear::new(
+                    gpu,
+                    &format!("policy.net.{}", 2 * k),
+                    &w.net[k].weight,
+                    Some(&w.net[k].bias),
+                    dims[k - 1],
+                    dims[k],
+                    rest_activation(k, dims.len()),
+                )
+            })
+            .collect::<Result<_>>()?;
         // y·std + mean as FiLM with γ = std − 1, β = mean.
-        let std = norm.get("y_std")?;
-        let mean = norm.get("y_mean")?;
-        let gb: Vec<f32> = std
+        let gb: Vec<f32> = w
+            .y_std
             .iter()
             .map(|s| s - 1.0)
-            .chain(mean.iter().copied())
+            .chain(w.y_mean.iter().copied())
             .collect();
         Ok(Policy {
             cfg: p.clone(),
-            cm: token_mlp(gpu, scope, "cm", p)?,
-            cs: token_mlp(gpu, scope, "cs", p)?,
+            cm: token_mlp(gpu, "cm", &w.cm, p)?,
+            cs: token_mlp(gpu, "cs", &w.cs, p)?,
             first_latents,
             first_scene,
             first_state,
@@ -138,7 +277,13 @@ impl Policy {
             t_rows,
             rest,
             denormalise: Tensor::from_f32(gpu, "policy_norm", &[1, 2 * p.y_len()], &gb)?,
+            fused: FusedPolicy::new(gpu, p, w)?,
         })
+    }
+
+    /// The fused one-dispatch act(), where this policy's activations fit one workgroup's memory.
+    pub fn fused(&self) -> Option<&FusedPolicy> {
+        self.fused.as_ref()
     }
 
     /// The configuration.
@@ -257,5 +402,202 @@ impl Policy {
             p.y_len(),
         )?;
         Ok(out)
+    }
+}
+
+/// Widths of the velocity MLP after its first layer's input: hidden…, y.
+fn rest_dims(p: &PolicyConfig) -> Vec<usize> {
+    p.hidden
+        .iter()
+        .copied()
+        .chain(std::iter::once(p.y_len()))
+        .collect()
+}
+
+fn rest_activation(k: usize, n: usize) -> Activation {
+    if k + 1 < n {
+        Activation::Relu
+    } else {
+        Activation::None
+    }
+}
+
+/// Floats of workgroup memory the fused kernel has (`SCRATCH` in `shaders/policy_act.wgsl`).
+pub const FUSED_SCRATCH_FLOATS: usize = 4096;
+/// Layers the fused kernel's plan can describe (token MLPs twice, plus the velocity MLP's rest).
+pub const FUSED_MAX_LAYERS: usize = 24;
+
+/// The whole act() as one dispatch (`shaders/policy_act.wgsl`): every weight packed transposed
+/// into one buffer, and the plan (offsets into it and into workgroup memory) as a uniform.
+pub struct FusedPolicy {
+    params: Tensor,
+    plan: Vec<u32>,
+    scratch_floats: usize,
+}
+
+impl FusedPolicy {
+    /// Pack `w`; `None` where the activations of one batch row do not fit the kernel's
+    /// workgroup memory or its layer table (then only the per-layer path runs).
+    fn new(gpu: &Gpu, p: &PolicyConfig, w: &PolicyWeights) -> Result<Option<Self>> {
+        let (t, d, ylen, h0) = (p.latent_tokens, p.latent_dim, p.y_len(), p.hidden[0]);
+        let tok = p.token_out();
+        let widest_token = p.token_mlp.iter().copied().max().unwrap_or(0);
+        let widest_hidden = p.hidden.iter().copied().max().unwrap_or(0);
+        let cols = p.input_features();
+        let [_, _, n_cond, y_end, _] = first_columns(p);
+        let n_rest = rest_dims(p).len() - 1;
+        // Workgroup memory: [condition | first-layer condition | y], then the token phase and the
+        // Euler phase share what follows.
+        let (cat, cond, y) = (0, n_cond, n_cond + h0);
+        let union = y + ylen;
+        let (zn, zs) = (union, union + t * d);
+        let (ping, pong) = (zs + d, zs + d + t * widest_token);
+        let token_end = pong + t * widest_token;
+        let (e_ping, e_pong, vel) = (union, union + widest_hidden, union + 2 * widest_hidden);
+        let euler_end = vel + ylen;
+        let scratch_floats = token_end.max(euler_end);
+        let layers = 2 * p.token_mlp.len() + n_rest;
+        if scratch_floats > FUSED_SCRATCH_FLOATS || layers > FUSED_MAX_LAYERS {
+            return Ok(None);
+        }
+        // Every block is whole vec4s, so offsets are in vec4 units (`params` is vec4 in WGSL).
+        let mut params: Vec<f32> = Vec::new();
+        // Columns from..to of a row-major [rows, cols] matrix, transposed to [to − from][rows],
+        // each row of the result zero-padded to whole vec4s.
+        let push_transposed = |params: &mut Vec<f32>, m: &[f32], rows: usize, cols, from, to| {
+            let at = params.len() / 4;
+            let padded = rows.div_ceil(4) * 4;
+            for i in from..to {
+                params.extend((0..padded).map(|r| if r < rows { m[r * cols + i] } else { 0.0 }));
+            }
+            at
+        };
+        let push_padded = |params: &mut Vec<f32>, v: &[f32]| {
+            let at = params.len() / 4;
+            params.extend_from_slice(v);
+            params.resize(params.len().next_multiple_of(4), 0.0);
+            at
+        };
+        let mut table: Vec<[usize; 4]> = Vec::new();
+        let mut acts: Vec<u32> = Vec::new();
+        for mlp in [&w.cm, &w.cs] {
+            let mut i = d;
+            for (k, (l, &o)) in mlp.iter().zip(&p.token_mlp).enumerate() {
+                let wo = push_transposed(&mut params, &l.weight, o, i, 0, i);
+                let bo = push_padded(&mut params, &l.bias);
+                table.push([wo, bo, i, o]);
+                acts.push(token_activation(p, k, p.token_mlp.len()).code());
+                i = o;
+            }
+        }
+        let dims = rest_dims(p);
+        for k in 1..dims.len() {
+            let l = &w.net[k];
+            let wo = push_transposed(&mut params, &l.weight, dims[k], dims[k - 1], 0, dims[k - 1]);
+            let bo = push_padded(&mut params, &l.bias);
+            table.push([wo, bo, dims[k - 1], dims[k]]);
+            acts.push(rest_activation(k, dims.len()).code());
+        }
+        let net0 = &w.net[0].weight;
+        let first_cond = push_transposed(&mut params, net0, h0, cols, 0, n_cond);
+        let first_bias = push_padded(&mut params, &w.net[0].bias);
+        let first_y = push_transposed(&mut params, net0, h0, cols, n_cond, y_end);
+        let first_t = push_transposed(&mut params, net0, h0, cols, y_end, cols);
+        let norm = push_padded(&mut params, &w.y_std);
+        push_padded(&mut params, &w.y_mean);
+        if params.len() / 4 >= u32::MAX as usize {
+            return Ok(None);
+        }
+        let u = |v: usize| v as u32;
+        let mut plan: Vec<u32> = vec![
+            u(t),
+            u(d),
+            u(p.token_mlp.len()),
+            u(n_rest),
+            u(ylen),
+            u(h0),
+            u(n_cond),
+            u(p.euler_steps),
+            u(first_cond),
+            u(first_bias),
+            u(first_y),
+            u(first_t),
+            u(norm),
+            u(tok),
+            u(widest_token),
+            u(widest_hidden),
+            u(cat),
+            u(cond),
+            u(y),
+            u(union),
+            u(zn),
+            u(zs),
+            u(ping),
+            u(pong),
+            u(e_ping),
+            u(e_pong),
+            u(vel),
+            0,
+        ];
+        for k in 0..FUSED_MAX_LAYERS {
+            plan.extend(table.get(k).unwrap_or(&[0; 4]).map(u));
+        }
+        acts.resize(FUSED_MAX_LAYERS, 0);
+        plan.extend(acts);
+        Ok(Some(FusedPolicy {
+            params: Tensor::from_f32(gpu, "policy.fused.params", &[params.len()], &params)?,
+            plan,
+            scratch_floats,
+        }))
+    }
+
+    /// Floats of workgroup memory one batch row uses (at most [`FUSED_SCRATCH_FLOATS`]).
+    pub fn scratch_floats(&self) -> usize {
+        self.scratch_floats
+    }
+
+    /// Record the whole act() for `batch` rows as one dispatch: z_noisy `[batch, T', d]`, z_S
+    /// `[batch, d]`, state `[batch, 8]`, y(0) `[batch, horizon·controls]` into the controls
+    /// `[batch, horizon, controls]`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record(
+        &self,
+        gpu: &Gpu,
+        program: &mut Program,
+        p: &PolicyConfig,
+        z_noisy: &Tensor,
+        z_scene: &Tensor,
+        state: &Tensor,
+        y0: &Tensor,
+        controls: &Tensor,
+        batch: usize,
+    ) -> Result<()> {
+        let op = "policy.act (fused)";
+        expect_numel(
+            op,
+            "z_noisy",
+            z_noisy,
+            batch * p.latent_tokens * p.latent_dim,
+        )?;
+        expect_numel(op, "z_scene", z_scene, batch * p.latent_dim)?;
+        expect_numel(op, "state", state, batch * 8)?;
+        expect_numel(op, "y0", y0, batch * p.y_len())?;
+        expect_numel(op, "controls", controls, batch * p.y_len())?;
+        expect_distinct(op, controls, &[z_noisy, z_scene, state, y0])?;
+        program.dispatch(
+            gpu,
+            op,
+            PipelineKey::new("policy_act", "act"),
+            &[
+                Binding::Uniform(bytemuck::cast_slice(&self.plan)),
+                Binding::Tensor(&self.params),
+                Binding::Tensor(z_noisy),
+                Binding::Tensor(z_scene),
+                Binding::Tensor(state),
+                Binding::Tensor(y0),
+                Binding::Tensor(controls),
+            ],
+            [batch as u32, 1, 1],
+        )
     }
 }

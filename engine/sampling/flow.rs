@@ -5,9 +5,19 @@ use crate::gpu::{Gpu, Program, Tensor};
 use crate::models::policy::Policy;
 use crate::ops::{random, sampler};
 
+/// Which kernels an [`ActPlan`] records.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ActPath {
+    /// The whole act() in one dispatch (`shaders/policy_act.wgsl`), where the policy fits it.
+    Fused,
+    /// One dispatch per layer and Euler update: the reference path.
+    Layers,
+}
+
 /// act() for a batch of B observations, planned once.
 pub struct ActPlan {
     program: Program,
+    path: ActPath,
     batch: usize,
     z_noisy: Tensor,
     z_scene: Tensor,
@@ -19,8 +29,27 @@ pub struct ActPlan {
 
 impl ActPlan {
     /// Plan for `batch` observations; y(0) from the in-shader generator (`generated`) or
-    /// written by the caller.
+    /// written by the caller. Records the fused kernel where the policy fits it and the batch
+    /// fits one grid dimension, else the per-layer path.
     pub fn new(gpu: &Gpu, policy: &Policy, batch: usize, generated: bool) -> Result<Self> {
+        let max = gpu.report().limits.max_compute_workgroups_per_dimension as usize;
+        let path = if policy.fused().is_some() && batch <= max {
+            ActPath::Fused
+        } else {
+            ActPath::Layers
+        };
+        Self::with_path(gpu, policy, batch, generated, path)
+    }
+
+    /// Plan with the kernels of `path`; [`ActPath::Fused`] errors where the policy does not fit
+    /// the fused kernel.
+    pub fn with_path(
+        gpu: &Gpu,
+        policy: &Policy,
+        batch: usize,
+        generated: bool,
+        path: ActPath,
+    ) -> Result<Self> {
         if batch == 0 {
             return Err(Error::Input {
                 call: "act".into(),
@@ -64,19 +93,45 @@ impl ActPlan {
         } else {
             None
         };
-        let controls = record_act(
-            gpu,
-            &mut program,
-            policy,
-            &z_noisy,
-            &z_scene,
-            &state,
-            &y0,
-            batch,
-        )?;
+        let controls = match path {
+            ActPath::Layers => record_act(
+                gpu,
+                &mut program,
+                policy,
+                &z_noisy,
+                &z_scene,
+                &state,
+                &y0,
+                batch,
+            )?,
+            ActPath::Fused => {
+                let fused = policy.fused().ok_or_else(|| Error::Input {
+                    call: "act".into(),
+                    problem: format!(
+                        "the policy's activations do not fit the fused kernel's {} floats of workgroup memory",
+                        crate::models::policy::FUSED_SCRATCH_FLOATS
+                    ),
+                })?;
+                let controls =
+                    Tensor::zeros(gpu, "policy.controls", &[batch, p.horizon, p.controls]);
+                fused.record(
+                    gpu,
+                    &mut program,
+                    p,
+                    &z_noisy,
+                    &z_scene,
+                    &state,
+                    &y0,
+                    &controls,
+                    batch,
+                )?;
+                controls
+            }
+        };
         gpu.check_errors("planning ActPlan")?;
         Ok(ActPlan {
             program,
+            path,
             batch,
             z_noisy,
             z_scene,
@@ -90,6 +145,16 @@ impl ActPlan {
     /// The planned program.
     pub fn program(&self) -> &Program {
         &self.program
+    }
+
+    /// The controls tensor each run writes (`[B, horizon, controls]`).
+    pub fn output(&self) -> &Tensor {
+        &self.controls
+    }
+
+    /// The kernels it runs.
+    pub fn path(&self) -> ActPath {
+        self.path
     }
 
     /// Batch size.

@@ -1,5 +1,5 @@
 // Shared prelude: the activations of every kernel that applies one, selected by the module's
-// `override ACT: u32` (0 none, 1 ReLU, 2 GELU (erf), 3 GELU (tanh), 4 SiLU). engine/shaders.rs
+// `override ACT: u32` (or per call by code) (0 none, 1 ReLU, 2 GELU (erf), 3 GELU (tanh), 4 SiLU). engine/shaders.rs
 // joins this file after each shader that uses it; naga validates the joined module. The
 // plain-Rust references are in engine/reference.rs (`activate`), the host enum in engine/ops/mod.rs (`Activation`).
 
@@ -18,12 +18,19 @@ fn tanh_safe(v: f32) -> f32 {
     return select(r, -r, v < 0.0);
 }
 
-fn activate(v: f32) -> f32 {
-    switch ACT {
+// The activation of `code` (the host's `Activation::code`): for kernels whose layers differ in
+// activation within one dispatch (the fused policy).
+fn activate_code(v: f32, code: u32) -> f32 {
+    switch code {
         case 1u: { return max(v, 0.0); }
         case 2u: { return 0.5 * v * (1.0 + erf_approx(v * 0.70710678118654752)); }
         case 3u: { return 0.5 * v * (1.0 + tanh_safe(0.7978845608028654 * (v + 0.044715 * v * v * v))); }
         case 4u: { return v / (1.0 + exp(-v)); }
         default: { return v; }
     }
+}
+
+// The activation of the module's `override ACT`.
+fn activate(v: f32) -> f32 {
+    return activate_code(v, ACT);
 }
