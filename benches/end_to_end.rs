@@ -13,6 +13,7 @@ use std::time::Instant;
 use humanflow::ops::probe;
 use humanflow::sampling::ddpm::TrackForecastPlan;
 use humanflow::sampling::flow::{ActPath, ActPlan};
+use humanflow::streaming::{Tracker, TrackerSettings};
 use humanflow::weights::Weights;
 use humanflow::HumanFlow;
 use humanflow::{Gpu, Program, Tensor};
@@ -148,16 +149,39 @@ fn main() {
         .map(|_| rng.uniform(0.0, 3.0).floor() - 1.0)
         .collect();
     let steps = c.diffusion.inference_timesteps.len();
+    let weight_bytes: u64 = w
+        .config()
+        .expected_tensors()
+        .iter()
+        .map(|(_, shape)| 4 * shape.iter().product::<usize>() as u64)
+        .sum();
     println!(
-        "{:<40} {:>10} {:>10} {:>10} {:>10}",
-        "call", "dispatches", "median ms", "p99 ms", "min ms"
+        "weights: {:.1} MB as f32; scratch = the shared buffers of a plan's intermediates (planned by lifetime)\n",
+        weight_bytes as f64 / 1e6
     );
-    let row = |name: String, dispatches: usize, times: Vec<f64>| {
+    println!(
+        "{:<40} {:>10} {:>12} {:>10} {:>10} {:>10}",
+        "call", "dispatches", "scratch MB", "median ms", "p99 ms", "min ms"
+    );
+    let row = |name: String, program: &Program, times: Vec<f64>| {
         let min = times.iter().cloned().fold(f64::INFINITY, f64::min);
+        let s = program.scratch().unwrap_or_default();
         println!(
-            "{name:<40} {dispatches:>10} {:>10.3} {:>10.3} {min:>10.3}",
+            "{name:<40} {:>10} {:>12} {:>10.3} {:>10.3} {min:>10.3}",
+            program.len(),
+            format!(
+                "{:.2} ({:.0}%)",
+                s.bytes as f64 / 1e6,
+                100.0 * s.bytes as f64 / weight_bytes as f64
+            ),
             median(times.clone()),
             p99(times)
+        );
+        println!(
+            "    {} intermediates in {} buffers; {:.1} MB with a buffer each",
+            s.tensors,
+            s.buffers,
+            s.unshared_bytes as f64 / 1e6
         );
     };
     for samples in [1usize, 10] {
@@ -172,7 +196,7 @@ fn main() {
             .collect();
         row(
             format!("track+forecast, {samples} sample(s)"),
-            plan.program().len(),
+            plan.program(),
             times,
         );
         stages(&gpu, plan.program(), steps);
@@ -201,7 +225,7 @@ fn main() {
             medians.push(median(times.clone()));
             row(
                 format!("act() (10 Euler steps), batch 1, {path:?}"),
-                plan.program().len(),
+                plan.program(),
                 times,
             );
             stages(&gpu, plan.program(), 0);
@@ -213,4 +237,27 @@ fn main() {
             );
         }
     }
+
+    // The streaming tracker: one push per frame (window building, the planned call, world
+    // transform and sample statistics), 10 samples, a walking person with joints hidden.
+    let settings = TrackerSettings {
+        history: 24,
+        samples: 10,
+        seed: 0,
+    };
+    let mut tracker = Tracker::new(&gpu, m, settings).unwrap();
+    let mut times = Vec::new();
+    for t in 0..runs.max(30) {
+        let f: humanflow::motion::window::Frame =
+            std::array::from_fn(|j| [0.1 * t as f64 + 0.02 * j as f64, 0.05 * j as f64, 0.9]);
+        let v: [bool; 22] = std::array::from_fn(|j| j < 3 || (j + t) % 4 != 0);
+        let t0 = Instant::now();
+        tracker.push(&f, &v).unwrap();
+        times.push(t0.elapsed().as_secs_f64() * 1e3);
+    }
+    row(
+        "Tracker::push per frame, 10 samples".into(),
+        tracker.plan().program(),
+        times,
+    );
 }

@@ -32,6 +32,7 @@ pub mod sampling;
 pub mod scene;
 pub mod selfcheck;
 pub mod shaders;
+pub mod streaming;
 pub mod tracking;
 pub mod training;
 pub mod verify;

@@ -91,6 +91,7 @@ impl HumanFlow {
         let xt = Tensor::from_f32(gpu, call, &[b, window, enc.in_features()], x)?;
         let mut p = Program::new();
         let z = enc.record(gpu, &mut p, &xt, b, window)?;
+        p.keep(&z);
         p.run(gpu)?;
         z.read_f32(gpu)
     }
@@ -121,6 +122,7 @@ impl HumanFlow {
         let zt = Tensor::from_f32(gpu, "decode.z", &[b, tok, d], z)?;
         let mut p = Program::new();
         let h = m.decoder().record(gpu, &mut p, &zt, b, tok)?;
+        p.keep(&h);
         p.run(gpu)?;
         h.read_f32(gpu)
     }
@@ -133,6 +135,7 @@ impl HumanFlow {
         let gt = Tensor::from_f32(gpu, "encode_scene.grid", &[b, g[0], g[1], g[2]], grids)?;
         let mut p = Program::new();
         let z = m.scene_encoder().record(gpu, &mut p, &gt, b)?;
+        p.keep(&z);
         p.run(gpu)?;
         z.read_f32(gpu)
     }
@@ -180,6 +183,7 @@ impl HumanFlow {
         let x0 = m
             .denoiser()
             .record_step(gpu, &mut p, &cond, &xt, &tt, b, tok)?;
+        p.keep(&x0);
         p.run(gpu)?;
         x0.read_f32(gpu)
     }

@@ -121,6 +121,8 @@ impl PolicyPlanner {
         let z_noisy = m
             .noisy_encoder()
             .record(&gpu, &mut encode, &observation, 1, c.window)?;
+        encode.keep(&z_noisy);
+        encode.finish(&gpu)?;
         let act = ActPlan::new(&gpu, p, 1, true)?;
         gpu.check_errors("planning the policy planner")?;
         Ok(PolicyPlanner {

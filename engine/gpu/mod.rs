@@ -7,5 +7,5 @@ mod tensor;
 
 pub use context::{AdapterReport, Gpu, GpuOptions};
 pub use pipelines::PipelineKey;
-pub use program::{Binding, DispatchTiming, Program, Timings};
+pub use program::{Binding, DispatchTiming, Program, ScratchReport, Timings};
 pub use tensor::Tensor;

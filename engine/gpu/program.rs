@@ -1,25 +1,58 @@
-//! A program: a flat list of prepared dispatches (pipeline + bind group + grid), recorded into
+//! A program: a flat list of prepared dispatches (pipeline + bindings + grid), recorded into
 //! one compute pass and submitted at once. Models compile their whole forward pass or denoising
 //! loop into one program at plan time and run it many times.
+//!
+//! Memory is planned by lifetime: the intermediates ([`Tensor::scratch`]) of a program are placed
+//! when it is finished ([`Program::finish`], or its first run) in shared buffers, each reused by
+//! intermediates whose first-to-last dispatches do not overlap; [`Program::scratch_bytes`] is
+//! what they take.
 
-use std::sync::Arc;
+use std::collections::HashMap;
+use std::sync::{Arc, OnceLock};
 
 use wgpu::util::DeviceExt;
 
+use super::tensor::Storage;
 use super::{Gpu, PipelineKey, Tensor};
 use crate::error::{Error, Result};
+
+enum Bound {
+    Tensor(Tensor),
+    Uniform(wgpu::Buffer),
+    Unused,
+}
 
 struct Dispatch {
     label: String,
     pipeline: Arc<wgpu::ComputePipeline>,
-    bind_group: wgpu::BindGroup,
+    bindings: Vec<Bound>,
     workgroups: [u32; 3],
+}
+
+/// What placing a program's intermediates gave.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ScratchReport {
+    /// Intermediates placed.
+    pub tensors: usize,
+    /// Shared buffers they were placed in.
+    pub buffers: usize,
+    /// Bytes of those buffers.
+    pub bytes: u64,
+    /// Bytes the intermediates would take with a buffer each.
+    pub unshared_bytes: u64,
+}
+
+struct Finished {
+    bind_groups: Vec<wgpu::BindGroup>,
+    scratch: ScratchReport,
+    _buffers: Vec<Arc<wgpu::Buffer>>,
 }
 
 /// A recorded sequence of dispatches.
 #[derive(Default)]
 pub struct Program {
     dispatches: Vec<Dispatch>,
+    finished: OnceLock<std::result::Result<Finished, String>>,
 }
 
 /// One dispatch's time from timestamp queries (or host time where the adapter has none).
@@ -89,9 +122,17 @@ impl Program {
         self.dispatches.iter().map(|d| d.label.as_str())
     }
 
-    /// Append another program's dispatches.
-    pub fn extend(&mut self, other: Program) {
+    /// Append another program's dispatches; neither may have been finished or run (their
+    /// intermediates are placed once, for the whole).
+    pub fn extend(&mut self, other: Program) -> Result<()> {
+        if self.finished.get().is_some() || other.finished.get().is_some() {
+            return Err(Error::shape(
+                "program",
+                "cannot extend a program that has been finished or run",
+            ));
+        }
         self.dispatches.extend(other.dispatches);
+        Ok(())
     }
 
     /// Record one dispatch of pipeline `key` over `workgroups`, with `bindings` at
@@ -112,86 +153,259 @@ impl Program {
                 format!("grid {workgroups:?} exceeds the adapter's {max} workgroups per dimension"),
             ));
         }
+        if self.finished.get().is_some() {
+            return Err(Error::shape(
+                label,
+                "the program has already been finished (run); record into a new program",
+            ));
+        }
         let pipeline = gpu.pipeline(key);
-        let uniforms: Vec<Option<wgpu::Buffer>> = bindings
+        let bindings = bindings
             .iter()
             .map(|b| match b {
+                Binding::Tensor(t) => Bound::Tensor((*t).clone()),
                 Binding::Uniform(bytes) => {
                     let mut padded = bytes.to_vec();
                     padded.resize(bytes.len().next_multiple_of(16).max(16), 0);
-                    Some(
-                        gpu.device
-                            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                                label: Some(&label),
-                                contents: &padded,
-                                usage: wgpu::BufferUsages::UNIFORM,
-                            }),
-                    )
+                    Bound::Uniform(gpu.device.create_buffer_init(
+                        &wgpu::util::BufferInitDescriptor {
+                            label: Some(&label),
+                            contents: &padded,
+                            usage: wgpu::BufferUsages::UNIFORM,
+                        },
+                    ))
                 }
-                Binding::Tensor(_) | Binding::Unused => None,
+                Binding::Unused => Bound::Unused,
             })
             .collect();
-        let entries: Vec<wgpu::BindGroupEntry> = bindings
-            .iter()
-            .zip(&uniforms)
-            .enumerate()
-            .filter_map(|(i, (b, u))| {
-                let resource = match b {
-                    Binding::Tensor(t) => t.buffer().as_entire_binding(),
-                    Binding::Uniform(_) => u.as_ref()?.as_entire_binding(),
-                    Binding::Unused => return None,
-                };
-                Some(wgpu::BindGroupEntry {
-                    binding: i as u32,
-                    resource,
-                })
-            })
-            .collect();
-        let bind_group = gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some(&label),
-            layout: &pipeline.get_bind_group_layout(0),
-            entries: &entries,
-        });
         if workgroups.contains(&0) {
             return Ok(());
         }
         self.dispatches.push(Dispatch {
             label,
             pipeline,
-            bind_group,
+            bindings,
             workgroups,
         });
         Ok(())
     }
 
-    /// Encode every dispatch into one compute pass of `encoder`.
-    pub fn encode(&self, encoder: &mut wgpu::CommandEncoder) {
+    /// Keep a scratch tensor live to the end of the program and readable afterwards (a plan's
+    /// output that a model's record function returned); other tensors are unaffected.
+    pub fn keep(&mut self, t: &Tensor) {
+        t.set_kept();
+    }
+
+    /// Place the intermediates and create the bind groups (done by the first run if not
+    /// before); errors name the problem. Idempotent.
+    pub fn finish(&self, gpu: &Gpu) -> Result<()> {
+        match self.finished.get_or_init(|| self.place(gpu)) {
+            Ok(_) => Ok(()),
+            Err(e) => Err(Error::Gpu {
+                during: "planning memory".into(),
+                message: e.clone(),
+            }),
+        }
+    }
+
+    /// What the intermediates take once placed (`None` before [`Program::finish`] or a run).
+    pub fn scratch(&self) -> Option<ScratchReport> {
+        match self.finished.get() {
+            Some(Ok(f)) => Some(f.scratch),
+            _ => None,
+        }
+    }
+
+    /// Bytes of the shared buffers of the intermediates (0 before the program is finished).
+    pub fn scratch_bytes(&self) -> u64 {
+        self.scratch().map_or(0, |r| r.bytes)
+    }
+
+    fn place(&self, gpu: &Gpu) -> std::result::Result<Finished, String> {
+        // Lifetime of every scratch storage: first and last dispatch that binds it.
+        struct Life<'a> {
+            tensor: &'a Tensor,
+            bytes: u64,
+            first: usize,
+            last: usize,
+        }
+        let mut lives: Vec<Life> = Vec::new();
+        let mut index: HashMap<*const Storage, usize> = HashMap::new();
+        for (i, d) in self.dispatches.iter().enumerate() {
+            for b in &d.bindings {
+                let Bound::Tensor(t) = b else { continue };
+                let Storage::Scratch(sc) = &**t.storage() else {
+                    continue;
+                };
+                if sc.placed.get().is_some() {
+                    return Err(format!(
+                        "intermediate {} of dispatch {} ({}) was placed by another program; an intermediate belongs to one program",
+                        t.name(),
+                        i,
+                        d.label
+                    ));
+                }
+                let key = Arc::as_ptr(t.storage());
+                let at = *index.entry(key).or_insert_with(|| {
+                    lives.push(Life {
+                        tensor: t,
+                        bytes: sc.bytes,
+                        first: i,
+                        last: i,
+                    });
+                    lives.len() - 1
+                });
+                lives[at].last = i;
+                if sc.kept.load(std::sync::atomic::Ordering::Relaxed) {
+                    lives[at].last = usize::MAX;
+                }
+            }
+        }
+        // Greedy by first use: the smallest free buffer that holds it, else the largest free one
+        // (grown), else a new one. A buffer is free once its last tenant's last dispatch is
+        // before this tenant's first, so tensors of one dispatch never share.
+        struct Slot {
+            bytes: u64,
+            busy_until: usize,
+        }
+        let mut slots: Vec<Slot> = Vec::new();
+        let mut home = vec![0usize; lives.len()];
+        for (k, l) in lives.iter().enumerate() {
+            let free = |s: &&Slot| s.busy_until < l.first;
+            let fit = slots
+                .iter()
+                .enumerate()
+                .filter(|(_, s)| free(s) && s.bytes >= l.bytes)
+                .min_by_key(|(_, s)| s.bytes)
+                .map(|(i, _)| i);
+            let grow = || {
+                slots
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, s)| free(s))
+                    .max_by_key(|(_, s)| s.bytes)
+                    .map(|(i, _)| i)
+            };
+            let at = match fit.or_else(grow) {
+                Some(i) => i,
+                None => {
+                    slots.push(Slot {
+                        bytes: 0,
+                        busy_until: 0,
+                    });
+                    slots.len() - 1
+                }
+            };
+            slots[at].bytes = slots[at].bytes.max(l.bytes);
+            slots[at].busy_until = l.last;
+            home[k] = at;
+        }
+        let buffers: Vec<Arc<wgpu::Buffer>> = slots
+            .iter()
+            .map(|s| {
+                Arc::new(gpu.device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("scratch"),
+                    size: s.bytes,
+                    usage: wgpu::BufferUsages::STORAGE
+                        | wgpu::BufferUsages::COPY_SRC
+                        | wgpu::BufferUsages::COPY_DST,
+                    mapped_at_creation: false,
+                }))
+            })
+            .collect();
+        for (l, &h) in lives.iter().zip(&home) {
+            if let Storage::Scratch(sc) = &**l.tensor.storage() {
+                let _ = sc.placed.set(buffers[h].clone());
+            }
+        }
+        let scratch = ScratchReport {
+            tensors: lives.len(),
+            buffers: buffers.len(),
+            bytes: slots.iter().map(|s| s.bytes).sum(),
+            unshared_bytes: lives.iter().map(|l| l.bytes).sum(),
+        };
+        let bind_groups = self
+            .dispatches
+            .iter()
+            .map(|d| {
+                let entries: Vec<wgpu::BindGroupEntry> = d
+                    .bindings
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(i, b)| {
+                        let resource = match b {
+                            Bound::Tensor(t) => match &**t.storage() {
+                                Storage::Owned(buf) => buf.as_entire_binding(),
+                                Storage::Scratch(sc) => {
+                                    wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                                        buffer: sc.placed.get()?,
+                                        offset: 0,
+                                        size: std::num::NonZeroU64::new(sc.bytes),
+                                    })
+                                }
+                            },
+                            Bound::Uniform(u) => u.as_entire_binding(),
+                            Bound::Unused => return None,
+                        };
+                        Some(wgpu::BindGroupEntry {
+                            binding: i as u32,
+                            resource,
+                        })
+                    })
+                    .collect();
+                gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
+                    label: Some(&d.label),
+                    layout: &d.pipeline.get_bind_group_layout(0),
+                    entries: &entries,
+                })
+            })
+            .collect();
+        Ok(Finished {
+            bind_groups,
+            scratch,
+            _buffers: buffers,
+        })
+    }
+
+    fn bind_groups(&self) -> &[wgpu::BindGroup] {
+        match self.finished.get() {
+            Some(Ok(f)) => &f.bind_groups,
+            _ => &[],
+        }
+    }
+
+    /// Encode every dispatch into one compute pass of `encoder` (after [`Program::finish`]).
+    pub fn encode(&self, gpu: &Gpu, encoder: &mut wgpu::CommandEncoder) -> Result<()> {
+        self.finish(gpu)?;
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
             label: Some("humanflow program"),
             timestamp_writes: None,
         });
-        for d in &self.dispatches {
+        for (d, bg) in self.dispatches.iter().zip(self.bind_groups()) {
             pass.set_pipeline(&d.pipeline);
-            pass.set_bind_group(0, &d.bind_group, &[]);
+            pass.set_bind_group(0, bg, &[]);
             pass.dispatch_workgroups(d.workgroups[0], d.workgroups[1], d.workgroups[2]);
         }
+        Ok(())
     }
 
     /// Submit the program without waiting.
-    pub fn submit(&self, gpu: &Gpu) {
+    pub fn submit(&self, gpu: &Gpu) -> Result<()> {
         let mut enc = gpu
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("program"),
             });
-        self.encode(&mut enc);
+        self.encode(gpu, &mut enc)?;
         gpu.queue.submit([enc.finish()]);
+        Ok(())
     }
 
     /// Submit and wait for completion.
     pub fn run(&self, gpu: &Gpu) -> Result<()> {
+        self.finish(gpu)?;
         let scope = gpu.device.push_error_scope(wgpu::ErrorFilter::Validation);
-        self.submit(gpu);
+        self.submit(gpu)?;
         let err = pollster::block_on(scope.pop());
         gpu.wait()?;
         // Errors raised while the program was recorded (outside this scope) come first.
@@ -209,6 +423,7 @@ impl Program {
     /// where the adapter allows it, else one pass per dispatch with pass timestamps, else the
     /// host clock around a submit+wait per dispatch.
     pub fn run_timed(&self, gpu: &Gpu) -> Result<Timings> {
+        self.finish(gpu)?;
         let r = gpu.report();
         let n = self.dispatches.len();
         if n == 0 {
@@ -219,12 +434,12 @@ impl Program {
         }
         if !r.timestamps {
             let mut out = Vec::with_capacity(n);
-            for d in &self.dispatches {
+            for (d, bg) in self.dispatches.iter().zip(self.bind_groups()) {
                 let mut enc = gpu.device.create_command_encoder(&Default::default());
                 {
                     let mut pass = enc.begin_compute_pass(&Default::default());
                     pass.set_pipeline(&d.pipeline);
-                    pass.set_bind_group(0, &d.bind_group, &[]);
+                    pass.set_bind_group(0, bg, &[]);
                     pass.dispatch_workgroups(d.workgroups[0], d.workgroups[1], d.workgroups[2]);
                 }
                 let t0 = std::time::Instant::now();
@@ -264,14 +479,14 @@ impl Program {
         if inside {
             let mut pass = enc.begin_compute_pass(&Default::default());
             pass.write_timestamp(&qs, 0);
-            for (i, d) in self.dispatches.iter().enumerate() {
+            for (i, (d, bg)) in self.dispatches.iter().zip(self.bind_groups()).enumerate() {
                 pass.set_pipeline(&d.pipeline);
-                pass.set_bind_group(0, &d.bind_group, &[]);
+                pass.set_bind_group(0, bg, &[]);
                 pass.dispatch_workgroups(d.workgroups[0], d.workgroups[1], d.workgroups[2]);
                 pass.write_timestamp(&qs, i as u32 + 1);
             }
         } else {
-            for (i, d) in self.dispatches.iter().enumerate() {
+            for (i, (d, bg)) in self.dispatches.iter().zip(self.bind_groups()).enumerate() {
                 let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                     label: None,
                     timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
@@ -281,7 +496,7 @@ impl Program {
                     }),
                 });
                 pass.set_pipeline(&d.pipeline);
-                pass.set_bind_group(0, &d.bind_group, &[]);
+                pass.set_bind_group(0, bg, &[]);
                 pass.dispatch_workgroups(d.workgroups[0], d.workgroups[1], d.workgroups[2]);
             }
         }

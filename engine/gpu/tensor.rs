@@ -1,6 +1,13 @@
 //! Tensors: f32 (or u32) data in one GPU storage buffer, with a shape.
+//!
+//! A tensor either owns its buffer (weights, a plan's inputs and outputs) or is *scratch*: an
+//! intermediate of one [`Program`](super::Program), which places it, when it is first run, in a
+//! buffer shared with other intermediates whose lifetimes (first to last dispatch that binds
+//! them) do not overlap. A scratch tensor can be read back only where its program keeps it
+//! ([`Program::keep`](super::Program::keep)): otherwise its buffer holds whatever used it last.
 
-use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
 
 use wgpu::util::DeviceExt;
 
@@ -13,9 +20,25 @@ use crate::error::{Error, Result};
 /// u32 for indices); the engine only reads it back as f32 or u32 as asked.
 #[derive(Clone, Debug)]
 pub struct Tensor {
-    buffer: Arc<wgpu::Buffer>,
+    storage: Arc<Storage>,
     shape: Vec<usize>,
     name: Arc<str>,
+}
+
+#[derive(Debug)]
+pub(crate) enum Storage {
+    Owned(wgpu::Buffer),
+    Scratch(Scratch),
+}
+
+#[derive(Debug)]
+pub(crate) struct Scratch {
+    /// Bytes it binds (a multiple of 16, at least 16).
+    pub(crate) bytes: u64,
+    /// Live to the end of its program and after (readable on the host).
+    pub(crate) kept: AtomicBool,
+    /// The shared buffer its program placed it in.
+    pub(crate) placed: OnceLock<Arc<wgpu::Buffer>>,
 }
 
 fn numel(shape: &[usize]) -> usize {
@@ -90,7 +113,7 @@ impl Tensor {
             mapped_at_creation: false,
         });
         Tensor {
-            buffer: Arc::new(buffer),
+            storage: Arc::new(Storage::Owned(buffer)),
             shape: shape.to_vec(),
             name: name.into(),
         }
@@ -124,9 +147,81 @@ impl Tensor {
                 })
         };
         Tensor {
-            buffer: Arc::new(buffer),
+            storage: Arc::new(Storage::Owned(buffer)),
             shape: shape.to_vec(),
             name: name.into(),
+        }
+    }
+
+    /// An intermediate of one program, placed by it in a buffer it shares with intermediates
+    /// whose lifetimes do not overlap (see the module docs). Every kernel writes all of its
+    /// output before anything reads it, so its contents start undefined, not zero.
+    pub fn scratch(gpu: &Gpu, name: &str, shape: &[usize]) -> Self {
+        let bytes = crate::io::checked_product(shape)
+            .and_then(|n| n.checked_mul(4))
+            .map(|b| b as u64);
+        let bytes = if Self::fits(gpu, name, shape, bytes) {
+            bytes.unwrap_or(16).max(16).next_multiple_of(16)
+        } else {
+            16
+        };
+        Tensor {
+            storage: Arc::new(Storage::Scratch(Scratch {
+                bytes,
+                kept: AtomicBool::new(false),
+                placed: OnceLock::new(),
+            })),
+            shape: shape.to_vec(),
+            name: name.into(),
+        }
+    }
+
+    /// Whether this is a program's intermediate ([`Tensor::scratch`]).
+    pub fn is_scratch(&self) -> bool {
+        matches!(*self.storage, Storage::Scratch(_))
+    }
+
+    pub(crate) fn storage(&self) -> &Arc<Storage> {
+        &self.storage
+    }
+
+    /// Mark a scratch tensor live to the end of its program and readable afterwards.
+    pub(crate) fn set_kept(&self) {
+        if let Storage::Scratch(s) = &*self.storage {
+            s.kept.store(true, Ordering::Relaxed);
+        }
+    }
+
+    /// Whether two tensors share storage (a view of the other, or the same tensor).
+    pub fn same_storage(&self, other: &Tensor) -> bool {
+        Arc::ptr_eq(&self.storage, &other.storage)
+    }
+
+    /// The buffer to copy to or from on the host: owned, or scratch that its program placed and
+    /// keeps.
+    fn host_buffer(&self) -> Result<&wgpu::Buffer> {
+        match &*self.storage {
+            Storage::Owned(b) => Ok(b),
+            Storage::Scratch(s) => match (s.placed.get(), s.kept.load(Ordering::Relaxed)) {
+                (Some(b), true) => Ok(b),
+                (None, _) => Err(Error::Readback {
+                    name: self.name.to_string(),
+                    message: "a program's intermediate that no program has placed yet (run it first)"
+                        .into(),
+                }),
+                (Some(_), false) => Err(Error::Readback {
+                    name: self.name.to_string(),
+                    message: "a program's intermediate, its buffer shared with others; Program::keep it to read it".into(),
+                }),
+            },
+        }
+    }
+
+    /// The GPU buffer, once there is one (a scratch tensor has one after its program placed it).
+    pub fn buffer(&self) -> Option<&wgpu::Buffer> {
+        match &*self.storage {
+            Storage::Owned(b) => Some(b),
+            Storage::Scratch(s) => s.placed.get().map(|b| &**b),
         }
     }
 
@@ -147,7 +242,7 @@ impl Tensor {
         Self::check_len(&self.name, &self.shape, data.len())?;
         check_finite(&self.name, data)?;
         gpu.queue
-            .write_buffer(&self.buffer, 0, bytemuck::cast_slice(data));
+            .write_buffer(self.host_buffer()?, 0, bytemuck::cast_slice(data));
         Ok(())
     }
 
@@ -155,15 +250,16 @@ impl Tensor {
     pub fn write_u32(&self, gpu: &Gpu, data: &[u32]) -> Result<()> {
         Self::check_len(&self.name, &self.shape, data.len())?;
         gpu.queue
-            .write_buffer(&self.buffer, 0, bytemuck::cast_slice(data));
+            .write_buffer(self.host_buffer()?, 0, bytemuck::cast_slice(data));
         Ok(())
     }
 
     /// Fill with NaN (tests poison outputs so an unwritten element fails).
     pub fn poison(&self, gpu: &Gpu) {
         let nan = vec![f32::NAN; self.numel()];
-        gpu.queue
-            .write_buffer(&self.buffer, 0, bytemuck::cast_slice(&nan));
+        if let Some(b) = self.buffer() {
+            gpu.queue.write_buffer(b, 0, bytemuck::cast_slice(&nan));
+        }
     }
 
     /// The shape.
@@ -186,11 +282,6 @@ impl Tensor {
         (self.numel() * 4) as u64
     }
 
-    /// The GPU buffer.
-    pub fn buffer(&self) -> &wgpu::Buffer {
-        &self.buffer
-    }
-
     /// The same buffer seen with another shape of the same element count.
     pub fn reshaped(&self, shape: &[usize]) -> Result<Self> {
         if numel(shape) != self.numel() {
@@ -206,7 +297,7 @@ impl Tensor {
             ));
         }
         Ok(Tensor {
-            buffer: self.buffer.clone(),
+            storage: self.storage.clone(),
             shape: shape.to_vec(),
             name: self.name.clone(),
         })
@@ -237,7 +328,7 @@ impl Tensor {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("readback"),
             });
-        enc.copy_buffer_to_buffer(&self.buffer, 0, &staging, 0, size);
+        enc.copy_buffer_to_buffer(self.host_buffer()?, 0, &staging, 0, size);
         gpu.queue.submit([enc.finish()]);
         let slice = staging.slice(..);
         let (tx, rx) = std::sync::mpsc::channel();

@@ -19,7 +19,7 @@ pub(crate) fn record_stack(
 ) -> Result<Tensor> {
     let mut h = x.clone();
     for (i, layer) in layers.iter().enumerate() {
-        let out = Tensor::zeros(gpu, &format!("{name}.{i}.out"), h.shape());
+        let out = Tensor::scratch(gpu, &format!("{name}.{i}.out"), h.shape());
         layer.record(gpu, program, &h, &out, batch, seq)?;
         h = out;
     }
@@ -75,13 +75,13 @@ impl MotionEncoder {
         let mut len = frames;
         for (c1, c2) in &self.blocks {
             let l1 = c1.out_length(len).unwrap_or(0);
-            let a = Tensor::zeros(
+            let a = Tensor::scratch(
                 gpu,
                 &format!("{}c1", self.name),
                 &[batch, l1, self.latent_dim],
             );
             c1.record(gpu, program, &h, &a, batch, len)?;
-            let b = Tensor::zeros(
+            let b = Tensor::scratch(
                 gpu,
                 &format!("{}c2", self.name),
                 &[batch, l1, self.latent_dim],
@@ -90,7 +90,7 @@ impl MotionEncoder {
             h = b;
             len = l1;
         }
-        let pe = Tensor::zeros(
+        let pe = Tensor::scratch(
             gpu,
             &format!("{}pe", self.name),
             &[batch * len, self.latent_dim],
@@ -167,12 +167,12 @@ impl MotionDecoder {
         tokens: usize,
     ) -> Result<Tensor> {
         let d = self.latent_dim;
-        let pe = Tensor::zeros(gpu, "decoder.pe", &[batch * tokens, d]);
+        let pe = Tensor::scratch(gpu, "decoder.pe", &[batch * tokens, d]);
         embedding::record_add_positional(gpu, program, "decoder.pe", z, &pe, batch, tokens, d)?;
         let mut h = record_stack(gpu, program, &self.layers, &pe, batch, tokens, "decoder.tf")?;
         let mut len = tokens;
         for (i, (c1, c2)) in self.blocks.iter().enumerate() {
-            let up = Tensor::zeros(gpu, "decoder.up", &[batch, 2 * len, d]);
+            let up = Tensor::scratch(gpu, "decoder.up", &[batch, 2 * len, d]);
             upsample::record(
                 gpu,
                 program,
@@ -185,13 +185,13 @@ impl MotionDecoder {
                 2,
             )?;
             len *= 2;
-            let a = Tensor::zeros(gpu, "decoder.up.c1", &[batch, len, d]);
+            let a = Tensor::scratch(gpu, "decoder.up.c1", &[batch, len, d]);
             c1.record(gpu, program, &up, &a, batch, len)?;
-            let b = Tensor::zeros(gpu, "decoder.up.c2", &[batch, len, d]);
+            let b = Tensor::scratch(gpu, "decoder.up.c2", &[batch, len, d]);
             c2.record(gpu, program, &a, &b, batch, len)?;
             h = b;
         }
-        let out = Tensor::zeros(gpu, "decoder.out", &[batch, len, self.out_features]);
+        let out = Tensor::scratch(gpu, "decoder.out", &[batch, len, self.out_features]);
         self.proj.record(gpu, program, &h, &out, batch, len)?;
         Ok(out)
     }

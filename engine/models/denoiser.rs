@@ -113,7 +113,7 @@ impl Denoiser {
         batch: usize,
         tokens: usize,
     ) -> Result<Conditioning> {
-        let z_proj = Tensor::zeros(gpu, "denoiser.z_proj", &[batch * tokens, self.d_model]);
+        let z_proj = Tensor::scratch(gpu, "denoiser.z_proj", &[batch * tokens, self.d_model]);
         self.inp_z
             .record(gpu, program, z_noisy, &z_proj, batch * tokens)?;
         let scene_rows = z_scene.shape()[0];
@@ -125,7 +125,7 @@ impl Denoiser {
         }
         let mut gamma_beta = Vec::new();
         for f in &self.film {
-            let gb = Tensor::zeros(gpu, "denoiser.film", &[scene_rows, 2 * self.d_model]);
+            let gb = Tensor::scratch(gpu, "denoiser.film", &[scene_rows, 2 * self.d_model]);
             f.record(gpu, program, z_scene, &gb, scene_rows)?;
             gamma_beta.push(gb);
         }
@@ -152,7 +152,7 @@ impl Denoiser {
                 format!("{} timesteps for a batch of {batch}", t.numel()),
             ));
         }
-        let te = Tensor::zeros(gpu, "denoiser.t_emb", &[batch, self.t_embed_dim]);
+        let te = Tensor::scratch(gpu, "denoiser.t_emb", &[batch, self.t_embed_dim]);
         embedding::record_gather_rows(
             gpu,
             program,
@@ -163,11 +163,11 @@ impl Denoiser {
             self.train_steps,
             self.t_embed_dim,
         )?;
-        let t1 = Tensor::zeros(gpu, "denoiser.t_mlp.0", &[batch, dm]);
+        let t1 = Tensor::scratch(gpu, "denoiser.t_mlp.0", &[batch, dm]);
         self.t_mlp0.record(gpu, program, &te, &t1, batch)?;
-        let t2 = Tensor::zeros(gpu, "denoiser.t_mlp.2", &[batch, dm]);
+        let t2 = Tensor::scratch(gpu, "denoiser.t_mlp.2", &[batch, dm]);
         self.t_mlp2.record(gpu, program, &t1, &t2, batch)?;
-        let c1 = Tensor::zeros(gpu, "denoiser.cond", &[rows, dm]);
+        let c1 = Tensor::scratch(gpu, "denoiser.cond", &[rows, dm]);
         elementwise::record_add_broadcast(
             gpu,
             program,
@@ -179,9 +179,9 @@ impl Denoiser {
             dm,
             tokens,
         )?;
-        let c2 = Tensor::zeros(gpu, "denoiser.cond_pe", &[rows, dm]);
+        let c2 = Tensor::scratch(gpu, "denoiser.cond_pe", &[rows, dm]);
         embedding::record_add_positional(gpu, program, "denoiser.pe", &c1, &c2, batch, tokens, dm)?;
-        let mut h = Tensor::zeros(gpu, "denoiser.h", &[rows, dm]);
+        let mut h = Tensor::scratch(gpu, "denoiser.h", &[rows, dm]);
         self.inp_x
             .record_with_addend(gpu, program, x_t, Some(&c2), &h, rows)?;
         for (i, layer) in self.layers.iter().enumerate() {
@@ -196,7 +196,7 @@ impl Denoiser {
             )?;
             h = match cond.gamma_beta.get(i) {
                 Some(gb) => {
-                    let y = Tensor::zeros(gpu, "denoiser.film_out", &[rows, dm]);
+                    let y = Tensor::scratch(gpu, "denoiser.film_out", &[rows, dm]);
                     film::record(
                         gpu,
                         program,
@@ -213,7 +213,7 @@ impl Denoiser {
                 None => out,
             };
         }
-        let x0 = Tensor::zeros(gpu, "denoiser.x0", &[batch, tokens, self.latent_dim]);
+        let x0 = Tensor::scratch(gpu, "denoiser.x0", &[batch, tokens, self.latent_dim]);
         self.out.record(gpu, program, &h, &x0, rows)?;
         Ok(x0)
     }

@@ -300,7 +300,7 @@ impl Policy {
     ) -> Result<Tensor> {
         let mut h = x.clone();
         for l in layers {
-            let out = Tensor::zeros(gpu, "policy.mlp", &[rows, l.out_features()]);
+            let out = Tensor::scratch(gpu, "policy.mlp", &[rows, l.out_features()]);
             l.record(gpu, program, &h, &out, rows)?;
             h = out;
         }
@@ -330,12 +330,12 @@ impl Policy {
         }
         let cm = Self::record_mlp(gpu, program, &self.cm, z_noisy, batch * p.latent_tokens)?;
         let cs = Self::record_mlp(gpu, program, &self.cs, z_scene, batch)?;
-        let c0 = Tensor::zeros(gpu, "policy.cond0", &[batch, h]);
+        let c0 = Tensor::scratch(gpu, "policy.cond0", &[batch, h]);
         self.first_latents.record(gpu, program, &cm, &c0, batch)?;
-        let c1 = Tensor::zeros(gpu, "policy.cond1", &[batch, h]);
+        let c1 = Tensor::scratch(gpu, "policy.cond1", &[batch, h]);
         self.first_scene
             .record_with_addend(gpu, program, &cs, Some(&c0), &c1, batch)?;
-        let cond = Tensor::zeros(gpu, "policy.cond", &[batch, h]);
+        let cond = Tensor::scratch(gpu, "policy.cond", &[batch, h]);
         self.first_state
             .record_with_addend(gpu, program, state, Some(&c1), &cond, batch)?;
         Ok(cond)
@@ -361,7 +361,7 @@ impl Policy {
         let t_row = self.t_rows.get(k).ok_or_else(|| {
             Error::shape("policy", format!("Euler step {k} of {}", self.t_rows.len()))
         })?;
-        let ck = Tensor::zeros(gpu, "policy.cond_t", &[batch, h]);
+        let ck = Tensor::scratch(gpu, "policy.cond_t", &[batch, h]);
         elementwise::record_add_broadcast(
             gpu,
             program,
@@ -373,7 +373,7 @@ impl Policy {
             h,
             batch,
         )?;
-        let h1 = Tensor::zeros(gpu, "policy.h1", &[batch, h]);
+        let h1 = Tensor::scratch(gpu, "policy.h1", &[batch, h]);
         self.first_y
             .record_with_addend(gpu, program, y, Some(&ck), &h1, batch)?;
         Self::record_mlp(gpu, program, &self.rest, &h1, batch)
@@ -389,7 +389,7 @@ impl Policy {
         batch: usize,
     ) -> Result<Tensor> {
         let p = &self.cfg;
-        let out = Tensor::zeros(gpu, "policy.controls", &[batch, p.horizon, p.controls]);
+        let out = Tensor::scratch(gpu, "policy.controls", &[batch, p.horizon, p.controls]);
         film::record(
             gpu,
             program,

@@ -49,7 +49,7 @@ impl SceneEncoder {
         let voxels: usize = self.grid.iter().product();
         let mut h = grid.clone();
         for conv in &self.convs {
-            let out = Tensor::zeros(
+            let out = Tensor::scratch(
                 gpu,
                 "scene_encoder.conv",
                 &[batch, voxels, conv.out_channels()],
@@ -58,12 +58,12 @@ impl SceneEncoder {
             h = out;
         }
         let c = self.convs.last().map_or(1, |c| c.out_channels());
-        let scratch = Tensor::zeros(
+        let scratch = Tensor::scratch(
             gpu,
             "scene_encoder.pool.scratch",
             &[pool::scratch_len(batch, voxels, c)],
         );
-        let pooled = Tensor::zeros(gpu, "scene_encoder.pool", &[batch, c]);
+        let pooled = Tensor::scratch(gpu, "scene_encoder.pool", &[batch, c]);
         pool::record_global_average(
             gpu,
             program,
@@ -75,7 +75,7 @@ impl SceneEncoder {
             voxels,
             c,
         )?;
-        let z = Tensor::zeros(gpu, "scene_encoder.z", &[batch, self.out_features]);
+        let z = Tensor::scratch(gpu, "scene_encoder.z", &[batch, self.out_features]);
         self.fc.record(gpu, program, &pooled, &z, batch)?;
         Ok(z)
     }

@@ -137,8 +137,9 @@ impl EncoderLayer {
     ) -> Result<()> {
         let c = &self.cfg;
         let (d, rows) = (c.d_model, batch * seq);
-        let t =
-            |s: &str, cols: usize| Tensor::zeros(gpu, &format!("{}.{s}", self.name), &[rows, cols]);
+        let t = |s: &str, cols: usize| {
+            Tensor::scratch(gpu, &format!("{}.{s}", self.name), &[rows, cols])
+        };
         let qkv = t("qkv", 3 * d);
         let att = t("attention", d);
         let sa = t("self_attention", d);

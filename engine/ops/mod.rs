@@ -89,7 +89,7 @@ pub(crate) fn expect_numel(op: &str, role: &str, t: &Tensor, n: usize) -> Result
 /// dispatch).
 pub(crate) fn expect_distinct(op: &str, out: &Tensor, inputs: &[&Tensor]) -> Result<()> {
     for t in inputs {
-        if std::ptr::eq(t.buffer(), out.buffer()) {
+        if t.same_storage(out) {
             return Err(Error::shape(
                 op,
                 format!(

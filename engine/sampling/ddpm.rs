@@ -68,7 +68,7 @@ pub(crate) fn record_loop(
     let ts = model.timesteps();
     let den = model.denoiser();
     let cond = den.record_conditioning(gpu, program, z_noisy, z_scene, samples, tokens)?;
-    let mut x = Tensor::zeros(gpu, "sample.x", &[samples, tokens, d]);
+    let mut x = Tensor::scratch(gpu, "sample.x", &[samples, tokens, d]);
     match model.config().diffusion.start.as_str() {
         "noisy_latent" => sampler::record_ddpm_start(
             gpu,
@@ -90,7 +90,7 @@ pub(crate) fn record_loop(
         if i + 1 == ts.len() && t == 0 {
             break; // the posterior mean at t = 0 is x̂0 itself
         }
-        let next = Tensor::zeros(gpu, "sample.x", &[samples, tokens, d]);
+        let next = Tensor::scratch(gpu, "sample.x", &[samples, tokens, d]);
         let eps = if t > 0 { &noise[i + 1] } else { &x0 };
         sampler::record_ddpm_posterior(
             gpu,
@@ -204,6 +204,9 @@ impl SamplingPlan {
             &noise,
             samples,
         )?;
+        program.keep(&latent);
+        program.keep(&motion);
+        program.finish(gpu)?;
         gpu.check_errors("planning SamplingPlan")?;
         Ok(SamplingPlan {
             program,
@@ -333,6 +336,9 @@ impl TrackForecastPlan {
             &noise,
             samples,
         )?;
+        program.keep(&z1);
+        program.keep(&motion);
+        program.finish(gpu)?;
         gpu.check_errors("planning TrackForecastPlan")?;
         Ok(TrackForecastPlan {
             program,
@@ -348,6 +354,16 @@ impl TrackForecastPlan {
     /// The planned program (for stage timing).
     pub fn program(&self) -> &Program {
         &self.program
+    }
+
+    /// Run once on a zero observation and grid, so that the adapter compiles every pipeline
+    /// now (software adapters compile at a pipeline's first dispatch) and the first real run
+    /// pays only its own time.
+    pub fn warm_up(&self, gpu: &Gpu) -> Result<()> {
+        self.observation
+            .write_f32(gpu, &vec![0.0; self.observation.numel()])?;
+        self.grid.write_f32(gpu, &vec![0.0; self.grid.numel()])?;
+        self.program.run(gpu)
     }
 
     /// Samples per run.

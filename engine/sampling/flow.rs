@@ -128,6 +128,8 @@ impl ActPlan {
                 controls
             }
         };
+        program.keep(&controls);
+        program.finish(gpu)?;
         gpu.check_errors("planning ActPlan")?;
         Ok(ActPlan {
             program,
@@ -217,7 +219,7 @@ pub fn record_act(
     let mut y = y0.clone();
     for k in 0..policy.steps() {
         let v = policy.record_velocity(gpu, program, &cond, &y, k, batch)?;
-        let next = Tensor::zeros(gpu, "policy.y", &[batch, ylen]);
+        let next = Tensor::scratch(gpu, "policy.y", &[batch, ylen]);
         sampler::record_euler_step(
             gpu,
             program,

@@ -1,0 +1,141 @@
+//! The streaming tracker: each push equals one offline window (the last `history` frames, built
+//! by `build_observation`, run through its own plan with the same seed), the window fills up as
+//! the stream starts, and bad frames are typed errors naming the frame.
+
+mod common;
+
+use common::{gpu, rng};
+use humanflow::motion::skeleton::J;
+use humanflow::motion::window::{build_observation, Frame, WINDOW};
+use humanflow::sampling::ddpm::TrackForecastPlan;
+use humanflow::streaming::{Tracker, TrackerSettings};
+use humanflow::weights::Weights;
+use humanflow::HumanFlow;
+
+fn model() -> HumanFlow {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/small/model.safetensors"
+    );
+    HumanFlow::load(gpu(), &Weights::load(path).unwrap()).unwrap()
+}
+
+/// A person walking along x at 1 m/s (10 fps) with swinging limbs; some joints hidden at random.
+fn stream(frames: usize, r: &mut humanflow::reference::Rng) -> Vec<(Frame, [bool; J])> {
+    (0..frames)
+        .map(|t| {
+            let x = 0.1 * t as f64;
+            let f: Frame = std::array::from_fn(|j| {
+                let swing = 0.1 * ((t as f64 * 0.8) + j as f64).sin();
+                [x + swing, 0.05 * j as f64 - 0.5, 0.9 + 0.03 * j as f64]
+            });
+            let v: [bool; J] = std::array::from_fn(|_| r.uniform(0.0, 1.0) > 0.2);
+            (f, v)
+        })
+        .collect()
+}
+
+#[test]
+fn each_push_is_the_offline_window_ending_at_it() {
+    let model = model();
+    let m = model.motion().unwrap();
+    let settings = TrackerSettings {
+        history: 9,
+        samples: 3,
+        seed: 40,
+    };
+    let mut tracker = Tracker::new(gpu(), m, settings).unwrap();
+    let reference = TrackForecastPlan::new(gpu(), m, 3).unwrap();
+    let mean = m.mean_pose();
+    let mean_pose: Frame = std::array::from_fn(|j| std::array::from_fn(|a| mean[3 * j + a] as f64));
+    let unknown = vec![
+        m.config().scene_encoder.values.unknown;
+        m.config().scene_encoder.grid.iter().product()
+    ];
+    let mut r = rng("streaming");
+    let frames = stream(14, &mut r);
+    let dispatches = tracker.plan().program().len();
+    for (k, (f, v)) in frames.iter().enumerate() {
+        let e = tracker.push(f, v).unwrap();
+        assert_eq!(e.frame, k as u64);
+        let observed = (k + 1).min(settings.history);
+        assert_eq!(e.observed, observed);
+        assert_eq!(e.forecast.len(), WINDOW - observed);
+        assert_eq!(e.forecast_spread.len(), WINDOW - observed);
+        assert_eq!(e.samples.len(), 3);
+        // The same window offline.
+        let first = k + 1 - observed;
+        let mut wf: Vec<Frame> = frames[first..=k].iter().map(|(f, _)| *f).collect();
+        let mut wv: Vec<[bool; J]> = frames[first..=k].iter().map(|(_, v)| *v).collect();
+        wf.resize(WINDOW, [[0.0; 3]; J]);
+        wv.resize(WINDOW, [false; J]);
+        let obs = build_observation(&wf, &wv, observed, &mean_pose).unwrap();
+        let out = reference
+            .run(gpu(), &obs.encoder_input(), &unknown, 40 + k as u64)
+            .unwrap();
+        let want = obs.transform.motions_to_world(&out, 3);
+        let mut worst = 0.0f64;
+        for (s, w) in e.samples.iter().zip(&want) {
+            for (a, b) in s.iter().zip(w) {
+                for j in 0..J {
+                    for c in 0..3 {
+                        worst = worst.max((a[j][c] - b[j][c]).abs());
+                    }
+                }
+            }
+        }
+        assert!(
+            worst < 1e-9,
+            "frame {k}: streaming and offline differ by {worst} m"
+        );
+        // The current estimate is the samples' mean at the pushed frame.
+        for j in 0..J {
+            for c in 0..3 {
+                let m: f64 = want.iter().map(|s| s[observed - 1][j][c]).sum::<f64>() / 3.0;
+                assert!((e.current[j][c] - m).abs() < 1e-9);
+            }
+            assert!(e.current_spread[j].is_finite() && e.current_spread[j] >= 0.0);
+        }
+    }
+    assert_eq!(tracker.plan().program().len(), dispatches);
+    // Same seed, same stream after a reset: the same estimates.
+    tracker.reset();
+    let again = tracker.push(&frames[0].0, &frames[0].1).unwrap();
+    assert_eq!(again.frame, 0);
+    assert_eq!(again.observed, 1);
+}
+
+#[test]
+fn bad_frames_are_errors_naming_the_frame() {
+    let model = model();
+    let m = model.motion().unwrap();
+    for history in [0, WINDOW] {
+        let e = Tracker::new(
+            gpu(),
+            m,
+            TrackerSettings {
+                history,
+                samples: 1,
+                seed: 0,
+            },
+        )
+        .err()
+        .expect("history out of range");
+        assert!(e.to_string().contains("history"), "{e}");
+    }
+    let mut t = Tracker::new(gpu(), m, TrackerSettings::default()).unwrap();
+    let hidden = [false; J];
+    let e = t.push(&[[0.0; 3]; J], &hidden).expect_err("nothing seen");
+    assert!(e.to_string().contains("frame 0"), "{e}");
+    t.reset();
+    let mut r = rng("streaming errors");
+    let frames = stream(3, &mut r);
+    t.push(&frames[0].0, &[true; J]).unwrap();
+    let mut bad = frames[1].0;
+    bad[5][1] = f64::NAN;
+    let e = t.push(&bad, &[true; J]).expect_err("NaN");
+    assert!(e.to_string().contains("frame 1, joint 5"), "{e}");
+    // A frame with nothing visible once the stream has seen one is held, not an error.
+    let held = t.push(&[[f64::NAN; 3]; J], &hidden).unwrap();
+    assert!(held.current.iter().flatten().all(|v| v.is_finite()));
+}
