@@ -16,6 +16,7 @@ use humanflow::sampling::flow::{ActPath, ActPlan};
 use humanflow::streaming::{Tracker, TrackerSettings};
 use humanflow::weights::Weights;
 use humanflow::HumanFlow;
+use humanflow::gpu::{F16Weights, GpuOptions};
 use humanflow::{Gpu, Program, Tensor};
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -236,6 +237,49 @@ fn main() {
                 layers / fused
             );
         }
+    }
+
+    // f16 weight storage (adapters with shader-f16): the same file on a device that keeps
+    // f32 and on one that stores every linear layer's weights as f16, in this process.
+    let devices: Vec<(&str, Gpu)> = [("f32", F16Weights::Never), ("f16", F16Weights::Always)]
+        .into_iter()
+        .map(|(name, mode)| {
+            let g = Gpu::with_options(&GpuOptions {
+                f16_weights: mode,
+                ..GpuOptions::from_env()
+            })
+            .unwrap();
+            (name, g)
+        })
+        .collect();
+    if devices[1].1.report().shader_f16 {
+        let mut result = Vec::new();
+        for (name, g) in &devices {
+            let model = HumanFlow::load(g, &w).unwrap();
+            let mm = model.motion().unwrap();
+            let plan = TrackForecastPlan::new(g, mm, 10).unwrap();
+            result.push(plan.run(g, &obs, &grid, 7).unwrap());
+            let times: Vec<f64> = (0..runs)
+                .map(|i| {
+                    let t0 = Instant::now();
+                    plan.run(g, &obs, &grid, i as u64).unwrap();
+                    t0.elapsed().as_secs_f64() * 1e3
+                })
+                .collect();
+            row(
+                format!("track+forecast, 10 samples, {name} weights"),
+                plan.program(),
+                times,
+            );
+        }
+        let worst = result[0]
+            .iter()
+            .zip(&result[1])
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        println!("f16 vs f32 weight storage: max |Δ| {worst:.2e} (same seed; 0 where the file's weights are f16 values)");
+    } else {
+        println!("f16 weights: the adapter has no shader-f16");
     }
 
     // The streaming tracker: one push per frame (window building, the planned call, world

@@ -1,35 +1,52 @@
 //! The WGSL sources of every kernel family, compiled into the binary from `shaders/`.
 
 macro_rules! shaders {
-    ($($name:literal $(with $prelude:literal)?),* $(,)?) => {
-        /// (name, source) of every shader, in `shaders/NAME.wgsl`, with the prelude it uses
-        /// (`shaders/prelude/*.wgsl`) joined after it (WGSL declarations may come in any order,
-        /// directives must come first): one final module each.
+    ($($name:literal = [$($part:literal),+]),* $(,)?) => {
+        /// (name, source) of every shader: the files `shaders/PART.wgsl` of its parts joined in
+        /// order — a directive part (`prelude/enable_f16`) first, then the kernel, then the
+        /// preludes it uses (WGSL declarations may come in any order, directives must come
+        /// first): one final module each, validated by naga as such.
         pub const ALL: &[(&str, &str)] = &[
-            $(($name, concat!(
-                include_str!(concat!("../shaders/", $name, ".wgsl")),
-                $("\n", include_str!(concat!("../shaders/prelude/", $prelude, ".wgsl")),)?
-            ))),*
+            $(($name, concat!($(include_str!(concat!("../shaders/", $part, ".wgsl")), "\n"),+))),*
         ];
+
+        /// (name, parts) of every shader: which files `shaders/PART.wgsl` it is joined from.
+        pub const PARTS: &[(&str, &[&str])] = &[$(($name, &[$($part),+])),*];
     };
 }
 
 shaders!(
-    "linear" with "activations",
-    "linear_subgroup" with "activations",
-    "layer_norm",
-    "attention",
-    "film",
-    "conv1d",
-    "upsample",
-    "conv3d",
-    "pool",
-    "elementwise",
-    "embedding",
-    "sampler",
-    "random",
-    "probe",
-    "policy_act" with "activations",
+    "linear" = ["linear", "prelude/activations", "prelude/weights_f32"],
+    "linear_f16" = [
+        "prelude/enable_f16",
+        "linear",
+        "prelude/activations",
+        "prelude/weights_f16"
+    ],
+    "linear_subgroup" = [
+        "linear_subgroup",
+        "prelude/activations",
+        "prelude/weights_f32"
+    ],
+    "linear_subgroup_f16" = [
+        "prelude/enable_f16",
+        "linear_subgroup",
+        "prelude/activations",
+        "prelude/weights_f16"
+    ],
+    "layer_norm" = ["layer_norm"],
+    "attention" = ["attention"],
+    "film" = ["film"],
+    "conv1d" = ["conv1d"],
+    "upsample" = ["upsample"],
+    "conv3d" = ["conv3d"],
+    "pool" = ["pool"],
+    "elementwise" = ["elementwise"],
+    "embedding" = ["embedding"],
+    "sampler" = ["sampler"],
+    "random" = ["random"],
+    "probe" = ["probe"],
+    "policy_act" = ["policy_act", "prelude/activations"],
 );
 
 /// The source of shader `name`, if it is in the registry.

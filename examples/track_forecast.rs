@@ -46,6 +46,16 @@ fn main() -> humanflow::Result<()> {
         gpu.adapter_name(),
         first.as_secs_f64()
     );
+    let pipelines = gpu.pipeline_counts();
+    println!(
+        "{} specialised pipelines: {}",
+        pipelines.iter().map(|(_, n)| n).sum::<usize>(),
+        pipelines
+            .iter()
+            .map(|(s, n)| format!("{s} {n}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
     let pelvis_last = &samples[(c.window - 1) * 3 * j..(c.window - 1) * 3 * j + 3];
     println!("sample 0, last frame, pelvis: {pelvis_last:?}");
     Ok(())

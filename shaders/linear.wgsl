@@ -18,7 +18,8 @@ override COLS4: u32 = 1u;
 
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
-@group(0) @binding(1) var<storage, read> w4: array<vec4<f32>>;
+// w4 (binding 1) and load_w(): shaders/prelude/weights_f32.wgsl or weights_f16.wgsl (f16
+// storage, f32 arithmetic), joined by engine/shaders.rs.
 @group(0) @binding(2) var<storage, read> bias4: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
 // The same x seen as vec4 along k, for K a multiple of 4 (`columns_in_lanes_k4`).
@@ -83,7 +84,7 @@ fn columns_in_lanes(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(work
     for (var k = 0u; k < K; k++) {
         var wv: array<vec4<f32>, 2>;
         for (var c = 0u; c < COLS4; c++) {
-            wv[c] = w4[k * n4_count + col[c]];
+            wv[c] = load_w(k * n4_count + col[c]);
         }
         for (var r = 0u; r < ROWS; r++) {
             let xv = vec4<f32>(x[base[r] + k]);
@@ -121,10 +122,10 @@ fn columns_in_lanes_k4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(w
         var w: array<vec4<f32>, 8>;
         for (var c = 0u; c < COLS4; c++) {
             let o = 4u * k4 * n4_count + col[c];
-            w[c * 4u] = w4[o];
-            w[c * 4u + 1u] = w4[o + n4_count];
-            w[c * 4u + 2u] = w4[o + 2u * n4_count];
-            w[c * 4u + 3u] = w4[o + 3u * n4_count];
+            w[c * 4u] = load_w(o);
+            w[c * 4u + 1u] = load_w(o + n4_count);
+            w[c * 4u + 2u] = load_w(o + 2u * n4_count);
+            w[c * 4u + 3u] = load_w(o + 3u * n4_count);
         }
         for (var r = 0u; r < ROWS; r++) {
             let xv = x4[base[r] + k4];

@@ -18,7 +18,8 @@ override ROWS: u32 = 8u;
 override HAS_ADDEND: bool = false;
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
-@group(0) @binding(1) var<storage, read> w4: array<vec4<f32>>;
+// w4 (binding 1) and load_w(): shaders/prelude/weights_f32.wgsl or weights_f16.wgsl (f16
+// storage, f32 arithmetic), joined by engine/shaders.rs.
 @group(0) @binding(2) var<storage, read> bias4: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
 @group(0) @binding(5) var<storage, read> addend: array<f32>;
@@ -51,7 +52,7 @@ fn main(
         }
         let count = min(sg, K - k0);
         for (var i = 0u; i < count; i++) {
-            let wv = w4[(k0 + i) * n4_count + col];
+            let wv = load_w((k0 + i) * n4_count + col);
             for (var r = 0u; r < ROWS; r++) {
                 acc[r] = fma(vec4<f32>(subgroupShuffle(xl[r], i)), wv, acc[r]);
             }

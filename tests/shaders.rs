@@ -5,21 +5,38 @@ use std::collections::BTreeSet;
 #[test]
 fn every_shader_file_is_registered() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
-    let on_disk: BTreeSet<String> = std::fs::read_dir(&dir)
-        .unwrap()
-        .filter_map(|e| {
+    let mut on_disk = BTreeSet::new();
+    for sub in ["", "prelude"] {
+        for e in std::fs::read_dir(dir.join(sub)).unwrap() {
             let p = e.unwrap().path();
-            (p.extension()? == "wgsl")
-                .then(|| p.file_stem().unwrap().to_string_lossy().into_owned())
-        })
-        .collect();
-    let registered: BTreeSet<String> = humanflow::shaders::ALL
+            if p.extension().is_some_and(|x| x == "wgsl") {
+                let stem = p.file_stem().unwrap().to_string_lossy().into_owned();
+                on_disk.insert(if sub.is_empty() {
+                    stem
+                } else {
+                    format!("{sub}/{stem}")
+                });
+            }
+        }
+    }
+    let used: BTreeSet<String> = humanflow::shaders::PARTS
         .iter()
-        .map(|(n, _)| n.to_string())
+        .flat_map(|(_, parts)| parts.iter().map(|p| p.to_string()))
         .collect();
     assert_eq!(
-        on_disk, registered,
-        "shaders/ and engine/shaders.rs disagree"
+        on_disk, used,
+        "shaders/ and the parts of engine/shaders.rs disagree"
+    );
+    // Every kernel file is a shader of its own name.
+    for f in on_disk.iter().filter(|f| !f.starts_with("prelude/")) {
+        assert!(
+            humanflow::shaders::source(f).is_some(),
+            "{f}.wgsl is not registered under its name"
+        );
+    }
+    assert_eq!(
+        humanflow::shaders::ALL.len(),
+        humanflow::shaders::PARTS.len()
     );
     assert!(on_disk.len() >= 12);
 }

@@ -24,6 +24,33 @@ pub struct GpuOptions {
     pub adapter_name: Option<String>,
     /// Ask for timestamp queries when the adapter has them (for benchmarks and stage timing).
     pub timestamps: bool,
+    /// When the linear layers keep their weights as f16 on the GPU (adapters with shader-f16).
+    pub f16_weights: F16Weights,
+}
+
+/// When linear layers store their weights as f16 on the GPU (half the memory and bandwidth;
+/// products and sums stay f32). Needs the adapter's shader-f16 feature; without it every layer
+/// is f32 whatever this says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum F16Weights {
+    /// Always f32.
+    Never,
+    /// Where every weight of the layer is exactly an f16 value (an f16 engine file): lossless,
+    /// the same results as f32 storage. The default.
+    Exact,
+    /// Every layer, rounding f32 weights to f16 (lossy; `tests/f16.rs` states the error).
+    Always,
+}
+
+impl F16Weights {
+    /// From `HUMANFLOW_F16_WEIGHTS` (`never`, `exact`, `always`); unset or unknown is `Exact`.
+    pub fn from_env() -> Self {
+        match std::env::var("HUMANFLOW_F16_WEIGHTS").as_deref() {
+            Ok("never") => F16Weights::Never,
+            Ok("always") => F16Weights::Always,
+            _ => F16Weights::Exact,
+        }
+    }
 }
 
 impl GpuOptions {
@@ -36,6 +63,7 @@ impl GpuOptions {
                 .ok()
                 .filter(|s| !s.is_empty()),
             timestamps: true,
+            f16_weights: F16Weights::from_env(),
         }
     }
 }
@@ -61,6 +89,10 @@ pub struct AdapterReport {
     pub timestamp_period_ns: f32,
     /// Whether subgroup operations are enabled.
     pub subgroups: bool,
+    /// Whether f16 shader types are enabled (shader-f16), for f16 weight storage.
+    pub shader_f16: bool,
+    /// When linear layers store f16 weights (only where `shader_f16`).
+    pub f16_weights: F16Weights,
 }
 
 impl std::fmt::Display for AdapterReport {
@@ -78,6 +110,11 @@ impl std::fmt::Display for AdapterReport {
             self.timestamps, self.timestamps_inside_passes, self.timestamp_period_ns
         )?;
         writeln!(f, "subgroups    {}", self.subgroups)?;
+        writeln!(
+            f,
+            "shader-f16   {} (f16 weights: {:?})",
+            self.shader_f16, self.f16_weights
+        )?;
         writeln!(
             f,
             "max storage buffer binding  {} MiB",
@@ -210,6 +247,10 @@ impl Gpu {
         if have.contains(wgpu::Features::SUBGROUP) {
             features |= wgpu::Features::SUBGROUP;
         }
+        // f16 types serve f16 weight storage in the linear kernels.
+        if opts.f16_weights != F16Weights::Never && have.contains(wgpu::Features::SHADER_F16) {
+            features |= wgpu::Features::SHADER_F16;
+        }
         // Ask for the adapter's own limits: weights of the larger configs need big bindings.
         let limits = adapter.limits();
         let (device, queue) = adapter
@@ -234,6 +275,8 @@ impl Gpu {
                 .contains(wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES),
             timestamp_period_ns: queue.get_timestamp_period(),
             subgroups: features.contains(wgpu::Features::SUBGROUP),
+            shader_f16: features.contains(wgpu::Features::SHADER_F16),
+            f16_weights: opts.f16_weights,
         };
         let errors = Arc::new(Mutex::new(Vec::new()));
         let sink = errors.clone();
@@ -289,6 +332,26 @@ impl Gpu {
     /// A compute pipeline for `key`, created on first use and cached.
     pub fn pipeline(&self, key: PipelineKey) -> Arc<wgpu::ComputePipeline> {
         self.pipelines.get_or_create(self, key)
+    }
+
+    /// Whether a linear layer with these (vec4-packed) weights stores them as f16: the adapter
+    /// has shader-f16 and [`F16Weights`] allows it for these values.
+    pub fn f16_weights_for(&self, weights: &[f32]) -> bool {
+        let r = &self.report;
+        r.shader_f16
+            && match r.f16_weights {
+                F16Weights::Never => false,
+                F16Weights::Always => weights.iter().all(|v| half::f16::from_f32(*v).is_finite()),
+                F16Weights::Exact => weights
+                    .iter()
+                    .all(|&v| half::f16::from_f32(v).to_f32() == v),
+            }
+    }
+
+    /// The specialised pipelines created so far, per shader (each one is a compile on the
+    /// adapter's first dispatch of it).
+    pub fn pipeline_counts(&self) -> Vec<(&'static str, usize)> {
+        self.pipelines.counts()
     }
 
     /// Wait until the queue is idle.

@@ -5,7 +5,7 @@ mod pipelines;
 mod program;
 mod tensor;
 
-pub use context::{AdapterReport, Gpu, GpuOptions};
+pub use context::{AdapterReport, F16Weights, Gpu, GpuOptions};
 pub use pipelines::PipelineKey;
 pub use program::{Binding, DispatchTiming, Program, ScratchReport, Timings};
-pub use tensor::Tensor;
+pub use tensor::{check_finite, Tensor};

@@ -52,6 +52,17 @@ pub(crate) struct PipelineCache {
 }
 
 impl PipelineCache {
+    pub(crate) fn counts(&self) -> Vec<(&'static str, usize)> {
+        let map = self.map.lock().expect("pipeline cache poisoned");
+        let mut counts: HashMap<&'static str, usize> = HashMap::new();
+        for k in map.keys() {
+            *counts.entry(k.shader).or_default() += 1;
+        }
+        let mut v: Vec<_> = counts.into_iter().collect();
+        v.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(b.0)));
+        v
+    }
+
     pub(crate) fn get_or_create(&self, gpu: &Gpu, key: PipelineKey) -> Arc<wgpu::ComputePipeline> {
         if let Some(p) = self.map.lock().expect("pipeline cache poisoned").get(&key) {
             return p.clone();

@@ -14,6 +14,7 @@ pub struct Linear {
     bias4: Tensor,
     tiling: Tiling,
     subgroups: bool,
+    f16: bool,
 }
 
 /// The register tile of one invocation of the linear kernel (see `shaders/linear.wgsl`):
@@ -64,12 +65,29 @@ impl Linear {
         }
         let w4 = repack_columns(weight, out_features, in_features);
         let b4 = pad_bias(bias, out_features);
+        let f16 = gpu.f16_weights_for(&w4);
+        let w4 = if f16 {
+            // Pairs of f16 in u32 words (little-endian, as WGSL's array<vec4<f16>> reads them).
+            crate::gpu::check_finite(&format!("{name}.weight"), &w4)?;
+            let words: Vec<u32> = w4
+                .chunks(2)
+                .map(|p| {
+                    let lo = half::f16::from_f32(p[0]).to_bits() as u32;
+                    let hi = half::f16::from_f32(p[1]).to_bits() as u32;
+                    lo | (hi << 16)
+                })
+                .collect();
+            Tensor::from_u32(gpu, &format!("{name}.weight"), &[words.len()], &words)?
+        } else {
+            Tensor::from_f32(gpu, &format!("{name}.weight"), &[w4.len()], &w4)?
+        };
         Ok(Linear {
+            f16,
             name: name.into(),
             in_features,
             out_features,
             activation,
-            w4: Tensor::from_f32(gpu, &format!("{name}.weight"), &[w4.len()], &w4)?,
+            w4,
             bias4: Tensor::from_f32(gpu, &format!("{name}.bias"), &[b4.len()], &b4)?,
             tiling: Tiling::for_layer(gpu, out_features),
             // Measured faster on lavapipe (`cargo bench --bench kernels`); GPUs keep the plain
@@ -106,6 +124,11 @@ impl Linear {
         }
         self.subgroups = on;
         Ok(self)
+    }
+
+    /// Whether the weights are stored as f16 on the GPU ([`crate::gpu::F16Weights`]).
+    pub fn uses_f16(&self) -> bool {
+        self.f16
     }
 
     /// Whether the subgroup variant runs.
@@ -158,8 +181,13 @@ impl Linear {
         }
         let n4 = self.out_features.div_ceil(4) as u32;
         let k4 = self.in_features.is_multiple_of(4);
+        let (plain, subgroup) = if self.f16 {
+            ("linear_f16", "linear_subgroup_f16")
+        } else {
+            ("linear", "linear_subgroup")
+        };
         let key = |entry| {
-            PipelineKey::new("linear", entry)
+            PipelineKey::new(plain, entry)
                 .with("M", rows as u32)
                 .with("N", self.out_features as u32)
                 .with("K", self.in_features as u32)
@@ -167,7 +195,7 @@ impl Linear {
         };
         let Tiling { rows: r, cols4 } = self.tiling;
         if self.subgroups {
-            let key = PipelineKey::new("linear_subgroup", "main")
+            let key = PipelineKey::new(subgroup, "main")
                 .with("M", rows as u32)
                 .with("N", self.out_features as u32)
                 .with("K", self.in_features as u32)
