@@ -10,13 +10,13 @@
 
 use std::time::Instant;
 
+use humanflow::gpu::{F16Weights, GpuOptions};
 use humanflow::ops::probe;
 use humanflow::sampling::ddpm::TrackForecastPlan;
 use humanflow::sampling::flow::{ActPath, ActPlan};
 use humanflow::streaming::{Tracker, TrackerSettings};
 use humanflow::weights::Weights;
 use humanflow::HumanFlow;
-use humanflow::gpu::{F16Weights, GpuOptions};
 use humanflow::{Gpu, Program, Tensor};
 
 fn median(mut v: Vec<f64>) -> f64 {

@@ -16,22 +16,30 @@ macro_rules! shaders {
 }
 
 shaders!(
-    "linear" = ["linear", "prelude/activations", "prelude/weights_f32"],
+    "linear" = [
+        "linear",
+        "prelude/activations",
+        "prelude/linear_epilogue",
+        "prelude/weights_f32"
+    ],
     "linear_f16" = [
         "prelude/enable_f16",
         "linear",
         "prelude/activations",
+        "prelude/linear_epilogue",
         "prelude/weights_f16"
     ],
     "linear_subgroup" = [
         "linear_subgroup",
         "prelude/activations",
+        "prelude/linear_epilogue",
         "prelude/weights_f32"
     ],
     "linear_subgroup_f16" = [
         "prelude/enable_f16",
         "linear_subgroup",
         "prelude/activations",
+        "prelude/linear_epilogue",
         "prelude/weights_f16"
     ],
     "layer_norm" = ["layer_norm"],

@@ -24,10 +24,7 @@ override COLS4: u32 = 1u;
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
 // The same x seen as vec4 along k, for K a multiple of 4 (`columns_in_lanes_k4`).
 @group(0) @binding(4) var<storage, read> x4: array<vec4<f32>>;
-// With HAS_ADDEND, y = act(x · Wᵀ + b + addend) for addend [M, N] (a residual, or a
-// precomputed part of the input); without it the binding holds any small read-only buffer.
-@group(0) @binding(5) var<storage, read> addend: array<f32>;
-override HAS_ADDEND: bool = false;
+// addend (binding 5), FiLM (binding 6) and epilogue(): shaders/prelude/linear_epilogue.wgsl.
 
 // erf_approx, tanh_safe and activate(): shaders/prelude/activations.wgsl.
 
@@ -45,11 +42,7 @@ fn store_tile(acc: array<vec4<f32>, 16>, jbase: u32, m0: u32) {
                 for (var e = 0u; e < 4u; e++) {
                     let n = j * 4u + e;
                     if (n < N) {
-                        var v = acc[r * 2u + c][e];
-                        if (HAS_ADDEND) {
-                            v += addend[m * N + n];
-                        }
-                        y[m * N + n] = activate(v);
+                        y[m * N + n] = epilogue(acc[r * 2u + c][e], m, n);
                     }
                 }
             }

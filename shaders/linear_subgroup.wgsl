@@ -15,14 +15,13 @@ override K: u32;
 // 0 none, 1 ReLU, 2 GELU (erf), 3 GELU (tanh), 4 SiLU.
 override ACT: u32 = 0u;
 override ROWS: u32 = 8u;
-override HAS_ADDEND: bool = false;
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 // w4 (binding 1) and load_w(): shaders/prelude/weights_f32.wgsl or weights_f16.wgsl (f16
 // storage, f32 arithmetic), joined by engine/shaders.rs.
 @group(0) @binding(2) var<storage, read> bias4: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read_write> y: array<f32>;
-@group(0) @binding(5) var<storage, read> addend: array<f32>;
+// addend (binding 5), FiLM (binding 6) and epilogue(): shaders/prelude/linear_epilogue.wgsl.
 
 // erf_approx, tanh_safe and activate(): shaders/prelude/activations.wgsl.
 
@@ -67,11 +66,7 @@ fn main(
             for (var e = 0u; e < 4u; e++) {
                 let n = j * 4u + e;
                 if (n < N) {
-                    var v = acc[r][e];
-                    if (HAS_ADDEND) {
-                        v += addend[m * N + n];
-                    }
-                    y[m * N + n] = activate(v);
+                    y[m * N + n] = epilogue(acc[r][e], m, n);
                 }
             }
         }

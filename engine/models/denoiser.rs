@@ -7,10 +7,9 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{Gpu, Program, Tensor};
-use crate::models::autoencoder::record_stack;
 use crate::models::scope::Scope;
 use crate::models::transformer::EncoderLayer;
-use crate::ops::{columns, elementwise, embedding, film, linear::Linear, Activation};
+use crate::ops::{columns, elementwise, embedding, linear::Linear, Activation};
 use crate::weights::MotionConfig;
 
 /// The denoiser's weights on the GPU.
@@ -185,33 +184,17 @@ impl Denoiser {
         self.inp_x
             .record_with_addend(gpu, program, x_t, Some(&c2), &h, rows)?;
         for (i, layer) in self.layers.iter().enumerate() {
-            let out = record_stack(
+            let out = Tensor::scratch(gpu, &format!("denoiser.layers.{i}.out"), &[rows, dm]);
+            layer.record_film(
                 gpu,
                 program,
-                std::slice::from_ref(layer),
                 &h,
+                &out,
                 batch,
                 tokens,
-                &format!("denoiser.layers.{i}"),
+                cond.gamma_beta.get(i),
             )?;
-            h = match cond.gamma_beta.get(i) {
-                Some(gb) => {
-                    let y = Tensor::scratch(gpu, "denoiser.film_out", &[rows, dm]);
-                    film::record(
-                        gpu,
-                        program,
-                        &format!("denoiser.film.{i}"),
-                        &out,
-                        gb,
-                        &y,
-                        batch,
-                        tokens,
-                        dm,
-                    )?;
-                    y
-                }
-                None => out,
-            };
+            h = out;
         }
         let x0 = Tensor::scratch(gpu, "denoiser.x0", &[batch, tokens, self.latent_dim]);
         self.out.record(gpu, program, &h, &x0, rows)?;

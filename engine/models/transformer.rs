@@ -3,7 +3,7 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{Gpu, Program, Tensor};
-use crate::ops::{attention, elementwise, layer_norm::LayerNorm, linear::Linear, Activation};
+use crate::ops::{attention, layer_norm::LayerNorm, linear::Linear, Activation, Film};
 
 /// Weights of one `nn.TransformerEncoderLayer` in PyTorch's layouts.
 #[derive(Debug, Clone)]
@@ -135,17 +135,37 @@ impl EncoderLayer {
         batch: usize,
         seq: usize,
     ) -> Result<()> {
+        self.record_film(gpu, program, x, out, batch, seq, None)
+    }
+
+    /// Record the layer followed by a FiLM `[γ | β]` (the denoiser's scene conditioning), fused
+    /// into the layer's last kernel: the second norm (post-norm) or the feed-forward's output
+    /// projection with its residual (pre-norm). The residual adds of a pre-norm layer are the
+    /// addends of the output projections, so a layer is 7 dispatches either way, FiLM included.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record_film(
+        &self,
+        gpu: &Gpu,
+        program: &mut Program,
+        x: &Tensor,
+        out: &Tensor,
+        batch: usize,
+        seq: usize,
+        film: Option<&Tensor>,
+    ) -> Result<()> {
         let c = &self.cfg;
         let (d, rows) = (c.d_model, batch * seq);
         let t = |s: &str, cols: usize| {
             Tensor::scratch(gpu, &format!("{}.{s}", self.name), &[rows, cols])
         };
+        let film = film.map(|gb| Film {
+            gamma_beta: gb,
+            rows_per_sample: seq,
+        });
         let qkv = t("qkv", 3 * d);
         let att = t("attention", d);
-        let sa = t("self_attention", d);
         let x1 = t("x1", d);
         let hidden = t("ff_hidden", c.ff);
-        let ffo = t("ff_out", d);
         let label = format!("{}.self_attn.core", self.name);
         if c.norm_first {
             let n1 = t("norm1_out", d);
@@ -163,27 +183,16 @@ impl EncoderLayer {
                 c.heads,
                 d / c.heads,
             )?;
-            self.out_proj.record(gpu, program, &att, &sa, rows)?;
-            elementwise::record_add(
-                gpu,
-                program,
-                &format!("{}.residual1", self.name),
-                x,
-                &sa,
-                &x1,
-            )?;
+            // x1 = x + out_proj(attention), out = x1 + linear2(…): the residuals as addends.
+            self.out_proj
+                .record_with_addend(gpu, program, &att, Some(x), &x1, rows)?;
             self.norm2.record(gpu, program, &x1, None, &n2, rows)?;
             self.linear1.record(gpu, program, &n2, &hidden, rows)?;
-            self.linear2.record(gpu, program, &hidden, &ffo, rows)?;
-            elementwise::record_add(
-                gpu,
-                program,
-                &format!("{}.residual2", self.name),
-                &x1,
-                &ffo,
-                out,
-            )
+            self.linear2
+                .record_fused(gpu, program, &hidden, Some(&x1), film, out, rows)
         } else {
+            let sa = t("self_attention", d);
+            let ffo = t("ff_out", d);
             self.in_proj.record(gpu, program, x, &qkv, rows)?;
             attention::record(
                 gpu,
@@ -200,7 +209,8 @@ impl EncoderLayer {
             self.norm1.record(gpu, program, &sa, Some(x), &x1, rows)?;
             self.linear1.record(gpu, program, &x1, &hidden, rows)?;
             self.linear2.record(gpu, program, &hidden, &ffo, rows)?;
-            self.norm2.record(gpu, program, &ffo, Some(&x1), out, rows)
+            self.norm2
+                .record_film(gpu, program, &ffo, Some(&x1), film, out, rows)
         }
     }
 }

@@ -1,7 +1,7 @@
 //! Layer norm over the last dimension, optionally fused with a residual add
 //! (`shaders/layer_norm.wgsl`).
 
-use super::{expect_distinct, expect_len, expect_numel, grid_1d, groups_of_64};
+use super::{expect_distinct, expect_len, expect_numel, grid_1d, groups_of_64, Film};
 use crate::error::Result;
 use crate::gpu::{Binding, Gpu, PipelineKey, Program, Tensor};
 
@@ -45,6 +45,22 @@ impl LayerNorm {
         y: &Tensor,
         rows: usize,
     ) -> Result<()> {
+        self.record_film(gpu, program, x, residual, None, y, rows)
+    }
+
+    /// Record `y = FiLM(LN(x + residual))`: with `film`, y ← y · (1 + γ) + β after the norm
+    /// (it needs the residual).
+    #[allow(clippy::too_many_arguments)]
+    pub fn record_film(
+        &self,
+        gpu: &Gpu,
+        program: &mut Program,
+        x: &Tensor,
+        residual: Option<&Tensor>,
+        film: Option<Film<'_>>,
+        y: &Tensor,
+        rows: usize,
+    ) -> Result<()> {
         let n = rows * self.dim;
         expect_numel(&self.name, "input", x, n)?;
         expect_numel(&self.name, "output", y, n)?;
@@ -58,7 +74,7 @@ impl LayerNorm {
         } else {
             "layer_norm"
         };
-        let key = PipelineKey::new("layer_norm", entry)
+        let mut key = PipelineKey::new("layer_norm", entry)
             .with("ROWS", rows as u32)
             .with("D", self.dim as u32)
             .with("EPS", self.eps);
@@ -70,6 +86,24 @@ impl LayerNorm {
         ];
         if let Some(r) = residual {
             bindings.push(Binding::Tensor(r));
+            let gb = match film {
+                Some(f) => {
+                    let gb_rows = f.check(&self.name, rows, self.dim)?;
+                    expect_distinct(&self.name, y, &[f.gamma_beta])?;
+                    key = key
+                        .with("HAS_FILM", true)
+                        .with("FILM_T", f.rows_per_sample as u32)
+                        .with("FILM_ROWS", gb_rows as u32);
+                    f.gamma_beta
+                }
+                None => &self.gamma,
+            };
+            bindings.push(Binding::Tensor(gb));
+        } else if film.is_some() {
+            return Err(crate::Error::shape(
+                &self.name,
+                "FiLM is fused only into the norm with a residual",
+            ));
         }
         program.dispatch(
             gpu,

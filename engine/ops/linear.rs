@@ -1,6 +1,8 @@
 //! Linear layer with fused bias and activation (`shaders/linear.wgsl`).
 
-use super::{expect_distinct, expect_len, expect_numel, pad_bias, repack_columns, Activation};
+use super::{
+    expect_distinct, expect_len, expect_numel, pad_bias, repack_columns, Activation, Film,
+};
 use crate::error::{Error, Result};
 use crate::gpu::{Binding, Gpu, PipelineKey, Program, Tensor};
 
@@ -169,6 +171,22 @@ impl Linear {
         y: &Tensor,
         rows: usize,
     ) -> Result<()> {
+        self.record_fused(gpu, program, x, addend, None, y, rows)
+    }
+
+    /// Record `y = FiLM(act(x · Wᵀ + b + addend))`: the addend before the activation, the FiLM
+    /// (y · (1 + γ) + β) after it.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record_fused(
+        &self,
+        gpu: &Gpu,
+        program: &mut Program,
+        x: &Tensor,
+        addend: Option<&Tensor>,
+        film: Option<Film<'_>>,
+        y: &Tensor,
+        rows: usize,
+    ) -> Result<()> {
         expect_numel(&self.name, "input", x, rows * self.in_features)?;
         expect_numel(&self.name, "output", y, rows * self.out_features)?;
         expect_distinct(&self.name, y, &[x])?;
@@ -176,9 +194,24 @@ impl Linear {
             expect_numel(&self.name, "addend", a, rows * self.out_features)?;
             expect_distinct(&self.name, y, &[a])?;
         }
+        let film_rows = match film {
+            Some(f) => {
+                expect_distinct(&self.name, y, &[f.gamma_beta])?;
+                Some(f.check(&self.name, rows, self.out_features)?)
+            }
+            None => None,
+        };
         if rows == 0 {
             return Ok(());
         }
+        let with_film = |key: PipelineKey| match (film, film_rows) {
+            (Some(f), Some(gb_rows)) => key
+                .with("HAS_FILM", true)
+                .with("FILM_T", f.rows_per_sample as u32)
+                .with("FILM_ROWS", gb_rows as u32),
+            _ => key,
+        };
+        let film_binding = Binding::Tensor(film.map_or(&self.bias4, |f| f.gamma_beta));
         let n4 = self.out_features.div_ceil(4) as u32;
         let k4 = self.in_features.is_multiple_of(4);
         let (plain, subgroup) = if self.f16 {
@@ -206,7 +239,7 @@ impl Linear {
             return program.dispatch(
                 gpu,
                 self.name.clone(),
-                key,
+                with_film(key),
                 &[
                     Binding::Tensor(x),
                     Binding::Tensor(&self.w4),
@@ -214,6 +247,7 @@ impl Linear {
                     Binding::Tensor(y),
                     Binding::Unused,
                     addend,
+                    film_binding,
                 ],
                 [n4.div_ceil(64), (rows as u32).div_ceil(r), 1],
             );
@@ -231,7 +265,7 @@ impl Linear {
         program.dispatch(
             gpu,
             self.name.clone(),
-            key,
+            with_film(key),
             &if k4 {
                 [
                     Binding::Unused,
@@ -240,6 +274,7 @@ impl Linear {
                     Binding::Tensor(y),
                     Binding::Tensor(x),
                     addend,
+                    film_binding,
                 ]
             } else {
                 [
@@ -249,6 +284,7 @@ impl Linear {
                     Binding::Tensor(y),
                     Binding::Unused,
                     addend,
+                    film_binding,
                 ]
             },
             grid,

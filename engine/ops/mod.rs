@@ -57,6 +57,44 @@ impl Activation {
     }
 }
 
+/// A FiLM fused into a kernel's epilogue: y ← y · (1 + γ) + β with `gamma_beta`
+/// `[1 or samples, 2·width]` = `[γ | β]`, one row per sample of `rows_per_sample` rows (or one
+/// row for all), as `film::record` computes it.
+#[derive(Clone, Copy)]
+pub struct Film<'a> {
+    /// `[γ | β]` rows.
+    pub gamma_beta: &'a Tensor,
+    /// Rows of the output per sample (the tokens).
+    pub rows_per_sample: usize,
+}
+
+impl Film<'_> {
+    /// Check against an output of `rows` × `width`; returns the rows of γβ (1 or samples).
+    pub(crate) fn check(&self, op: &str, rows: usize, width: usize) -> Result<usize> {
+        let t = self.rows_per_sample;
+        if t == 0 || !rows.is_multiple_of(t) {
+            return Err(Error::shape(
+                op,
+                format!("FiLM over {rows} rows with {t} rows per sample"),
+            ));
+        }
+        let gb_rows = self.gamma_beta.numel() / (2 * width).max(1);
+        if (gb_rows != 1 && gb_rows != rows / t) || gb_rows * 2 * width != self.gamma_beta.numel() {
+            return Err(Error::shape(
+                op,
+                format!(
+                    "FiLM γβ {} has {} values: must be [1 or {}, {}]",
+                    self.gamma_beta.name(),
+                    self.gamma_beta.numel(),
+                    rows / t,
+                    2 * width
+                ),
+            ));
+        }
+        Ok(gb_rows)
+    }
+}
+
 /// A grid of `groups` workgroups spread over x and y so no dimension exceeds 65 535; shaders
 /// flatten it back as `gid.x + gid.y · num_workgroups.x · 64`.
 pub(crate) fn grid_1d(groups: u32) -> [u32; 3] {

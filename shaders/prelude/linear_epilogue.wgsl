@@ -1,0 +1,28 @@
+// The linear kernels' epilogue, shared by linear.wgsl and linear_subgroup.wgsl: + addend, the
+// activation, then FiLM. The host (engine/ops/linear.rs) binds a small stand-in buffer for an
+// addend or a FiLM the layer does not use.
+//
+// With HAS_ADDEND, y = act(x · Wᵀ + b + addend) for addend [M, N] (a residual, or a
+// precomputed part of the input).
+@group(0) @binding(5) var<storage, read> addend: array<f32>;
+override HAS_ADDEND: bool = false;
+// With HAS_FILM, y ← y · (1 + γ) + β after the activation (the denoiser's scene FiLM fused into
+// the layer's last kernel), γβ [FILM_ROWS, 2N] = [γ | β] per sample, FILM_T rows per sample; one
+// row shared by all samples when FILM_ROWS is 1. The same arithmetic as shaders/film.wgsl.
+@group(0) @binding(6) var<storage, read> film_gb: array<f32>;
+override HAS_FILM: bool = false;
+override FILM_T: u32 = 1u;
+override FILM_ROWS: u32 = 1u;
+
+fn epilogue(acc: f32, m: u32, n: u32) -> f32 {
+    var v = acc;
+    if (HAS_ADDEND) {
+        v += addend[m * N + n];
+    }
+    v = activate(v);
+    if (HAS_FILM) {
+        let b = select(m / FILM_T, 0u, FILM_ROWS == 1u);
+        v = fma(v, 1.0 + film_gb[b * 2u * N + n], film_gb[b * 2u * N + N + n]);
+    }
+    return v;
+}
