@@ -8,7 +8,7 @@ mod common;
 use common::{check, check_values, gpu, output, rng, upload};
 use humanflow::models::transformer::{EncoderLayer, EncoderLayerConfig};
 use humanflow::ops::layer_norm::LayerNorm;
-use humanflow::ops::linear::Linear;
+use humanflow::ops::linear::{Epilogue, Linear};
 use humanflow::ops::{film, Activation, Film};
 use humanflow::reference::{self, EncoderLayerWeights};
 use humanflow::{Program, Tensor};
@@ -41,7 +41,7 @@ fn unfused_vs_fused(what: &str, fused: &Tensor, unfused: &Tensor, p: &Program) {
 }
 
 #[test]
-fn linear_with_addend_and_film_matches_linear_then_film() {
+fn linear_with_addends_and_film_matches_linear_then_film() {
     let g = gpu();
     let mut r = rng("fused linear film");
     for (batch, t, k, n, shared) in [
@@ -54,6 +54,7 @@ fn linear_with_addend_and_film_matches_linear_then_film() {
         let b = r.vec(n, -0.2, 0.2);
         let x = r.vec(m * k, -1.0, 1.0);
         let add = r.vec(m * n, -1.0, 1.0);
+        let period = r.vec(t * n, -1.0, 1.0);
         let gb_rows = if shared { 1 } else { batch };
         let gb = r.vec(gb_rows * 2 * n, -0.5, 0.5);
         let l = Linear::new(g, "lin", &w, Some(&b), k, n, Activation::Gelu).unwrap();
@@ -62,6 +63,12 @@ fn linear_with_addend_and_film_matches_linear_then_film() {
             upload("addend", &[m, n], &add),
             upload("gb", &[gb_rows, 2 * n], &gb),
         );
+        let rt = upload("row addend", &[t, n], &period);
+        // The unfused path adds the row addend into the addend on the host.
+        let add_rows: Vec<f32> = (0..m * n)
+            .map(|i| add[i] + period[(i / n % t) * n + i % n])
+            .collect();
+        let at_rows = upload("addend + rows", &[m, n], &add_rows);
         let fused = output("fused", &[m, n]);
         let mid = output("mid", &[m, n]);
         let unfused = output("unfused", &[m, n]);
@@ -70,9 +77,13 @@ fn linear_with_addend_and_film_matches_linear_then_film() {
             gamma_beta: &gbt,
             rows_per_sample: t,
         };
-        l.record_fused(g, &mut p, &xt, Some(&at), Some(f), &fused, m)
-            .unwrap();
-        l.record_with_addend(g, &mut p, &xt, Some(&at), &mid, m)
+        let epilogue = Epilogue {
+            addend: Some(&at),
+            row_addend: Some((&rt, t)),
+            film: Some(f),
+        };
+        l.record_fused(g, &mut p, &xt, epilogue, &fused, m).unwrap();
+        l.record_with_addend(g, &mut p, &xt, Some(&at_rows), &mid, m)
             .unwrap();
         film::record(g, &mut p, "film", &mid, &gbt, &unfused, batch, t, n).unwrap();
         let pre: Vec<f64> = (0..m * n)
@@ -80,6 +91,7 @@ fn linear_with_addend_and_film_matches_linear_then_film() {
                 let (row, o) = (i / n, i % n);
                 let s = b[o] as f64
                     + add[i] as f64
+                    + period[(row % t) * n + o] as f64
                     + (0..k)
                         .map(|j| w[o * k + j] as f64 * x[row * k + j] as f64)
                         .sum::<f64>();
@@ -185,5 +197,55 @@ fn encoder_layer_with_fused_film_matches_layer_then_film() {
             7 + 7 + 1,
             "{what}: a layer is 7 dispatches, FiLM included"
         );
+    }
+}
+
+/// A planned denoiser step (timestep embedding + positional encoding precomputed, added in the
+/// input projection's epilogue) against the step that computes them per sample, on both fixtures.
+#[test]
+fn planned_denoiser_step_matches_the_per_sample_step() {
+    let g = gpu();
+    let mut r = rng("planned step");
+    for fixture in ["small/model.safetensors", "paper/model.safetensors.gz"] {
+        let path = format!("{}/tests/fixtures/{fixture}", env!("CARGO_MANIFEST_DIR"));
+        let w = humanflow::weights::Weights::load(&path).unwrap();
+        let model = humanflow::HumanFlow::load(g, &w).unwrap();
+        let m = model.motion().unwrap();
+        let c = m.config();
+        let (batch, tok, d) = (3, c.latent_tokens, c.latent_dim);
+        let den = m.denoiser();
+        let zn = upload(
+            "z_noisy",
+            &[batch, tok, d],
+            &r.vec(batch * tok * d, -1.0, 1.0),
+        );
+        let ds = c.scene_encoder.out_features;
+        let zs = upload("z_scene", &[batch, ds], &r.vec(batch * ds, -1.0, 1.0));
+        let x = upload("x_t", &[batch, tok, d], &r.vec(batch * tok * d, -1.5, 1.5));
+        let ts = &c.diffusion.inference_timesteps;
+        for t in [ts[0], ts[ts.len() / 2] + 1, 0] {
+            let mut p = Program::new();
+            let cond = den
+                .record_conditioning(g, &mut p, &zn, &zs, batch, tok)
+                .unwrap();
+            let ti = Tensor::from_u32(g, "t", &[batch], &vec![t as u32; batch]).unwrap();
+            let a = den
+                .record_step(g, &mut p, &cond, &x, &ti, batch, tok)
+                .unwrap();
+            let step = &den.step_constants(g, &[t], tok).unwrap()[0];
+            let b = den
+                .record_planned_step(g, &mut p, &cond, &x, step, batch, tok)
+                .unwrap();
+            p.keep(&a);
+            p.keep(&b);
+            p.run(g).unwrap();
+            let want: Vec<f64> = a.read_f32(g).unwrap().iter().map(|&v| v as f64).collect();
+            check_values(
+                &format!("{fixture} t={t}: planned vs per-sample step"),
+                &b.read_f32(g).unwrap(),
+                &want,
+                1e-5,
+            );
+        }
     }
 }

@@ -9,7 +9,8 @@ use crate::error::{Error, Result};
 use crate::gpu::{Gpu, Program, Tensor};
 use crate::models::scope::Scope;
 use crate::models::transformer::EncoderLayer;
-use crate::ops::{columns, elementwise, embedding, linear::Linear, Activation};
+use crate::ops::linear::{Epilogue, Linear};
+use crate::ops::{columns, elementwise, embedding, Activation};
 use crate::weights::MotionConfig;
 
 /// The denoiser's weights on the GPU.
@@ -151,6 +152,108 @@ impl Denoiser {
                 format!("{} timesteps for a batch of {batch}", t.numel()),
             ));
         }
+        let t2 = self.record_t_mlp(gpu, program, t, batch)?;
+        let c1 = Tensor::scratch(gpu, "denoiser.cond", &[rows, dm]);
+        elementwise::record_add_broadcast(
+            gpu,
+            program,
+            "denoiser.add_t",
+            &cond.z_proj,
+            &t2,
+            &c1,
+            rows,
+            dm,
+            tokens,
+        )?;
+        let c2 = Tensor::scratch(gpu, "denoiser.cond_pe", &[rows, dm]);
+        embedding::record_add_positional(gpu, program, "denoiser.pe", &c1, &c2, batch, tokens, dm)?;
+        let h = Tensor::scratch(gpu, "denoiser.h", &[rows, dm]);
+        self.inp_x
+            .record_with_addend(gpu, program, x_t, Some(&c2), &h, rows)?;
+        self.record_layers_and_out(gpu, program, cond, h, batch, tokens)
+    }
+
+    /// The timestep part of a step's input, t_mlp(t_emb[t]) + positional encoding
+    /// `[tokens, d_model]`, for each of `timesteps`: a function of the weights alone, computed
+    /// now by one small program, so a planned step ([`Denoiser::record_planned_step`]) adds it
+    /// in its input projection's epilogue instead of running five kernels.
+    pub fn step_constants(
+        &self,
+        gpu: &Gpu,
+        timesteps: &[usize],
+        tokens: usize,
+    ) -> Result<Vec<Tensor>> {
+        let dm = self.d_model;
+        let mut p = Program::new();
+        let zeros = Tensor::zeros(gpu, "denoiser.zeros", &[tokens, dm]);
+        let mut out = Vec::with_capacity(timesteps.len());
+        for &t in timesteps {
+            if t >= self.train_steps {
+                return Err(Error::shape(
+                    "denoiser",
+                    format!(
+                        "timestep {t} is past the {} training steps",
+                        self.train_steps
+                    ),
+                ));
+            }
+            let ti = Tensor::from_u32(gpu, "denoiser.t", &[1], &[t as u32])?;
+            let t2 = self.record_t_mlp(gpu, &mut p, &ti, 1)?;
+            let tb = Tensor::scratch(gpu, "denoiser.t_rows", &[tokens, dm]);
+            elementwise::record_add_broadcast(
+                gpu,
+                &mut p,
+                "denoiser.t_rows",
+                &zeros,
+                &t2,
+                &tb,
+                tokens,
+                dm,
+                tokens,
+            )?;
+            let c = Tensor::zeros(gpu, "denoiser.step_constant", &[tokens, dm]);
+            embedding::record_add_positional(gpu, &mut p, "denoiser.pe", &tb, &c, 1, tokens, dm)?;
+            out.push(c);
+        }
+        p.run(gpu)?;
+        Ok(out)
+    }
+
+    /// Record one step of a planned loop: x̂0 = f(x_t, t) with the step's constant from
+    /// [`Denoiser::step_constants`]. The input projection adds W_z·z_noisy + b and that
+    /// constant in its epilogue, so a step is one kernel plus its layers and the output.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record_planned_step(
+        &self,
+        gpu: &Gpu,
+        program: &mut Program,
+        cond: &Conditioning,
+        x_t: &Tensor,
+        step: &Tensor,
+        batch: usize,
+        tokens: usize,
+    ) -> Result<Tensor> {
+        let rows = batch * tokens;
+        let h = Tensor::scratch(gpu, "denoiser.h", &[rows, self.d_model]);
+        let epilogue = Epilogue {
+            addend: Some(&cond.z_proj),
+            row_addend: Some((step, tokens)),
+            film: None,
+        };
+        self.inp_x
+            .record_fused(gpu, program, x_t, epilogue, &h, rows)?;
+        self.record_layers_and_out(gpu, program, cond, h, batch, tokens)
+    }
+
+    /// t_mlp(t_emb[t]) `[batch, d_model]` for one u32 timestep per row.
+    fn record_t_mlp(
+        &self,
+        gpu: &Gpu,
+        program: &mut Program,
+        t: &Tensor,
+        batch: usize,
+    ) -> Result<Tensor> {
+        let dm = self.d_model;
         let te = Tensor::scratch(gpu, "denoiser.t_emb", &[batch, self.t_embed_dim]);
         embedding::record_gather_rows(
             gpu,
@@ -166,23 +269,20 @@ impl Denoiser {
         self.t_mlp0.record(gpu, program, &te, &t1, batch)?;
         let t2 = Tensor::scratch(gpu, "denoiser.t_mlp.2", &[batch, dm]);
         self.t_mlp2.record(gpu, program, &t1, &t2, batch)?;
-        let c1 = Tensor::scratch(gpu, "denoiser.cond", &[rows, dm]);
-        elementwise::record_add_broadcast(
-            gpu,
-            program,
-            "denoiser.add_t",
-            &cond.z_proj,
-            &t2,
-            &c1,
-            rows,
-            dm,
-            tokens,
-        )?;
-        let c2 = Tensor::scratch(gpu, "denoiser.cond_pe", &[rows, dm]);
-        embedding::record_add_positional(gpu, program, "denoiser.pe", &c1, &c2, batch, tokens, dm)?;
-        let mut h = Tensor::scratch(gpu, "denoiser.h", &[rows, dm]);
-        self.inp_x
-            .record_with_addend(gpu, program, x_t, Some(&c2), &h, rows)?;
+        Ok(t2)
+    }
+
+    /// The layers (FiLM fused into each) and the output projection from the layers' input h.
+    fn record_layers_and_out(
+        &self,
+        gpu: &Gpu,
+        program: &mut Program,
+        cond: &Conditioning,
+        mut h: Tensor,
+        batch: usize,
+        tokens: usize,
+    ) -> Result<Tensor> {
+        let (dm, rows) = (self.d_model, batch * tokens);
         for (i, layer) in self.layers.iter().enumerate() {
             let out = Tensor::scratch(gpu, &format!("denoiser.layers.{i}.out"), &[rows, dm]);
             layer.record_film(

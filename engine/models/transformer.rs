@@ -3,7 +3,8 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{Gpu, Program, Tensor};
-use crate::ops::{attention, layer_norm::LayerNorm, linear::Linear, Activation, Film};
+use crate::ops::linear::{Epilogue, Linear};
+use crate::ops::{attention, layer_norm::LayerNorm, Activation, Film};
 
 /// Weights of one `nn.TransformerEncoderLayer` in PyTorch's layouts.
 #[derive(Debug, Clone)]
@@ -188,8 +189,13 @@ impl EncoderLayer {
                 .record_with_addend(gpu, program, &att, Some(x), &x1, rows)?;
             self.norm2.record(gpu, program, &x1, None, &n2, rows)?;
             self.linear1.record(gpu, program, &n2, &hidden, rows)?;
+            let epilogue = Epilogue {
+                addend: Some(&x1),
+                film,
+                ..Epilogue::default()
+            };
             self.linear2
-                .record_fused(gpu, program, &hidden, Some(&x1), film, out, rows)
+                .record_fused(gpu, program, &hidden, epilogue, out, rows)
         } else {
             let sa = t("self_attention", d);
             let ffo = t("ff_out", d);

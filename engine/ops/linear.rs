@@ -6,6 +6,19 @@ use super::{
 use crate::error::{Error, Result};
 use crate::gpu::{Binding, Gpu, PipelineKey, Program, Tensor};
 
+/// What a linear kernel adds after its product (`shaders/prelude/linear_epilogue.wgsl`): an
+/// addend `[rows, out]` and a row addend `[period, out]` repeating every `period` rows (both
+/// before the activation), and a FiLM after it.
+#[derive(Clone, Copy, Default)]
+pub struct Epilogue<'a> {
+    /// `[rows, out]`, added before the activation.
+    pub addend: Option<&'a Tensor>,
+    /// (`[period, out]`, period): row r gets row r mod period, before the activation.
+    pub row_addend: Option<(&'a Tensor, usize)>,
+    /// y · (1 + γ) + β after the activation.
+    pub film: Option<Film<'a>>,
+}
+
 /// `y = act(x · Wᵀ + b)` with W `[out, in]` as in PyTorch, repacked at load for vec4 access.
 pub struct Linear {
     name: String,
@@ -171,22 +184,39 @@ impl Linear {
         y: &Tensor,
         rows: usize,
     ) -> Result<()> {
-        self.record_fused(gpu, program, x, addend, None, y, rows)
+        let epilogue = Epilogue {
+            addend,
+            ..Epilogue::default()
+        };
+        self.record_fused(gpu, program, x, epilogue, y, rows)
     }
 
-    /// Record `y = FiLM(act(x · Wᵀ + b + addend))`: the addend before the activation, the FiLM
-    /// (y · (1 + γ) + β) after it.
-    #[allow(clippy::too_many_arguments)]
+    /// Record `y = FiLM(act(x · Wᵀ + b + addend + row addend))`: the addends before the
+    /// activation, the FiLM (y · (1 + γ) + β) after it.
     pub fn record_fused(
         &self,
         gpu: &Gpu,
         program: &mut Program,
         x: &Tensor,
-        addend: Option<&Tensor>,
-        film: Option<Film<'_>>,
+        epilogue: Epilogue<'_>,
         y: &Tensor,
         rows: usize,
     ) -> Result<()> {
+        let Epilogue {
+            addend,
+            row_addend,
+            film,
+        } = epilogue;
+        if let Some((r, period)) = row_addend {
+            if period == 0 || !rows.is_multiple_of(period) {
+                return Err(Error::shape(
+                    &self.name,
+                    format!("row addend of period {period} over {rows} rows"),
+                ));
+            }
+            expect_numel(&self.name, "row addend", r, period * self.out_features)?;
+            expect_distinct(&self.name, y, &[r])?;
+        }
         expect_numel(&self.name, "input", x, rows * self.in_features)?;
         expect_numel(&self.name, "output", y, rows * self.out_features)?;
         expect_distinct(&self.name, y, &[x])?;
@@ -204,14 +234,23 @@ impl Linear {
         if rows == 0 {
             return Ok(());
         }
-        let with_film = |key: PipelineKey| match (film, film_rows) {
-            (Some(f), Some(gb_rows)) => key
-                .with("HAS_FILM", true)
-                .with("FILM_T", f.rows_per_sample as u32)
-                .with("FILM_ROWS", gb_rows as u32),
-            _ => key,
+        let with_film = |key: PipelineKey| {
+            let key = match (film, film_rows) {
+                (Some(f), Some(gb_rows)) => key
+                    .with("HAS_FILM", true)
+                    .with("FILM_T", f.rows_per_sample as u32)
+                    .with("FILM_ROWS", gb_rows as u32),
+                _ => key,
+            };
+            match row_addend {
+                Some((_, period)) => key
+                    .with("HAS_ROW_ADDEND", true)
+                    .with("ROW_PERIOD", period as u32),
+                None => key,
+            }
         };
         let film_binding = Binding::Tensor(film.map_or(&self.bias4, |f| f.gamma_beta));
+        let row_binding = Binding::Tensor(row_addend.map_or(&self.bias4, |(r, _)| r));
         let n4 = self.out_features.div_ceil(4) as u32;
         let k4 = self.in_features.is_multiple_of(4);
         let (plain, subgroup) = if self.f16 {
@@ -248,6 +287,7 @@ impl Linear {
                     Binding::Unused,
                     addend,
                     film_binding,
+                    row_binding,
                 ],
                 [n4.div_ceil(64), (rows as u32).div_ceil(r), 1],
             );
@@ -275,6 +315,7 @@ impl Linear {
                     Binding::Tensor(x),
                     addend,
                     film_binding,
+                    row_binding,
                 ]
             } else {
                 [
@@ -285,6 +326,7 @@ impl Linear {
                     Binding::Unused,
                     addend,
                     film_binding,
+                    row_binding,
                 ]
             },
             grid,

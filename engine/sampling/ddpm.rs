@@ -82,9 +82,10 @@ pub(crate) fn record_loop(
         _ => elementwise::record_scale(gpu, program, "sample.start", &noise[0], 1.0, &x)?,
     }
     let mut x0 = x.clone();
-    for (i, &t) in ts.iter().enumerate() {
-        let t_idx = Tensor::from_u32(gpu, "sample.t", &[samples], &vec![t as u32; samples])?;
-        x0 = den.record_step(gpu, program, &cond, &x, &t_idx, samples, tokens)?;
+    // The timestep embedding and positional encoding of every step: computed once, here.
+    let constants = den.step_constants(gpu, ts, tokens)?;
+    for (i, (&t, step)) in ts.iter().zip(&constants).enumerate() {
+        x0 = den.record_planned_step(gpu, program, &cond, &x, step, samples, tokens)?;
         let ab_s = if i + 1 < ts.len() { ab[ts[i + 1]] } else { 1.0 };
         let step = sampler::DdpmStep::new(ab[t], ab_s, t > 0);
         if i + 1 == ts.len() && t == 0 {

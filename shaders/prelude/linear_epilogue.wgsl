@@ -1,5 +1,5 @@
-// The linear kernels' epilogue, shared by linear.wgsl and linear_subgroup.wgsl: + addend, the
-// activation, then FiLM. The host (engine/ops/linear.rs) binds a small stand-in buffer for an
+// The linear kernels' epilogue, shared by linear.wgsl and linear_subgroup.wgsl: + addend,
+// + row addend, the activation, then FiLM. The host (engine/ops/linear.rs) binds a small stand-in buffer for an
 // addend or a FiLM the layer does not use.
 //
 // With HAS_ADDEND, y = act(x · Wᵀ + b + addend) for addend [M, N] (a residual, or a
@@ -13,11 +13,19 @@ override HAS_ADDEND: bool = false;
 override HAS_FILM: bool = false;
 override FILM_T: u32 = 1u;
 override FILM_ROWS: u32 = 1u;
+// With HAS_ROW_ADDEND, + row_addend[m mod ROW_PERIOD] too (rows of N): a per-token term shared
+// by every sample, such as the denoiser's timestep embedding + positional encoding of a step.
+@group(0) @binding(7) var<storage, read> row_addend: array<f32>;
+override HAS_ROW_ADDEND: bool = false;
+override ROW_PERIOD: u32 = 1u;
 
 fn epilogue(acc: f32, m: u32, n: u32) -> f32 {
     var v = acc;
     if (HAS_ADDEND) {
         v += addend[m * N + n];
+    }
+    if (HAS_ROW_ADDEND) {
+        v += row_addend[(m % ROW_PERIOD) * N + n];
     }
     v = activate(v);
     if (HAS_FILM) {
