@@ -6,7 +6,8 @@
 //! `cargo bench --bench end_to_end [-- --runs N] [-- WEIGHTS]`
 //!
 //! The reference timings (PyTorch and ONNX Runtime on the same machine) come from
-//! `python tools/bench_reference.py`; `tools/bench_all.sh` runs both and prints the ratios.
+//! `python tools/bench_reference.py` (`--engine` runs both and prints the ratios); `tools/device_check.sh`
+//! runs parity and every bench on whatever adapter is present in one go.
 
 use std::time::Instant;
 

@@ -87,10 +87,15 @@ def main():
         r = subprocess.run(["cargo", "bench", "--bench", "end_to_end", "--", "--runs", str(args.runs), args.weights],
                            cwd=os.path.join(HERE, ".."), capture_output=True, text=True)
         print(r.stdout)
+        # Rows: name, dispatches, scratch MB, (share of the weights), median ms, p99 ms, min ms.
+        # act() is compared on the engine's fused path (its default).
+        rows = {"track+forecast, 1 sample(s)": "track+forecast, 1 sample(s)",
+                "track+forecast, 10 sample(s)": "track+forecast, 10 sample(s)",
+                "act() (10 Euler steps), batch 1, Fused": "act() (10 Euler steps), batch 1"}
         for line in r.stdout.splitlines():
-            for key in ("track+forecast, 1 sample(s)", "track+forecast, 10 sample(s)", "act() (10 Euler steps), batch 1"):
-                if line.startswith(key):
-                    engine[key] = float(line[len(key):].split()[0])
+            for row, key in rows.items():
+                if line.startswith(row + " "):
+                    engine[key] = float(line[len(row):].split()[3])
     torch.set_num_threads(args.threads)
     model, cfg = load(args.weights)
     m, p = cfg["motion"], cfg["policy"]
