@@ -46,6 +46,23 @@ fn main() -> humanflow::Result<()> {
         gpu.adapter_name(),
         first.as_secs_f64()
     );
+    let mut stages: Vec<(String, usize)> = Vec::new();
+    for l in plan.program().labels() {
+        let stage = l.split('.').next().unwrap_or(l).to_string();
+        match stages.iter_mut().find(|(s, _)| *s == stage) {
+            Some((_, n)) => *n += 1,
+            None => stages.push((stage, 1)),
+        }
+    }
+    println!(
+        "{} dispatches by stage: {}",
+        plan.program().len(),
+        stages
+            .iter()
+            .map(|(s, n)| format!("{s} {n}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
     let pipelines = gpu.pipeline_counts();
     println!(
         "{} specialised pipelines: {}",

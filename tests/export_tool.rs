@@ -51,6 +51,7 @@ fn exporter_and_engine_refuse_the_same_configs_with_the_same_words() {
         |c| c["motion"]["scene_encoder"]["grid"] = serde_json::json!([4096, 4096, 4096]),
         |c| c["motion"]["encoder"]["down_blocks"] = 5.into(),
         |c| c["motion"]["diffusion"]["prediction"] = "eps".into(),
+        |c| c["motion"]["diffusion"]["beta_schedule"] = "cosine".into(),
         |c| c["motion"]["diffusion"]["start"] = "zeros".into(),
         |c| c["motion"]["diffusion"]["inference_timesteps"] = serde_json::json!([90, 90, 1000]),
         |c| c["motion"]["diffusion"]["beta_end"] = 1.5.into(),

@@ -143,9 +143,12 @@ impl<'a> Scope<'a> {
             heads: t.heads,
             ff: t.ff,
             norm_first: t.norm_first,
-            activation: Activation::from_config(&t.activation).ok_or_else(|| Error::Weights {
+            activation: t.activation.get().ok_or_else(|| Error::Weights {
                 file: s.weights.file().into(),
-                problems: vec![format!("{name}: unknown activation {:?}", t.activation)],
+                problems: vec![format!(
+                    "{name}: unknown activation {:?}",
+                    t.activation.name()
+                )],
             })?,
             eps: t.layer_norm_eps as f32,
         };

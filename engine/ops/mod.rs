@@ -44,17 +44,6 @@ impl Activation {
             Activation::Silu => 4,
         }
     }
-
-    /// The activation a config names (`relu`, `gelu`, `gelu_tanh`): the one parser of those
-    /// names (config validation and the model loaders use it; an unknown name is `None`).
-    pub fn from_config(name: &str) -> Option<Self> {
-        match name {
-            "relu" => Some(Activation::Relu),
-            "gelu" => Some(Activation::Gelu),
-            "gelu_tanh" => Some(Activation::GeluTanh),
-            _ => None,
-        }
-    }
 }
 
 /// A FiLM fused into a kernel's epilogue: y ← y · (1 + γ) + β with `gamma_beta`

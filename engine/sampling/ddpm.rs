@@ -4,6 +4,7 @@ use crate::error::{Error, Result};
 use crate::gpu::{Gpu, Program, Tensor};
 use crate::models::humanflow::MotionModel;
 use crate::ops::{elementwise, random, sampler};
+use crate::weights::config::StartRule;
 
 /// Where the sampler's noise comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -69,8 +70,9 @@ pub(crate) fn record_loop(
     let den = model.denoiser();
     let cond = den.record_conditioning(gpu, program, z_noisy, z_scene, samples, tokens)?;
     let mut x = Tensor::scratch(gpu, "sample.x", &[samples, tokens, d]);
-    match model.config().diffusion.start.as_str() {
-        "noisy_latent" => sampler::record_ddpm_start(
+    let start = &model.config().diffusion.start;
+    match start.get() {
+        Some(StartRule::NoisyLatent) => sampler::record_ddpm_start(
             gpu,
             program,
             "sample.start",
@@ -79,7 +81,18 @@ pub(crate) fn record_loop(
             &noise[0],
             &x,
         )?,
-        _ => elementwise::record_scale(gpu, program, "sample.start", &noise[0], 1.0, &x)?,
+        Some(StartRule::PureNoise) => {
+            elementwise::record_scale(gpu, program, "sample.start", &noise[0], 1.0, &x)?
+        }
+        None => {
+            return Err(Error::shape(
+                "sample",
+                format!(
+                    "motion.diffusion.start {:?}: noisy_latent or pure_noise",
+                    start.name()
+                ),
+            ))
+        }
     }
     let mut x0 = x.clone();
     // The timestep embedding and positional encoding of every step: computed once, here.

@@ -2,9 +2,120 @@
 //! `tools/humanflow_ref/config.py`. Unknown keys are refused, so a file written by a newer
 //! training side with a changed decision fails loudly instead of running with the old one.
 
-use serde::Deserialize;
+use serde::{Deserialize, Deserializer};
 
 use crate::ops::Activation;
+
+/// A value the config names by a string, with its typed meaning: the one table of names per
+/// kind ([`Named::NAMES`]) is what parses it.
+pub trait Named: Sized + Copy + PartialEq + std::fmt::Debug + 'static {
+    /// Every name this engine knows, with its value.
+    const NAMES: &'static [(&'static str, Self)];
+
+    /// The value of `name`, if known.
+    fn from_name(name: &str) -> Option<Self> {
+        Self::NAMES
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, v)| *v)
+    }
+
+    /// The known names, comma-separated (for messages).
+    fn expected() -> String {
+        Self::NAMES
+            .iter()
+            .map(|(n, _)| *n)
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+/// A named config value: the name as written and its typed value when the engine knows it.
+/// Reading never fails on an unknown name, so [`Config::problems`] reports it with its key
+/// beside every other problem; a validated config holds only known names.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Choice<T> {
+    name: String,
+    value: Option<T>,
+}
+
+impl<T: Named> Choice<T> {
+    /// A known value.
+    pub fn new(value: T) -> Self {
+        let name = T::NAMES
+            .iter()
+            .find(|(_, v)| *v == value)
+            .map_or("", |(n, _)| *n);
+        Choice {
+            name: name.into(),
+            value: Some(value),
+        }
+    }
+
+    /// The typed value (`None` for a name the engine does not know).
+    pub fn get(&self) -> Option<T> {
+        self.value
+    }
+
+    /// The name as written.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+}
+
+impl<'de, T: Named> Deserialize<'de> for Choice<T> {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let name = String::deserialize(d)?;
+        let value = T::from_name(&name);
+        Ok(Choice { name, value })
+    }
+}
+
+impl Named for Activation {
+    const NAMES: &'static [(&'static str, Self)] = &[
+        ("relu", Activation::Relu),
+        ("gelu", Activation::Gelu),
+        ("gelu_tanh", Activation::GeluTanh),
+    ];
+}
+
+/// How the sampler starts (SPEC §3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StartRule {
+    /// x_start = √ᾱ_t0·z_noisy + √(1−ᾱ_t0)·ε.
+    NoisyLatent,
+    /// x_start = ε.
+    PureNoise,
+}
+
+impl Named for StartRule {
+    const NAMES: &'static [(&'static str, Self)] = &[
+        ("noisy_latent", StartRule::NoisyLatent),
+        ("pure_noise", StartRule::PureNoise),
+    ];
+}
+
+/// What the denoiser predicts (the engine runs x0-prediction).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Prediction {
+    /// x̂0.
+    X0,
+}
+
+impl Named for Prediction {
+    const NAMES: &'static [(&'static str, Self)] = &[("x0", Prediction::X0)];
+}
+
+/// The β schedule (the engine computes the linear one).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BetaSchedule {
+    /// β linear from beta_start to beta_end over the training steps.
+    Linear,
+}
+
+impl Named for BetaSchedule {
+    const NAMES: &'static [(&'static str, Self)] = &[("linear", BetaSchedule::Linear)];
+}
 
 /// The version of the file layout this engine reads.
 pub const FORMAT_VERSION: u32 = 1;
@@ -36,7 +147,7 @@ pub struct TransformerConfig {
     /// Feed-forward width.
     pub ff: usize,
     /// `relu`, `gelu` (exact, erf) or `gelu_tanh`.
-    pub activation: String,
+    pub activation: Choice<Activation>,
     /// Pre-norm (`true`) or post-norm.
     pub norm_first: bool,
     /// Layer-norm epsilon.
@@ -138,19 +249,19 @@ pub struct DiffusionConfig {
     /// Training steps (rows of the timestep embedding and of ᾱ).
     pub train_steps: usize,
     /// `linear`.
-    pub beta_schedule: String,
+    pub beta_schedule: Choice<BetaSchedule>,
     /// First β.
     pub beta_start: f64,
     /// Last β.
     pub beta_end: f64,
     /// `x0`.
-    pub prediction: String,
+    pub prediction: Choice<Prediction>,
     /// Whether x̂0 is clipped (the engine supports `false`).
     pub clip_x0: bool,
     /// Inference timesteps, decreasing (e.g. 90, 80, …, 0).
     pub inference_timesteps: Vec<usize>,
     /// `noisy_latent` (√ᾱ·z_noisy + √(1−ᾱ)·ε) or `pure_noise` (ε).
-    pub start: String,
+    pub start: Choice<StartRule>,
 }
 
 /// The motion model.
@@ -232,10 +343,11 @@ fn check_transformer(problems: &mut Vec<String>, at: &str, t: &TransformerConfig
             limits().head_dim
         ));
     }
-    if Activation::from_config(&t.activation).is_none() {
+    if t.activation.get().is_none() {
         problems.push(format!(
-            "{at}: unknown activation {:?} (relu, gelu, gelu_tanh)",
-            t.activation
+            "{at}: unknown activation {:?} ({})",
+            t.activation.name(),
+            Activation::expected()
         ));
     }
     if t.layers == 0 || t.ff == 0 {
@@ -572,19 +684,26 @@ impl Config {
                 &m.denoiser.transformer,
             );
             let d = &m.diffusion;
-            if d.prediction != "x0" {
+            if d.beta_schedule.get().is_none() {
+                p.push(format!(
+                    "motion.diffusion.beta_schedule {:?}: the engine computes {}",
+                    d.beta_schedule.name(),
+                    BetaSchedule::expected()
+                ));
+            }
+            if d.prediction.get().is_none() {
                 p.push(format!(
                     "motion.diffusion.prediction {:?}: the engine runs x0-prediction",
-                    d.prediction
+                    d.prediction.name()
                 ));
             }
             if d.clip_x0 {
                 p.push("motion.diffusion.clip_x0 is true: the engine does not clip".into());
             }
-            if d.start != "noisy_latent" && d.start != "pure_noise" {
+            if d.start.get().is_none() {
                 p.push(format!(
                     "motion.diffusion.start {:?}: noisy_latent or pure_noise",
-                    d.start
+                    d.start.name()
                 ));
             }
             if d.inference_timesteps.is_empty() {

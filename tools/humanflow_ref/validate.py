@@ -162,6 +162,8 @@ def problems(c):
             p.append("motion.scene_encoder: needs ≥ 1 conv layer and a non-empty grid")
         _check_transformer(p, "motion.denoiser.transformer", m["denoiser"]["transformer"], L)
         d = m["diffusion"]
+        if d["beta_schedule"] != "linear":
+            p.append(f"motion.diffusion.beta_schedule {json.dumps(d['beta_schedule'])}: the engine computes linear")
         if d["prediction"] != "x0":
             p.append(f"motion.diffusion.prediction {json.dumps(d['prediction'])}: the engine runs x0-prediction")
         if d["clip_x0"]:
