@@ -173,7 +173,7 @@ impl Denoiser {
         self.record_layers_and_out(gpu, program, cond, h, batch, tokens)
     }
 
-    /// The timestep part of a step's input, t_mlp(t_emb[t]) + positional encoding
+    /// The timestep part of a step's input, `t_mlp(t_emb[t])` + positional encoding
     /// `[tokens, d_model]`, for each of `timesteps`: a function of the weights alone, computed
     /// now by one small program, so a planned step ([`Denoiser::record_planned_step`]) adds it
     /// in its input projection's epilogue instead of running five kernels.
