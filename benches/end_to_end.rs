@@ -16,6 +16,7 @@ use humanflow::ops::probe;
 use humanflow::sampling::ddpm::TrackForecastPlan;
 use humanflow::sampling::flow::{ActPath, ActPlan};
 use humanflow::streaming::{Tracker, TrackerSettings};
+use humanflow::weights::config::{MotionConfig, TransformerConfig};
 use humanflow::weights::Weights;
 use humanflow::HumanFlow;
 use humanflow::{Gpu, Program, Tensor};
@@ -29,6 +30,59 @@ fn median(mut v: Vec<f64>) -> f64 {
 fn p99(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.partial_cmp(b).unwrap());
     v[((v.len() as f64 * 0.99).ceil() as usize).clamp(1, v.len()) - 1]
+}
+
+/// Multiply-adds ×2 of one track+forecast call, its dominant terms (every linear, convolution
+/// and attention product; norms, activations and the sampler are left out): for the fraction of
+/// the FMA probe that the whole loop reaches.
+fn track_forecast_flops(c: &MotionConfig, samples: usize) -> f64 {
+    let layer = |t: &TransformerConfig, batch: usize, seq: usize| -> f64 {
+        let (d, ff, rows) = (t.d_model as f64, t.ff as f64, (batch * seq) as f64);
+        t.layers as f64
+            * (2.0 * rows * (4.0 * d * d + 2.0 * d * ff) + 4.0 * (batch * seq * seq) as f64 * d)
+    };
+    let (w, tok, d) = (c.window, c.latent_tokens, c.latent_dim as f64);
+    let s = samples as f64;
+    // E_B: stride-2 k3 and k1 convolutions, then the transformer on the tokens.
+    let mut e_b = 0.0;
+    let mut cin = c.noisy_encoder.in_features as f64;
+    for b in 0..c.noisy_encoder.down_blocks {
+        let len = (w >> (b + 1)) as f64;
+        e_b += 2.0 * len * (3.0 * cin * d + d * d);
+        cin = d;
+    }
+    e_b += layer(&c.noisy_encoder.transformer, 1, tok);
+    // E_S: k3 convolutions over the grid (the resolution of each layer as recorded), the head.
+    let sc = &c.scene_encoder;
+    let voxels = sc.grid.iter().product::<usize>() as f64;
+    let mut e_s = 0.0;
+    let mut ch = 1.0;
+    for &o in &sc.channels {
+        e_s += 2.0 * voxels * 27.0 * ch * o as f64;
+        ch = o as f64;
+    }
+    // The denoiser: conditioning once, then every step.
+    let den = &c.denoiser.transformer;
+    let dm = den.d_model as f64;
+    let rows = s * tok as f64;
+    let film = if c.denoiser.film {
+        den.layers as f64 * 2.0 * s * sc.out_features as f64 * 2.0 * dm
+    } else {
+        0.0
+    };
+    let steps = c.diffusion.inference_timesteps.len() as f64;
+    let denoiser = 2.0 * rows * d * dm
+        + film
+        + steps * (2.0 * rows * d * dm + layer(den, samples, tok) + 2.0 * rows * dm * d);
+    // D: the transformer on the tokens, up blocks (k3 and k1), the output projection.
+    let mut dec = layer(&c.decoder.transformer, samples, tok);
+    let mut len = tok;
+    for _ in 0..c.decoder.up_blocks {
+        len *= 2;
+        dec += 2.0 * s * len as f64 * (3.0 * d * d + d * d);
+    }
+    dec += 2.0 * s * w as f64 * d * c.decoder.out_features as f64;
+    e_b + e_s + denoiser + dec
 }
 
 fn stages(gpu: &Gpu, program: &Program, steps: usize) {
@@ -196,10 +250,17 @@ fn main() {
                 t0.elapsed().as_secs_f64() * 1e3
             })
             .collect();
+        let flops = track_forecast_flops(&c, samples);
+        let rate = flops / (median(times.clone()) * 1e6);
         row(
             format!("track+forecast, {samples} sample(s)"),
             plan.program(),
             times,
+        );
+        println!(
+            "    {:.2} GFLOP (dominant terms): {rate:.1} GFLOP/s, {:.0}% of the FMA probe",
+            flops / 1e9,
+            100.0 * rate / peak
         );
         stages(&gpu, plan.program(), steps);
     }
