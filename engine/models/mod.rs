@@ -7,6 +7,7 @@ pub mod autoencoder;
 pub mod denoiser;
 pub mod humanflow;
 pub mod policy;
+pub mod policy_fused;
 pub mod scene_encoder;
 pub mod scope;
 pub mod transformer;
