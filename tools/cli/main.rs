@@ -282,7 +282,7 @@ fn report(r: Result<(), String>) -> ExitCode {
 
 /// A scan's points; points with a non-finite coordinate are left out, and said so on stderr.
 fn load_scan_points(path: &std::path::Path) -> Result<Vec<[f32; 3]>, String> {
-    let cloud = humanflow::scene::load_points(path)?;
+    let cloud = humanflow::scene::load_points(path).map_err(|e| e.to_string())?;
     if cloud.non_finite > 0 {
         eprintln!(
             "note: {}: {} point(s) with a NaN or infinite coordinate (no return) left out; {} used",
