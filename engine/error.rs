@@ -115,6 +115,12 @@ impl From<crate::motion::bvh::BvhError> for Error {
     }
 }
 
+impl From<crate::motion::window::WindowError> for Error {
+    fn from(e: crate::motion::window::WindowError) -> Self {
+        Error::Motion(e.into())
+    }
+}
+
 impl From<crate::motion::joints_file::JointsFileError> for Error {
     fn from(e: crate::motion::joints_file::JointsFileError) -> Self {
         Error::Motion(e.into())

@@ -226,7 +226,7 @@ fn a_planner_returning_nan_fails_the_episode() {
             _: &PlanInput,
             _: &MavModel,
             _: &SimSettings,
-        ) -> Result<([f64; 3], f64), String> {
+        ) -> humanflow::Result<([f64; 3], f64)> {
             Ok(([f64::NAN, 0.0, 0.0], 0.0))
         }
     }

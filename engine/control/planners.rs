@@ -18,9 +18,9 @@ use crate::Result;
 
 /// The last `t_obs` observed frames as a window (the first frame repeated before the clip's
 /// start), the rest the last frame (to be forecast).
-fn window_of(observed: &[Joints], t_obs: usize) -> std::result::Result<Vec<Frame>, String> {
+fn window_of(observed: &[Joints], t_obs: usize) -> Result<Vec<Frame>> {
     let n = observed.len();
-    let last = *observed.last().ok_or("no human observed")?;
+    let last = *observed.last().ok_or_else(super::sim::no_human)?;
     Ok((0..WINDOW)
         .map(|k| {
             if k < t_obs {
@@ -60,20 +60,25 @@ impl Planner for ForecastPlanner {
         input: &PlanInput,
         model: &MavModel,
         s: &SimSettings,
-    ) -> std::result::Result<([f64; 3], f64), String> {
+    ) -> Result<([f64; 3], f64)> {
         let t0 = Instant::now();
         let t_obs = WINDOW - s.horizon;
         let frames = window_of(input.observed, t_obs)?;
         let visible = vec![[true; J]; WINDOW];
-        let obs =
-            build_observation(&frames, &visible, t_obs, &self.mean).map_err(|e| e.to_string())?;
-        let samples = self.method.predict(&WindowInput {
-            observed: &frames,
-            visible: &visible,
-            t_obs,
-            observation: &obs,
-            scene: None,
-        })?;
+        let obs = build_observation(&frames, &visible, t_obs, &self.mean)?;
+        let samples = self
+            .method
+            .predict(&WindowInput {
+                observed: &frames,
+                visible: &visible,
+                t_obs,
+                observation: &obs,
+                scene: None,
+            })
+            .map_err(|message| crate::motion::clip::MotionError::Method {
+                method: self.method.name(),
+                message,
+            })?;
         let futures: Vec<Vec<Joints>> = samples.iter().map(|f| f[t_obs..].to_vec()).collect();
         let problem = ScenarioProblem {
             model,
@@ -85,7 +90,7 @@ impl Planner for ForecastPlanner {
             margin: s.margin,
             growth: &[],
         };
-        let sol = solve(&problem, &MpcSettings::default()).map_err(|e| e.to_string())?;
+        let sol = solve(&problem, &MpcSettings::default())?;
         Ok((sol.u0, t0.elapsed().as_secs_f64()))
     }
 }
@@ -148,19 +153,16 @@ impl Planner for PolicyPlanner {
         input: &PlanInput,
         _model: &MavModel,
         _s: &SimSettings,
-    ) -> std::result::Result<([f64; 3], f64), String> {
+    ) -> Result<([f64; 3], f64)> {
         let t0 = Instant::now();
         self.calls += 1;
         let frames = window_of(input.observed, WINDOW)?;
         let visible = vec![[true; J]; WINDOW];
-        let obs =
-            build_observation(&frames, &visible, WINDOW, &self.mean).map_err(|e| e.to_string())?;
-        let e = |e: crate::Error| e.to_string();
+        let obs = build_observation(&frames, &visible, WINDOW, &self.mean)?;
         self.observation
-            .write_f32(&self.gpu, &obs.encoder_input())
-            .map_err(e)?;
-        self.encode.run(&self.gpu).map_err(e)?;
-        let z = self.z_noisy.read_f32(&self.gpu).map_err(e)?;
+            .write_f32(&self.gpu, &obs.encoder_input())?;
+        self.encode.run(&self.gpu)?;
+        let z = self.z_noisy.read_f32(&self.gpu)?;
         let x = input.x;
         let state = [
             input.goal[0] - x[0],
@@ -174,9 +176,8 @@ impl Planner for PolicyPlanner {
         ]
         .map(|v| v as f32);
         self.act
-            .write_inputs(&self.gpu, &z, &self.z_scene, &state, None, self.calls)
-            .map_err(e)?;
-        let controls = self.act.run(&self.gpu).map_err(e)?;
+            .write_inputs(&self.gpu, &z, &self.z_scene, &state, None, self.calls)?;
+        let controls = self.act.run(&self.gpu)?;
         Ok((
             [controls[0] as f64, controls[1] as f64, controls[2] as f64],
             t0.elapsed().as_secs_f64(),

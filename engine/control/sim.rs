@@ -62,13 +62,14 @@ pub trait Planner {
     /// Name as in the table.
     fn name(&self) -> String;
     /// Plan from the current situation: the first control and the seconds planning took
-    /// (forecasting included, for planners that forecast).
+    /// (forecasting included, for planners that forecast). An error (an infeasible or failed
+    /// solve, an engine error) is a planner failure of that step.
     fn plan(
         &mut self,
         input: &PlanInput,
         model: &MavModel,
         settings: &SimSettings,
-    ) -> Result<([f64; 3], f64), String>;
+    ) -> crate::Result<([f64; 3], f64)>;
 }
 
 /// The distance-constraint baselines.
@@ -104,8 +105,8 @@ impl Planner for DcPlanner<'_> {
         input: &PlanInput,
         model: &MavModel,
         s: &SimSettings,
-    ) -> Result<([f64; 3], f64), String> {
-        let last = *input.observed.last().ok_or("no human observed")?;
+    ) -> crate::Result<([f64; 3], f64)> {
+        let last = *input.observed.last().ok_or_else(no_human)?;
         let t = s.horizon;
         let future: Vec<Joints> = match self.kind {
             DcBaseline::Static | DcBaseline::Reachable => vec![last; t],
@@ -145,8 +146,16 @@ impl Planner for DcPlanner<'_> {
             margin: s.margin,
             growth: &growth,
         };
-        let sol = solve(&problem, &MpcSettings::default()).map_err(|e| e.to_string())?;
+        let sol = solve(&problem, &MpcSettings::default())?;
         Ok((sol.u0, sol.solve_time))
+    }
+}
+
+/// The error of a planner called before any human frame was observed.
+pub(crate) fn no_human() -> crate::Error {
+    crate::Error::Input {
+        call: "planner".into(),
+        problem: "no human observed".into(),
     }
 }
 

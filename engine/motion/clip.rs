@@ -35,6 +35,9 @@ pub enum MotionError {
         /// Frames needed.
         needed: usize,
     },
+    /// A window's observation could not be built.
+    #[error(transparent)]
+    Window(#[from] super::window::WindowError),
     /// A method failed on a window.
     #[error("method {method}: {message}")]
     Method {
