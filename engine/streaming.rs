@@ -163,7 +163,7 @@ impl<'g> Tracker<'g> {
             Some(s) => human_centric_grid(
                 &self.scene_cfg,
                 &obs.transform,
-                &[(s.sensor, s.points.clone())],
+                &[(s.sensor, s.points.as_slice())],
             )
             .encode(&self.scene_cfg.values),
             None => self.unknown.clone(),

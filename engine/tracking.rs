@@ -169,7 +169,7 @@ pub fn track(
             Some(s) => human_centric_grid(
                 &c.scene_encoder,
                 &obs.transform,
-                &[(s.sensor, s.points.clone())],
+                &[(s.sensor, s.points.as_slice())],
             )
             .encode(&c.scene_encoder.values),
             None => unknown.clone(),
@@ -319,7 +319,7 @@ impl crate::motion::eval::Method for TrackingMethod {
             (Some(scene), true) => human_centric_grid(
                 &self.scene_cfg,
                 &obs.transform,
-                &[(scene.sensor, scene.points.clone())],
+                &[(scene.sensor, scene.points.as_slice())],
             )
             .encode(&self.scene_cfg.values),
             _ => self.unknown.clone(),

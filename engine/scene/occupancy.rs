@@ -148,7 +148,7 @@ impl OccupancyGrid {
 pub fn human_centric_grid(
     cfg: &SceneConfig,
     transform: &CanonicalTransform,
-    scans: &[([f64; 3], Vec<[f64; 3]>)],
+    scans: &[([f64; 3], &[[f64; 3]])],
 ) -> OccupancyGrid {
     let spec = GridSpec {
         origin: cfg.origin,

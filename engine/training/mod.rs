@@ -250,7 +250,7 @@ pub fn clip_samples(
                     let g = human_centric_grid(
                         scene_cfg,
                         &obs.transform,
-                        &[(scene.sensor, seen.clone())],
+                        &[(scene.sensor, seen.as_slice())],
                     );
                     let mut cells: Vec<i8> = g
                         .cells
