@@ -7,7 +7,7 @@ use std::path::Path;
 
 use humanflow::motion::baselines::Baseline;
 use humanflow::motion::clip::SkeletalClip;
-use humanflow::motion::eval::{evaluate, BaselineMethod, EvalClip, EvalSettings, Method, Split};
+use humanflow::motion::eval::{baseline_methods, evaluate, EvalClip, EvalSettings, Split};
 use humanflow::motion::protocol::{GaussianPoseNoise, Protocol};
 use humanflow::motion::skeleton::{JointMap, J, LOWER_BODY};
 use humanflow::motion::window::{CanonicalTransform, Frame};
@@ -204,15 +204,7 @@ fn evaluation_walks_windows_and_reports_what_it_left_out() {
         .map(|n| SkeletalClip::load(dir.join(n), &map).unwrap())
         .collect();
     let mean = [[0.0; 3]; J];
-    let mut methods: Vec<Box<dyn Method>> = Baseline::ALL
-        .iter()
-        .map(|&b| {
-            Box::new(BaselineMethod {
-                baseline: b,
-                mean_pose: mean,
-            }) as Box<dyn Method>
-        })
-        .collect();
+    let mut methods = baseline_methods(mean);
     let settings = EvalSettings {
         protocol: Protocol::Forecast { observed: 24 },
         noise: 0.0,

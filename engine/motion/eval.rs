@@ -190,6 +190,20 @@ impl<B: Fill> Method for BaselineMethod<B> {
     }
 }
 
+/// Every [`Baseline`] as a [`Method`], in table order, filling never-observed joints from
+/// `mean_pose`.
+pub fn baseline_methods(mean_pose: Frame) -> Vec<Box<dyn Method>> {
+    Baseline::ALL
+        .iter()
+        .map(|&baseline| {
+            Box::new(BaselineMethod {
+                baseline,
+                mean_pose,
+            }) as Box<dyn Method>
+        })
+        .collect()
+}
+
 /// The smoothing width (frames) among `candidates` with the lowest GMPJPE-all on `clips` (the
 /// training clips) under `settings`; returns it with every candidate's error (mm).
 pub fn choose_smoothing(

@@ -103,10 +103,10 @@ pub(crate) struct EvalArgs<'a> {
 }
 
 pub(crate) fn eval(a: EvalArgs) -> Result<(), String> {
-    use humanflow::motion::baselines::{Baseline, Smoothed};
+    use humanflow::motion::baselines::Smoothed;
     use humanflow::motion::eval::{
-        choose_smoothing, evaluate_in_scenes, markdown, BaselineMethod, EvalClip, EvalSettings,
-        LeftOut, Method, SmoothedMethod, Split, WindowScene,
+        baseline_methods, choose_smoothing, evaluate_in_scenes, markdown, EvalClip, EvalSettings,
+        LeftOut, SmoothedMethod, Split, WindowScene,
     };
     use humanflow::motion::protocol::Protocol;
     let EvalArgs {
@@ -201,15 +201,7 @@ pub(crate) fn eval(a: EvalArgs) -> Result<(), String> {
             Some(best)
         }
     };
-    let mut methods: Vec<Box<dyn Method>> = Baseline::ALL
-        .iter()
-        .map(|&b| {
-            Box::new(BaselineMethod {
-                baseline: b,
-                mean_pose: mean,
-            }) as Box<dyn Method>
-        })
-        .collect();
+    let mut methods = baseline_methods(mean);
     if let Some(sigma) = sigma {
         methods.push(Box::new(SmoothedMethod {
             baseline: Smoothed { sigma },
