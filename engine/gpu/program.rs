@@ -4,7 +4,7 @@
 //!
 //! Memory is planned by lifetime: the intermediates ([`Tensor::scratch`]) of a program are placed
 //! when it is finished ([`Program::finish`], or its first run) in shared buffers, each reused by
-//! intermediates whose first-to-last dispatches do not overlap; [`Program::scratch_bytes`] is
+//! intermediates whose first-to-last dispatches do not overlap; [`Program::scratch`] reports
 //! what they take.
 
 use std::collections::HashMap;
@@ -214,11 +214,6 @@ impl Program {
             Some(Ok(f)) => Some(f.scratch),
             _ => None,
         }
-    }
-
-    /// Bytes of the shared buffers of the intermediates (0 before the program is finished).
-    pub fn scratch_bytes(&self) -> u64 {
-        self.scratch().map_or(0, |r| r.bytes)
     }
 
     fn place(&self, gpu: &Gpu) -> std::result::Result<Finished, String> {
