@@ -224,32 +224,18 @@ impl Linear {
             expect_numel(&self.name, "addend", a, rows * self.out_features)?;
             expect_distinct(&self.name, y, &[a])?;
         }
-        let film_rows = match film {
+        // FiLM with the rows of its γβ (1 or one per sample).
+        let film = match film {
             Some(f) => {
                 expect_distinct(&self.name, y, &[f.gamma_beta])?;
-                Some(f.check(&self.name, rows, self.out_features)?)
+                Some((f, f.check(&self.name, rows, self.out_features)?))
             }
             None => None,
         };
         if rows == 0 {
             return Ok(());
         }
-        let with_film = |key: PipelineKey| {
-            let key = match (film, film_rows) {
-                (Some(f), Some(gb_rows)) => key
-                    .with("HAS_FILM", true)
-                    .with("FILM_T", f.rows_per_sample as u32)
-                    .with("FILM_ROWS", gb_rows as u32),
-                _ => key,
-            };
-            match row_addend {
-                Some((_, period)) => key
-                    .with("HAS_ROW_ADDEND", true)
-                    .with("ROW_PERIOD", period as u32),
-                None => key,
-            }
-        };
-        let film_binding = Binding::Tensor(film.map_or(&self.bias4, |f| f.gamma_beta));
+        let film_binding = Binding::Tensor(film.map_or(&self.bias4, |(f, _)| f.gamma_beta));
         let row_binding = Binding::Tensor(row_addend.map_or(&self.bias4, |(r, _)| r));
         let n4 = self.out_features.div_ceil(4) as u32;
         let k4 = self.in_features.is_multiple_of(4);
@@ -258,27 +244,35 @@ impl Linear {
         } else {
             ("linear", "linear_subgroup")
         };
-        let key = |entry| {
-            PipelineKey::new(plain, entry)
+        // The shape, the activation and the epilogue, shared by both kernel variants.
+        let key = |shader, entry| {
+            let mut key = PipelineKey::new(shader, entry)
                 .with("M", rows as u32)
                 .with("N", self.out_features as u32)
                 .with("K", self.in_features as u32)
                 .with("ACT", self.activation.code())
+                .with("HAS_ADDEND", addend.is_some());
+            if let Some((f, gb_rows)) = film {
+                key = key
+                    .with("HAS_FILM", true)
+                    .with("FILM_T", f.rows_per_sample as u32)
+                    .with("FILM_ROWS", gb_rows as u32);
+            }
+            if let Some((_, period)) = row_addend {
+                key = key
+                    .with("HAS_ROW_ADDEND", true)
+                    .with("ROW_PERIOD", period as u32);
+            }
+            key
         };
         let Tiling { rows: r, cols4 } = self.tiling;
         if self.subgroups {
-            let key = PipelineKey::new(subgroup, "main")
-                .with("M", rows as u32)
-                .with("N", self.out_features as u32)
-                .with("K", self.in_features as u32)
-                .with("ACT", self.activation.code())
-                .with("ROWS", r)
-                .with("HAS_ADDEND", addend.is_some());
+            let key = key(subgroup, "main").with("ROWS", r);
             let addend = Binding::Tensor(addend.unwrap_or(&self.bias4));
             return program.dispatch(
                 gpu,
                 self.name.clone(),
-                with_film(key),
+                key,
                 &[
                     Binding::Tensor(x),
                     Binding::Tensor(&self.w4),
@@ -292,20 +286,18 @@ impl Linear {
                 [n4.div_ceil(64), (rows as u32).div_ceil(r), 1],
             );
         }
-        let key = key(if k4 {
+        let entry = if k4 {
             "columns_in_lanes_k4"
         } else {
             "columns_in_lanes"
-        })
-        .with("ROWS", r)
-        .with("COLS4", cols4)
-        .with("HAS_ADDEND", addend.is_some());
+        };
+        let key = key(plain, entry).with("ROWS", r).with("COLS4", cols4);
         let addend = Binding::Tensor(addend.unwrap_or(&self.bias4));
         let grid = [n4.div_ceil(64 * cols4), (rows as u32).div_ceil(r), 1];
         program.dispatch(
             gpu,
             self.name.clone(),
-            with_film(key),
+            key,
             &if k4 {
                 [
                     Binding::Unused,
