@@ -16,7 +16,7 @@ use crate::motion::skeleton::J;
 use crate::motion::window::{build_observation, Frame, WINDOW};
 use crate::sampling::ddpm::TrackForecastPlan;
 use crate::scene::occupancy::human_centric_grid;
-use crate::tracking::SceneScan;
+use crate::tracking::{mean_and_spread, SceneScan};
 use crate::{Error, Result};
 
 /// How a [`Tracker`] runs.
@@ -175,26 +175,10 @@ impl<'g> Tracker<'g> {
             self.settings.seed.wrapping_add(frame),
         )?;
         let samples = obs.transform.motions_to_world(&out, self.settings.samples);
-        let stats = |t: usize| -> (Frame, [f64; J]) {
-            let n = samples.len() as f64;
-            let mean: Frame = std::array::from_fn(|j| {
-                std::array::from_fn(|a| samples.iter().map(|s| s[t][j][a]).sum::<f64>() / n)
-            });
-            let spread = std::array::from_fn(|j| {
-                let d2: f64 = samples
-                    .iter()
-                    .map(|s| {
-                        (0..3)
-                            .map(|a| (s[t][j][a] - mean[j][a]).powi(2))
-                            .sum::<f64>()
-                    })
-                    .sum();
-                (d2 / n).sqrt()
-            });
-            (mean, spread)
-        };
-        let (current, current_spread) = stats(observed - 1);
-        let (forecast, forecast_spread) = (observed..WINDOW).map(stats).unzip();
+        let (current, current_spread) = mean_and_spread(&samples, observed - 1);
+        let (forecast, forecast_spread) = (observed..WINDOW)
+            .map(|t| mean_and_spread(&samples, t))
+            .unzip();
         Ok(Estimate {
             frame,
             current,

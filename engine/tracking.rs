@@ -218,30 +218,7 @@ pub fn track(
                 .collect()
         })
         .collect();
-    let mean: Vec<Frame> = (0..total)
-        .map(|t| {
-            std::array::from_fn(|j| {
-                std::array::from_fn(|a| {
-                    samples.iter().map(|s| s[t][j][a]).sum::<f64>() / s_count as f64
-                })
-            })
-        })
-        .collect();
-    let spread = (0..total)
-        .map(|t| {
-            std::array::from_fn(|j| {
-                let d2: f64 = samples
-                    .iter()
-                    .map(|s| {
-                        (0..3)
-                            .map(|a| (s[t][j][a] - mean[t][j][a]).powi(2))
-                            .sum::<f64>()
-                    })
-                    .sum();
-                (d2 / s_count as f64).sqrt()
-            })
-        })
-        .collect();
+    let (mean, spread) = (0..total).map(|t| mean_and_spread(&samples, t)).unzip();
     Ok(Track {
         samples,
         mean,
@@ -249,6 +226,27 @@ pub fn track(
         observed: vis.into_iter().take(total).collect(),
         windows: used,
     })
+}
+
+/// Frame `t` of `samples` `[S][T]`: their mean, and per joint the RMS distance of the samples
+/// from it (metres).
+pub(crate) fn mean_and_spread(samples: &[Vec<Frame>], t: usize) -> (Frame, [f64; J]) {
+    let n = samples.len() as f64;
+    let mean: Frame = std::array::from_fn(|j| {
+        std::array::from_fn(|a| samples.iter().map(|s| s[t][j][a]).sum::<f64>() / n)
+    });
+    let spread = std::array::from_fn(|j| {
+        let d2: f64 = samples
+            .iter()
+            .map(|s| {
+                (0..3)
+                    .map(|a| (s[t][j][a] - mean[j][a]).powi(2))
+                    .sum::<f64>()
+            })
+            .sum();
+        (d2 / n).sqrt()
+    });
+    (mean, spread)
 }
 
 /// The model as a tracking-evaluation method ([`crate::motion::eval::Method`]): tracking +
