@@ -133,6 +133,10 @@ impl<'g> Tracker<'g> {
     /// Push the next frame: `joints` in the world frame (metres, z up), `visible` per joint
     /// (an invisible joint's value is ignored, and may be NaN). A frame with no joint visible
     /// is held (zero-order hold), once the stream has seen one.
+    ///
+    /// While no frame of the history sees the pelvis and both hips (or both shoulders) there is
+    /// no canonical frame: the push is an [`Error::Input`] naming the frame, and the frame is kept
+    /// in the history, so a later push that sees the torso estimates over it too.
     pub fn push(&mut self, joints: &Frame, visible: &[bool; J]) -> Result<Estimate> {
         let frame = self.pushed;
         for j in 0..J {

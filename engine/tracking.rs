@@ -312,21 +312,29 @@ impl crate::motion::eval::Method for TrackingMethod {
         &mut self,
         w: &crate::motion::eval::WindowInput,
     ) -> std::result::Result<Vec<Vec<Frame>>, String> {
-        let obs = w.observation;
-        let grid = match (w.scene, self.use_scene) {
-            (Some(scene), true) => human_centric_grid(
-                &self.scene_cfg,
-                &obs.transform,
-                &[(scene.sensor, scene.points.as_slice())],
-            )
-            .encode(&self.scene_cfg.values),
+        let scan = w.scene.map(|s| (s.sensor, s.points.as_slice()));
+        self.forecast(w.observation, scan)
+            .map_err(|e| e.to_string())
+    }
+}
+
+impl TrackingMethod {
+    /// The samples `[S][T][J]` (world frame) of one observation, its grid ray cast from `scan`
+    /// (sensor, points; world frame) unless the scene is withheld or absent; the next seed.
+    pub fn forecast(
+        &mut self,
+        obs: &crate::motion::window::Observation,
+        scan: Option<([f64; 3], &[[f64; 3]])>,
+    ) -> Result<Vec<Vec<Frame>>> {
+        let grid = match (scan, self.use_scene) {
+            (Some(s), true) => human_centric_grid(&self.scene_cfg, &obs.transform, &[s])
+                .encode(&self.scene_cfg.values),
             _ => self.unknown.clone(),
         };
         self.seed += 1;
         let out = self
             .plan
-            .run(&self.gpu, &obs.encoder_input(), &grid, self.seed)
-            .map_err(|e| e.to_string())?;
+            .run(&self.gpu, &obs.encoder_input(), &grid, self.seed)?;
         Ok(obs.transform.motions_to_world(&out, self.samples))
     }
 }

@@ -41,18 +41,20 @@ fn goes_around_a_standing_human_in_every_scenario() {
         humans: &humans,
         esdf: None,
         margin: 0.5,
+        scene_margin: 0.3,
         growth: &[],
+        warm_start: &[],
     };
     let sol = solve(&problem, &MpcSettings::default()).unwrap();
     eprintln!(
         "iterations {}, {:.1} ms, min distance {:.3} m, converged {}",
         sol.iterations,
         sol.solve_time * 1e3,
-        sol.min_joint_distance,
+        sol.min_body_distance,
         sol.converged
     );
     assert!(sol.certified && sol.converged, "{sol:?}");
-    assert!(sol.min_joint_distance >= 0.5 - 1e-6);
+    assert!(sol.min_body_distance >= 0.5 - 1e-6);
     for c in &sol.controls {
         assert_eq!(&c[..3], &sol.u0, "u0 is shared by every scenario");
     }
@@ -109,7 +111,9 @@ fn stops_before_a_wall() {
         humans: &humans,
         esdf: Some(&esdf),
         margin: 0.5,
+        scene_margin: 0.5,
         growth: &[],
+        warm_start: &[],
     };
     let sol = solve(&problem, &MpcSettings::default()).unwrap();
     assert!(sol.certified, "{sol:?}");
@@ -133,7 +137,9 @@ fn an_infeasible_start_is_reported() {
         humans: &humans,
         esdf: None,
         margin: 0.5,
+        scene_margin: 0.3,
         growth: &[],
+        warm_start: &[],
     };
     match solve(&problem, &MpcSettings::default()) {
         Err(MpcError::Solver { iteration, status }) => {
@@ -161,28 +167,32 @@ fn closed_loop_among_a_walking_human() {
         DcBaseline::ConstantVelocity,
         DcBaseline::Reachable,
     ] {
-        let mut planner = DcPlanner { kind, esdf: None };
+        let mut planner = DcPlanner::new(kind);
         let ep = run_episode(
             &mut planner,
             &model,
             &human,
             None,
+            None,
             [-2.5, 0.0, 1.2],
             [2.5, 0.0, 1.2],
             &settings,
-        );
+        )
+        .unwrap();
         eprintln!(
-            "{kind:?}: safe {}, min distance {:.3}, time to goal {:?}, {:.1} ms/step",
-            ep.safe,
+            "{kind:?}: {:?}, min distance {:.3}, time to goal {:?}, {:.1} ms/step",
+            ep.outcome,
             ep.min_distance,
             ep.time_to_goal,
-            ep.solver_time * 1e3
+            ep.mean_planning_seconds() * 1e3
         );
         // Re-planning at 10 Hz keeps even the static-human baseline clear of a walker this slow.
         assert!(
-            ep.safe && ep.failure.is_none(),
-            "{kind:?}: {:?}",
-            ep.failure
+            ep.outcome == humanflow::control::sim::Outcome::GoalReached
+                && ep.planner_failures.is_empty(),
+            "{kind:?}: {:?} {:?}",
+            ep.outcome,
+            ep.planner_failures
         );
         assert!(ep.min_distance >= settings.margin);
         assert!(
@@ -214,46 +224,6 @@ fn the_body_hides_joints_behind_it() {
 }
 
 #[test]
-fn a_planner_returning_nan_fails_the_episode() {
-    use humanflow::control::sim::{run_episode, PlanInput, Planner, SimSettings};
-    struct Broken;
-    impl Planner for Broken {
-        fn name(&self) -> String {
-            "broken".into()
-        }
-        fn plan(
-            &mut self,
-            _: &PlanInput,
-            _: &MavModel,
-            _: &SimSettings,
-        ) -> humanflow::Result<([f64; 3], f64)> {
-            Ok(([f64::NAN, 0.0, 0.0], 0.0))
-        }
-    }
-    let model = MavModel::new(MavParams::default());
-    let human: Vec<Joints> = vec![standing(0.0, 0.0); 10];
-    let ep = run_episode(
-        &mut Broken,
-        &model,
-        &human,
-        None,
-        [-2.0, 0.0, 1.0],
-        [2.0, 0.0, 1.0],
-        &SimSettings::default(),
-    );
-    assert!(
-        !ep.safe
-            && ep
-                .failure
-                .as_deref()
-                .unwrap()
-                .contains("non-finite control"),
-        "{:?}",
-        ep.failure
-    );
-}
-
-#[test]
 fn non_finite_inputs_are_refused() {
     let model = MavModel::new(MavParams::default());
     let t = 5;
@@ -267,7 +237,9 @@ fn non_finite_inputs_are_refused() {
         humans: &humans,
         esdf: None,
         margin: 0.5,
+        scene_margin: 0.3,
         growth: &[],
+        warm_start: &[],
     };
     assert!(solve(&base, &MpcSettings::default()).is_ok());
     let nan_goal = ScenarioProblem {
@@ -288,52 +260,4 @@ fn non_finite_inputs_are_refused() {
         solve(&nan_human, &MpcSettings::default()),
         Err(MpcError::Input(m)) if m.contains("scenario 0, frame 3")
     ));
-}
-
-/// The episode runner of `fly` as a library call: the same seed gives the same episodes, and
-/// the summary counts what the episodes say.
-#[test]
-fn episodes_are_repeatable_and_summarised() {
-    use humanflow::control::episodes::{run_episodes, EpisodeSettings, Summary};
-    use humanflow::control::sim::{DcBaseline, DcPlanner, SimSettings};
-    let clip = humanflow::motion::clip::SkeletalClip::load(
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("examples/data/dataset-2_walk-turn-left_normal_022.bvh.gz"),
-        &humanflow::motion::skeleton::JointMap::bandai(),
-    )
-    .unwrap();
-    let model = MavModel::new(MavParams::default());
-    let s = EpisodeSettings {
-        episodes: 2,
-        seed: 3,
-        noise: 3.0,
-        sim: SimSettings {
-            max_steps: 30,
-            ..SimSettings::default()
-        },
-    };
-    let fly = || {
-        let mut p = DcPlanner {
-            kind: DcBaseline::Static,
-            esdf: None,
-        };
-        let mut seen = 0;
-        let runs = run_episodes(&mut p, &model, &[&clip], &s, |_, _| seen += 1).unwrap();
-        assert_eq!(seen, 2);
-        runs
-    };
-    let (a, b) = (fly(), fly());
-    for (x, y) in a.iter().zip(&b) {
-        assert_eq!(x.episode.path, y.episode.path, "same seed, same flight");
-        assert_eq!(x.episode.human_start, y.episode.human_start);
-    }
-    let sum = Summary::of("dc-static", &a);
-    assert_eq!(sum.episodes, 2);
-    assert_eq!(
-        sum.reached_goal,
-        a.iter()
-            .filter(|r| r.episode.time_to_goal.is_some())
-            .count()
-    );
-    assert!(sum.markdown().contains("| dc-static | 2 |"));
 }

@@ -22,11 +22,15 @@ fn policy_data_is_written_in_chunks_and_resumes() {
                 "--weights",
                 "tests/fixtures/small/model.safetensors",
                 "--items",
-                "3",
+                "6",
+                "--states",
+                "2",
                 "--samples",
                 "2",
                 "--chunk",
                 "2",
+                "--room",
+                "examples/data/room_scan1.pcd",
                 "-o",
             ])
             .arg(&out)
@@ -53,13 +57,53 @@ fn policy_data_is_written_in_chunks_and_resumes() {
         assert_eq!(st.tensor("z_scene").unwrap().shape(), [n, 64]);
         assert_eq!(st.tensor("state").unwrap().shape(), [n, 8]);
         assert_eq!(st.tensor("controls").unwrap().shape(), [n, 2, 20, 3]);
+        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+        let meta = header.metadata().clone().unwrap();
+        assert_eq!(meta.get("states").map(String::as_str), Some("2"));
+        assert_eq!(meta.get("samples").map(String::as_str), Some("2"));
+        // Written items and listed failures together account for every state of the file's
+        // windows (2 + 1).
+        let failures: Vec<serde_json::Value> =
+            serde_json::from_str(meta.get("failures").unwrap()).unwrap();
+        assert_eq!(n + failures.len(), if f == &files[0] { 4 } else { 2 });
     }
     assert!(text.contains(&format!("{items} items written")), "{text}");
     let again = run();
     let text = String::from_utf8_lossy(&again.stdout);
     assert!(
-        text.contains("0 items written") && text.contains("3 already done"),
+        text.contains("0 items written") && text.contains("windows already done: 3"),
         "{text}"
+    );
+    // Another run's parameters into the same folder are refused, not mixed in.
+    let other = Command::new(env!("CARGO_BIN_EXE_humanflow"))
+        .current_dir(root)
+        .args(["make-policy-data", "--data"])
+        .arg(&data)
+        .args([
+            "--weights",
+            "tests/fixtures/small/model.safetensors",
+            "--items",
+            "6",
+            "--states",
+            "2",
+            "--samples",
+            "2",
+            "--chunk",
+            "2",
+            "--seed",
+            "9",
+            "--room",
+            "examples/data/room_scan1.pcd",
+            "-o",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!other.status.success());
+    assert!(
+        String::from_utf8_lossy(&other.stderr).contains("other parameters"),
+        "{}",
+        String::from_utf8_lossy(&other.stderr)
     );
     let _ = std::fs::remove_dir_all(&out);
 }

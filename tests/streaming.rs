@@ -5,7 +5,7 @@
 mod common;
 
 use common::{gpu, rng};
-use humanflow::motion::skeleton::J;
+use humanflow::motion::skeleton::{J, LEFT_HIP, PELVIS, RIGHT_HIP};
 use humanflow::motion::window::{build_observation, Frame, WINDOW};
 use humanflow::sampling::ddpm::TrackForecastPlan;
 use humanflow::streaming::{Tracker, TrackerSettings};
@@ -20,7 +20,8 @@ fn model() -> HumanFlow {
     HumanFlow::load(gpu(), &Weights::load(path).unwrap()).unwrap()
 }
 
-/// A person walking along x at 1 m/s (10 fps) with swinging limbs; some joints hidden at random.
+/// A person walking along x at 1 m/s (10 fps) with swinging limbs; some joints hidden at random,
+/// the pelvis and hips always seen (so every window has a canonical frame, whatever the seed).
 fn stream(frames: usize, r: &mut humanflow::reference::Rng) -> Vec<(Frame, [bool; J])> {
     (0..frames)
         .map(|t| {
@@ -29,7 +30,11 @@ fn stream(frames: usize, r: &mut humanflow::reference::Rng) -> Vec<(Frame, [bool
                 let swing = 0.1 * ((t as f64 * 0.8) + j as f64).sin();
                 [x + swing, 0.05 * j as f64 - 0.5, 0.9 + 0.03 * j as f64]
             });
-            let v: [bool; J] = std::array::from_fn(|_| r.uniform(0.0, 1.0) > 0.2);
+            let v: [bool; J] = std::array::from_fn(|j| {
+                let torso = [PELVIS, LEFT_HIP, RIGHT_HIP].contains(&j);
+                // Draw for every joint so the hidden pattern does not depend on the torso rule.
+                r.uniform(0.0, 1.0) > 0.2 || torso
+            });
             (f, v)
         })
         .collect()
@@ -127,6 +132,12 @@ fn bad_frames_are_errors_naming_the_frame() {
     let hidden = [false; J];
     let e = t.push(&[[0.0; 3]; J], &hidden).expect_err("nothing seen");
     assert!(e.to_string().contains("frame 0"), "{e}");
+    // The unestimable frame stays in the history: the next frame that sees the torso gives an
+    // estimate over both.
+    let mut r = rng("streaming recovery");
+    let good = stream(1, &mut r);
+    let e = t.push(&good[0].0, &good[0].1).unwrap();
+    assert_eq!((e.frame, e.observed), (1, 2));
     t.reset();
     let mut r = rng("streaming errors");
     let frames = stream(3, &mut r);

@@ -1,141 +1,420 @@
-//! Closed-loop evaluation over many episodes (the paper's Table III): each episode replays a
-//! clip drawn by seed from a random start frame, with optional observation noise through
-//! forward kinematics, and flies the MAV from a start to a goal around the human with a
-//! planner; [`Summary`] aggregates the outcomes.
+//! Closed-loop evaluation over many episodes (the paper's Tables III and IV).
+//!
+//! [`draw_episodes`] draws the episodes once, by seed, so that every planner flies the same
+//! ones: a clip, the human's start frame anywhere in it (after the clip's end the human stands
+//! at its last frame), optional observation noise through forward kinematics, a scene around
+//! the human's motion (a placed room scan or walls and furniture-sized boxes, the training
+//! scenes of the default weights) with its distance field, and a start and goal on opposite
+//! sides of the human's path, so that the MAV must cross it, in free space. [`fly`] flies one
+//! planner over them and [`Summary`] makes its row of the table.
 
 use super::mav::MavModel;
-use super::mpc::Joints;
-use super::sim::{percentile, run_episode, sample_start_goal, Episode, Planner, SimSettings};
+use super::mpc::{body_distance, Joints};
+use super::sim::{percentile, run_episode, Episode, EpisodeScene, Outcome, Planner, SimSettings};
 use crate::motion::clip::{MotionError, SkeletalClip};
 use crate::motion::protocol::{uniform, GaussianPoseNoise};
+use crate::scene::esdf::{occupancy_from_points, Esdf, GridSpec};
+use crate::scene::synth::{scene_around, RoomScan, SceneSettings};
 
-/// What to run.
+/// Where the episodes' scenes come from.
 #[derive(Debug, Clone, Copy)]
-pub struct EpisodeSettings {
+pub enum Scenes<'a> {
+    /// Open space: no scene, no ESDF constraint.
+    None,
+    /// Around each episode's motion: with probability `settings.p_room` one of `rooms` placed
+    /// so that the motion stays in free space, else walls and boxes (as the training scenes).
+    Around {
+        /// Room scans to place (may be empty: boxes only).
+        rooms: &'a [RoomScan],
+        /// Clearance, room probability, point spacing.
+        settings: SceneSettings,
+    },
+}
+
+/// How the episodes are drawn.
+#[derive(Debug, Clone, Copy)]
+pub struct EpisodeSettings<'a> {
     /// Episodes.
     pub episodes: usize,
-    /// Seed of the clip, start frame, start/goal and noise draws.
+    /// Seed of the clip, start frame, scene, start/goal and noise draws.
     pub seed: u64,
     /// Observation noise level k (0 for none).
     pub noise: f64,
-    /// The closed loop's settings.
+    /// The scenes.
+    pub scenes: Scenes<'a>,
+    /// The closed loop's settings (horizon, margins, step budget).
     pub sim: SimSettings,
 }
 
-/// One flown episode, with the clip and the human motion it replayed.
+/// Voxel edge of the episodes' distance fields, metres.
+pub const ESDF_VOXEL: f64 = 0.1;
+/// How far from the human's path the start and goal lie, metres.
+pub const START_GOAL_DISTANCE: [f64; 2] = [2.0, 3.5];
+/// Extra room a start or goal keeps beyond the safety distances, metres.
+const CLEAR: f64 = 0.3;
+/// Draws tried per episode before giving up.
+const DRAWS: u64 = 40;
+
+/// One drawn episode: what every planner flies.
 #[derive(Debug, Clone)]
-pub struct EpisodeRun {
-    /// The clip.
+pub struct EpisodeSetup {
+    /// Index of the episode.
+    pub index: usize,
+    /// The clip's file.
     pub clip: String,
-    /// The outcome.
-    pub episode: Episode,
-    /// The human as replayed (from the start frame on).
+    /// The human's first frame in the clip.
+    pub human_start: usize,
+    /// The human from that frame to the clip's end (world frame, 10 fps).
     pub human: Vec<Joints>,
+    /// The human as the planner observes it (with noise), as long as `human`; `None` when the
+    /// planner sees the truth.
+    pub observed: Option<Vec<Joints>>,
+    /// The scene, if any.
+    pub scene: Option<EpisodeScene>,
+    /// MAV start (at rest).
+    pub start: [f64; 3],
+    /// Goal.
+    pub goal: [f64; 3],
+    /// Draws it took to find a start and goal in free space (1 = the first).
+    pub draws: u64,
 }
 
-/// Fly `s.episodes` episodes with `planner` over `clips` (drawn by seed); `each` is called after
-/// every episode. Clips must be longer than 4 s (the caller filters them).
-pub fn run_episodes(
-    planner: &mut dyn Planner,
-    model: &MavModel,
+impl EpisodeSetup {
+    /// The human at step `k` (standing at the last frame after the clip's end).
+    pub fn human_at(&self, k: usize) -> &Joints {
+        &self.human[k.min(self.human.len() - 1)]
+    }
+}
+
+fn episode_error(index: usize, message: String) -> MotionError {
+    MotionError::File {
+        file: format!("episode {index}"),
+        message,
+    }
+}
+
+/// The distance field of `points` over a box around the joints of `frames` (padded by `pad`
+/// metres), from 0.3 m under the floor to 3 m.
+pub fn esdf_around(points: &[[f64; 3]], frames: &[Joints], pad: f64) -> Esdf {
+    let area = frames.iter().flatten();
+    let lo = [0, 1].map(|a| area.clone().map(|p| p[a]).fold(f64::INFINITY, f64::min) - pad);
+    let hi = [0, 1].map(|a| area.clone().map(|p| p[a]).fold(f64::NEG_INFINITY, f64::max) + pad);
+    let spec = GridSpec {
+        origin: [lo[0], lo[1], -0.3],
+        voxel: ESDF_VOXEL,
+        dims: [
+            ((hi[0] - lo[0]) / ESDF_VOXEL).ceil() as usize,
+            ((hi[1] - lo[1]) / ESDF_VOXEL).ceil() as usize,
+            (3.3 / ESDF_VOXEL).ceil() as usize,
+        ],
+    };
+    let pts: Vec<[f32; 3]> = points
+        .iter()
+        .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
+        .collect();
+    // Points beyond the box are farther than `pad` from the area: they shape no constraint
+    // the MAV meets while it stays in the box.
+    let (occupied, _beyond) = occupancy_from_points(&spec, &pts);
+    Esdf::new(spec, &occupied)
+}
+
+/// A start and goal on opposite sides of the human's path over `frames` (the pelvis's way from
+/// the first to the last frame; a random line through the pelvis when it hardly moves), 2–3.5 m
+/// from the crossing point, 1–1.8 m high, each at least `margin + 0.3` from the body at every
+/// frame and `scene_margin + scene_buffer + 0.3` from the scene.
+/// Else why not.
+fn start_goal_across(
+    frames: &[Joints],
+    scene: Option<&EpisodeScene>,
+    s: &SimSettings,
+    u: impl Fn(u64) -> f64,
+) -> Result<([f64; 3], [f64; 3]), &'static str> {
+    let first = frames[0][0];
+    let last = frames[frames.len() - 1][0];
+    let way = [last[0] - first[0], last[1] - first[1]];
+    let len = (way[0] * way[0] + way[1] * way[1]).sqrt();
+    let along = if len > 0.5 {
+        [way[0] / len, way[1] / len]
+    } else {
+        let a = std::f64::consts::TAU * u(0);
+        [a.cos(), a.sin()]
+    };
+    let normal = [-along[1], along[0]];
+    // Cross where the human is during the first half of the path.
+    let m = frames[(u(1) * 0.5 * frames.len() as f64) as usize][0];
+    let side = if u(2) < 0.5 { 1.0 } else { -1.0 };
+    let [r_lo, r_hi] = START_GOAL_DISTANCE;
+    let point = |sign: f64, r: f64, a: f64, h: f64| {
+        [
+            m[0] + sign * side * r * normal[0] + a * along[0],
+            m[1] + sign * side * r * normal[1] + a * along[1],
+            h,
+        ]
+    };
+    let start = point(
+        1.0,
+        r_lo + (r_hi - r_lo) * u(3),
+        2.0 * u(4) - 1.0,
+        1.0 + 0.8 * u(5),
+    );
+    let goal = point(
+        -1.0,
+        r_lo + (r_hi - r_lo) * u(6),
+        2.0 * u(7) - 1.0,
+        1.0 + 0.8 * u(8),
+    );
+    let why = |p: [f64; 3]| -> Option<&'static str> {
+        if frames
+            .iter()
+            .any(|f| body_distance(p, f) <= s.margin + CLEAR)
+        {
+            return Some("near the human");
+        }
+        let sc = scene?;
+        if sc.esdf.distance_at(p) <= s.scene_margin + s.scene_buffer + CLEAR {
+            return Some("near the scene");
+        }
+        None
+    };
+    match (why(start), why(goal)) {
+        (None, None) => Ok((start, goal)),
+        (Some(w), _) => Err(w),
+        (None, Some(w)) => Err(w),
+    }
+}
+
+/// Draw `s.episodes` episodes over `clips` by seed (see the module). Every clip must have a
+/// frame; an episode for which no draw finds a start and goal in free space is an error naming it.
+pub fn draw_episodes(
     clips: &[&SkeletalClip],
     s: &EpisodeSettings,
-    mut each: impl FnMut(usize, &EpisodeRun),
-) -> Result<Vec<EpisodeRun>, MotionError> {
+) -> Result<Vec<EpisodeSetup>, MotionError> {
     if clips.is_empty() {
-        return Err(MotionError::File {
-            file: "episodes".into(),
-            message: "no clip to replay".into(),
-        });
+        return Err(episode_error(0, "no clip to replay".into()));
+    }
+    if s.episodes == 0 {
+        return Err(episode_error(0, "0 episodes measure nothing".into()));
     }
     let mut out = Vec::with_capacity(s.episodes);
     for e in 0..s.episodes {
-        let clip = clips[(uniform(s.seed, e as u64, 1, 0) * clips.len() as f64) as usize];
-        let joints = clip.joints(None)?;
-        let room = joints.len().saturating_sub(s.sim.max_steps + 1);
-        let start_frame = (uniform(s.seed, e as u64, 2, 0) * (room + 1) as f64) as usize;
-        let human: Vec<Joints> = joints[start_frame..].to_vec();
-        // Observation noise of level k through forward kinematics, as in the tracking protocols.
-        let noisy = if s.noise > 0.0 {
-            let mut n = GaussianPoseNoise {
-                level: s.noise,
-                seed: s.seed ^ e as u64,
-                units_per_metre: 1.0 / clip.map().units,
+        let mut found = None;
+        let mut rejected = std::collections::BTreeMap::<&str, usize>::new();
+        for draw in 0..DRAWS {
+            let u = |c: u64| uniform(s.seed, e as u64, draw, c);
+            let clip = clips[((u(1) * clips.len() as f64) as usize).min(clips.len() - 1)];
+            let joints = clip.joints(None)?;
+            if joints.is_empty() {
+                return Err(MotionError::TooShort {
+                    file: clip.file.clone(),
+                    frames: 0,
+                    needed: 1,
+                });
+            }
+            let human_start = ((u(2) * joints.len() as f64) as usize).min(joints.len() - 1);
+            let human: Vec<Joints> = joints[human_start..].to_vec();
+            // The frames an episode can meet: to the time-out, standing still after the end.
+            let steps = s.sim.max_steps + 1;
+            let met: Vec<Joints> = (0..steps).map(|k| human[k.min(human.len() - 1)]).collect();
+            let scene = match s.scenes {
+                Scenes::None => None,
+                Scenes::Around { rooms, settings } => {
+                    // The floor of box scenes reaches past where a start or goal can lie.
+                    let n = met.len() as f64;
+                    let c = [0, 1].map(|a| met.iter().map(|f| f[0][a]).sum::<f64>() / n);
+                    let reach = met
+                        .iter()
+                        .map(|f| (f[0][0] - c[0]).abs().max((f[0][1] - c[1]).abs()))
+                        .fold(0.0, f64::max);
+                    let settings = SceneSettings {
+                        floor_half: settings
+                            .floor_half
+                            .max(reach + START_GOAL_DISTANCE[1] + 1.5),
+                        ..settings
+                    };
+                    let sc = scene_around(&met, rooms, &settings, u(3).to_bits());
+                    let pad = START_GOAL_DISTANCE[1] + 2.0;
+                    let esdf = esdf_around(&sc.points, &met, pad);
+                    Some(EpisodeScene {
+                        kind: sc.kind,
+                        points: sc.points,
+                        sensor: sc.sensor,
+                        esdf,
+                    })
+                }
             };
-            Some(clip.joints(Some(&mut n))?[start_frame..].to_vec())
-        } else {
-            None
-        };
-        let (start, goal) = sample_start_goal(&human[0], s.seed ^ (e as u64) << 20, s.sim.margin);
-        let mut ep = run_episode(
-            planner,
-            model,
-            &human,
-            noisy.as_deref(),
-            start,
-            goal,
-            &s.sim,
-        );
-        ep.human_start = start_frame;
-        let run = EpisodeRun {
-            clip: clip.file.clone(),
-            episode: ep,
-            human,
-        };
-        each(e, &run);
-        out.push(run);
+            // The path the MAV crosses: the human's first 6 s.
+            let path = &met[..met.len().min(61)];
+            let (start, goal) = match start_goal_across(path, scene.as_ref(), &s.sim, |c| u(10 + c))
+            {
+                Ok(p) => p,
+                Err(why) => {
+                    *rejected.entry(why).or_insert(0) += 1;
+                    continue;
+                }
+            };
+            // Also clear of the human for the rest of the episode at the start (it stays
+            // there at first) — checked on every frame above for the path; the rest here.
+            if met.iter().any(|f| body_distance(start, f) <= s.sim.margin) {
+                *rejected.entry("start met by the human later").or_insert(0) += 1;
+                continue;
+            }
+            let observed = if s.noise > 0.0 {
+                let mut n = GaussianPoseNoise {
+                    level: s.noise,
+                    seed: s.seed ^ ((e as u64) << 8) ^ draw,
+                    units_per_metre: 1.0 / clip.map().units,
+                };
+                Some(clip.joints(Some(&mut n))?[human_start..].to_vec())
+            } else {
+                None
+            };
+            found = Some(EpisodeSetup {
+                index: e,
+                clip: clip.file.clone(),
+                human_start,
+                human,
+                observed,
+                scene,
+                start,
+                goal,
+                draws: draw + 1,
+            });
+            break;
+        }
+        out.push(found.ok_or_else(|| {
+            episode_error(
+                e,
+                format!(
+                    "{DRAWS} draws found no start and goal in free space on both sides of the human's path (a start or goal {rejected:?})"
+                ),
+            )
+        })?);
     }
     Ok(out)
 }
 
-/// The outcomes of a set of episodes, as a row of Table III.
+/// Fly `planner` over `setups`; `each` is called after every episode.
+pub fn fly(
+    planner: &mut dyn Planner,
+    model: &MavModel,
+    setups: &[EpisodeSetup],
+    sim: &SimSettings,
+    mut each: impl FnMut(&EpisodeSetup, &Episode),
+) -> crate::Result<Vec<Episode>> {
+    let mut out = Vec::with_capacity(setups.len());
+    for setup in setups {
+        let mut ep = run_episode(
+            planner,
+            model,
+            &setup.human,
+            setup.observed.as_deref(),
+            setup.scene.as_ref(),
+            setup.start,
+            setup.goal,
+            sim,
+        )?;
+        ep.human_start = setup.human_start;
+        each(setup, &ep);
+        out.push(ep);
+    }
+    Ok(out)
+}
+
+/// The outcomes of a set of episodes, as a row of Table III (and IV).
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Summary {
     /// The planner.
     pub planner: String,
     /// Episodes flown.
     pub episodes: usize,
-    /// Episodes without a failure, percent.
+    /// Episodes without a collision (with the human or the scene), percent.
     pub collision_free_percent: f64,
-    /// Episodes that reached the goal.
-    pub reached_goal: usize,
+    /// Episodes that ended in a collision with the human.
+    pub human_collisions: usize,
+    /// Episodes that ended in a collision with the scene.
+    pub scene_collisions: usize,
+    /// Episodes that reached the goal, percent.
+    pub goal_percent: f64,
+    /// Episodes that timed out.
+    pub timeouts: usize,
+    /// Steps at which the planner failed (a fallback control was flown), over all episodes.
+    pub planner_failures: usize,
+    /// Episodes with at least one planner failure.
+    pub episodes_with_failures: usize,
+    /// Smallest MAV–body distance per episode: 5th and 50th percentile, metres.
+    pub min_distance: [Option<f64>; 2],
     /// Time to goal percentiles 25/50/75 over the episodes that reached it, seconds.
     pub time_to_goal: [Option<f64>; 3],
-    /// Mean planning time per step, milliseconds.
-    pub planning_ms_per_step: f64,
+    /// Planning time per step over all steps: median and 99th percentile, milliseconds.
+    pub planning_ms: [Option<f64>; 2],
 }
 
 impl Summary {
-    /// Aggregate `runs` flown by `planner`.
-    pub fn of(planner: &str, runs: &[EpisodeRun]) -> Self {
-        let n = runs.len();
-        let safe = runs.iter().filter(|r| r.episode.safe).count();
-        let mut ttg: Vec<f64> = runs.iter().filter_map(|r| r.episode.time_to_goal).collect();
-        ttg.sort_by(f64::total_cmp);
+    /// Aggregate `episodes` flown by `planner`.
+    pub fn of(planner: &str, episodes: &[Episode]) -> Self {
+        let n = episodes.len();
+        let count = |o: Outcome| episodes.iter().filter(|e| e.outcome == o).count();
+        let pct = |k: usize| 100.0 * k as f64 / n.max(1) as f64;
+        let sorted = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v
+        };
+        let ttg = sorted(episodes.iter().filter_map(|e| e.time_to_goal).collect());
+        let dmin = sorted(episodes.iter().map(|e| e.min_distance).collect());
+        let plan = sorted(
+            episodes
+                .iter()
+                .flat_map(|e| e.planning_seconds.iter().map(|s| 1e3 * s))
+                .collect(),
+        );
+        let collisions = episodes.iter().filter(|e| e.outcome.is_collision()).count();
         Summary {
             planner: planner.into(),
             episodes: n,
-            collision_free_percent: 100.0 * safe as f64 / n.max(1) as f64,
-            reached_goal: ttg.len(),
+            collision_free_percent: pct(n - collisions),
+            human_collisions: count(Outcome::HumanCollision),
+            scene_collisions: count(Outcome::SceneCollision),
+            goal_percent: pct(count(Outcome::GoalReached)),
+            timeouts: count(Outcome::TimedOut),
+            planner_failures: episodes.iter().map(|e| e.planner_failures.len()).sum(),
+            episodes_with_failures: episodes
+                .iter()
+                .filter(|e| !e.planner_failures.is_empty())
+                .count(),
+            min_distance: [5.0, 50.0].map(|q| percentile(&dmin, q)),
             time_to_goal: [25.0, 50.0, 75.0].map(|q| percentile(&ttg, q)),
-            planning_ms_per_step: 1e3 * runs.iter().map(|r| r.episode.solver_time).sum::<f64>()
-                / n.max(1) as f64,
+            planning_ms: [50.0, 99.0].map(|q| percentile(&plan, q)),
         }
     }
 
-    /// The Markdown table of this row.
-    pub fn markdown(&self) -> String {
-        let f = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.1}"));
-        format!(
-            "| Planner | episodes | collision-free | reached goal | time-to-goal p25 / p50 / p75 (s) | planning ms/step |\n|---|---|---|---|---|---|\n| {} | {} | {:.0} % | {} | {} / {} / {} | {:.1} |\n",
-            self.planner,
-            self.episodes,
-            self.collision_free_percent,
-            self.reached_goal,
-            f(self.time_to_goal[0]),
-            f(self.time_to_goal[1]),
-            f(self.time_to_goal[2]),
-            self.planning_ms_per_step
-        )
+    /// The Markdown table of `rows` (one per planner, the same episodes).
+    pub fn table(rows: &[Summary]) -> String {
+        let f1 = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.1}"));
+        let f2 = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.2}"));
+        let mut s = String::from(
+            "| Planner | episodes | collision-free | goal | timeouts | collisions human / scene | planner failures (steps / episodes) | min distance p5 / p50 (m) | time-to-goal p25 / p50 / p75 (s) | planning ms/step p50 / p99 |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        );
+        for r in rows {
+            s += &format!(
+                "| {} | {} | {:.0} % | {:.0} % | {} | {} / {} | {} / {} | {} / {} | {} / {} / {} | {} / {} |\n",
+                r.planner,
+                r.episodes,
+                r.collision_free_percent,
+                r.goal_percent,
+                r.timeouts,
+                r.human_collisions,
+                r.scene_collisions,
+                r.planner_failures,
+                r.episodes_with_failures,
+                f2(r.min_distance[0]),
+                f2(r.min_distance[1]),
+                f1(r.time_to_goal[0]),
+                f1(r.time_to_goal[1]),
+                f1(r.time_to_goal[2]),
+                f2(r.planning_ms[0]),
+                f2(r.planning_ms[1]),
+            );
+        }
+        s
     }
 }

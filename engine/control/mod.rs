@@ -9,4 +9,5 @@ pub mod mpc;
 pub mod picture;
 pub mod planners;
 pub mod policy_data;
+pub mod policy_frame;
 pub mod sim;

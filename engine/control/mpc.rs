@@ -1,12 +1,13 @@
 //! Scenario MPC (SPEC §5, the paper's §V): S human futures, one control sequence per scenario
 //! over the horizon with the first control shared, the mean over scenarios of the goal cost,
-//! joint-distance and ESDF constraints with margin d, input and state bounds — solved as a
+//! body-distance (joints and bones) and ESDF constraints, input and state bounds — solved as a
 //! sequence of convex QPs with Clarabel, the distance constraints linearised around the previous
 //! iterate.
 //!
-//! The joint-distance linearisation n̂ᵀ(p − h) ≥ d (n̂ the unit direction from the joint to the
-//! previous iterate) is a half-space inside the non-convex feasible set ‖p − h‖ ≥ d, so every QP
-//! solution already keeps every scenario's MAV at least d from every joint. The ESDF constraint
+//! The body-distance linearisation n̂ᵀ(p − c) ≥ d, per bone (c the bone's point nearest the
+//! previous iterate, n̂ the unit direction from c to it), is a half-space inside the non-convex
+//! feasible set dist(p, bone) ≥ d (the bone is convex), so every QP solution already keeps
+//! every scenario's MAV at least d from every bone, and so from every joint. The ESDF constraint
 //! is linearised as ESDF(p̄) + ∇ᵀ(p − p̄) ≥ d and checked exactly on the result.
 
 use std::time::Instant;
@@ -14,7 +15,8 @@ use std::time::Instant;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 
-use super::mav::{Mat, MavModel, NU, NX};
+use super::mav::{MavModel, NU, NX};
+use crate::motion::skeleton::SMPL_PARENTS;
 use crate::scene::esdf::Esdf;
 
 /// Joint positions of one human frame, metres, world frame.
@@ -34,11 +36,16 @@ pub struct ScenarioProblem<'a> {
     pub humans: &'a [Vec<Joints>],
     /// Scene distance field, if any.
     pub esdf: Option<&'a Esdf>,
-    /// Safety margin d.
+    /// Safety distance d to every human body point (joints and the bones between them).
     pub margin: f64,
+    /// Safety distance to the scene (ESDF ≥ it).
+    pub scene_margin: f64,
     /// Extra margin per step k = 1..=T added to d for the joints (a forward-reachable set's
     /// growth); empty for none.
     pub growth: &'a [f64],
+    /// Controls `[T·3]` to linearise around first (e.g. the previous step's plan shifted by
+    /// one), for every scenario; empty: hover (all zero).
+    pub warm_start: &'a [f64],
 }
 
 /// Solver settings.
@@ -80,8 +87,9 @@ pub struct MpcSolution {
     /// Whether every scenario's trajectory keeps d from every joint and from the scene, checked
     /// exactly on the result: then u₀ is safe for the whole set of futures.
     pub certified: bool,
-    /// Smallest MAV–joint distance over all scenarios and steps (less the step's growth).
-    pub min_joint_distance: f64,
+    /// Smallest MAV–body distance (joints and bones) over all scenarios and steps (less the
+    /// step's growth).
+    pub min_body_distance: f64,
     /// Smallest scene distance over all scenarios and steps (∞ without a scene).
     pub min_scene_distance: f64,
 }
@@ -102,25 +110,58 @@ pub enum MpcError {
     },
 }
 
-fn csc(dense: &Mat, upper_only: bool) -> CscMatrix<f64> {
-    let (m, n) = (dense.rows, dense.cols);
+/// The point of the segment `a`–`b` nearest `p`.
+pub fn closest_on_segment(p: [f64; 3], a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+    let l2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    let t = if l2 > 0.0 {
+        (((p[0] - a[0]) * d[0] + (p[1] - a[1]) * d[1] + (p[2] - a[2]) * d[2]) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    [0, 1, 2].map(|c| a[c] + d[c] * t)
+}
+
+/// Distance from `p` to the human's body: the nearest point of its bones (each joint to its
+/// parent), which holds every joint too.
+pub fn body_distance(p: [f64; 3], human: &Joints) -> f64 {
+    let mut best = dist(p, human[0]);
+    for (j, &parent) in SMPL_PARENTS.iter().enumerate().skip(1) {
+        best = best.min(dist(
+            p,
+            closest_on_segment(p, human[j], human[parent as usize]),
+        ));
+    }
+    best
+}
+
+/// The CSC matrix of sparse rows (each a list of (column, value)) over `n` columns.
+fn csc_rows(rows: &[(Vec<(usize, f64)>, f64)], n: usize) -> CscMatrix<f64> {
+    let mut per_col: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
+    for (r, (coeffs, _)) in rows.iter().enumerate() {
+        for &(c, v) in coeffs {
+            per_col[c].push((r, v));
+        }
+    }
     let mut colptr = vec![0usize];
     let mut rowval = Vec::new();
     let mut nzval = Vec::new();
-    for j in 0..n {
-        for i in 0..m {
-            if upper_only && i > j {
-                break;
-            }
-            let v = dense[(i, j)];
-            if v != 0.0 {
-                rowval.push(i);
+    for entries in &mut per_col {
+        entries.sort_by_key(|e| e.0);
+        // Merge repeated entries of one row.
+        let mut last: Option<usize> = None;
+        for &(r, v) in entries.iter() {
+            if last == Some(r) {
+                *nzval.last_mut().expect("an entry was pushed") += v;
+            } else {
+                rowval.push(r);
                 nzval.push(v);
+                last = Some(r);
             }
         }
         colptr.push(rowval.len());
     }
-    CscMatrix::new(m, n, colptr, rowval, nzval)
+    CscMatrix::new(rows.len(), n, colptr, rowval, nzval)
 }
 
 fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
@@ -152,10 +193,24 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
             problem.x0, problem.goal
         )));
     }
-    if !(problem.margin.is_finite() && problem.margin >= 0.0 && finite(problem.growth)) {
+    if !problem.warm_start.is_empty()
+        && (problem.warm_start.len() != NU * t || !finite(problem.warm_start))
+    {
         return Err(MpcError::Input(format!(
-            "the margin {} must be finite and ≥ 0, and the growth terms finite",
-            problem.margin
+            "the warm start holds {} values (finite), not {}",
+            problem.warm_start.len(),
+            NU * t
+        )));
+    }
+    if !(problem.margin.is_finite()
+        && problem.margin >= 0.0
+        && problem.scene_margin.is_finite()
+        && problem.scene_margin >= 0.0
+        && finite(problem.growth))
+    {
+        return Err(MpcError::Input(format!(
+            "the margins {} and {} must be finite and ≥ 0, and the growth terms finite",
+            problem.margin, problem.scene_margin
         )));
     }
     for (i, h) in problem.humans.iter().enumerate() {
@@ -166,52 +221,58 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
         }
     }
     let p = &problem.model.params;
-    let (phi, gamma) = problem.model.stacked(t);
-    let free = phi.apply(&problem.x0);
-    // Decision vector: [u0 (3) | scenario 0's u_1..u_{T−1} | scenario 1's … ].
+    let m = problem.model;
+    // Decision vector (sparse form: the states are variables, the dynamics equalities):
+    // [u0 (3) | scenario 0's u_1..u_{T−1} | … | scenario 0's x_1..x_T | …].
     let per = NU * (t - 1);
-    let n = NU + s * per;
+    let nu = NU + s * per;
+    let n = nu + s * NX * t;
     let col = |i: usize, c: usize| if c < NU { c } else { NU + i * per + (c - NU) };
-    // Row r of the stacked state at step k, as a row over the decision vector for scenario i.
-    let state_row = |i: usize, k: usize, r: usize| -> (f64, Vec<(usize, f64)>) {
-        let row = k * NX + r;
-        let coeffs = (0..NU * t).filter_map(|c| {
-            let g = gamma[(row, c)];
-            (g != 0.0).then(|| (col(i, c), g))
-        });
-        (free[row], coeffs.collect())
-    };
-    // Cost: mean over scenarios of Σ_k ‖p_k − g‖², plus regularisation.
-    let mut hess = Mat::zeros(n, n);
-    let mut lin = vec![0.0; n];
+    let xcol = |i: usize, k: usize, r: usize| nu + (i * t + (k - 1)) * NX + r;
+
+    // Cost: mean over scenarios of Σ_k ‖p_k − g‖², plus regularisation of the controls.
+    // Clarabel minimises ½ zᵀPz + qᵀz (P upper triangular; here diagonal).
+    let mut p_diag = vec![0.0; n];
+    let mut q = vec![0.0; n];
+    for d in p_diag.iter_mut().take(nu) {
+        *d = 2.0 * settings.regularisation;
+    }
     for i in 0..s {
         for k in 1..=t {
             for a in 0..3 {
-                let (c0, coeffs) = state_row(i, k, a);
-                let r = c0 - problem.goal[a];
-                for &(ci, vi) in &coeffs {
-                    lin[ci] += vi * r / s as f64;
-                    for &(cj, vj) in &coeffs {
-                        hess[(ci, cj)] += vi * vj / s as f64;
-                    }
-                }
+                p_diag[xcol(i, k, a)] = 2.0 / s as f64;
+                q[xcol(i, k, a)] = -2.0 * problem.goal[a] / s as f64;
             }
         }
     }
-    for d in 0..n {
-        hess[(d, d)] += settings.regularisation;
-    }
-    let pm = csc(
-        &Mat {
-            rows: n,
-            cols: n,
-            data: hess.data.iter().map(|v| 2.0 * v).collect(),
-        },
-        true,
-    );
-    let q: Vec<f64> = lin.iter().map(|v| 2.0 * v).collect();
+    let pm = CscMatrix::new(n, n, (0..=n).collect(), (0..n).collect(), p_diag);
 
-    // Fixed rows: input and state bounds (G z ≤ h).
+    // Equalities: x_1 − B u_0 = A x_0; x_{k+1} − A x_k − B u_k = 0.
+    let ax0 = m.a.apply(&problem.x0);
+    let mut eq: Vec<(Vec<(usize, f64)>, f64)> = Vec::new();
+    for i in 0..s {
+        for k in 1..=t {
+            for r in 0..NX {
+                let mut row = vec![(xcol(i, k, r), 1.0)];
+                if k > 1 {
+                    for c in 0..NX {
+                        let v = m.a[(r, c)];
+                        if v != 0.0 {
+                            row.push((xcol(i, k - 1, c), -v));
+                        }
+                    }
+                }
+                for c in 0..NU {
+                    let v = m.b[(r, c)];
+                    if v != 0.0 {
+                        row.push((col(i, (k - 1) * NU + c), -v));
+                    }
+                }
+                eq.push((row, if k == 1 { ax0[r] } else { 0.0 }));
+            }
+        }
+    }
+    // Fixed inequalities (G z ≤ h): input and state bounds, one variable each.
     let mut fixed: Vec<(Vec<(usize, f64)>, f64)> = Vec::new();
     for i in 0..s {
         for step in 0..t {
@@ -234,25 +295,30 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
                 (6, p.max_tilt),
                 (7, p.max_tilt),
             ] {
-                let (c0, coeffs) = state_row(i, k, r);
-                fixed.push((coeffs.clone(), bound - c0));
-                fixed.push((coeffs.iter().map(|&(c, v)| (c, -v)).collect(), bound + c0));
+                fixed.push((vec![(xcol(i, k, r), 1.0)], bound));
+                fixed.push((vec![(xcol(i, k, r), -1.0)], bound));
             }
         }
     }
 
-    let mut z = vec![0.0; n];
+    // The iterate: controls, and the positions they fly (forward simulation, exact).
+    let mut z = vec![0.0; nu];
+    if !problem.warm_start.is_empty() {
+        for i in 0..s {
+            for c in 0..NU * t {
+                z[col(i, c)] = problem.warm_start[c];
+            }
+        }
+    }
     let positions_of = |z: &[f64]| -> Vec<Vec<[f64; 3]>> {
         (0..s)
             .map(|i| {
-                (1..=t)
+                let mut x = problem.x0.to_vec();
+                (0..t)
                     .map(|k| {
-                        let mut pos = [0.0; 3];
-                        for (a, pa) in pos.iter_mut().enumerate() {
-                            let (c0, coeffs) = state_row(i, k, a);
-                            *pa = c0 + coeffs.iter().map(|&(c, v)| v * z[c]).sum::<f64>();
-                        }
-                        pos
+                        let u: Vec<f64> = (0..NU).map(|c| z[col(i, k * NU + c)]).collect();
+                        x = m.step(&x, &u);
+                        [x[0], x[1], x[2]]
                     })
                     .collect()
             })
@@ -263,36 +329,35 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
     let mut converged = false;
     while iterations < settings.max_iterations {
         iterations += 1;
-        let mut rows = fixed.clone();
+        let mut rows = eq.clone();
+        rows.extend(fixed.iter().cloned());
         for i in 0..s {
             for k in 1..=t {
                 let pk = bar[i][k - 1];
-                let pos_rows: Vec<(f64, Vec<(usize, f64)>)> =
-                    (0..3).map(|a| state_row(i, k, a)).collect();
-                let mut add = |normal: [f64; 3], rhs_const: f64| {
-                    // normalᵀ p ≥ rhs_const  →  −normalᵀ G z ≤ normalᵀ c − rhs_const
-                    let mut coeffs: Vec<(usize, f64)> = Vec::new();
-                    let mut c_dot = 0.0;
-                    for a in 0..3 {
-                        c_dot += normal[a] * pos_rows[a].0;
-                        for &(c, v) in &pos_rows[a].1 {
-                            coeffs.push((c, -normal[a] * v));
-                        }
-                    }
-                    rows.push((coeffs, c_dot - rhs_const));
+                // normalᵀ p ≥ rhs  →  −normalᵀ p ≤ −rhs
+                let mut add = |normal: [f64; 3], rhs: f64| {
+                    let coeffs = (0..3)
+                        .filter(|&a| normal[a] != 0.0)
+                        .map(|a| (xcol(i, k, a), -normal[a]))
+                        .collect();
+                    rows.push((coeffs, -rhs));
                 };
-                for h in &problem.humans[i][k - 1] {
-                    let mut nrm = [pk[0] - h[0], pk[1] - h[1], pk[2] - h[2]];
-                    let len = dist(pk, *h);
-                    if len < 1e-9 {
-                        nrm = [1.0, 0.0, 0.0];
+                let human = &problem.humans[i][k - 1];
+                let extra = problem.growth.get(k - 1).copied().unwrap_or(0.0);
+                for (j, &parent) in SMPL_PARENTS.iter().enumerate().skip(1) {
+                    // The half-space through the bone's point nearest the previous iterate:
+                    // every point of the (convex) bone lies behind it, so it keeps d from all.
+                    let c = closest_on_segment(pk, human[j], human[parent as usize]);
+                    let len = dist(pk, c);
+                    let nrm = if len < 1e-9 {
+                        [1.0, 0.0, 0.0]
                     } else {
-                        nrm = nrm.map(|v| v / len);
-                    }
-                    let extra = problem.growth.get(k - 1).copied().unwrap_or(0.0);
-                    let rhs =
-                        nrm[0] * h[0] + nrm[1] * h[1] + nrm[2] * h[2] + problem.margin + extra;
-                    add(nrm, rhs);
+                        [0, 1, 2].map(|a| (pk[a] - c[a]) / len)
+                    };
+                    add(
+                        nrm,
+                        nrm[0] * c[0] + nrm[1] * c[1] + nrm[2] * c[2] + problem.margin + extra,
+                    );
                 }
                 if let Some(e) = problem.esdf {
                     let (d, g) = e.query(pk);
@@ -300,22 +365,20 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
                     // from afar is already the right half-space. Grids without any obstacle
                     // report 1e10 and add nothing.
                     if d < 1e9 {
-                        let rhs = problem.margin - d + g[0] * pk[0] + g[1] * pk[1] + g[2] * pk[2];
-                        add(g, rhs);
+                        add(
+                            g,
+                            problem.scene_margin - d + g[0] * pk[0] + g[1] * pk[1] + g[2] * pk[2],
+                        );
                     }
                 }
             }
         }
-        let mut gm = Mat::zeros(rows.len(), n);
-        let mut hv = Vec::with_capacity(rows.len());
-        for (r, (coeffs, h)) in rows.iter().enumerate() {
-            for &(c, v) in coeffs {
-                gm[(r, c)] += v;
-            }
-            hv.push(*h);
-        }
-        let a = csc(&gm, false);
-        let cones = [SupportedConeT::NonnegativeConeT(rows.len())];
+        let a = csc_rows(&rows, n);
+        let hv: Vec<f64> = rows.iter().map(|r| r.1).collect();
+        let cones = [
+            SupportedConeT::ZeroConeT(eq.len()),
+            SupportedConeT::NonnegativeConeT(rows.len() - eq.len()),
+        ];
         let settings_qp = DefaultSettings {
             verbose: false,
             ..DefaultSettings::default()
@@ -337,7 +400,7 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
                 })
             }
         }
-        let new = solver.solution.x.clone();
+        let new = solver.solution.x[..nu].to_vec();
         let change = new
             .iter()
             .zip(&z)
@@ -355,9 +418,7 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
     for i in 0..s {
         for k in 0..t {
             let extra = problem.growth.get(k).copied().unwrap_or(0.0);
-            for h in &problem.humans[i][k] {
-                min_joint = min_joint.min(dist(bar[i][k], *h) - extra);
-            }
+            min_joint = min_joint.min(body_distance(bar[i][k], &problem.humans[i][k]) - extra);
             if let Some(e) = problem.esdf {
                 min_scene = min_scene.min(e.distance_at(bar[i][k]));
             }
@@ -373,8 +434,8 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
         iterations,
         solve_time: t0.elapsed().as_secs_f64(),
         converged,
-        certified: min_joint >= problem.margin - 1e-6 && min_scene >= problem.margin - 1e-3,
-        min_joint_distance: min_joint,
+        certified: min_joint >= problem.margin - 1e-6 && min_scene >= problem.scene_margin - 1e-3,
+        min_body_distance: min_joint,
         min_scene_distance: min_scene,
     })
 }

@@ -1,71 +1,320 @@
-//! Top-down and side-view pictures of a navigation episode: the MAV's path (red, start green,
-//! goal blue), the human's joints over time (grey, darker when later), obstacles optional.
+//! Pictures of a navigation episode (plotters): a top-down view (x, y) and a side view (along
+//! the start→goal line, z), both in metres at one scale, with the scene's obstacles (grey
+//! dots), the human as a skeleton at a few instants (light to dark with time, each labelled),
+//! the MAV's path coloured by time, the start, the goal, and the closest approach to the body
+//! marked with its distance.
 
-use image::{Rgba, RgbaImage};
+use plotters::prelude::*;
 
-use super::mpc::Joints;
-use super::sim::Episode;
+use super::episodes::EpisodeSetup;
+use super::mpc::{closest_on_segment, Joints};
+use super::sim::{Episode, Outcome};
+use crate::motion::skeleton::SMPL_PARENTS;
 
-const S: u32 = 420;
+const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+/// Picture size, pixels.
+pub const SIZE: (u32, u32) = (1400, 640);
 
-fn dot(img: &mut RgbaImage, x: f64, y: f64, r: f64, c: Rgba<u8>) {
-    for yy in (y - r).floor() as i64..=(y + r).ceil() as i64 {
-        for xx in (x - r).floor() as i64..=(x + r).ceil() as i64 {
-            if xx >= 0
-                && yy >= 0
-                && (xx as u32) < img.width()
-                && (yy as u32) < img.height()
-                && ((xx as f64 - x).powi(2) + (yy as f64 - y).powi(2)) <= r * r
-            {
-                img.put_pixel(xx as u32, yy as u32, c);
-            }
-        }
+fn register_font() -> Result<(), String> {
+    static ONCE: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
+    ONCE.get_or_init(|| {
+        plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
+            .map_err(|_| "the bundled font assets/fonts/DejaVuSans.ttf did not load".to_string())
+    })
+    .clone()
+}
+
+/// Colour of time fraction `f` ∈ [0, 1] along the path (dark blue → red → yellow).
+fn time_colour(f: f64) -> RGBColor {
+    let f = f.clamp(0.0, 1.0);
+    let lerp = |a: f64, b: f64, t: f64| (a + (b - a) * t) as u8;
+    if f < 0.5 {
+        let t = f / 0.5;
+        RGBColor(
+            lerp(40.0, 220.0, t),
+            lerp(40.0, 50.0, t),
+            lerp(150.0, 60.0, t),
+        )
+    } else {
+        let t = (f - 0.5) / 0.5;
+        RGBColor(
+            lerp(220.0, 240.0, t),
+            lerp(50.0, 200.0, t),
+            lerp(60.0, 30.0, t),
+        )
     }
 }
 
-/// Both views side by side: top-down (x right, y up) and side (the longer of x and y right,
-/// z up), framed on the episode at one scale.
-pub fn episode_views(ep: &Episode, human: &[Joints]) -> RgbaImage {
-    let steps = ep.path.len().min(human.len());
-    let mut pts: Vec<[f64; 3]> = ep.path.clone();
-    pts.push(ep.goal);
-    for f in &human[..steps] {
-        pts.extend(f.iter().copied());
-    }
-    let lo = [0, 1, 2].map(|a| pts.iter().map(|p| p[a]).fold(f64::INFINITY, f64::min));
-    let hi = [0, 1, 2].map(|a| pts.iter().map(|p| p[a]).fold(f64::NEG_INFINITY, f64::max));
-    let span = (0..3).map(|a| hi[a] - lo[a]).fold(0.5, f64::max) * 1.1;
-    let mut img = RgbaImage::from_pixel(2 * S, S, Rgba([252, 252, 250, 255]));
-    let view = |p: [f64; 3], a: usize, b: usize, panel: u32| -> (f64, f64) {
-        let u = (p[a] - lo[a]) / span * (S as f64 - 40.0) + 20.0 + (panel * S) as f64;
-        let v = S as f64 - 20.0 - (p[b] - lo[b]) / span * (S as f64 - 40.0);
-        (u, v)
+/// The instants at which the human is drawn: the start, two in between, and the episode's end.
+fn instants(steps: usize) -> Vec<usize> {
+    let mut v: Vec<usize> = [0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0]
+        .iter()
+        .map(|f| (f * steps as f64).round() as usize)
+        .collect();
+    v.dedup();
+    v
+}
+
+/// Draw `episode` (flown by `planner` on `setup`) into an RGB buffer of [`SIZE`]; `dt` is the
+/// step in seconds.
+pub fn episode_picture(
+    setup: &EpisodeSetup,
+    episode: &Episode,
+    planner: &str,
+    dt: f64,
+) -> Result<image::RgbImage, String> {
+    register_font()?;
+    let (w, h) = SIZE;
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    draw(&mut buf, setup, episode, planner, dt).map_err(|e| format!("drawing: {e}"))?;
+    image::RgbImage::from_raw(w, h, buf).ok_or_else(|| "picture buffer size".to_string())
+}
+
+fn draw(
+    buf: &mut [u8],
+    setup: &EpisodeSetup,
+    ep: &Episode,
+    planner: &str,
+    dt: f64,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let root = BitMapBackend::with_buffer(buf, SIZE).into_drawing_area();
+    root.fill(&WHITE)?;
+    let steps = ep.path.len() - 1;
+    let outcome = match ep.outcome {
+        Outcome::GoalReached => format!("goal reached in {:.1} s", ep.time_to_goal.unwrap_or(0.0)),
+        Outcome::HumanCollision => "collision with the human".into(),
+        Outcome::SceneCollision => "collision with the scene".into(),
+        Outcome::TimedOut => format!("timed out after {:.1} s", steps as f64 * dt),
     };
-    // The side view looks across the episode's longer horizontal extent.
-    let along = if hi[0] - lo[0] >= hi[1] - lo[1] { 0 } else { 1 };
-    for (panel, (a, b)) in [(0u32, (0usize, 1usize)), (1, (along, 2))] {
-        for (k, f) in human[..steps].iter().enumerate() {
-            let shade = (210.0 - 130.0 * k as f64 / steps.max(1) as f64) as u8;
-            for j in f {
-                let (u, v) = view(*j, a, b, panel);
-                dot(&mut img, u, v, 1.2, Rgba([shade, shade, shade, 255]));
+    let title = format!(
+        "{planner} — episode {} ({}, from frame {}) — {outcome}, {} planner failures",
+        setup.index,
+        setup.clip.rsplit('/').next().unwrap_or(&setup.clip),
+        setup.human_start,
+        ep.planner_failures.len()
+    );
+    let (top, rest) = root.split_vertically(40);
+    top.draw(&Text::new(
+        title,
+        (20, 12),
+        ("sans-serif", 20).into_font().color(&BLACK),
+    ))?;
+    let (left, right) = rest.split_horizontally(SIZE.0 / 2);
+    // The side view looks across the start→goal line: its horizontal axis is the distance
+    // along it from the start.
+    let dir = {
+        let d = [ep.goal[0] - ep.start[0], ep.goal[1] - ep.start[1]];
+        let n = (d[0] * d[0] + d[1] * d[1]).sqrt().max(1e-9);
+        [d[0] / n, d[1] / n]
+    };
+    let along = |p: &[f64; 3]| (p[0] - ep.start[0]) * dir[0] + (p[1] - ep.start[1]) * dir[1];
+    let humans: Vec<(usize, &Joints)> = instants(steps)
+        .into_iter()
+        .map(|k| (k, setup.human_at(k)))
+        .collect();
+    let obstacles: Vec<[f64; 3]> = setup
+        .scene
+        .iter()
+        .flat_map(|s| s.points.iter())
+        .filter(|p| p[2] > 0.05 && p[2] < 3.0)
+        .step_by(3)
+        .copied()
+        .collect();
+    // The closest approach: the MAV at step k + 1 and the nearest point of the body then.
+    let k = ep.min_distance_step;
+    let near = ep.path.get(k + 1).map(|&p| {
+        let body = setup.human_at(k + 1);
+        let mut best = (f64::INFINITY, body[0]);
+        for (j, &parent) in SMPL_PARENTS.iter().enumerate().skip(1) {
+            let c = closest_on_segment(p, body[j], body[parent as usize]);
+            let d = ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt();
+            if d < best.0 {
+                best = (d, c);
             }
         }
-        for w in ep.path.windows(2) {
-            for i in 0..=10 {
-                let t = i as f64 / 10.0;
-                let p = [0, 1, 2].map(|c| w[0][c] + (w[1][c] - w[0][c]) * t);
-                let (u, v) = view(p, a, b, panel);
-                dot(&mut img, u, v, 1.5, Rgba([210, 40, 40, 255]));
+        (p, best.1, best.0)
+    });
+
+    for (panel, area) in [(0, &left), (1, &right)] {
+        let project = |p: &[f64; 3]| -> (f64, f64) {
+            if panel == 0 {
+                (p[0], p[1])
+            } else {
+                (along(p), p[2])
             }
+        };
+        let mut pts: Vec<(f64, f64)> = ep.path.iter().map(project).collect();
+        pts.push(project(&ep.goal));
+        for (_, hmn) in &humans {
+            pts.extend(hmn.iter().map(project));
         }
-        let (u, v) = view(ep.path[0], a, b, panel);
-        dot(&mut img, u, v, 5.0, Rgba([40, 170, 60, 255]));
-        let (u, v) = view(ep.goal, a, b, panel);
-        dot(&mut img, u, v, 5.0, Rgba([40, 80, 220, 255]));
+        let (mut lo, mut hi) = (
+            (f64::INFINITY, f64::INFINITY),
+            (f64::NEG_INFINITY, f64::NEG_INFINITY),
+        );
+        for &(a, b) in &pts {
+            lo = (lo.0.min(a), lo.1.min(b));
+            hi = (hi.0.max(a), hi.1.max(b));
+        }
+        if panel == 1 {
+            lo.1 = lo.1.min(0.0);
+        }
+        // One scale on both axes: widen the shorter span to the panel's aspect.
+        let (pw, ph) = (SIZE.0 as f64 / 2.0 - 90.0, SIZE.1 as f64 - 40.0 - 90.0);
+        let pad = 0.6;
+        let (mut sx, mut sy) = (hi.0 - lo.0 + 2.0 * pad, hi.1 - lo.1 + 2.0 * pad);
+        if sx / pw > sy / ph {
+            sy = sx / pw * ph;
+        } else {
+            sx = sy / ph * pw;
+        }
+        let cx = 0.5 * (lo.0 + hi.0);
+        let cy = if panel == 1 {
+            lo.1 - pad + 0.5 * sy
+        } else {
+            0.5 * (lo.1 + hi.1)
+        };
+        let (x0, x1, y0, y1) = (cx - 0.5 * sx, cx + 0.5 * sx, cy - 0.5 * sy, cy + 0.5 * sy);
+        let mut chart = ChartBuilder::on(area)
+            .caption(
+                if panel == 0 {
+                    "top-down view"
+                } else {
+                    "side view across the start→goal line"
+                },
+                ("sans-serif", 18),
+            )
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(x0..x1, y0..y1)?;
+        chart
+            .configure_mesh()
+            .x_desc(if panel == 0 {
+                "x (m)"
+            } else {
+                "along start→goal (m)"
+            })
+            .y_desc(if panel == 0 { "y (m)" } else { "z (m)" })
+            .label_style(("sans-serif", 14))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()?;
+        // The side view shows the obstacles within 1 m of the start→goal line (the rest would
+        // hide it).
+        let shown: Vec<&[f64; 3]> = obstacles
+            .iter()
+            .filter(|p| {
+                panel == 0
+                    || ((p[0] - ep.start[0]) * dir[1] - (p[1] - ep.start[1]) * dir[0]).abs() < 1.0
+            })
+            .collect();
+        if !shown.is_empty() {
+            chart
+                .draw_series(shown.iter().map(|p| {
+                    let (a, b) = project(p);
+                    Circle::new((a, b), 1, RGBColor(150, 150, 150).filled())
+                }))?
+                .label(format!(
+                    "scene ({}; side view: within 1 m of the line)",
+                    setup.scene.as_ref().map_or("", |s| s.kind.as_str())
+                ))
+                .legend(|(x, y)| Circle::new((x + 10, y), 3, RGBColor(150, 150, 150).filled()));
+        }
+        if panel == 1 {
+            chart.draw_series(LineSeries::new(
+                [(x0, 0.0), (x1, 0.0)],
+                BLACK.stroke_width(1),
+            ))?;
+        }
+        for (n, (step, hmn)) in humans.iter().enumerate() {
+            let shade = (200.0 - 150.0 * n as f64 / (humans.len().max(2) - 1) as f64) as u8;
+            let c = RGBColor(shade, shade, shade);
+            let series = chart.draw_series(SMPL_PARENTS.iter().enumerate().skip(1).map(
+                |(j, &parent)| {
+                    PathElement::new(
+                        vec![project(&hmn[j]), project(&hmn[parent as usize])],
+                        c.stroke_width(3),
+                    )
+                },
+            ))?;
+            if n == 0 {
+                series
+                    .label("human at the labelled times")
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3))
+                    });
+            }
+            let head = project(&hmn[15]);
+            chart.draw_series(std::iter::once(Text::new(
+                format!("{:.1} s", *step as f64 * dt),
+                (head.0, head.1 + 0.25),
+                ("sans-serif", 13).into_font().color(&c),
+            )))?;
+        }
+        let n = ep.path.len().max(2) - 1;
+        chart
+            .draw_series(ep.path.windows(2).enumerate().map(|(i, s)| {
+                PathElement::new(
+                    vec![project(&s[0]), project(&s[1])],
+                    time_colour(i as f64 / n as f64).stroke_width(3),
+                )
+            }))?
+            .label(format!(
+                "MAV path, colour = time (0 → {:.1} s)",
+                steps as f64 * dt
+            ))
+            .legend(|(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], time_colour(0.6).stroke_width(3))
+            });
+        chart
+            .draw_series(std::iter::once(Circle::new(
+                project(&ep.start),
+                7,
+                RGBColor(30, 160, 60).filled(),
+            )))?
+            .label("start")
+            .legend(|(x, y)| Circle::new((x + 10, y), 5, RGBColor(30, 160, 60).filled()));
+        chart
+            .draw_series(std::iter::once(Cross::new(
+                project(&ep.goal),
+                8,
+                RGBColor(30, 70, 220).stroke_width(3),
+            )))?
+            .label("goal")
+            .legend(|(x, y)| Cross::new((x + 10, y), 5, RGBColor(30, 70, 220).stroke_width(2)));
+        if let Some((p, c, d)) = near {
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    vec![project(&p), project(&c)],
+                    RED.stroke_width(2),
+                )))?
+                .label(format!(
+                    "closest approach {d:.2} m at {:.1} s",
+                    (k + 1) as f64 * dt
+                ))
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
+        }
+        // Scale bar: 1 m.
+        let (bx, by) = (x0 + 0.05 * sx, y0 + 0.06 * sy);
+        chart.draw_series(std::iter::once(PathElement::new(
+            vec![(bx, by), (bx + 1.0, by)],
+            BLACK.stroke_width(4),
+        )))?;
+        chart.draw_series(std::iter::once(Text::new(
+            "1 m",
+            (bx + 0.3, by + 0.04 * sy),
+            ("sans-serif", 14),
+        )))?;
+        if panel == 0 {
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.85))
+                .border_style(RGBColor(180, 180, 180))
+                .label_font(("sans-serif", 14))
+                .draw()?;
+        }
     }
-    for y in 0..S {
-        img.put_pixel(S, y, Rgba([120, 120, 120, 255]));
-    }
-    img
+    root.present()?;
+    Ok(())
 }

@@ -6,47 +6,70 @@ use std::time::Instant;
 
 use super::mav::MavModel;
 use super::mpc::{solve, Joints, MpcSettings, ScenarioProblem};
-use super::sim::{PlanInput, Planner, SimSettings};
-use crate::gpu::{Gpu, Program, Tensor};
+use super::policy_frame::{PolicyEncoders, PolicyFrame};
+use super::sim::{Plan, PlanInput, Planner, SimSettings};
+use crate::gpu::Gpu;
 use crate::model::HumanFlow;
-use crate::motion::eval::{Method, WindowInput};
 use crate::motion::skeleton::J;
-use crate::motion::window::{build_observation, Frame, WINDOW};
+use crate::motion::window::{build_observation, Frame, Observation, WINDOW};
 use crate::sampling::flow::ActPlan;
 use crate::tracking::TrackingMethod;
 use crate::Result;
 
-/// The last `t_obs` observed frames as a window (the first frame repeated before the clip's
-/// start), the rest the last frame (to be forecast).
-fn window_of(observed: &[Joints], t_obs: usize) -> Result<Vec<Frame>> {
+/// The observation of the last `t_obs` observed frames as a window (the first frame repeated
+/// before the clip's start; visibility as observed), the rest to be forecast: what the
+/// forecasting planners, the policy and its training data all build.
+pub fn observation_window(
+    observed: &[Joints],
+    visible: &[[bool; J]],
+    t_obs: usize,
+    mean: &Frame,
+) -> Result<Observation> {
     let n = observed.len();
-    let last = *observed.last().ok_or_else(super::sim::no_human)?;
-    Ok((0..WINDOW)
+    if n == 0 || visible.len() != n {
+        return Err(super::sim::no_human());
+    }
+    let pick = |k: usize| (n as isize - t_obs as isize + k as isize).max(0) as usize;
+    let frames: Vec<Frame> = (0..WINDOW)
+        .map(|k| observed[pick(k.min(t_obs.saturating_sub(1)))])
+        .collect();
+    let vis: Vec<[bool; J]> = (0..WINDOW)
         .map(|k| {
             if k < t_obs {
-                observed[(n as isize - t_obs as isize + k as isize).max(0) as usize]
+                visible[pick(k)]
             } else {
-                last
+                [false; J]
             }
         })
-        .collect())
+        .collect();
+    Ok(build_observation(&frames, &vis, t_obs, mean)?)
 }
 
 /// Distance-constraint MPC against the model's forecasts: one sample (`dc-forecast`) or S
-/// samples as the scenarios of the scenario MPC (`scenario`).
+/// samples as the scenarios of the scenario MPC (`scenario`). The forecasts see the episode's
+/// scene through its human-centric grid; the MPC keeps the scene margin.
 pub struct ForecastPlanner {
     method: TrackingMethod,
     mean: Frame,
+    warm: Vec<f64>,
 }
 
 impl ForecastPlanner {
     /// From a tracking method (planned for 1 or S samples) and the mean pose of the weights.
     pub fn new(method: TrackingMethod, mean: Frame) -> Self {
-        ForecastPlanner { method, mean }
+        ForecastPlanner {
+            method,
+            mean,
+            warm: Vec::new(),
+        }
     }
 }
 
 impl Planner for ForecastPlanner {
+    fn reset(&mut self) {
+        self.warm.clear();
+    }
+
     fn name(&self) -> String {
         if self.method.samples() == 1 {
             "DC MPC, HumanFlow forecast".into()
@@ -55,30 +78,12 @@ impl Planner for ForecastPlanner {
         }
     }
 
-    fn plan(
-        &mut self,
-        input: &PlanInput,
-        model: &MavModel,
-        s: &SimSettings,
-    ) -> Result<([f64; 3], f64)> {
+    fn plan(&mut self, input: &PlanInput, model: &MavModel, s: &SimSettings) -> Result<Plan> {
         let t0 = Instant::now();
         let t_obs = WINDOW - s.horizon;
-        let frames = window_of(input.observed, t_obs)?;
-        let visible = vec![[true; J]; WINDOW];
-        let obs = build_observation(&frames, &visible, t_obs, &self.mean)?;
-        let samples = self
-            .method
-            .predict(&WindowInput {
-                observed: &frames,
-                visible: &visible,
-                t_obs,
-                observation: &obs,
-                scene: None,
-            })
-            .map_err(|message| crate::motion::clip::MotionError::Method {
-                method: self.method.name(),
-                message,
-            })?;
+        let obs = observation_window(input.observed, input.visible, t_obs, &self.mean)?;
+        let scan = input.scene.map(|sc| (sc.sensor, sc.points.as_slice()));
+        let samples = self.method.forecast(&obs, scan)?;
         let futures: Vec<Vec<Joints>> = samples.iter().map(|f| f[t_obs..].to_vec()).collect();
         let problem = ScenarioProblem {
             model,
@@ -86,59 +91,63 @@ impl Planner for ForecastPlanner {
             goal: input.goal,
             horizon: s.horizon,
             humans: &futures,
-            esdf: None,
+            esdf: input.scene.map(|sc| &sc.esdf),
             margin: s.margin,
+            scene_margin: s.scene_margin + s.scene_buffer,
             growth: &[],
+            warm_start: &self.warm,
         };
-        let sol = solve(&problem, &MpcSettings::default())?;
-        Ok((sol.u0, t0.elapsed().as_secs_f64()))
+        let sol = solve(&problem, &MpcSettings::default());
+        if sol.is_err() {
+            self.warm.clear();
+        }
+        let sol = sol?;
+        // The plan flown on a failure: the mean of the scenarios' sequences (u₀ is shared).
+        let mut mean = vec![0.0; sol.controls[0].len()];
+        for c in &sol.controls {
+            for (m, v) in mean.iter_mut().zip(c) {
+                *m += v / sol.controls.len() as f64;
+            }
+        }
+        self.warm = super::sim::shifted(&mean);
+        Ok(Plan::from_flat(&mean, t0.elapsed().as_secs_f64()))
     }
 }
 
-/// The learned flow-matching policy (SPEC §4) as a planner: E_B of the last observed frames,
-/// E_S of the (unknown) scene once, then act() on the GPU; the first control is applied. E_B and
-/// act() are planned once and replayed at every step.
+/// The learned flow-matching policy (SPEC §4) as a planner: at every step E_B of the window in
+/// the [`PolicyFrame`], E_S of the window's grid of the scene, then act() on the GPU; its whole
+/// control sequence is the plan. E_B, E_S and act() are planned once and replayed.
 pub struct PolicyPlanner {
     gpu: Gpu,
-    encode: Program,
-    observation: Tensor,
-    z_noisy: Tensor,
+    encoders: PolicyEncoders,
     act: ActPlan,
-    z_scene: Vec<f32>,
     mean: Frame,
     calls: u64,
+    seed: u64,
 }
 
 impl PolicyPlanner {
-    /// Plan for `model` (motion model and policy) on `gpu`; `mean` is the weights' mean pose.
-    pub fn new(gpu: Gpu, model: &HumanFlow, mean: Frame) -> Result<Self> {
-        let m = model.motion()?;
-        let p = model.policy()?;
-        let c = m.config();
-        let grid = vec![c.scene_encoder.values.unknown; c.scene_encoder.grid.iter().product()];
-        let z_scene = model.encode_scene(&gpu, &grid)?;
-        let mut encode = Program::new();
-        let observation = Tensor::zeros(
-            &gpu,
-            "policy_planner.observation",
-            &[1, c.window, c.noisy_encoder.in_features],
-        );
-        let z_noisy = m
-            .noisy_encoder()
-            .record(&gpu, &mut encode, &observation, 1, c.window)?;
-        encode.keep(&z_noisy);
-        encode.finish(&gpu)?;
+    /// Plan for `motion` (E_B, E_S) and `policy` on `gpu`; `mean` is the motion weights' mean
+    /// pose; `seed` seeds y(0) (call k uses `seed + k`).
+    pub fn new(
+        gpu: Gpu,
+        motion: &HumanFlow,
+        policy: &HumanFlow,
+        mean: Frame,
+        seed: u64,
+    ) -> Result<Self> {
+        let m = motion.motion()?;
+        let p = policy.policy()?;
+        let encoders = PolicyEncoders::new(&gpu, m)?;
         let act = ActPlan::new(&gpu, p, 1, true)?;
         gpu.check_errors("planning the policy planner")?;
         Ok(PolicyPlanner {
             gpu,
-            encode,
-            observation,
-            z_noisy,
+            encoders,
             act,
-            z_scene,
             mean,
             calls: 0,
+            seed,
         })
     }
 }
@@ -148,39 +157,36 @@ impl Planner for PolicyPlanner {
         "HumanFlow policy (flow matching)".into()
     }
 
-    fn plan(
-        &mut self,
-        input: &PlanInput,
-        _model: &MavModel,
-        _s: &SimSettings,
-    ) -> Result<([f64; 3], f64)> {
+    fn plan(&mut self, input: &PlanInput, _model: &MavModel, s: &SimSettings) -> Result<Plan> {
         let t0 = Instant::now();
         self.calls += 1;
-        let frames = window_of(input.observed, WINDOW)?;
-        let visible = vec![[true; J]; WINDOW];
-        let obs = build_observation(&frames, &visible, WINDOW, &self.mean)?;
-        self.observation
-            .write_f32(&self.gpu, &obs.encoder_input())?;
-        self.encode.run(&self.gpu)?;
-        let z = self.z_noisy.read_f32(&self.gpu)?;
+        let t_obs = WINDOW - s.horizon;
+        let obs = observation_window(input.observed, input.visible, t_obs, &self.mean)?;
         let x = input.x;
-        let state = [
-            input.goal[0] - x[0],
-            input.goal[1] - x[1],
-            input.goal[2] - x[2],
-            x[3],
-            x[4],
-            x[5],
-            x[6],
-            x[7],
-        ]
-        .map(|v| v as f32);
-        self.act
-            .write_inputs(&self.gpu, &z, &self.z_scene, &state, None, self.calls)?;
+        let frame = PolicyFrame::new(&obs, [x[0], x[1], x[2]]);
+        let z = self.encoders.z_noisy(&self.gpu, &obs, &frame)?;
+        let grid = self.encoders.grid(
+            &obs,
+            input.scene.map(|sc| (sc.sensor, sc.points.as_slice())),
+        );
+        let z_scene = self.encoders.z_scene(&self.gpu, &grid)?;
+        let state = frame.state(&x, input.goal);
+        self.act.write_inputs(
+            &self.gpu,
+            &z,
+            &z_scene,
+            &state,
+            None,
+            self.seed.wrapping_add(self.calls),
+        )?;
         let controls = self.act.run(&self.gpu)?;
-        Ok((
-            [controls[0] as f64, controls[1] as f64, controls[2] as f64],
-            t0.elapsed().as_secs_f64(),
-        ))
+        let plan: Vec<[f64; 3]> = controls
+            .chunks_exact(3)
+            .map(|c| frame.control_to_world([c[0] as f64, c[1] as f64, c[2] as f64]))
+            .collect();
+        Ok(Plan {
+            controls: plan,
+            seconds: t0.elapsed().as_secs_f64(),
+        })
     }
 }

@@ -1,35 +1,45 @@
-//! Training data for the flow-matching policy (SPEC §4): for an item k, a window of a training
-//! clip drawn by seed, its HumanFlow futures (S samples of tracking + forecasting, planned once
-//! and replayed), a start and goal around the human, and the scenario MPC's certified controls
-//! for every scenario. Items are written as safetensors shards.
+//! Training data for the flow-matching policy (SPEC §4), made by the engine itself so that the
+//! policy is trained on exactly what it reads in flight.
+//!
+//! Window w: a 48-frame window of a training clip drawn by seed, seen through pose noise of a
+//! random level (0–5) and, half the time, the body's self-occlusion from a sensor near the
+//! human; a scene around it (a placed room scan or walls and boxes, as the motion model's
+//! training scenes) with its ESDF; the first 28 frames observed and HumanFlow's S futures of the
+//! last 20 (one planned call, replayed for every window). Then `states` MAV states around the
+//! human (0.9–3.5 m from the pelvis, moving at up to 1.5 m/s, tilted up to ±0.2 rad), each with
+//! a goal across the human's path (or, one time in four, anywhere 1–5 m away), and the scenario
+//! MPC's certified controls for every scenario (the expert). Everything the policy reads is in
+//! its [`PolicyFrame`]: z_noisy of the window seen from the MAV, z_S of the window's grid, the
+//! state, and the controls.
 
 use std::path::Path;
 
+use super::episodes::esdf_around;
 use super::mav::{MavModel, MavParams, NX};
-use super::mpc::{solve, Joints, MpcSettings, ScenarioProblem};
-use super::sim::sample_start_goal;
+use super::mpc::{body_distance, solve, Joints, MpcSettings, ScenarioProblem};
+use super::policy_frame::{PolicyEncoders, PolicyFrame};
+use super::sim::{visible_joints, SimSettings};
 use crate::gpu::Gpu;
 use crate::models::humanflow::MotionModel;
 use crate::motion::clip::{MotionError, SkeletalClip};
-use crate::motion::protocol::uniform;
+use crate::motion::protocol::{uniform, GaussianPoseNoise};
 use crate::motion::skeleton::J;
 use crate::motion::window::{build_observation, Frame, WINDOW};
 use crate::sampling::ddpm::TrackForecastPlan;
+use crate::scene::synth::{scene_around, RoomScan, SceneSettings};
 use crate::Result;
 
 /// Control steps of the expert's plans (and of the policy).
 pub const HORIZON: usize = 20;
-/// Safety distance of the expert's MPC, metres.
-pub const MARGIN: f64 = 0.5;
 
-/// One training item: what the policy reads and the expert's controls.
+/// One training item: what the policy reads and the expert's controls, in the policy's frame.
 #[derive(Debug, Clone)]
 pub struct PolicyItem {
-    /// The item's index.
+    /// The item's index (window · states + state).
     pub item: usize,
-    /// E_B(observation) `[T', d]`.
+    /// E_B of the window in the policy's frame `[T', d]`.
     pub z_noisy: Vec<f32>,
-    /// E_S of the (unknown) scene `[d_S]`.
+    /// E_S of the window's grid `[d_S]`.
     pub z_scene: Vec<f32>,
     /// `[goal − position (3), velocity (3), pitch, roll]`.
     pub state: [f32; 8],
@@ -37,131 +47,272 @@ pub struct PolicyItem {
     pub controls: Vec<f32>,
 }
 
-/// Makes [`PolicyItem`]s from training clips with one planned HumanFlow call.
+/// Makes [`PolicyItem`]s from training clips with one planned HumanFlow call and planned
+/// encoders.
 pub struct PolicyDataGenerator<'a> {
     gpu: &'a Gpu,
     plan: TrackForecastPlan,
+    encoders: PolicyEncoders,
     clips: &'a [SkeletalClip],
+    rooms: &'a [RoomScan],
     mean: Frame,
-    grid: Vec<f32>,
-    z_scene: Vec<f32>,
     mav: MavModel,
+    sim: SimSettings,
+    states: usize,
     seed: u64,
 }
 
 impl<'a> PolicyDataGenerator<'a> {
-    /// Plan for `samples` futures per item; `clips` must hold ≥ 48 frames each; `mean` is the
-    /// mean pose of the observations; `z_scene` the encoding of the unknown scene.
+    /// Plan for `samples` futures per window and `states` MAV states per window; `clips` must
+    /// hold ≥ 48 frames each; `rooms` are the scans placed around windows (may be empty);
+    /// `mean` is the mean pose of the weights.
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         gpu: &'a Gpu,
         model: &MotionModel,
-        z_scene: Vec<f32>,
         clips: &'a [SkeletalClip],
+        rooms: &'a [RoomScan],
         mean: Frame,
         samples: usize,
+        states: usize,
         seed: u64,
     ) -> Result<Self> {
-        let c = model.config();
         Ok(PolicyDataGenerator {
             gpu,
             plan: TrackForecastPlan::new(gpu, model, samples)?,
+            encoders: PolicyEncoders::new(gpu, model)?,
             clips,
+            rooms,
             mean,
-            grid: vec![c.scene_encoder.values.unknown; c.scene_encoder.grid.iter().product()],
-            z_scene,
             mav: MavModel::new(MavParams::default()),
+            sim: SimSettings::default(),
+            states,
             seed,
         })
     }
 
-    /// Item `item`: `Ok(Ok(_))` with certified controls, `Ok(Err(reason))` when the expert
-    /// found none (listed, not written), `Err` for a failure of the engine or the data.
-    pub fn item(&self, item: usize) -> Result<std::result::Result<PolicyItem, String>> {
-        let seed = self.seed;
-        let u = |k: u64| uniform(seed, item as u64, k, 3);
-        let t_obs = WINDOW - HORIZON;
-        let clip = &self.clips[(u(0) * self.clips.len() as f64) as usize];
-        let joints = clip.joints(None)?;
-        if joints.len() < WINDOW {
-            return Err(MotionError::TooShort {
-                file: clip.file.clone(),
-                frames: joints.len(),
-                needed: WINDOW,
-            }
-            .into());
-        }
-        let start = (u(1) * (joints.len() - WINDOW + 1) as f64) as usize;
-        let window = &joints[start..start + WINDOW];
-        let visible = vec![[true; J]; WINDOW];
-        let obs = build_observation(window, &visible, t_obs, &self.mean).map_err(|e| {
-            MotionError::File {
-                file: clip.file.clone(),
-                message: e.to_string(),
-            }
-        })?;
-        let motion = self.plan.run(
-            self.gpu,
-            &obs.encoder_input(),
-            &self.grid,
-            seed ^ (item as u64).wrapping_mul(0x9E37_79B9),
-        )?;
-        let z = self.plan.last_z_noisy(self.gpu)?;
-        let futures: Vec<Vec<Joints>> = obs
-            .transform
-            .motions_to_world(&motion, self.plan.samples())
-            .into_iter()
-            .map(|f| f[t_obs..].to_vec())
-            .collect();
-        let (p0, goal) = sample_start_goal(&window[t_obs - 1], seed ^ item as u64, MARGIN);
-        let mut x0 = [0.0; NX];
-        x0[..3].copy_from_slice(&p0);
-        // A small initial horizontal velocity.
-        x0[3] = 0.5 * (u(3) - 0.5);
-        x0[4] = 0.5 * (u(4) - 0.5);
-        let problem = ScenarioProblem {
-            model: &self.mav,
-            x0,
-            goal,
-            horizon: HORIZON,
-            humans: &futures,
-            esdf: None,
-            margin: MARGIN,
-            growth: &[],
-        };
-        Ok(match solve(&problem, &MpcSettings::default()) {
-            Ok(sol) if sol.certified => Ok(PolicyItem {
-                item,
-                z_noisy: z,
-                z_scene: self.z_scene.clone(),
-                state: [
-                    goal[0] - p0[0],
-                    goal[1] - p0[1],
-                    goal[2] - p0[2],
-                    x0[3],
-                    x0[4],
-                    x0[5],
-                    x0[6],
-                    x0[7],
-                ]
-                .map(|v| v as f32),
-                controls: sol.controls.iter().flatten().map(|&v| v as f32).collect(),
-            }),
-            Ok(sol) => Err(format!(
-                "not certified: min joint distance {:.3} m",
-                sol.min_joint_distance
-            )),
-            Err(e) => Err(e.to_string()),
-        })
+    /// MAV states per window.
+    pub fn states(&self) -> usize {
+        self.states
     }
 
     /// Samples (scenarios) per item.
     pub fn samples(&self) -> usize {
         self.plan.samples()
     }
+
+    /// The items of window `w`: `Ok(item)` with certified controls, `Err(reason)` where the
+    /// expert found none (listed, not written); the outer `Err` is a failure of the engine or
+    /// the data.
+    pub fn window(
+        &self,
+        w: usize,
+    ) -> Result<Vec<std::result::Result<PolicyItem, (usize, String)>>> {
+        let seed = self.seed;
+        let u = |k: u64| uniform(seed, w as u64, k, 3);
+        let t_obs = WINDOW - HORIZON;
+        let clip =
+            &self.clips[((u(0) * self.clips.len() as f64) as usize).min(self.clips.len() - 1)];
+        let clean = clip.joints(None)?;
+        if clean.len() < WINDOW {
+            return Err(MotionError::TooShort {
+                file: clip.file.clone(),
+                frames: clean.len(),
+                needed: WINDOW,
+            }
+            .into());
+        }
+        let start = ((u(1) * (clean.len() - WINDOW + 1) as f64) as usize).min(clean.len() - WINDOW);
+        let truth = &clean[start..start + WINDOW];
+        let level = if u(2) < 0.5 { 0.0 } else { 5.0 * u(3) };
+        let noisy = if level > 0.0 {
+            let mut n = GaussianPoseNoise {
+                level,
+                seed: seed ^ (w as u64).wrapping_mul(0x2545_F491_4F6C_DD1D),
+                units_per_metre: 1.0 / clip.map().units,
+            };
+            clip.joints(Some(&mut n))?[start..start + WINDOW].to_vec()
+        } else {
+            truth.to_vec()
+        };
+        let now = truth[t_obs - 1];
+        let pelvis = now[0];
+        // Self-occlusion as seen from a sensor near the human, half the time (another sensor
+        // where one sees no canonical frame, and none after four tries).
+        let mut built = None;
+        let occlude = u(4) < 0.5;
+        for attempt in 0..5u64 {
+            let visible: Vec<[bool; J]> = if occlude && attempt < 4 {
+                let a = std::f64::consts::TAU * u(5 + attempt);
+                let eye = [pelvis[0] + 2.5 * a.cos(), pelvis[1] + 2.5 * a.sin(), 1.5];
+                noisy.iter().map(|f| visible_joints(eye, f)).collect()
+            } else {
+                vec![[true; J]; WINDOW]
+            };
+            match build_observation(&noisy, &visible, t_obs, &self.mean) {
+                Ok(o) => {
+                    built = Some(o);
+                    break;
+                }
+                Err(e) if attempt == 4 => {
+                    return Err(MotionError::File {
+                        file: clip.file.clone(),
+                        message: format!("window at frame {start}: {e}"),
+                    }
+                    .into())
+                }
+                Err(_) => {}
+            }
+        }
+        let obs = built.expect("the last attempt returns or breaks");
+        let sc = scene_around(
+            truth,
+            self.rooms,
+            &SceneSettings::default(),
+            u(10).to_bits(),
+        );
+        let seen = if sc.kind.starts_with("room") {
+            sc.points.clone()
+        } else {
+            sc.visible_points(1.0)
+        };
+        let esdf = esdf_around(&sc.points, truth, 5.0);
+        let grid = self.encoders.grid(&obs, Some((sc.sensor, &seen)));
+        let z_scene = self.encoders.z_scene(self.gpu, &grid)?;
+        let motion = self.plan.run(
+            self.gpu,
+            &obs.encoder_input(),
+            &grid,
+            seed ^ (w as u64).wrapping_mul(0x9E37_79B9),
+        )?;
+        let futures: Vec<Vec<Joints>> = obs
+            .transform
+            .motions_to_world(&motion, self.plan.samples())
+            .into_iter()
+            .map(|f| f[t_obs..].to_vec())
+            .collect();
+        let way = [
+            truth[WINDOW - 1][0][0] - pelvis[0],
+            truth[WINDOW - 1][0][1] - pelvis[1],
+        ];
+        let len = (way[0] * way[0] + way[1] * way[1]).sqrt();
+        let mut out = Vec::with_capacity(self.states);
+        for i in 0..self.states {
+            let item = w * self.states + i;
+            let v = |k: u64| uniform(seed, item as u64, k, 4);
+            let s = &self.sim;
+            let clear = |p: [f64; 3], extra: f64| {
+                futures
+                    .iter()
+                    .flatten()
+                    .chain(std::iter::once(&now))
+                    .all(|f| body_distance(p, f) > s.margin + extra)
+                    && esdf.distance_at(p) > s.scene_margin + s.scene_buffer + extra
+            };
+            let mut found = None;
+            for attempt in 0..30u64 {
+                let r = |k: u64| v(10 * attempt + k);
+                let a = std::f64::consts::TAU * r(0);
+                let dist = 0.9 + 2.6 * r(1);
+                let p = [
+                    pelvis[0] + dist * a.cos(),
+                    pelvis[1] + dist * a.sin(),
+                    0.8 + 1.2 * r(2),
+                ];
+                if !clear(p, 0.05) {
+                    continue;
+                }
+                // Across the path: the far side of the line through the pelvis along the way
+                // the human goes (any line when it stands), or anywhere 1–5 m away.
+                let goal = if r(3) < 0.75 {
+                    let along = if len > 0.3 {
+                        [way[0] / len, way[1] / len]
+                    } else {
+                        [a.cos(), a.sin()]
+                    };
+                    let n = [-along[1], along[0]];
+                    let side = (p[0] - pelvis[0]) * n[0] + (p[1] - pelvis[1]) * n[1];
+                    let sign = if side >= 0.0 { -1.0 } else { 1.0 };
+                    let rr = 1.5 + 2.5 * r(4);
+                    let aa = 3.0 * r(5) - 1.5;
+                    [
+                        pelvis[0] + sign * rr * n[0] + aa * along[0],
+                        pelvis[1] + sign * rr * n[1] + aa * along[1],
+                        1.0 + 0.8 * r(6),
+                    ]
+                } else {
+                    let b = std::f64::consts::TAU * r(4);
+                    let rr = 1.0 + 4.0 * r(5);
+                    [p[0] + rr * b.cos(), p[1] + rr * b.sin(), 1.0 + 0.8 * r(6)]
+                };
+                if clear(goal, 0.1) {
+                    found = Some((p, goal, r(7), r(8), r(9)));
+                    break;
+                }
+            }
+            let Some((p, goal, rv, rd, rt)) = found else {
+                out.push(Err((item, "no free MAV state and goal in 30 tries".into())));
+                continue;
+            };
+            let mut x0 = [0.0; NX];
+            x0[..3].copy_from_slice(&p);
+            let speed = 1.5 * rv;
+            let dir = std::f64::consts::TAU * rd;
+            x0[3] = speed * dir.cos();
+            x0[4] = speed * dir.sin();
+            x0[5] = 0.3 * (rt - 0.5);
+            x0[6] = 0.4 * (v(900) - 0.5);
+            x0[7] = 0.4 * (v(901) - 0.5);
+            let problem = ScenarioProblem {
+                model: &self.mav,
+                x0,
+                goal,
+                horizon: HORIZON,
+                humans: &futures,
+                esdf: Some(&esdf),
+                margin: s.margin,
+                scene_margin: s.scene_margin + s.scene_buffer,
+                growth: &[],
+                warm_start: &[],
+            };
+            match solve(&problem, &MpcSettings::default()) {
+                Ok(sol) if sol.certified => {
+                    let frame = PolicyFrame::new(&obs, p);
+                    let controls = sol
+                        .controls
+                        .iter()
+                        .flat_map(|c| {
+                            c.chunks_exact(3)
+                                .flat_map(|u| frame.control([u[0], u[1], u[2]]))
+                                .collect::<Vec<_>>()
+                        })
+                        .map(|v| v as f32)
+                        .collect();
+                    out.push(Ok(PolicyItem {
+                        item,
+                        z_noisy: self.encoders.z_noisy(self.gpu, &obs, &frame)?,
+                        z_scene: z_scene.clone(),
+                        state: frame.state(&x0, goal),
+                        controls,
+                    }));
+                }
+                Ok(sol) => out.push(Err((
+                    item,
+                    format!(
+                        "not certified: min body distance {:.3} m, scene {:.3} m",
+                        sol.min_body_distance, sol.min_scene_distance
+                    ),
+                ))),
+                Err(e) => out.push(Err((item, e.to_string()))),
+            }
+        }
+        Ok(out)
+    }
 }
 
 /// Write `items` (latents `[T', d]` each) as one shard at `file`, atomically (a `.partial` file
-/// renamed); `failures` (item, reason) go into its metadata.
+/// renamed); `failures` (item, reason), the scenarios and the MAV states per window go into its
+/// metadata.
 pub fn write_shard(
     file: &Path,
     items: &[PolicyItem],
@@ -169,6 +320,7 @@ pub fn write_shard(
     tokens: usize,
     latent_dim: usize,
     samples: usize,
+    states: usize,
 ) -> std::result::Result<(), String> {
     let n = items.len();
     let bytes =
@@ -205,8 +357,10 @@ pub fn write_shard(
         ("format".to_string(), "humanflow-policy-data".to_string()),
         (
             "state".to_string(),
-            "goal − position (3, body frame, yaw 0), velocity (3), pitch, roll".to_string(),
+            "goal − position (3), velocity (3), pitch, roll; all in the policy frame (canonical yaw of the window, origin at the MAV)".to_string(),
         ),
+        ("samples".to_string(), samples.to_string()),
+        ("states".to_string(), states.to_string()),
         (
             "failures".to_string(),
             serde_json::to_string(&failures).map_err(|e| e.to_string())?,

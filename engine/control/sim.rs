@@ -1,7 +1,13 @@
 //! Closed-loop simulation among real human motion (SPEC §5–§6): the human replays a mocap clip
-//! (10 fps, world frame), the MAV re-plans every 0.1 s with horizon 20 and applies the first
-//! control; an episode is collision-free if the MAV never comes within 0.5 m of any joint.
-//! A planner failure ends the episode and counts against the collision figure.
+//! (10 fps, world frame) and, once the clip ends, stands at its last frame; the MAV re-plans
+//! every 0.1 s with horizon 20 and applies the first control of the plan.
+//!
+//! Outcomes are kept apart ([`Outcome`]): a collision is the MAV within the safety distance of
+//! any body point (the joints and the bones between them) or within the scene margin of the
+//! scene; the goal reached; a time-out. A planner failure (an infeasible or failed solve, a
+//! non-finite control, an engine error) does what a MAV stack does: the previous plan's next
+//! control, or, with none left, a brake towards hover. It is counted, and the episode goes on;
+//! it is a collision only if a collision follows.
 //!
 //! Planners (the paper's Table III baselines):
 //! - `dc-static`: distance-constraint MPC against the last observed pose held still;
@@ -12,17 +18,22 @@
 //!   through [`Planner`] with model samples.
 
 use super::mav::{MavModel, NX};
+pub use super::mpc::body_distance;
 use super::mpc::{solve, Joints, MpcSettings, ScenarioProblem};
-use crate::motion::protocol::uniform;
 use crate::scene::esdf::Esdf;
 
 /// Simulation settings.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, serde::Serialize)]
 pub struct SimSettings {
     /// Planning horizon (steps of 0.1 s).
     pub horizon: usize,
-    /// Safety margin d.
+    /// Safety distance d to the human's body (joints and bones), metres.
     pub margin: f64,
+    /// Safety distance to the scene, metres (closer is a collision).
+    pub scene_margin: f64,
+    /// What planners keep beyond `scene_margin` (the ESDF constraint is linearised and the
+    /// field interpolated, so a plan at exactly the margin can end a millimetre inside it).
+    pub scene_buffer: f64,
     /// Steps before an episode times out.
     pub max_steps: usize,
     /// Distance to the goal that counts as reached.
@@ -39,6 +50,8 @@ impl Default for SimSettings {
         SimSettings {
             horizon: 20,
             margin: 0.5,
+            scene_margin: 0.3,
+            scene_buffer: 0.1,
             max_steps: 150,
             goal_radius: 0.3,
             human_speed: 1.5,
@@ -47,29 +60,71 @@ impl Default for SimSettings {
     }
 }
 
+/// The scene of an episode, world frame: its surface points as a sensor would scan them from
+/// `sensor` (for planners that read occupancy), and its distance field (for the constraints and
+/// the collision check).
+#[derive(Debug, Clone)]
+pub struct EpisodeScene {
+    /// What the scene is ("boxes", "room:NAME", "floor").
+    pub kind: String,
+    /// Surface points, metres, world frame.
+    pub points: Vec<[f64; 3]>,
+    /// Where the scan was taken from.
+    pub sensor: [f64; 3],
+    /// The signed distance field of the scene.
+    pub esdf: Esdf,
+}
+
 /// What a planner sees at one step.
 pub struct PlanInput<'a> {
     /// MAV state.
     pub x: [f64; NX],
     /// Goal.
     pub goal: [f64; 3],
-    /// Human frames observed so far (the last one is now).
+    /// Human frames observed so far (the last one is now); with occlusion, a hidden joint
+    /// holds its last seen position.
     pub observed: &'a [Joints],
+    /// Which joints of each observed frame were seen (all, without occlusion).
+    pub visible: &'a [[bool; 22]],
+    /// The scene, when the episode has one.
+    pub scene: Option<&'a EpisodeScene>,
 }
 
-/// A planner: the first control to apply, or why it could not plan.
+/// A planner's answer: the control sequence from now on (the first is applied; the rest is
+/// what a failure at the next steps falls back on) and the seconds planning took.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    /// Controls [τ, θʳ, φʳ] for steps 0, 1, … (at least one).
+    pub controls: Vec<[f64; 3]>,
+    /// Wall-clock seconds of planning (forecasting included, for planners that forecast).
+    pub seconds: f64,
+}
+
+impl Plan {
+    /// A plan from a flat `[T·3]` control sequence.
+    pub fn from_flat(flat: &[f64], seconds: f64) -> Self {
+        Plan {
+            controls: flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+            seconds,
+        }
+    }
+}
+
+/// A planner: the control sequence to follow, or why it could not plan.
 pub trait Planner {
     /// Name as in the table.
     fn name(&self) -> String;
-    /// Plan from the current situation: the first control and the seconds planning took
-    /// (forecasting included, for planners that forecast). An error (an infeasible or failed
-    /// solve, an engine error) is a planner failure of that step.
+    /// Forget what the last episode left (a warm start, a seed counter); called as an
+    /// episode starts.
+    fn reset(&mut self) {}
+    /// Plan from the current situation. An error (an infeasible or failed solve, an engine
+    /// error) is a planner failure of that step.
     fn plan(
         &mut self,
         input: &PlanInput,
         model: &MavModel,
         settings: &SimSettings,
-    ) -> crate::Result<([f64; 3], f64)>;
+    ) -> crate::Result<Plan>;
 }
 
 /// The distance-constraint baselines.
@@ -83,15 +138,38 @@ pub enum DcBaseline {
     Reachable,
 }
 
-/// A [`DcBaseline`] planner, optionally with a scene.
-pub struct DcPlanner<'a> {
-    /// Which baseline.
-    pub kind: DcBaseline,
-    /// Scene distance field.
-    pub esdf: Option<&'a Esdf>,
+/// A [`DcBaseline`] planner; it keeps the scene margin of the episode's scene, if any, and
+/// linearises each step's MPC around its previous plan shifted by one step.
+pub struct DcPlanner {
+    kind: DcBaseline,
+    warm: Vec<f64>,
 }
 
-impl Planner for DcPlanner<'_> {
+impl DcPlanner {
+    /// A planner of `kind`.
+    pub fn new(kind: DcBaseline) -> Self {
+        DcPlanner {
+            kind,
+            warm: Vec::new(),
+        }
+    }
+}
+
+/// A plan `[T·3]` shifted by one step (the last control repeated): where the next step's MPC
+/// starts its linearisation.
+pub fn shifted(plan: &[f64]) -> Vec<f64> {
+    let mut w = plan.get(3..).unwrap_or(&[]).to_vec();
+    if let Some(last) = plan.rchunks_exact(3).next() {
+        w.extend_from_slice(last);
+    }
+    w
+}
+
+impl Planner for DcPlanner {
+    fn reset(&mut self) {
+        self.warm.clear();
+    }
+
     fn name(&self) -> String {
         match self.kind {
             DcBaseline::Static => "DC MPC, static human".into(),
@@ -105,7 +183,7 @@ impl Planner for DcPlanner<'_> {
         input: &PlanInput,
         model: &MavModel,
         s: &SimSettings,
-    ) -> crate::Result<([f64; 3], f64)> {
+    ) -> crate::Result<Plan> {
         let last = *input.observed.last().ok_or_else(no_human)?;
         let t = s.horizon;
         let future: Vec<Joints> = match self.kind {
@@ -142,12 +220,19 @@ impl Planner for DcPlanner<'_> {
             goal: input.goal,
             horizon: t,
             humans: &humans,
-            esdf: self.esdf,
+            esdf: input.scene.map(|s| &s.esdf),
             margin: s.margin,
+            scene_margin: s.scene_margin + s.scene_buffer,
             growth: &growth,
+            warm_start: &self.warm,
         };
-        let sol = solve(&problem, &MpcSettings::default())?;
-        Ok((sol.u0, sol.solve_time))
+        let sol = solve(&problem, &MpcSettings::default());
+        self.warm = match &sol {
+            Ok(sol) => shifted(&sol.controls[0]),
+            Err(_) => Vec::new(),
+        };
+        let sol = sol?;
+        Ok(Plan::from_flat(&sol.controls[0], sol.solve_time))
     }
 }
 
@@ -209,102 +294,179 @@ pub fn visible_joints(eye: [f64; 3], human: &Joints) -> [bool; 22] {
     vis
 }
 
-/// One simulated episode.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct Episode {
-    /// Collision-free (and the planner never failed).
-    pub safe: bool,
-    /// Seconds to the goal, if reached safely.
-    pub time_to_goal: Option<f64>,
-    /// Smallest MAV–joint distance.
-    pub min_distance: f64,
-    /// Mean planning time per step (solver, and forecasting where the planner forecasts), seconds.
-    pub solver_time: f64,
-    /// Why it ended early, if it did.
-    pub failure: Option<String>,
-    /// MAV positions, one per step.
-    pub path: Vec<[f64; 3]>,
-    /// Index of the human's first frame in the clip.
-    pub human_start: usize,
-    /// Goal.
-    pub goal: [f64; 3],
-}
-
 fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
-/// A start and goal on opposite sides of the human at `frame`, 2–3 m from the pelvis, 1–1.8 m
-/// high, both at least d + 0.3 from every joint.
-pub fn sample_start_goal(human: &Joints, seed: u64, margin: f64) -> ([f64; 3], [f64; 3]) {
-    let pelvis = human[0];
-    for attempt in 0..100u64 {
-        let u = |c: u64| uniform(seed, attempt, c, 7);
-        let a = std::f64::consts::TAU * u(0);
-        let (r0, r1) = (2.0 + u(1), 2.0 + u(2));
-        let b = a + std::f64::consts::PI + (u(3) - 0.5);
-        let start = [
-            pelvis[0] + r0 * a.cos(),
-            pelvis[1] + r0 * a.sin(),
-            1.0 + 0.8 * u(4),
-        ];
-        let goal = [
-            pelvis[0] + r1 * b.cos(),
-            pelvis[1] + r1 * b.sin(),
-            1.0 + 0.8 * u(5),
-        ];
-        let clear = |p: [f64; 3]| human.iter().all(|j| dist(p, *j) > margin + 0.3);
-        if clear(start) && clear(goal) {
-            return (start, goal);
-        }
-    }
-    let p = [pelvis[0] + 3.0, pelvis[1], 1.4];
-    (p, [pelvis[0] - 3.0, pelvis[1], 1.4])
+/// How an episode ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    /// Within the goal radius before the time-out, without a collision.
+    GoalReached,
+    /// Within the safety distance of the human's body.
+    HumanCollision,
+    /// Within the scene margin of the scene.
+    SceneCollision,
+    /// Neither goal nor collision within the step budget.
+    TimedOut,
 }
 
-/// Run one episode: the human replays `human` from its first frame; the MAV starts at rest.
-/// The planner sees `observed` (e.g. `human` with observation noise; `None` for `human`
-/// itself); collisions are judged on `human`.
+impl Outcome {
+    /// Whether this is a collision (with the human or the scene).
+    pub fn is_collision(self) -> bool {
+        matches!(self, Outcome::HumanCollision | Outcome::SceneCollision)
+    }
+}
+
+/// A step at which the planner failed, and what the MAV did instead.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct PlannerFailure {
+    /// The step (0.1 s each from the start).
+    pub step: usize,
+    /// Why the planner failed.
+    pub reason: String,
+    /// `true`: the previous plan's next control was applied; `false`: a brake towards hover.
+    pub previous_plan: bool,
+}
+
+/// One simulated episode.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Episode {
+    /// How it ended.
+    pub outcome: Outcome,
+    /// Seconds to the goal, if reached.
+    pub time_to_goal: Option<f64>,
+    /// What the collision was, if any (step, distance).
+    pub collision: Option<String>,
+    /// Smallest MAV–body distance (joints and bones), metres.
+    pub min_distance: f64,
+    /// Step of the smallest MAV–body distance (the MAV at `path[step + 1]`).
+    pub min_distance_step: usize,
+    /// Smallest MAV–scene distance, metres (∞ without a scene).
+    pub min_scene_distance: f64,
+    /// Planning time of every step, seconds (failed steps included).
+    pub planning_seconds: Vec<f64>,
+    /// Every step at which the planner failed.
+    pub planner_failures: Vec<PlannerFailure>,
+    /// MAV positions: the start, then one per step.
+    pub path: Vec<[f64; 3]>,
+    /// Index of the human's first frame in the clip.
+    pub human_start: usize,
+    /// Steps from which on the human stood at the clip's last frame (`None`: the clip lasted).
+    pub human_held_from: Option<usize>,
+    /// Start.
+    pub start: [f64; 3],
+    /// Goal.
+    pub goal: [f64; 3],
+}
+
+impl Episode {
+    /// Mean planning time per step, seconds (0 with no step).
+    pub fn mean_planning_seconds(&self) -> f64 {
+        let n = self.planning_seconds.len();
+        if n == 0 {
+            0.0
+        } else {
+            self.planning_seconds.iter().sum::<f64>() / n as f64
+        }
+    }
+}
+
+/// The control that brakes the MAV towards hover: tilt against the horizontal velocity, thrust
+/// against the vertical one, within the model's limits.
+pub fn brake_control(model: &MavModel, x: &[f64; NX]) -> [f64; 3] {
+    let p = &model.params;
+    let gain = 2.0;
+    let tilt = |v: f64| v.clamp(-p.max_tilt, p.max_tilt);
+    [
+        (-gain * x[5]).clamp(p.thrust[0], p.thrust[1]),
+        // ẍ = g·θ: θʳ = −k·ẋ / g;  ÿ = −g·φ: φʳ = k·ẏ / g.
+        tilt(-gain * x[3] / p.g),
+        tilt(gain * x[4] / p.g),
+    ]
+}
+
+fn input_error(problem: String) -> crate::Error {
+    crate::Error::Input {
+        call: "run_episode".into(),
+        problem,
+    }
+}
+
+/// Run one episode: the human replays `human` from its first frame and stands at its last one
+/// after it; the MAV starts at rest at `start`. The planner sees `observed` (e.g. `human` with
+/// observation noise, as long as `human`; `None` for `human` itself), and the scene if any;
+/// collisions are judged on `human` and the scene. Non-finite input is an error.
+#[allow(clippy::too_many_arguments)]
 pub fn run_episode(
     planner: &mut dyn Planner,
     model: &MavModel,
     human: &[Joints],
     observed: Option<&[Joints]>,
+    scene: Option<&EpisodeScene>,
     start: [f64; 3],
     goal: [f64; 3],
     s: &SimSettings,
-) -> Episode {
-    let seen = observed.unwrap_or(human);
-    // What the planner has seen so far; with occlusion, hidden joints keep their last seen place.
-    let mut view: Vec<Joints> = Vec::new();
-    let mut x = [0.0; NX];
-    x[..3].copy_from_slice(&start);
-    let mut path = vec![start];
-    let mut min_distance = f64::INFINITY;
-    let mut solver = 0.0;
-    let mut steps = 0usize;
-    let mut failure = None;
-    let mut reached = None;
-    // Non-finite input is refused (never judged safe): a NaN joint is never "within the margin".
+) -> crate::Result<Episode> {
     let finite = |v: &[f64]| v.iter().all(|c| c.is_finite());
     if !finite(&start) || !finite(&goal) {
-        failure = Some(format!("start {start:?} or goal {goal:?} is not finite"));
-    } else if let Some(k) = human
-        .iter()
-        .chain(observed.unwrap_or(&[]))
-        .position(|f| f.iter().any(|j| !finite(j)))
-    {
-        failure = Some(format!("human frame {k} holds a non-finite joint"));
+        return Err(input_error(format!(
+            "start {start:?} or goal {goal:?} is not finite"
+        )));
     }
-    let steps_to_run = if failure.is_some() {
-        0
-    } else {
-        s.max_steps.min(human.len().saturating_sub(1))
+    if human.is_empty() {
+        return Err(no_human());
+    }
+    if let Some(o) = observed {
+        if o.len() != human.len() {
+            return Err(input_error(format!(
+                "{} observed frames for {} human frames",
+                o.len(),
+                human.len()
+            )));
+        }
+    }
+    for (what, frames) in [("human", human), ("observed", observed.unwrap_or(&[]))] {
+        if let Some(k) = frames.iter().position(|f| f.iter().any(|j| !finite(j))) {
+            return Err(input_error(format!(
+                "{what} frame {k} holds a non-finite joint"
+            )));
+        }
+    }
+    let seen = observed.unwrap_or(human);
+    let at = |frames: &[Joints], k: usize| frames[k.min(frames.len() - 1)];
+    // What the planner has seen so far; with occlusion, hidden joints keep their last seen place.
+    let mut view: Vec<Joints> = Vec::new();
+    let mut seen_mask: Vec<[bool; 22]> = Vec::new();
+    let mut x = [0.0; NX];
+    x[..3].copy_from_slice(&start);
+    let mut ep = Episode {
+        outcome: Outcome::TimedOut,
+        time_to_goal: None,
+        collision: None,
+        min_distance: f64::INFINITY,
+        min_distance_step: 0,
+        min_scene_distance: f64::INFINITY,
+        planning_seconds: Vec::new(),
+        planner_failures: Vec::new(),
+        path: vec![start],
+        human_start: 0,
+        human_held_from: None,
+        start,
+        goal,
     };
-    for k in 0..steps_to_run {
-        let mut now = seen[k.min(seen.len() - 1)];
+    planner.reset();
+    // The last good plan and how many of its controls have been applied.
+    let mut last_plan: Option<(Vec<[f64; 3]>, usize)> = None;
+    for k in 0..s.max_steps {
+        if k + 1 >= human.len() && ep.human_held_from.is_none() {
+            ep.human_held_from = Some(k);
+        }
+        let mut now = at(seen, k);
+        let mut vis = [true; 22];
         if s.occlusion {
-            let vis = visible_joints([x[0], x[1], x[2]], &human[k]);
+            vis = visible_joints([x[0], x[1], x[2]], &at(human, k));
             if let Some(prev) = view.last() {
                 for j in 0..22 {
                     if !vis[j] {
@@ -314,60 +476,82 @@ pub fn run_episode(
             }
         }
         view.push(now);
-        let observed = &view[..];
-        match planner.plan(&PlanInput { x, goal, observed }, model, s) {
-            Ok((u, _)) if u.iter().any(|v| !v.is_finite()) => {
-                failure = Some(format!(
-                    "step {k}: the planner returned a non-finite control {u:?}"
-                ));
-                break;
+        seen_mask.push(vis);
+        let input = PlanInput {
+            x,
+            goal,
+            observed: &view,
+            visible: &seen_mask,
+            scene,
+        };
+        let t0 = std::time::Instant::now();
+        let answer = planner.plan(&input, model, s);
+        let failure = match answer {
+            Ok(plan) if plan.controls.is_empty() => Err("the planner returned no control".into()),
+            Ok(plan) if plan.controls.iter().flatten().any(|v| !v.is_finite()) => Err(format!(
+                "the planner returned a non-finite control {:?}",
+                plan.controls[0]
+            )),
+            Ok(plan) => Ok(plan),
+            Err(e) => Err(e.to_string()),
+        };
+        let u = match failure {
+            Ok(plan) => {
+                ep.planning_seconds.push(plan.seconds);
+                let u = plan.controls[0];
+                last_plan = Some((plan.controls, 1));
+                u
             }
-            Ok((u, t)) => {
-                solver += t;
-                steps += 1;
-                let next = model.step(&x, &u);
-                x.copy_from_slice(&next);
+            Err(reason) => {
+                ep.planning_seconds.push(t0.elapsed().as_secs_f64());
+                let next = last_plan.as_mut().and_then(|(c, used)| {
+                    let u = c.get(*used).copied();
+                    *used += 1;
+                    u
+                });
+                ep.planner_failures.push(PlannerFailure {
+                    step: k,
+                    reason,
+                    previous_plan: next.is_some(),
+                });
+                next.unwrap_or_else(|| brake_control(model, &x))
             }
-            Err(e) => {
-                failure = Some(format!("step {k}: {e}"));
-                break;
-            }
-        }
-        if x.iter().any(|v| !v.is_finite()) {
-            failure = Some(format!("step {k}: the MAV state is not finite"));
-            break;
+        };
+        let next = model.step(&x, &u);
+        x.copy_from_slice(&next);
+        if !finite(&x) {
+            return Err(input_error(format!(
+                "step {k}: the MAV state {x:?} is not finite after control {u:?}"
+            )));
         }
         let p = [x[0], x[1], x[2]];
-        path.push(p);
-        let d = human[k + 1]
-            .iter()
-            .map(|j| dist(p, *j))
-            .fold(f64::INFINITY, f64::min);
-        min_distance = min_distance.min(d);
+        ep.path.push(p);
+        let d = body_distance(p, &at(human, k + 1));
+        if d < ep.min_distance {
+            ep.min_distance = d;
+            ep.min_distance_step = k;
+        }
         if d < s.margin {
-            failure.get_or_insert(format!("step {k}: within {d:.3} m of a joint"));
+            ep.outcome = Outcome::HumanCollision;
+            ep.collision = Some(format!("step {k}: {d:.3} m from the human's body"));
             break;
+        }
+        if let Some(sc) = scene {
+            let ds = sc.esdf.distance_at(p);
+            ep.min_scene_distance = ep.min_scene_distance.min(ds);
+            if ds < s.scene_margin {
+                ep.outcome = Outcome::SceneCollision;
+                ep.collision = Some(format!("step {k}: {ds:.3} m from the scene"));
+                break;
+            }
         }
         if dist(p, goal) < s.goal_radius {
-            reached = Some((k + 1) as f64 * model.params.dt);
+            ep.outcome = Outcome::GoalReached;
+            ep.time_to_goal = Some((k + 1) as f64 * model.params.dt);
             break;
         }
     }
-    let safe = failure.is_none();
-    Episode {
-        safe,
-        time_to_goal: if safe { reached } else { None },
-        min_distance,
-        solver_time: if steps > 0 {
-            solver / steps as f64
-        } else {
-            0.0
-        },
-        failure,
-        path,
-        human_start: 0,
-        goal,
-    }
+    Ok(ep)
 }
 
 /// Percentile (0–100) of sorted values, linear between ranks.

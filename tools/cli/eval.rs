@@ -217,17 +217,7 @@ pub(crate) fn eval(a: EvalArgs) -> Result<(), String> {
             methods.push(Box::new(model_method(w, samples, 0)?.without_scene()));
         }
     }
-    let mut rooms = Vec::new();
-    for r in a.rooms {
-        let pts = load_scan_points(r)?;
-        let name = r
-            .file_stem()
-            .map_or("room".into(), |s| s.to_string_lossy().into_owned());
-        rooms.push(
-            humanflow::scene::synth::RoomScan::new(&name, &pts)
-                .ok_or_else(|| format!("{}: fewer than 100 finite points", r.display()))?,
-        );
-    }
+    let rooms = load_rooms(a.rooms)?;
     let scene_settings = humanflow::scene::synth::SceneSettings::default();
     let scene_source = |ci: usize, start: usize, gt: &[humanflow::motion::window::Frame]| {
         use_scenes.then(|| {

@@ -1,17 +1,29 @@
-//! `humanflow fly`: closed-loop MAV episodes among replayed humans (Table III).
+//! `humanflow fly`: closed-loop MAV episodes among replayed humans, every planner on the same
+//! episodes (Tables III and IV), with pictures.
 
 use super::*;
+
+/// Every planner, in table order.
+const PLANNERS: [&str; 6] = [
+    "dc-static",
+    "dc-cv",
+    "reachable",
+    "dc-forecast",
+    "scenario",
+    "policy",
+];
 
 /// Arguments of the subcommand.
 #[derive(clap::Args)]
 pub(crate) struct Args {
-    /// dc-static, dc-cv, reachable, dc-forecast or scenario (the last two with --weights).
+    /// Planners, comma-separated (dc-static, dc-cv, reachable, dc-forecast, scenario, policy),
+    /// or `all`; each flies the same episodes.
     #[arg(long, default_value = "dc-static")]
     pub(crate) planner: String,
     /// Episodes.
     #[arg(long, default_value_t = 50)]
     pub(crate) episodes: usize,
-    /// Seed of clips, start frames, starts and goals.
+    /// Seed of clips, start frames, scenes, starts, goals and noise.
     #[arg(long, default_value_t = 0)]
     pub(crate) seed: u64,
     /// Folder of clips.
@@ -29,158 +41,282 @@ pub(crate) struct Args {
     /// The human's body hides joints from the MAV (hidden joints keep their last seen place).
     #[arg(long)]
     pub(crate) occlusion: bool,
-    /// Motion-model weights, for dc-forecast (one sample) and scenario (--samples samples).
-    #[arg(long)]
-    pub(crate) weights: Option<std::path::PathBuf>,
+    /// Scenes: `around` (a room scan from --room placed around the motion, or walls and
+    /// boxes; ESDF constraints active) or `none` (open space).
+    #[arg(long, default_value = "around")]
+    pub(crate) scenes: String,
+    /// Room scans (PCD/PLY/OBJ) to place around the motion; repeatable.
+    #[arg(long = "room", default_value = "examples/data/room_scan1.pcd")]
+    pub(crate) rooms: Vec<std::path::PathBuf>,
+    /// Probability that an episode's scene is a placed room scan (else walls and boxes).
+    #[arg(long, default_value_t = 0.5)]
+    pub(crate) p_room: f64,
+    /// Motion-model weights (dc-forecast, scenario, and the policy's encoders).
+    #[arg(long, default_value = DEFAULT_WEIGHTS)]
+    pub(crate) weights: std::path::PathBuf,
+    /// Policy weights (the policy planner).
+    #[arg(long, default_value = DEFAULT_POLICY)]
+    pub(crate) policy: std::path::PathBuf,
     /// Human futures of the scenario planner.
     #[arg(long, default_value_t = 10)]
     pub(crate) samples: usize,
+    /// Episodes to draw: indices, `failed`, `all` or `none`, comma-separated.
+    #[arg(long, default_value = "0,failed")]
+    pub(crate) draw: String,
     /// Output folder.
     #[arg(short, long, default_value = "out")]
     pub(crate) output: std::path::PathBuf,
 }
 
-/// Run it.
-pub(crate) fn run(a: Args) -> Result<(), String> {
-    fly(
-        &a.planner,
-        a.episodes,
-        a.seed,
-        &a.data,
-        &a.split,
-        a.max_steps,
-        a.noise,
-        a.occlusion,
-        a.weights.as_deref(),
-        a.samples,
-        &a.output,
-    )
+/// What `--draw` asks for.
+struct DrawSet {
+    all: bool,
+    failed: bool,
+    indices: Vec<usize>,
 }
 
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn fly(
-    planner: &str,
-    episodes: usize,
-    seed: u64,
-    data: &std::path::Path,
-    split_file: &std::path::Path,
-    max_steps: usize,
-    noise: f64,
-    occlusion: bool,
-    weights: Option<&std::path::Path>,
-    samples: usize,
-    output: &std::path::Path,
-) -> Result<(), String> {
-    use humanflow::control::episodes::{run_episodes, EpisodeSettings, Summary};
+fn parse_draw(s: &str, episodes: usize) -> Result<DrawSet, String> {
+    let mut d = DrawSet {
+        all: false,
+        failed: false,
+        indices: Vec::new(),
+    };
+    for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        match part {
+            "all" => d.all = true,
+            "failed" => d.failed = true,
+            "none" => {}
+            n => {
+                let i: usize = n.parse().map_err(|_| {
+                    format!("--draw {s:?}: {n:?} is not an episode index, failed, all or none")
+                })?;
+                if i >= episodes {
+                    return Err(format!(
+                        "--draw {s:?}: episode {i} is not among the {episodes} episodes"
+                    ));
+                }
+                d.indices.push(i);
+            }
+        }
+    }
+    Ok(d)
+}
+
+/// Run it.
+pub(crate) fn run(a: Args) -> Result<(), String> {
+    use humanflow::control::episodes::{draw_episodes, fly, EpisodeSettings, Scenes, Summary};
     use humanflow::control::mav::{MavModel, MavParams};
     use humanflow::control::planners::{ForecastPlanner, PolicyPlanner};
     use humanflow::control::sim::{DcBaseline, DcPlanner, Planner, SimSettings};
-    if episodes == 0 {
-        return Err("--episodes 0: a run of no episode measures nothing (≥ 1)".into());
-    }
-    if max_steps == 0 {
+    if a.max_steps == 0 {
         return Err("--max-steps 0: an episode needs ≥ 1 step".into());
     }
-    if !(0.0..=10.0).contains(&noise) {
+    if !(0.0..=10.0).contains(&a.noise) {
         return Err(format!(
-            "--noise {noise}: the noise level must be in 0..=10"
+            "--noise {}: the noise level must be in 0..=10",
+            a.noise
         ));
     }
-    if samples == 0 {
+    if a.samples == 0 {
         return Err("--samples must be ≥ 1".into());
     }
-    let (split, mean) = humanflow::motion::eval::Split::load(split_file)?;
-    let needs =
-        || weights.ok_or_else(|| format!("planner {planner} needs --weights (a motion model)"));
-    let mut p: Box<dyn Planner> = match planner {
-        "dc-static" => Box::new(DcPlanner { kind: DcBaseline::Static, esdf: None }),
-        "dc-cv" => Box::new(DcPlanner { kind: DcBaseline::ConstantVelocity, esdf: None }),
-        "reachable" => Box::new(DcPlanner { kind: DcBaseline::Reachable, esdf: None }),
-        "dc-forecast" => Box::new(ForecastPlanner::new(model_method(needs()?, 1, 0)?, mean)),
-        "scenario" => Box::new(ForecastPlanner::new(model_method(needs()?, samples, 0)?, mean)),
-        "policy" => {
-            let gpu = Gpu::new().map_err(|e| e.to_string())?;
-            let model = humanflow::HumanFlow::load(&gpu, &load_weights(needs()?)?)
-                .map_err(|e| e.to_string())?;
-            Box::new(PolicyPlanner::new(gpu, &model, mean).map_err(|e| e.to_string())?)
+    if !(0.0..=1.0).contains(&a.p_room) {
+        return Err(format!("--p-room {}: a probability is in 0..=1", a.p_room));
+    }
+    let planners: Vec<&str> = if a.planner == "all" {
+        PLANNERS.to_vec()
+    } else {
+        a.planner.split(',').map(str::trim).collect()
+    };
+    for p in &planners {
+        if !PLANNERS.contains(p) {
+            return Err(format!(
+                "--planner: unknown planner {p:?} ({}, or all)",
+                PLANNERS.join(", ")
+            ));
         }
-        other => return Err(format!("unknown planner {other:?} (dc-static, dc-cv, reachable, dc-forecast, scenario, policy)")),
-    };
-    let settings = SimSettings {
-        max_steps,
-        occlusion,
-        ..SimSettings::default()
-    };
-    let (clips, left) = load_clips(data, &split.val);
+    }
+    let draw = parse_draw(&a.draw, a.episodes)?;
+    let (split, _) = humanflow::motion::eval::Split::load(&a.split)?;
+    let (clips, left) = load_clips(&a.data, &split.val);
     for l in &left {
         eprintln!("left out: {}: {}", l.clip, l.reason);
     }
-    let long: Vec<_> = clips.iter().filter(|c| c.frames() > 40).collect();
-    if long.is_empty() {
-        return Err("no clip of more than 4 s to replay".into());
+    if clips.is_empty() {
+        return Err(format!(
+            "no validation clip of {} loaded from {}",
+            a.split.display(),
+            a.data.display()
+        ));
     }
-    let model = MavModel::new(MavParams::default());
-    let bar = progress::Progress::new(episodes as u64, &format!("{planner}: episodes"));
-    let runs = run_episodes(
-        p.as_mut(),
-        &model,
-        &long,
-        &EpisodeSettings {
-            episodes,
-            seed,
-            noise,
-            sim: settings,
+    let rooms = match a.scenes.as_str() {
+        "around" => load_rooms(&a.rooms)?,
+        "none" => Vec::new(),
+        other => return Err(format!("--scenes {other:?}: around or none")),
+    };
+    let scenes = match a.scenes.as_str() {
+        "around" => Scenes::Around {
+            rooms: &rooms,
+            settings: humanflow::scene::synth::SceneSettings {
+                p_room: a.p_room,
+                ..Default::default()
+            },
         },
-        |e, run| {
-            if let Some(f) = &run.episode.failure {
-                bar.suspend(|| eprintln!("episode {e} ({}): {f}", run.clip));
+        _ => Scenes::None,
+    };
+    let sim = SimSettings {
+        max_steps: a.max_steps,
+        occlusion: a.occlusion,
+        ..SimSettings::default()
+    };
+    let settings = EpisodeSettings {
+        episodes: a.episodes,
+        seed: a.seed,
+        noise: a.noise,
+        scenes,
+        sim,
+    };
+    let clip_refs: Vec<_> = clips.iter().collect();
+    let setups = draw_episodes(&clip_refs, &settings).map_err(|e| e.to_string())?;
+    let model = MavModel::new(MavParams::default());
+    let needs_motion = planners
+        .iter()
+        .any(|p| matches!(*p, "dc-forecast" | "scenario" | "policy"));
+    let mean = if needs_motion {
+        Some(weights_mean_pose(&a.weights)?)
+    } else {
+        None
+    };
+    let mut rows = Vec::new();
+    let mut flown = Vec::new();
+    for name in &planners {
+        let mut p: Box<dyn Planner> = match *name {
+            "dc-static" => Box::new(DcPlanner::new(DcBaseline::Static)),
+            "dc-cv" => Box::new(DcPlanner::new(DcBaseline::ConstantVelocity)),
+            "reachable" => Box::new(DcPlanner::new(DcBaseline::Reachable)),
+            "dc-forecast" => Box::new(ForecastPlanner::new(
+                model_method(&a.weights, 1, a.seed)?,
+                mean.expect("loaded for model planners"),
+            )),
+            "scenario" => Box::new(ForecastPlanner::new(
+                model_method(&a.weights, a.samples, a.seed)?,
+                mean.expect("loaded for model planners"),
+            )),
+            _ => {
+                let gpu = Gpu::new().map_err(|e| e.to_string())?;
+                let motion = humanflow::HumanFlow::load(&gpu, &load_weights(&a.weights)?)
+                    .map_err(|e| e.to_string())?;
+                let policy = humanflow::HumanFlow::load(&gpu, &load_weights(&a.policy)?)
+                    .map_err(|e| format!("--policy {}: {e}", a.policy.display()))?;
+                Box::new(
+                    PolicyPlanner::new(gpu, &motion, &policy, mean.expect("loaded"), a.seed)
+                        .map_err(|e| e.to_string())?,
+                )
+            }
+        };
+        let bar = progress::Progress::new(setups.len() as u64, &format!("{name}: episodes"));
+        let episodes = fly(p.as_mut(), &model, &setups, &sim, |setup, ep| {
+            if let Some(c) = &ep.collision {
+                bar.suspend(|| eprintln!("{name}: episode {} ({}): {c}", setup.index, setup.clip));
             }
             bar.inc(1);
-        },
-    )
-    .map_err(|e| e.to_string())?;
-    bar.finish();
-    let summary = Summary::of(&p.name(), &runs);
-    let md = summary.markdown();
+        })
+        .map_err(|e| e.to_string())?;
+        bar.finish();
+        rows.push(Summary::of(&p.name(), &episodes));
+        flown.push((*name, p.name(), episodes));
+    }
+    let md = Summary::table(&rows);
     println!("{md}");
-    std::fs::create_dir_all(output).map_err(|e| format!("{}: {e}", output.display()))?;
+    std::fs::create_dir_all(&a.output).map_err(|e| format!("{}: {e}", a.output.display()))?;
     // Every parameter that tells runs apart is in the name, so no run overwrites another's.
-    let weights_tag = weights
-        .and_then(provenance::sha256_file)
-        .map_or(String::new(), |h| format!("-w{}", &h[..8]));
-    let stem = format!(
-        "fly-{planner}-noise{noise}{}-seed{seed}-n{episodes}-s{samples}{weights_tag}",
-        if occlusion { "-occlusion" } else { "" }
+    let tag = |p: &std::path::Path, pre: &str| {
+        provenance::sha256_file(p).map_or(String::new(), |h| format!("-{pre}{}", &h[..8]))
+    };
+    let mut stem = format!(
+        "fly-{}-noise{}{}-scenes-{}-seed{}-n{}-steps{}",
+        planners.join("+"),
+        a.noise,
+        if a.occlusion { "-occlusion" } else { "" },
+        a.scenes,
+        a.seed,
+        a.episodes,
+        a.max_steps
     );
+    if planners.contains(&"scenario") {
+        stem += &format!("-s{}", a.samples);
+    }
+    if needs_motion {
+        stem += &tag(&a.weights, "w");
+    }
+    if planners.contains(&"policy") {
+        stem += &tag(&a.policy, "p");
+    }
     let json = serde_json::json!({
         "command": provenance::command(),
-        "planner": p.name(),
-        "summary": summary,
-        "seed": seed,
-        "noise": noise,
-        "occlusion": occlusion,
-        "max_steps": max_steps,
-        "samples": samples,
-        "weights": weights.map(provenance::weights),
-        "data": data.display().to_string(),
-        "split": {"path": split_file.display().to_string(), "sha256": provenance::sha256_file(split_file)},
+        "planners": flown.iter().map(|(n, full, _)| serde_json::json!({"planner": n, "name": full})).collect::<Vec<_>>(),
+        "summary": rows,
+        "seed": a.seed,
+        "episodes": a.episodes,
+        "noise": a.noise,
+        "occlusion": a.occlusion,
+        "max_steps": a.max_steps,
+        "sim": sim,
+        "scenes": a.scenes,
+        "rooms": a.rooms.iter().map(|r| r.display().to_string()).collect::<Vec<_>>(),
+        "p_room": a.p_room,
+        "samples": a.samples,
+        "weights": needs_motion.then(|| provenance::weights(&a.weights)),
+        "policy": planners.contains(&"policy").then(|| provenance::weights(&a.policy)),
+        "data": a.data.display().to_string(),
+        "split": {"path": a.split.display().to_string(), "sha256": provenance::sha256_file(&a.split)},
         "engine": {"version": env!("CARGO_PKG_VERSION")},
-        "episodes": runs.iter().map(|r| &r.episode).collect::<Vec<_>>(),
+        "setups": setups.iter().map(|s| serde_json::json!({
+            "episode": s.index, "clip": s.clip, "human_start": s.human_start,
+            "start": s.start, "goal": s.goal, "draws": s.draws,
+            "scene": s.scene.as_ref().map(|sc| sc.kind.clone()),
+        })).collect::<Vec<_>>(),
+        "flights": flown.iter().map(|(n, _, eps)| serde_json::json!({"planner": n, "episodes": eps})).collect::<Vec<_>>(),
     });
+    let json_path = a.output.join(format!("{stem}.json"));
     std::fs::write(
-        output.join(format!("{stem}.json")),
+        &json_path,
         serde_json::to_string_pretty(&json).map_err(|e| e.to_string())?,
     )
-    .map_err(|e| e.to_string())?;
-    std::fs::write(output.join(format!("{stem}.md")), &md).map_err(|e| e.to_string())?;
-    if let Some(first) = runs.first() {
-        let img = humanflow::control::picture::episode_views(&first.episode, &first.human);
-        let png = output.join(format!("{stem}-episode0.png"));
-        img.save(&png)
-            .map_err(|e| format!("{}: {e}", png.display()))?;
+    .map_err(|e| format!("{}: {e}", json_path.display()))?;
+    let md_path = a.output.join(format!("{stem}.md"));
+    let header = format!(
+        "<!-- {} -->\n{} episodes of validation motion, seed {}, noise {}, occlusion {}, scenes {}; every row on the same episodes.\n\n",
+        provenance::command().join(" "),
+        a.episodes,
+        a.seed,
+        a.noise,
+        a.occlusion,
+        a.scenes
+    );
+    std::fs::write(&md_path, header + &md).map_err(|e| format!("{}: {e}", md_path.display()))?;
+    println!("wrote {} and {}", json_path.display(), md_path.display());
+    let mut drawn = 0;
+    for (name, full, episodes) in &flown {
+        for (setup, ep) in setups.iter().zip(episodes) {
+            let failed = ep.outcome != humanflow::control::sim::Outcome::GoalReached;
+            if !(draw.all || draw.indices.contains(&setup.index) || (draw.failed && failed)) {
+                continue;
+            }
+            let img =
+                humanflow::control::picture::episode_picture(setup, ep, full, model.params.dt)?;
+            let png = a
+                .output
+                .join(format!("{stem}-{name}-episode{}.png", setup.index));
+            img.save(&png)
+                .map_err(|e| format!("{}: {e}", png.display()))?;
+            drawn += 1;
+        }
+    }
+    if drawn > 0 {
         println!(
-            "wrote {} (top-down and side view of episode 0)",
-            png.display()
+            "drew {drawn} episode picture(s) as {}-PLANNER-episodeN.png",
+            a.output.join(&stem).display()
         );
     }
     Ok(())

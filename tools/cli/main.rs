@@ -17,18 +17,23 @@ mod train_data;
 
 /// The shipped default weights.
 pub const DEFAULT_WEIGHTS: &str = "weights/humanflow-default.safetensors.gz";
+/// The shipped policy weights (the flow-matching MAV policy on the default motion weights).
+pub const DEFAULT_POLICY: &str = "weights/humanflow-policy.safetensors.gz";
 
 /// Load a weights file; say on stderr when it carries no training record (test fixtures with
 /// random weights), so that nobody reads its numbers as a model's.
 pub fn load_weights(path: &std::path::Path) -> Result<humanflow::weights::Weights, String> {
     // The default path is relative to the repository; from elsewhere, look beside the crate.
     let fallback = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
-    let path =
-        if !path.exists() && path == std::path::Path::new(DEFAULT_WEIGHTS) && fallback.exists() {
-            fallback.as_path()
-        } else {
-            path
-        };
+    let path = if !path.exists()
+        && (path == std::path::Path::new(DEFAULT_WEIGHTS)
+            || path == std::path::Path::new(DEFAULT_POLICY))
+        && fallback.exists()
+    {
+        fallback.as_path()
+    } else {
+        path
+    };
     let w = humanflow::weights::Weights::load(path).map_err(|e| e.to_string())?;
     if w.training().is_none() {
         eprintln!(
@@ -281,6 +286,24 @@ fn report(r: Result<(), String>) -> ExitCode {
 }
 
 /// A scan's points; points with a non-finite coordinate are left out, and said so on stderr.
+/// Room scans to place around motion (`--room` of eval, make-train-data, fly,
+/// make-policy-data), each named by its file stem.
+fn load_rooms(
+    paths: &[std::path::PathBuf],
+) -> Result<Vec<humanflow::scene::synth::RoomScan>, String> {
+    paths
+        .iter()
+        .map(|r| {
+            let pts = load_scan_points(r)?;
+            let name = r
+                .file_stem()
+                .map_or("room".into(), |s| s.to_string_lossy().into_owned());
+            humanflow::scene::synth::RoomScan::new(&name, &pts)
+                .ok_or_else(|| format!("{}: fewer than 100 finite points", r.display()))
+        })
+        .collect()
+}
+
 fn load_scan_points(path: &std::path::Path) -> Result<Vec<[f32; 3]>, String> {
     let cloud = humanflow::scene::load_points(path).map_err(|e| e.to_string())?;
     if cloud.non_finite > 0 {

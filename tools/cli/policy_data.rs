@@ -1,4 +1,5 @@
-//! `humanflow make-policy-data`: scenario-MPC expert controls on HumanFlow forecasts, for training the policy.
+//! `humanflow make-policy-data`: scenario-MPC expert controls on HumanFlow forecasts in scenes,
+//! for training the policy (`tools/train/train_policy.py`).
 
 use super::*;
 
@@ -12,20 +13,26 @@ pub(crate) struct Args {
     #[arg(long, default_value = "weights/splits/bandai.json")]
     pub(crate) split: std::path::PathBuf,
     /// Engine weights of the motion model.
-    #[arg(long)]
+    #[arg(long, default_value = DEFAULT_WEIGHTS)]
     pub(crate) weights: std::path::PathBuf,
-    /// Items in all shards together.
-    #[arg(long, default_value_t = 1000)]
+    /// Items in all shards together (MAV states; `--states` of them share a window).
+    #[arg(long, default_value_t = 10000)]
     pub(crate) items: usize,
-    /// This machine's shard, `i/n`: items with index ≡ i (mod n).
+    /// MAV states per window (each with its own goal and expert controls).
+    #[arg(long, default_value_t = 4)]
+    pub(crate) states: usize,
+    /// This machine's shard, `i/n`: windows with index ≡ i (mod n).
     #[arg(long, default_value = "0/1")]
     pub(crate) shard: String,
-    /// Human futures per item (scenarios).
+    /// Human futures per window (the expert's scenarios).
     #[arg(long, default_value_t = 10)]
     pub(crate) samples: usize,
-    /// Items per output file.
-    #[arg(long, default_value_t = 64)]
+    /// Windows per output file.
+    #[arg(long, default_value_t = 16)]
     pub(crate) chunk: usize,
+    /// Room scans placed around the windows (else walls and boxes); repeatable.
+    #[arg(long = "room")]
+    pub(crate) rooms: Vec<std::path::PathBuf>,
     /// Seed.
     #[arg(long, default_value_t = 0)]
     pub(crate) seed: u64,
@@ -36,38 +43,22 @@ pub(crate) struct Args {
 
 /// Run it.
 pub(crate) fn run(a: Args) -> Result<(), String> {
-    make_policy_data(
-        &a.data, &a.split, &a.weights, a.items, &a.shard, a.samples, a.chunk, a.seed, &a.output,
-    )
-}
-
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn make_policy_data(
-    data: &std::path::Path,
-    split_file: &std::path::Path,
-    weights: &std::path::Path,
-    items: usize,
-    shard: &str,
-    samples: usize,
-    chunk: usize,
-    seed: u64,
-    output: &std::path::Path,
-) -> Result<(), String> {
     use humanflow::control::policy_data::{write_shard, PolicyDataGenerator};
     use humanflow::motion::window::WINDOW;
-    let (si, sn) = shard
+    let (si, sn) = a
+        .shard
         .split_once('/')
-        .and_then(|(a, b)| Some((a.parse::<usize>().ok()?, b.parse::<usize>().ok()?)))
-        .filter(|(a, b)| *b > 0 && a < b)
-        .ok_or_else(|| format!("--shard {shard:?} must be i/n with 0 ≤ i < n"))?;
-    if chunk == 0 || samples == 0 {
-        return Err("--chunk and --samples must be ≥ 1".into());
+        .and_then(|(x, y)| Some((x.parse::<usize>().ok()?, y.parse::<usize>().ok()?)))
+        .filter(|(x, y)| *y > 0 && x < y)
+        .ok_or_else(|| format!("--shard {:?} must be i/n with 0 ≤ i < n", a.shard))?;
+    if a.chunk == 0 || a.samples == 0 || a.states == 0 {
+        return Err("--chunk, --samples and --states must be ≥ 1".into());
     }
-    if items == 0 {
+    if a.items == 0 {
         return Err("--items 0: a run that writes no item is an error (≥ 1)".into());
     }
-    let (split, mean) = humanflow::motion::eval::Split::load(split_file)?;
-    let (clips, left) = load_clips(data, &split.train);
+    let (split, mean) = humanflow::motion::eval::Split::load(&a.split)?;
+    let (clips, left) = load_clips(&a.data, &split.train);
     for l in &left {
         eprintln!("left out: {}: {}", l.clip, l.reason);
     }
@@ -75,31 +66,83 @@ pub(crate) fn make_policy_data(
     if clips.is_empty() {
         return Err("no training clip of 48 frames or more".into());
     }
+    let rooms = load_rooms(&a.rooms)?;
+    std::fs::create_dir_all(&a.output).map_err(|e| format!("{}: {e}", a.output.display()))?;
+    // The run's parameters: a rerun with the same ones resumes (finished files are kept), a
+    // run with others into the same folder is refused, so no file mixes two runs.
+    let manifest = serde_json::json!({
+        "format": "humanflow-policy-data-run",
+        "weights_sha256": provenance::sha256_file(&a.weights),
+        "split_sha256": provenance::sha256_file(&a.split),
+        "items": a.items,
+        "states": a.states,
+        "samples": a.samples,
+        "chunk": a.chunk,
+        "shard": a.shard,
+        "seed": a.seed,
+        "rooms": a.rooms.iter().map(|r| provenance::sha256_file(r)).collect::<Vec<_>>(),
+        "clips": clips.len(),
+    });
+    let manifest_path = a.output.join(format!("run-{si}of{sn}.json"));
+    if manifest_path.exists() {
+        let old: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(&manifest_path)
+                .map_err(|e| format!("{}: {e}", manifest_path.display()))?,
+        )
+        .map_err(|e| format!("{}: {e}", manifest_path.display()))?;
+        if old.get("format") != manifest.get("format")
+            || old.as_object().map(|o| {
+                o.iter()
+                    .filter(|(k, _)| *k != "command")
+                    .any(|(k, v)| manifest.get(k) != Some(v))
+            }) != Some(false)
+        {
+            return Err(format!(
+                "{} holds a run with other parameters ({}); choose another --output",
+                a.output.display(),
+                manifest_path.display()
+            ));
+        }
+    } else {
+        let mut m = manifest.clone();
+        m["command"] = serde_json::json!(provenance::command());
+        std::fs::write(
+            &manifest_path,
+            serde_json::to_string_pretty(&m).map_err(|e| e.to_string())?,
+        )
+        .map_err(|e| format!("{}: {e}", manifest_path.display()))?;
+    }
     let gpu = Gpu::new().map_err(|e| e.to_string())?;
-    let wf = load_weights(weights)?;
+    let wf = load_weights(&a.weights)?;
     let model = humanflow::HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
     let m = model.motion().map_err(|e| e.to_string())?;
     let c = m.config().clone();
-    let grid = vec![c.scene_encoder.values.unknown; c.scene_encoder.grid.iter().product()];
-    let z_scene = model.encode_scene(&gpu, &grid).map_err(|e| e.to_string())?;
-    let generator = PolicyDataGenerator::new(&gpu, m, z_scene, &clips, mean, samples, seed)
-        .map_err(|e| e.to_string())?;
-    std::fs::create_dir_all(output).map_err(|e| format!("{}: {e}", output.display()))?;
-    let mine: Vec<usize> = (0..items).filter(|k| k % sn == si).collect();
-    let bar = progress::Progress::new(mine.len() as u64, &format!("shard {si}/{sn}: items"));
+    let generator =
+        PolicyDataGenerator::new(&gpu, m, &clips, &rooms, mean, a.samples, a.states, a.seed)
+            .map_err(|e| e.to_string())?;
+    let windows = a.items.div_ceil(a.states);
+    let mine: Vec<usize> = (0..windows).filter(|w| w % sn == si).collect();
+    let bar = progress::Progress::new(mine.len() as u64, &format!("shard {si}/{sn}: windows"));
     let (mut written, mut resumed, mut failed) = (0usize, 0usize, 0usize);
-    for (ci, group) in mine.chunks(chunk).enumerate() {
-        let file = output.join(format!("policy-data-{si}of{sn}-{ci:05}.safetensors"));
+    for (ci, group) in mine.chunks(a.chunk).enumerate() {
+        let file = a
+            .output
+            .join(format!("policy-data-{si}of{sn}-{ci:05}.safetensors"));
         if file.exists() {
             resumed += group.len();
             bar.inc(group.len() as u64);
             continue;
         }
         let (mut done, mut failures) = (Vec::new(), Vec::new());
-        for &item in group {
-            match generator.item(item).map_err(|e| e.to_string())? {
-                Ok(it) => done.push(it),
-                Err(reason) => failures.push((item, reason)),
+        for &w in group {
+            for r in generator
+                .window(w)
+                .map_err(|e| format!("window {w}: {e}"))?
+            {
+                match r {
+                    Ok(it) => done.push(it),
+                    Err(f) => failures.push(f),
+                }
             }
             bar.inc(1);
         }
@@ -111,13 +154,19 @@ pub(crate) fn make_policy_data(
             &failures,
             c.latent_tokens,
             c.latent_dim,
-            samples,
+            a.samples,
+            a.states,
         )?;
         for (item, reason) in &failures {
             bar.suspend(|| eprintln!("item {item}: {reason}"));
         }
     }
     bar.finish();
-    println!("shard {si}/{sn}: {written} items written, {failed} failed (listed in each file's metadata), {resumed} already done");
+    if written + resumed == 0 {
+        return Err(format!(
+            "shard {si}/{sn}: no item written ({failed} failed, listed above)"
+        ));
+    }
+    println!("shard {si}/{sn}: {written} items written, {failed} failed (listed in each file's metadata), windows already done: {resumed}");
     Ok(())
 }

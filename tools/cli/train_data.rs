@@ -4,7 +4,6 @@
 use std::path::PathBuf;
 
 use humanflow::motion::eval::Split;
-use humanflow::scene::synth::RoomScan;
 use humanflow::training::{write_dataset, TrainDataSettings};
 use humanflow::weights::config::SceneConfig;
 
@@ -95,17 +94,7 @@ pub fn run(a: Args) -> Result<(), String> {
             a.data.display()
         ));
     }
-    let mut rooms = Vec::new();
-    for r in &a.room {
-        let pts = crate::load_scan_points(r)?;
-        let name = r
-            .file_stem()
-            .map_or("room".into(), |s| s.to_string_lossy().into_owned());
-        rooms.push(
-            RoomScan::new(&name, &pts)
-                .ok_or_else(|| format!("{}: fewer than 100 finite points", r.display()))?,
-        );
-    }
+    let rooms = crate::load_rooms(&a.room)?;
     let settings = TrainDataSettings {
         stride: a.stride,
         variants: a.variants,

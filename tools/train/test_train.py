@@ -123,8 +123,41 @@ def main():
     print(v.stdout, v.stderr)
     check("humanflow verify passes on the trained export", v.returncode == 0)
     check("the export carries a training record", "no training record" not in v.stderr, v.stderr.strip()[:200])
+    policy_part(binary, data, out, engine_file, split_path)
     print(f"{passed} passed, {failed} failed")
     return 1 if failed else 0
+
+
+def policy_part(binary, data, out, motion_file, split_path):
+    """The policy on the tiny motion model: the engine writes expert data, the flow-matching
+    trainer's loss falls, a restart resumes, and the export verifies in the engine."""
+    import train_policy
+    pdata = os.path.join(out, "policy-data")
+    subprocess.run([binary, "make-policy-data", "--data", data, "--split", split_path, "--weights", motion_file,
+                    "--items", "48", "--states", "4", "--samples", "2", "--chunk", "4", "-o", pdata], check=True)
+    shards = [f for f in os.listdir(pdata) if f.endswith(".safetensors")]
+    check("make-policy-data wrote shards", len(shards) >= 2, str(shards))
+    prun = os.path.join(out, "policy-run")
+    pfile = os.path.join(out, "tiny-policy.safetensors")
+    common = ["--data", pdata, "--run-dir", prun, "--preset", "tiny", "--batch", "16", "--log-every", "10",
+              "--val-every", "40", "--val-windows", "2", "--threads", "2", "--lr", "3e-3", "--warmup", "5"]
+    train_policy.main(["--steps", "200"] + common)
+    rows = [json.loads(x) for x in open(os.path.join(prun, "log.jsonl")) if x.strip()]
+    fm = [r["loss"] for r in rows]
+    check("policy flow-matching loss falls", fm[-1] < 0.8 * fm[0], f"{fm[0]:.4f} → {fm[-1]:.4f}")
+    check("policy validation is reported", any("val_act_u0" in r for r in rows))
+    train_policy.main(["--steps", "210", "--export", pfile] + common)
+    ck = torch.load(os.path.join(prun, "policy.pt"), weights_only=False)
+    check("a policy restart resumes from the checkpoint", ck["step"] == 210, f"step {ck['step']}")
+    sys.path.insert(0, os.path.dirname(HERE))
+    import export as exporter
+    golden = os.path.join(out, "tiny_policy_golden.safetensors")
+    rc = exporter.main([os.path.join(prun, "model.pt"), "-o", os.path.join(out, "tiny-policy2.safetensors"),
+                        "--golden", golden])
+    check("policy export with a golden file", rc == 0)
+    v = subprocess.run([binary, "verify", pfile, golden], capture_output=True, text=True)
+    print(v.stdout, v.stderr)
+    check("humanflow verify passes on the trained policy", v.returncode == 0)
 
 
 if __name__ == "__main__":

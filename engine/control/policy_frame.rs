@@ -1,0 +1,178 @@
+//! The frame the learned policy sees everything in (a decision, SPEC §4 leaves it open).
+//!
+//! SPEC §4 gives the policy z_noisy, z_S, the goal and the MAV's velocity, pitch and roll, but
+//! no slot for where the MAV is relative to the human; in the window's canonical frame
+//! (SPEC §1) that relation would be lost. So the policy's frame is the window's canonical
+//! rotation (the human faces +x at the reference frame) with its origin at the MAV's horizontal
+//! position, z unchanged:
+//! - E_B reads the window's observation (built exactly as SPEC §1) moved into this frame: the
+//!   human sits where it is relative to the MAV, so z_noisy carries the relative position (the
+//!   motion model's latents already encode trajectories metres from the origin);
+//! - z_S is the scene's human-centric grid of the window, as the motion model reads it;
+//! - goal − position, velocity, and the tilt (pitch, roll, and the commanded references) are
+//!   rotated into it. The MAV model is the same along x and y, so a rotated control sequence
+//!   flies the rotated trajectory (the per-axis tilt bounds become a rotated box).
+//!
+//! `make-policy-data`, the training code and the policy planner all go through this module.
+
+use super::mav::NX;
+use crate::gpu::{Gpu, Program, Tensor};
+use crate::models::humanflow::MotionModel;
+use crate::motion::skeleton::J;
+use crate::motion::window::{CanonicalTransform, Observation};
+use crate::scene::occupancy::human_centric_grid;
+use crate::weights::config::SceneConfig;
+use crate::Result;
+
+/// The policy's frame for one window and one MAV position.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PolicyFrame {
+    /// The window's canonical transform with the origin moved to the MAV.
+    pub transform: CanonicalTransform,
+    /// The window's canonical origin (reference pelvis, world x, y).
+    pub human_origin: [f64; 2],
+}
+
+impl PolicyFrame {
+    /// The frame of `obs`'s window for a MAV at `mav` (world).
+    pub fn new(obs: &Observation, mav: [f64; 3]) -> Self {
+        PolicyFrame {
+            transform: CanonicalTransform {
+                origin: [mav[0], mav[1]],
+                ..obs.transform
+            },
+            human_origin: obs.transform.origin,
+        }
+    }
+
+    /// A world vector (no translation) in this frame.
+    pub fn vector(&self, v: [f64; 3]) -> [f64; 3] {
+        let (s, c) = self.transform.yaw.sin_cos();
+        [c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]]
+    }
+
+    /// A vector of this frame in the world.
+    pub fn vector_to_world(&self, v: [f64; 3]) -> [f64; 3] {
+        let (s, c) = self.transform.yaw.sin_cos();
+        [c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]]
+    }
+
+    /// Tilt (pitch θ, roll φ) in this frame: the horizontal acceleration g·(θ, −φ) rotates.
+    pub fn tilt(&self, pitch: f64, roll: f64) -> (f64, f64) {
+        let v = self.vector([pitch, -roll, 0.0]);
+        (v[0], -v[1])
+    }
+
+    /// Tilt of this frame in the world.
+    pub fn tilt_to_world(&self, pitch: f64, roll: f64) -> (f64, f64) {
+        let v = self.vector_to_world([pitch, -roll, 0.0]);
+        (v[0], -v[1])
+    }
+
+    /// E_B's input `[T][3J + J]` of `obs` in this frame (the canonical joints moved by the
+    /// offset from the MAV to the reference pelvis; the mask as is).
+    pub fn encoder_input(&self, obs: &Observation) -> Vec<f32> {
+        let o = self.human_origin;
+        let m = self.transform.origin;
+        let d = self.vector([o[0] - m[0], o[1] - m[1], 0.0]);
+        let mut out = obs.encoder_input();
+        let row = 4 * J;
+        for r in out.chunks_exact_mut(row) {
+            for j in 0..J {
+                r[3 * j] += d[0] as f32;
+                r[3 * j + 1] += d[1] as f32;
+            }
+        }
+        out
+    }
+
+    /// The policy's state `[goal − position (3), velocity (3), pitch, roll]` in this frame.
+    pub fn state(&self, x: &[f64; NX], goal: [f64; 3]) -> [f32; 8] {
+        let g = self.vector([goal[0] - x[0], goal[1] - x[1], goal[2] - x[2]]);
+        let v = self.vector([x[3], x[4], x[5]]);
+        let (pitch, roll) = self.tilt(x[6], x[7]);
+        [g[0], g[1], g[2], v[0], v[1], v[2], pitch, roll].map(|v| v as f32)
+    }
+
+    /// A world control [τ, θʳ, φʳ] in this frame.
+    pub fn control(&self, u: [f64; 3]) -> [f64; 3] {
+        let (p, r) = self.tilt(u[1], u[2]);
+        [u[0], p, r]
+    }
+
+    /// A control of this frame in the world.
+    pub fn control_to_world(&self, u: [f64; 3]) -> [f64; 3] {
+        let (p, r) = self.tilt_to_world(u[1], u[2]);
+        [u[0], p, r]
+    }
+}
+
+/// E_B and E_S of the motion model planned once, for what the policy reads: z_noisy of an
+/// observation in a [`PolicyFrame`], and z_S of a window's human-centric grid of a scene.
+pub struct PolicyEncoders {
+    encode: Program,
+    observation: Tensor,
+    z_noisy: Tensor,
+    scene: Program,
+    grid: Tensor,
+    z_scene: Tensor,
+    scene_cfg: SceneConfig,
+}
+
+impl PolicyEncoders {
+    /// Plan both encoders of `model` on `gpu`.
+    pub fn new(gpu: &Gpu, model: &MotionModel) -> Result<Self> {
+        let c = model.config();
+        let mut encode = Program::new();
+        let observation = Tensor::zeros(
+            gpu,
+            "policy.observation",
+            &[1, c.window, c.noisy_encoder.in_features],
+        );
+        let z_noisy = model
+            .noisy_encoder()
+            .record(gpu, &mut encode, &observation, 1, c.window)?;
+        encode.keep(&z_noisy);
+        encode.finish(gpu)?;
+        let g = c.scene_encoder.grid;
+        let mut scene = Program::new();
+        let grid = Tensor::zeros(gpu, "policy.grid", &[1, g[0], g[1], g[2]]);
+        let z_scene = model.scene_encoder().record(gpu, &mut scene, &grid, 1)?;
+        scene.keep(&z_scene);
+        scene.finish(gpu)?;
+        gpu.check_errors("planning the policy's encoders")?;
+        Ok(PolicyEncoders {
+            encode,
+            observation,
+            z_noisy,
+            scene,
+            grid,
+            z_scene,
+            scene_cfg: c.scene_encoder.clone(),
+        })
+    }
+
+    /// z_noisy `[T', d]` of `obs` seen from `frame`.
+    pub fn z_noisy(&self, gpu: &Gpu, obs: &Observation, frame: &PolicyFrame) -> Result<Vec<f32>> {
+        self.observation.write_f32(gpu, &frame.encoder_input(obs))?;
+        self.encode.run(gpu)?;
+        self.z_noisy.read_f32(gpu)
+    }
+
+    /// The human-centric grid of `obs`'s window for a scan (`None`: all unknown), encoded as E_S
+    /// reads it.
+    pub fn grid(&self, obs: &Observation, scan: Option<([f64; 3], &[[f64; 3]])>) -> Vec<f32> {
+        match scan {
+            Some(s) => human_centric_grid(&self.scene_cfg, &obs.transform, &[s])
+                .encode(&self.scene_cfg.values),
+            None => vec![self.scene_cfg.values.unknown; self.scene_cfg.grid.iter().product()],
+        }
+    }
+
+    /// z_S `[d_S]` of an encoded grid.
+    pub fn z_scene(&self, gpu: &Gpu, grid: &[f32]) -> Result<Vec<f32>> {
+        self.grid.write_f32(gpu, grid)?;
+        self.scene.run(gpu)?;
+        self.z_scene.read_f32(gpu)
+    }
+}

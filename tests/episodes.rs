@@ -1,0 +1,330 @@
+//! The closed-loop evaluation's episodes: drawn once by seed for every planner, the start and
+//! goal on opposite sides of the human's path in free space, the scene's distance field built,
+//! and the outcomes kept apart (collision, goal, time-out; planner failures counted, flown on).
+#![cfg(feature = "control")]
+
+use humanflow::control::episodes::{draw_episodes, fly, EpisodeSettings, Scenes, Summary};
+use humanflow::control::mav::{MavModel, MavParams};
+use humanflow::control::mpc::{body_distance, Joints};
+use humanflow::control::sim::{
+    run_episode, DcBaseline, DcPlanner, Outcome, Plan, PlanInput, Planner, SimSettings,
+};
+use humanflow::motion::clip::SkeletalClip;
+use humanflow::scene::synth::{RoomScan, SceneSettings};
+
+fn clip() -> SkeletalClip {
+    SkeletalClip::load(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("examples/data/dataset-2_walk-turn-left_normal_022.bvh.gz"),
+        &humanflow::motion::skeleton::JointMap::bandai(),
+    )
+    .unwrap()
+}
+
+fn room() -> RoomScan {
+    let cloud = humanflow::scene::load_points(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/data/room_scan1.pcd"),
+    )
+    .unwrap();
+    RoomScan::new("room_scan1", &cloud.points).unwrap()
+}
+
+fn standing(x: f64, y: f64) -> Joints {
+    let mut j = [[0.0; 3]; 22];
+    for (k, p) in j.iter_mut().enumerate() {
+        *p = [x, y, 1.7 * k as f64 / 21.0];
+    }
+    j
+}
+
+#[test]
+fn episodes_cross_the_path_in_free_space_and_repeat() {
+    let clip = clip();
+    let rooms = [room()];
+    for p_room in [0.0, 1.0] {
+        let s = EpisodeSettings {
+            episodes: 4,
+            seed: 7,
+            noise: 0.0,
+            scenes: Scenes::Around {
+                rooms: &rooms,
+                settings: SceneSettings {
+                    p_room,
+                    ..SceneSettings::default()
+                },
+            },
+            sim: SimSettings {
+                max_steps: 60,
+                ..SimSettings::default()
+            },
+        };
+        let a = draw_episodes(&[&clip], &s).unwrap();
+        let b = draw_episodes(&[&clip], &s).unwrap();
+        assert_eq!(a.len(), 4);
+        for (x, y) in a.iter().zip(&b) {
+            assert_eq!(
+                (x.start, x.goal, x.human_start),
+                (y.start, y.goal, y.human_start)
+            );
+            let scene = x.scene.as_ref().expect("a scene per episode");
+            assert_eq!(
+                scene.kind.starts_with("room"),
+                p_room == 1.0,
+                "{}",
+                scene.kind
+            );
+            // The distance field holds the scene (obstacles within the episode's area).
+            assert!(
+                scene.esdf.distance_at(x.start) < 1e9,
+                "{}: an empty ESDF",
+                scene.kind
+            );
+            let free = scene.esdf.distance_at(x.start);
+            assert!(free > s.sim.scene_margin, "start {free} m from the scene");
+            assert!(scene.esdf.distance_at(x.goal) > s.sim.scene_margin);
+            // Start and goal clear of the body at every frame the episode can meet.
+            for k in 0..=s.sim.max_steps {
+                assert!(body_distance(x.start, x.human_at(k)) > s.sim.margin);
+            }
+            // Opposite sides of the human's path (the pelvis's way over the first 6 s).
+            let p0 = x.human_at(0)[0];
+            let p1 = x.human_at(60)[0];
+            let way = [p1[0] - p0[0], p1[1] - p0[1]];
+            if (way[0] * way[0] + way[1] * way[1]).sqrt() > 0.5 {
+                let side = |q: [f64; 3]| way[0] * (q[1] - p0[1]) - way[1] * (q[0] - p0[0]);
+                assert!(
+                    side(x.start) * side(x.goal) < 0.0,
+                    "episode {}: start and goal on one side",
+                    x.index
+                );
+            }
+        }
+    }
+    // The human's start frame is drawn over the whole clip, not only where a full episode fits.
+    let s = EpisodeSettings {
+        episodes: 30,
+        seed: 2,
+        noise: 0.0,
+        scenes: Scenes::None,
+        sim: SimSettings::default(),
+    };
+    let late = draw_episodes(&[&clip], &s)
+        .unwrap()
+        .iter()
+        .filter(|e| e.human_start + SimSettings::default().max_steps >= clip.frames())
+        .count();
+    assert!(late > 0, "no episode starts within 15 s of the clip's end");
+}
+
+#[test]
+fn a_failing_planner_is_counted_and_the_mav_brakes() {
+    /// Plans once, then fails at every step.
+    struct OnceThenFail(usize);
+    impl Planner for OnceThenFail {
+        fn name(&self) -> String {
+            "once".into()
+        }
+        fn plan(
+            &mut self,
+            _: &PlanInput,
+            _: &MavModel,
+            _: &SimSettings,
+        ) -> humanflow::Result<Plan> {
+            self.0 += 1;
+            if self.0 == 1 {
+                // Three steps of full forward pitch, then the plan runs out.
+                Ok(Plan {
+                    controls: vec![[0.0, 0.3, 0.0]; 3],
+                    seconds: 0.0,
+                })
+            } else if self.0 == 2 {
+                Ok(Plan {
+                    controls: vec![[f64::NAN, 0.0, 0.0]],
+                    seconds: 0.0,
+                })
+            } else {
+                Err(humanflow::Error::Input {
+                    call: "test".into(),
+                    problem: "no plan".into(),
+                })
+            }
+        }
+    }
+    let model = MavModel::new(MavParams::default());
+    let human = vec![standing(0.0, 5.0); 10];
+    let s = SimSettings {
+        max_steps: 40,
+        ..SimSettings::default()
+    };
+    let ep = run_episode(
+        &mut OnceThenFail(0),
+        &model,
+        &human,
+        None,
+        None,
+        [-2.0, 0.0, 1.0],
+        [2.0, 0.0, 1.0],
+        &s,
+    )
+    .unwrap();
+    assert_eq!(ep.outcome, Outcome::TimedOut);
+    assert_eq!(ep.planner_failures.len(), 39);
+    assert!(ep.planner_failures[0].reason.contains("non-finite"));
+    // The previous plan's next controls first (two left), then the brake.
+    let prev: Vec<bool> = ep
+        .planner_failures
+        .iter()
+        .map(|f| f.previous_plan)
+        .collect();
+    assert_eq!(&prev[..3], &[true, true, false]);
+    assert!(prev[3..].iter().all(|p| !p));
+    // Braked towards hover: it moved forward, then stopped moving.
+    let n = ep.path.len();
+    let last = ep.path[n - 1];
+    let before = ep.path[n - 2];
+    assert!(last[0] > -2.0 + 0.05, "it flew forward first");
+    assert!((last[0] - before[0]).abs() < 0.02, "and then hovers");
+    assert_eq!(ep.planning_seconds.len(), 40);
+}
+
+#[test]
+fn collisions_with_the_body_and_the_scene_are_told_apart() {
+    let model = MavModel::new(MavParams::default());
+    /// Flies straight at +x, ignoring everything.
+    struct Straight;
+    impl Planner for Straight {
+        fn name(&self) -> String {
+            "straight".into()
+        }
+        fn plan(
+            &mut self,
+            _: &PlanInput,
+            _: &MavModel,
+            _: &SimSettings,
+        ) -> humanflow::Result<Plan> {
+            Ok(Plan {
+                controls: vec![[0.0, 0.2, 0.0]],
+                seconds: 0.0,
+            })
+        }
+    }
+    let s = SimSettings {
+        max_steps: 60,
+        ..SimSettings::default()
+    };
+    // A human whose forearm (elbow → wrist) crosses the MAV's line at z = 1.2 m between two
+    // joints that are both farther than the margin: only the bone catches it.
+    let mut h = standing(10.0, 10.0);
+    h[19] = [1.5, -0.9, 1.2];
+    h[21] = [1.5, 0.9, 1.2];
+    let ep = run_episode(
+        &mut Straight,
+        &model,
+        &[h],
+        None,
+        None,
+        [-1.0, 0.0, 1.2],
+        [9.0, 0.0, 1.2],
+        &s,
+    )
+    .unwrap();
+    assert_eq!(ep.outcome, Outcome::HumanCollision, "{:?}", ep.collision);
+    // A wall across the line.
+    let mut pts = Vec::new();
+    for i in 0..40 {
+        for j in 0..30 {
+            pts.push([2.0, -2.0 + 0.1 * i as f64, 0.1 * j as f64]);
+        }
+    }
+    let far = [standing(20.0, 20.0)];
+    let esdf = humanflow::control::episodes::esdf_around(&pts, &[standing(0.0, 0.0)], 4.0);
+    let scene = humanflow::control::sim::EpisodeScene {
+        kind: "wall".into(),
+        points: pts,
+        sensor: [0.0, 0.0, 1.5],
+        esdf,
+    };
+    let ep = run_episode(
+        &mut Straight,
+        &model,
+        &far,
+        None,
+        Some(&scene),
+        [-1.0, 0.0, 1.2],
+        [9.0, 0.0, 1.2],
+        &s,
+    )
+    .unwrap();
+    assert_eq!(ep.outcome, Outcome::SceneCollision, "{:?}", ep.collision);
+    assert!(ep.min_scene_distance < s.scene_margin);
+    // The DC baseline keeps the wall's margin and flies around or stops before it.
+    let mut dc = DcPlanner::new(DcBaseline::Static);
+    let ep = run_episode(
+        &mut dc,
+        &model,
+        &far,
+        None,
+        Some(&scene),
+        [-1.0, 0.0, 1.2],
+        [9.0, 0.0, 1.2],
+        &s,
+    )
+    .unwrap();
+    assert_ne!(ep.outcome, Outcome::SceneCollision, "{:?}", ep.collision);
+    assert!(ep.min_scene_distance >= s.scene_margin);
+    let sum = Summary::of("dc", std::slice::from_ref(&ep));
+    assert_eq!(sum.scene_collisions, 0);
+    assert_eq!(sum.episodes, 1);
+    assert!(Summary::table(&[sum]).contains("| dc | 1 |"));
+}
+
+#[test]
+fn every_planner_flies_the_same_episodes() {
+    let clip = clip();
+    let s = EpisodeSettings {
+        episodes: 2,
+        seed: 3,
+        noise: 3.0,
+        scenes: Scenes::None,
+        sim: SimSettings {
+            max_steps: 30,
+            ..SimSettings::default()
+        },
+    };
+    let setups = draw_episodes(&[&clip], &s).unwrap();
+    let model = MavModel::new(MavParams::default());
+    let mut seen = 0;
+    let a = fly(
+        &mut DcPlanner::new(DcBaseline::Static),
+        &model,
+        &setups,
+        &s.sim,
+        |_, _| seen += 1,
+    )
+    .unwrap();
+    let b = fly(
+        &mut DcPlanner::new(DcBaseline::Static),
+        &model,
+        &setups,
+        &s.sim,
+        |_, _| {},
+    )
+    .unwrap();
+    assert_eq!(seen, 2);
+    for ((x, y), setup) in a.iter().zip(&b).zip(&setups) {
+        assert_eq!(x.path, y.path, "same episodes, same flight");
+        assert_eq!(x.start, setup.start);
+        assert_eq!(x.human_start, setup.human_start);
+        assert!(
+            setup.observed.is_some(),
+            "noise 3: the planner sees a noisy human"
+        );
+    }
+    let sum = Summary::of("dc-static", &a);
+    assert_eq!(
+        (sum.goal_percent / 50.0).round() as usize,
+        a.iter()
+            .filter(|e| e.outcome == Outcome::GoalReached)
+            .count()
+    );
+}

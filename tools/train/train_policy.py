@@ -1,0 +1,286 @@
+#!/usr/bin/env python3
+"""Train the flow-matching MAV policy (SPEC §4) on the shards of `humanflow make-policy-data`.
+
+    python tools/train/train_policy.py --data out/policy-data --run runs/policy \\
+        --export weights/humanflow-policy.safetensors.gz
+
+Each item holds what the policy reads (z_noisy, z_S, the state: goal − position, velocity,
+pitch, roll; all in the policy frame of engine/control/policy_frame.rs) and the scenario MPC's
+control sequences of its S scenarios. Every scenario's sequence is a sample of the expert's
+distribution (they share u₀): a step draws a batch of items and one scenario of each, and
+regresses the flow-matching velocity: y(1) the normalised sequence, y(0) ~ N(0, I),
+t ~ U(0, 1), y(t) = (1 − t)·y(0) + t·y(1), loss ‖v(y(t), t, o) − (y(1) − y(0))‖².
+`policy_norm` (mean and std of every control of the sequence) comes from the training items.
+
+Validation: the items of the last --val-windows windows (items of one window share its scene),
+never trained on; the loss is reported every --val-every steps, and, on the latest weights, the
+error of the 10-step Euler act() (SPEC §4) against the expert's nearest scenario, the same
+sampler the engine runs.
+
+A run folder holds `config.json`, `policy.pt` (model, optimizer, step: every --ckpt-minutes and
+at the end; a restart resumes from it), `log.jsonl`, `policy-loss.png`, and with --export the
+engine file. AdamW; the paper used lr 4e-5 at batch 64. `--device cuda` trains the same on a GPU.
+"""
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from safetensors import safe_open  # noqa: E402
+
+from humanflow_ref import HumanFlow, policy_act  # noqa: E402
+from humanflow_ref.config import FORMAT_VERSION, default_config, small_config  # noqa: E402
+
+
+def presets():
+    """Policy configs by name: `paper` (SPEC §4) and `tiny` (for tests)."""
+    return {"paper": default_config()["policy"], "tiny": small_config()["policy"]}
+
+
+def load_shards(folder):
+    files = sorted(f for f in os.listdir(folder) if f.startswith("policy-data") and f.endswith(".safetensors"))
+    if not files:
+        raise SystemExit(f"{folder}: no policy-data shards (run `humanflow make-policy-data`)")
+    parts = {k: [] for k in ("z_noisy", "z_scene", "state", "controls", "item")}
+    meta = None
+    for f in files:
+        with safe_open(os.path.join(folder, f), "np") as st:
+            m = st.metadata() or {}
+            if m.get("format") != "humanflow-policy-data":
+                raise SystemExit(f"{folder}/{f}: not a humanflow-policy-data shard (format {m.get('format')!r})")
+            meta = meta or m
+            if len(st.keys()) == 0 or st.get_tensor("item").shape[0] == 0:
+                continue
+            for k in parts:
+                parts[k].append(st.get_tensor(k))
+    if not parts["item"]:
+        raise SystemExit(f"{folder}: {len(files)} shard(s) but no item in them")
+    out = {k: torch.from_numpy(np.concatenate(v)) for k, v in parts.items()}
+    return out, files, meta
+
+
+def config_for(preset, data):
+    p = dict(presets()[preset])
+    n, tokens, d = data["z_noisy"].shape
+    if data["z_scene"].shape[1] != d:
+        raise SystemExit(f"z_scene has {data['z_scene'].shape[1]} features, z_noisy {d}: the policy's "
+                         "token MLPs read both (SPEC §4), so they must agree")
+    _, s, horizon, controls = data["controls"].shape
+    p.update({"latent_dim": d, "latent_tokens": tokens, "horizon": horizon, "controls": controls})
+    return {"format_version": FORMAT_VERSION, "joint_order": default_config()["joint_order"], "policy": p}
+
+
+def plot_losses(log_path, out_png):
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    rows = [json.loads(line) for line in open(log_path) if line.strip()]
+    latest = {r["step"]: r for r in rows}
+    rows = [latest[k] for k in sorted(latest)]
+    if not rows:
+        return
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot([r["step"] for r in rows], [r["loss"] for r in rows], label="train flow-matching loss")
+    vr = [r for r in rows if "val" in r]
+    if vr:
+        ax.plot([r["step"] for r in vr], [r["val"] for r in vr], "k.-", label="validation flow-matching loss")
+    ar = [r for r in rows if "val_act_u0" in r]
+    if ar:
+        ax2 = ax.twinx()
+        ax2.plot([r["step"] for r in ar], [r["val_act_u0"] for r in ar], "m^--",
+                 label="validation act(): |u₀ − expert u₀| (right axis)")
+        ax2.set_ylabel("mean abs error of u₀ (τ m/s², θʳ/φʳ rad)")
+        ax2.legend(fontsize=8, loc="upper right")
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss (normalised controls²)")
+    ax.set_title("HumanFlow MAV policy, flow matching")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left" if ar else "best")
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=100)
+    plt.close(fig)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data", required=True, help="folder of make-policy-data shards")
+    ap.add_argument("--run-dir", "--run", dest="run", required=True)
+    ap.add_argument("--preset", default="paper", choices=list(presets()))
+    ap.add_argument("--steps", type=int, default=40000)
+    ap.add_argument("--batch", type=int, default=64)
+    ap.add_argument("--lr", type=float, default=4e-4)
+    ap.add_argument("--weight-decay", type=float, default=1e-4)
+    ap.add_argument("--warmup", type=int, default=500)
+    ap.add_argument("--val-windows", type=int, default=40, help="last windows held out for validation")
+    ap.add_argument("--ckpt-minutes", type=float, default=5.0)
+    ap.add_argument("--log-every", type=int, default=200)
+    ap.add_argument("--val-every", type=int, default=2000)
+    ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--export", help="engine file to write from the latest weights (tools/export.py)")
+    ap.add_argument("--max-minutes", type=float, default=None, help="stop (with a checkpoint) after this long")
+    a = ap.parse_args(argv)
+    if a.threads:
+        torch.set_num_threads(a.threads)
+    torch.manual_seed(a.seed)
+    os.makedirs(a.run, exist_ok=True)
+    data, files, meta = load_shards(a.data)
+    cfg = config_for(a.preset, data)
+    cfg_path = os.path.join(a.run, "config.json")
+    if os.path.exists(cfg_path):
+        if json.load(open(cfg_path)) != cfg:
+            raise SystemExit(f"{cfg_path} holds another config than the data and preset give")
+    else:
+        json.dump(cfg, open(cfg_path, "w"), indent=1)
+    p = cfg["policy"]
+    dev = torch.device(a.device)
+
+    # Split by window: items of one window share its scene and its human.
+    if "states" not in meta:
+        raise SystemExit(f"{a.data}: the shards' metadata does not say how many MAV states share a window")
+    states = int(meta["states"])
+    window = data["item"] // states
+    cut = torch.unique(window).sort().values
+    if len(cut) <= a.val_windows:
+        raise SystemExit(f"{len(cut)} windows of data: too few to hold out {a.val_windows} (--val-windows)")
+    val_from = cut[-a.val_windows]
+    val = window >= val_from
+    train_idx = torch.nonzero(~val).squeeze(1)
+    val_idx = torch.nonzero(val).squeeze(1)
+    n_items, n_s = data["controls"].shape[:2]
+    flat = data["controls"].reshape(n_items, n_s, -1).double()
+    y_mean = flat[train_idx].reshape(-1, flat.shape[2]).mean(0).float()
+    y_std = flat[train_idx].reshape(-1, flat.shape[2]).std(0).clamp(min=1e-4).float()
+    print(f"{len(files)} shards, {n_items} items ({len(train_idx)} train, {len(val_idx)} validation), "
+          f"{n_s} scenarios each", flush=True)
+
+    model = HumanFlow(cfg).to(dev)
+    model.policy_norm.y_mean.copy_(y_mean)
+    model.policy_norm.y_std.copy_(y_std)
+    opt = torch.optim.AdamW(model.policy.parameters(), lr=a.lr, weight_decay=a.weight_decay)
+    ckpt_path = os.path.join(a.run, "policy.pt")
+    step, elapsed = 0, 0.0
+    if os.path.exists(ckpt_path):
+        ck = torch.load(ckpt_path, map_location=dev, weights_only=False)
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        step, elapsed = ck["step"], ck["elapsed"]
+        print(f"resumed {ckpt_path} at step {step}", flush=True)
+
+    zn, zs, st = data["z_noisy"].to(dev), data["z_scene"].to(dev), data["state"].to(dev)
+    y_all = ((flat.float() - y_mean) / y_std).to(dev)  # [n, S, 3T]
+    gen = torch.Generator(device="cpu").manual_seed(a.seed + step)
+
+    def cond_of(idx):
+        s = st[idx]
+        return model.policy.condition(zn[idx], zs[idx], s[:, :3], s[:, 3:6], s[:, 6], s[:, 7])
+
+    def fm_loss(idx, g):
+        c = cond_of(idx)
+        pick = torch.randint(0, n_s, (len(idx),), generator=g).to(dev)
+        y1 = y_all[idx, pick]
+        y0 = torch.randn(y1.shape, generator=g).to(dev)
+        t = torch.rand(len(idx), generator=g).to(dev)
+        yt = (1 - t[:, None]) * y0 + t[:, None] * y1
+        v = model.policy(c, yt, t)
+        return (v - (y1 - y0)).pow(2).mean()
+
+    @torch.no_grad()
+    def validate():
+        model.eval()
+        g = torch.Generator(device="cpu").manual_seed(12345)
+        losses = []
+        for i in range(0, len(val_idx), 512):
+            losses.append(float(fm_loss(val_idx[i:i + 512], g)))
+        # The engine's sampler: 10 Euler steps from y(0) ~ N(0, I), de-normalised.
+        idx = val_idx[:512]
+        s = st[idx]
+        y0 = torch.randn((len(idx), p["controls"] * p["horizon"]), generator=g).to(dev)
+        u = policy_act(model, zn[idx], zs[idx], s[:, :3], s[:, 3:6], s[:, 6], s[:, 7], y0)
+        expert = data["controls"][idx.cpu()].to(dev)  # [n, S, T, 3]
+        u0_err = (u[:, 0, :] - expert[:, 0, 0, :]).abs().mean()
+        seq = (u[:, None] - expert).abs().mean(dim=(2, 3)).min(dim=1).values.mean()
+        model.train()
+        return float(np.mean(losses)), float(u0_err), float(seq)
+
+    def save():
+        ck = {"model": model.state_dict(), "optimizer": opt.state_dict(), "step": step, "elapsed": elapsed,
+              "config": cfg, "args": vars(a)}
+        torch.save(ck, ckpt_path + ".tmp")
+        os.replace(ckpt_path + ".tmp", ckpt_path)
+        torch.save({"state_dict": {k: v.cpu() for k, v in model.state_dict().items()}, "config": cfg},
+                   os.path.join(a.run, "model.pt.tmp"))
+        os.replace(os.path.join(a.run, "model.pt.tmp"), os.path.join(a.run, "model.pt"))
+        plot_losses(log_path, os.path.join(a.run, "policy-loss.png"))
+
+    def record():
+        return json.dumps({"trainer": "tools/train/train_policy.py",
+                           "stages": {"policy": {"steps": step, "minutes": round(elapsed / 60, 1), "args": vars(a)}},
+                           "data": {"folder": os.path.abspath(a.data), "shards": len(files), "items": int(n_items),
+                                    "train_items": int(len(train_idx)), "val_items": int(len(val_idx)),
+                                    "scenarios": int(n_s)}})
+
+    log_path = os.path.join(a.run, "log.jsonl")
+    log = open(log_path, "a")
+    model.train()
+    t_start, t_ckpt = time.time(), time.time()
+    e0 = elapsed
+    acc, nacc = 0.0, 0
+    while step < a.steps:
+        lr = a.lr * min(1.0, (step + 1) / a.warmup) * 0.5 * (1 + math.cos(math.pi * step / a.steps))
+        for group in opt.param_groups:
+            group["lr"] = lr
+        idx = train_idx[torch.randint(0, len(train_idx), (a.batch,), generator=gen)]
+        loss = fm_loss(idx, gen)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        step += 1
+        elapsed = e0 + time.time() - t_start
+        acc += loss.item()
+        nacc += 1
+        if step % a.log_every == 0 or step == a.steps:
+            row = {"step": step, "minutes": round(elapsed / 60, 2), "lr": lr, "loss": acc / nacc}
+            acc, nacc = 0.0, 0
+            if step % a.val_every == 0 or step == a.steps:
+                v, u0, seq = validate()
+                row.update({"val": v, "val_act_u0": u0, "val_act_seq": seq})
+            log.write(json.dumps(row) + "\n")
+            log.flush()
+            print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()), flush=True)
+        stop = a.max_minutes is not None and time.time() - t_start > 60 * a.max_minutes
+        if time.time() - t_ckpt > 60 * a.ckpt_minutes or step == a.steps or stop:
+            save()
+            t_ckpt = time.time()
+            if a.export:
+                export(a.run, a.export, record())
+        if stop:
+            break
+    save()
+    if a.export:
+        export(a.run, a.export, record())
+
+
+def export(run, out, training):
+    sys.path.insert(0, os.path.dirname(HERE))
+    import export as exporter
+    rc = exporter.main([os.path.join(run, "model.pt"), "-o", out, "--training", training])
+    if rc:
+        raise SystemExit(f"export of {run}/model.pt failed")
+
+
+if __name__ == "__main__":
+    main()
