@@ -308,13 +308,9 @@ impl crate::motion::eval::Method for TrackingMethod {
         )
     }
 
-    fn predict(
-        &mut self,
-        w: &crate::motion::eval::WindowInput,
-    ) -> std::result::Result<Vec<Vec<Frame>>, String> {
+    fn predict(&mut self, w: &crate::motion::eval::WindowInput) -> Result<Vec<Vec<Frame>>> {
         let scan = w.scene.map(|s| (s.sensor, s.points.as_slice()));
         self.forecast(w.observation, scan)
-            .map_err(|e| e.to_string())
     }
 }
 

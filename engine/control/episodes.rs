@@ -233,10 +233,18 @@ pub fn draw_episodes(
                     };
                     let sc = scene_around(&met, rooms, &settings, u(3).to_bits());
                     let pad = START_GOAL_DISTANCE[1] + 2.0;
+                    // The distance field from every surface point (the truth the collision check
+                    // and the constraints use); the points a sensor at the scene's sensor pose
+                    // sees for the occupancy grids of the models, as the training material.
                     let esdf = esdf_around(&sc.points, &met, pad);
+                    let seen = if sc.kind.starts_with("room") {
+                        sc.points.clone()
+                    } else {
+                        sc.visible_points(1.0)
+                    };
                     Some(EpisodeScene {
                         kind: sc.kind,
-                        points: sc.points,
+                        points: seen,
                         sensor: sc.sensor,
                         esdf,
                     })

@@ -135,6 +135,20 @@ pub fn body_distance(p: [f64; 3], human: &Joints) -> f64 {
     best
 }
 
+/// Whether positions `bar[scenario][step]` keep the body margin (plus the step's growth) and
+/// the scene margin, checked exactly.
+fn keeps_margins(problem: &ScenarioProblem, bar: &[Vec<[f64; 3]>]) -> bool {
+    bar.iter().enumerate().all(|(i, steps)| {
+        steps.iter().enumerate().all(|(k, &pk)| {
+            let extra = problem.growth.get(k).copied().unwrap_or(0.0);
+            body_distance(pk, &problem.humans[i][k]) >= problem.margin + extra - 1e-6
+                && problem
+                    .esdf
+                    .is_none_or(|e| e.distance_at(pk) >= problem.scene_margin - 1e-3)
+        })
+    })
+}
+
 /// The CSC matrix of sparse rows (each a list of (column, value)) over `n` columns.
 fn csc_rows(rows: &[(Vec<(usize, f64)>, f64)], n: usize) -> CscMatrix<f64> {
     let mut per_col: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
@@ -393,6 +407,10 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
         solver.solve();
         match solver.solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => {}
+            // A later QP of the sequence can be infeasible where the ESDF's linearisation
+            // around a non-convex obstacle contradicts itself; the last iterate, a QP solution,
+            // stands if it keeps every margin exactly (and is reported as not converged).
+            _ if iterations > 1 && keeps_margins(problem, &bar) => break,
             other => {
                 return Err(MpcError::Solver {
                     iteration: iterations,

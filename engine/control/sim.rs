@@ -67,7 +67,8 @@ impl Default for SimSettings {
 pub struct EpisodeScene {
     /// What the scene is ("boxes", "room:NAME", "floor").
     pub kind: String,
-    /// Surface points, metres, world frame.
+    /// The surface points a sensor at `sensor` sees, metres, world frame (what the models'
+    /// occupancy grids are cast from).
     pub points: Vec<[f64; 3]>,
     /// Where the scan was taken from.
     pub sensor: [f64; 3],

@@ -161,7 +161,7 @@ pub trait Method {
     /// Name as in the table.
     fn name(&self) -> String;
     /// Predict the window from what is observed of it.
-    fn predict(&mut self, input: &WindowInput) -> Result<Vec<Vec<Frame>>, String>;
+    fn predict(&mut self, input: &WindowInput) -> crate::Result<Vec<Vec<Frame>>>;
 }
 
 /// A non-learned baseline ([`Baseline`] or [`Smoothed`]) as a [`Method`].
@@ -179,7 +179,7 @@ impl<B: Fill> Method for BaselineMethod<B> {
     fn name(&self) -> String {
         self.baseline.label()
     }
-    fn predict(&mut self, w: &WindowInput) -> Result<Vec<Vec<Frame>>, String> {
+    fn predict(&mut self, w: &WindowInput) -> crate::Result<Vec<Vec<Frame>>> {
         Ok(vec![self.baseline.fill(
             w.observed,
             w.visible,
@@ -385,7 +385,7 @@ pub fn evaluate_in_scenes(
                 let t0 = Instant::now();
                 let samples = m.predict(&input).map_err(|e| MotionError::Method {
                     method: m.name(),
-                    message: e,
+                    message: e.to_string(),
                 })?;
                 acc.seconds += t0.elapsed().as_secs_f64();
                 acc.windows += 1;

@@ -108,6 +108,9 @@ pub(crate) fn run(a: Args) -> Result<(), String> {
     use humanflow::control::mav::{MavModel, MavParams};
     use humanflow::control::planners::{ForecastPlanner, PolicyPlanner};
     use humanflow::control::sim::{DcBaseline, DcPlanner, Planner, SimSettings};
+    if a.episodes == 0 {
+        return Err("--episodes 0: a run of no episode measures nothing (≥ 1)".into());
+    }
     if a.max_steps == 0 {
         return Err("--max-steps 0: an episode needs ≥ 1 step".into());
     }

@@ -174,7 +174,8 @@ fn render_one(
             t_obs,
             observation: &observation,
             scene: None,
-        })?
+        })
+        .map_err(|e| e.to_string())?
     } else {
         // Tracking: linear interpolation; forecasting: constant velocity (per-joint linear
         // extrapolation over 24 frames flies apart).

@@ -269,9 +269,10 @@ def main(argv=None):
                 export(a.run, a.export, record())
         if stop:
             break
-    save()
-    if a.export:
-        export(a.run, a.export, record())
+    if t_ckpt < time.time() - 1.0 or step == 0:
+        save()
+        if a.export:
+            export(a.run, a.export, record())
 
 
 def export(run, out, training):

@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# The navigation tables of the policy card (the paper's Tables III and IV): every planner of
+# PLANNERS on the same 50 episodes of validation motion in scenes (the room scans and walls and
+# boxes placed around the motion), without noise and at noise level 5, each without and with
+# self-occlusion.
+#
+#   tools/train/fly_card.sh POLICY OUT [DATA]
+#   PLANNERS=dc-static,dc-cv,reachable,dc-forecast,scenario,policy EPISODES=50 SEED=1
+set -euo pipefail
+policy=$1; out=$2; data=${3:-../shared/data}
+bin=${HUMANFLOW_BIN:-target/release/humanflow}
+planners=${PLANNERS:-all}
+episodes=${EPISODES:-50}
+seed=${SEED:-1}
+mkdir -p "$out"
+for noise in 0 5; do
+  for occ in "" --occlusion; do
+    # shellcheck disable=SC2086 # $occ is empty or one flag
+    "$bin" fly --planner "$planners" --episodes "$episodes" --seed "$seed" --noise "$noise" $occ \
+      --data "$data" --room "$data/scenes/room_scan1.pcd" --room "$data/scenes/room_scan2.pcd" \
+      --policy "$policy" --draw 0,failed -o "$out" | tee -a "$out/tables.log"
+  done
+done
