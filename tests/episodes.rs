@@ -82,6 +82,14 @@ fn episodes_cross_the_path_in_free_space_and_repeat() {
             let free = scene.esdf.distance_at(x.start);
             assert!(free > s.sim.scene_margin, "start {free} m from the scene");
             assert!(scene.esdf.distance_at(x.goal) > s.sim.scene_margin);
+            for i in 0..=20 {
+                let f = i as f64 / 20.0;
+                let p = [0, 1, 2].map(|a| x.start[a] + (x.goal[a] - x.start[a]) * f);
+                assert!(
+                    scene.esdf.distance_at(p) > s.sim.scene_margin,
+                    "the scene walls the goal off"
+                );
+            }
             // Start and goal clear of the body at every frame the episode can meet.
             for k in 0..=s.sim.max_steps {
                 assert!(body_distance(x.start, x.human_at(k)) > s.sim.margin);

@@ -5,7 +5,8 @@
 //! at its last frame), optional observation noise through forward kinematics, a scene around
 //! the human's motion (a placed room scan or walls and furniture-sized boxes, the training
 //! scenes of the default weights) with its distance field, and a start and goal on opposite
-//! sides of the human's path, so that the MAV must cross it, in free space. [`fly`] flies one
+//! sides of the human's path, so that the MAV must cross it, in free space, with the straight
+//! line between them clear of the scene (the human is in the way, the scene around it). [`fly`] flies one
 //! planner over them and [`Summary`] makes its row of the table.
 
 use super::mav::MavModel;
@@ -121,7 +122,8 @@ pub fn esdf_around(points: &[[f64; 3]], frames: &[Joints], pad: f64) -> Esdf {
 /// A start and goal on opposite sides of the human's path over `frames` (the pelvis's way from
 /// the first to the last frame; a random line through the pelvis when it hardly moves), 2–3.5 m
 /// from the crossing point, 1–1.8 m high, each at least `margin + 0.3` from the body at every
-/// frame and `scene_margin + scene_buffer + 0.3` from the scene.
+/// frame and `scene_margin + scene_buffer + 0.3` from the scene, the straight line between
+/// them clear of the scene (only the human is in the way).
 /// Else why not.
 fn start_goal_across(
     frames: &[Joints],
@@ -177,10 +179,28 @@ fn start_goal_across(
         None
     };
     match (why(start), why(goal)) {
-        (None, None) => Ok((start, goal)),
-        (Some(w), _) => Err(w),
-        (None, Some(w)) => Err(w),
+        (None, None) => {}
+        (Some(w), _) | (None, Some(w)) => return Err(w),
     }
+    // The straight line from start to goal keeps the scene margin: the scene constrains the
+    // flight but does not wall the goal off (a wall between them would ask for a global
+    // planner, which none of the planners is).
+    if let Some(sc) = scene {
+        let len = dist3(start, goal);
+        let n = (len / 0.1).ceil() as usize;
+        for i in 0..=n {
+            let f = i as f64 / n.max(1) as f64;
+            let p = [0, 1, 2].map(|a| start[a] + (goal[a] - start[a]) * f);
+            if sc.esdf.distance_at(p) <= s.scene_margin + s.scene_buffer {
+                return Err("walled off from the other by the scene");
+            }
+        }
+    }
+    Ok((start, goal))
+}
+
+fn dist3(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
 /// Draw `s.episodes` episodes over `clips` by seed (see the module). Every clip must have a
