@@ -336,3 +336,52 @@ fn every_planner_flies_the_same_episodes() {
             .count()
     );
 }
+
+/// The shipped policy flies on the shipped motion weights' encoders, through the same episode
+/// runner as every planner: act() planned once, a whole control sequence per step.
+#[test]
+fn the_shipped_policy_flies() {
+    use humanflow::control::planners::PolicyPlanner;
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let gpu = humanflow::gpu::Gpu::new().unwrap();
+    let load = |gpu: &humanflow::gpu::Gpu, f: &str| {
+        humanflow::HumanFlow::load(
+            gpu,
+            &humanflow::weights::Weights::load(root.join(f)).unwrap(),
+        )
+        .unwrap()
+    };
+    let motion = load(&gpu, "weights/humanflow-default.safetensors.gz");
+    let policy = load(&gpu, "weights/humanflow-policy.safetensors.gz");
+    let m = motion.motion().unwrap().mean_pose();
+    let mean: humanflow::motion::window::Frame =
+        std::array::from_fn(|j| std::array::from_fn(|a| m[3 * j + a] as f64));
+    let mut planner = PolicyPlanner::new(gpu, &motion, &policy, mean, 1).unwrap();
+    let clip = clip();
+    let rooms = [room()];
+    let s = EpisodeSettings {
+        episodes: 1,
+        seed: 5,
+        noise: 0.0,
+        scenes: Scenes::Around {
+            rooms: &rooms,
+            settings: SceneSettings::default(),
+        },
+        sim: SimSettings {
+            max_steps: 12,
+            ..SimSettings::default()
+        },
+    };
+    let setups = draw_episodes(&[&clip], &s).unwrap();
+    let model = MavModel::new(MavParams::default());
+    let eps = fly(&mut planner, &model, &setups, &s.sim, |_, _| {}).unwrap();
+    let ep = &eps[0];
+    assert!(ep.planner_failures.is_empty(), "{:?}", ep.planner_failures);
+    assert!(ep.path.len() >= 2);
+    // It moves towards the goal in its first steps.
+    let d = |p: [f64; 3]| {
+        ((p[0] - ep.goal[0]).powi(2) + (p[1] - ep.goal[1]).powi(2) + (p[2] - ep.goal[2]).powi(2))
+            .sqrt()
+    };
+    assert!(d(*ep.path.last().unwrap()) < d(ep.start), "{:?}", ep.path);
+}

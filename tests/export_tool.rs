@@ -210,7 +210,7 @@ fn the_published_config_schema_matches_the_engine_and_the_exporter() {
 
 /// One tensor list on each side, and the two agree: the engine's `Config::expected_tensors()`
 /// (what validation and the loaders use) against the Python reference's, which is derived from
-/// its modules' state dict, for the paper, small and shipped (cpu preset) configs.
+/// its modules' state dict, for the paper, small and shipped (cpu preset, policy) configs.
 #[test]
 fn engine_and_reference_tensor_lists_agree() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -219,6 +219,7 @@ fn engine_and_reference_tensor_lists_agree() {
         "tests/fixtures/small/model.safetensors",
         "tests/fixtures/paper/model.safetensors.gz",
         "weights/humanflow-default.safetensors.gz",
+        "weights/humanflow-policy.safetensors.gz",
     ] {
         let w = Weights::load(root.join(f)).unwrap();
         configs.push(serde_json::from_str(w.metadata("config").unwrap()).unwrap());
@@ -236,7 +237,7 @@ fn engine_and_reference_tensor_lists_agree() {
         let cfg: humanflow::weights::config::Config = serde_json::from_value(c.clone()).unwrap();
         let rust: std::collections::BTreeMap<String, Vec<usize>> =
             cfg.expected_tensors().into_iter().collect();
-        assert!(rust.len() > 100, "{} tensors", rust.len());
+        assert!(rust.len() > 20, "{} tensors", rust.len());
         assert_eq!(&rust, py, "engine vs reference tensor lists");
     }
 }

@@ -13,7 +13,7 @@ fn policy_data_is_written_in_chunks_and_resumes() {
     };
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let out = std::env::temp_dir().join(format!("humanflow-policy-data-{}", std::process::id()));
-    let run = || {
+    let run = |seed: &str| {
         Command::new(env!("CARGO_BIN_EXE_humanflow"))
             .current_dir(root)
             .args(["make-policy-data", "--data"])
@@ -29,6 +29,8 @@ fn policy_data_is_written_in_chunks_and_resumes() {
                 "2",
                 "--chunk",
                 "2",
+                "--seed",
+                seed,
                 "--room",
                 "examples/data/room_scan1.pcd",
                 "-o",
@@ -37,7 +39,7 @@ fn policy_data_is_written_in_chunks_and_resumes() {
             .output()
             .unwrap()
     };
-    let first = run();
+    let first = run("0");
     let text = String::from_utf8_lossy(&first.stdout);
     assert!(
         first.status.success(),
@@ -68,37 +70,14 @@ fn policy_data_is_written_in_chunks_and_resumes() {
         assert_eq!(n + failures.len(), if f == &files[0] { 4 } else { 2 });
     }
     assert!(text.contains(&format!("{items} items written")), "{text}");
-    let again = run();
+    let again = run("0");
     let text = String::from_utf8_lossy(&again.stdout);
     assert!(
         text.contains("0 items written") && text.contains("windows already done: 3"),
         "{text}"
     );
     // Another run's parameters into the same folder are refused, not mixed in.
-    let other = Command::new(env!("CARGO_BIN_EXE_humanflow"))
-        .current_dir(root)
-        .args(["make-policy-data", "--data"])
-        .arg(&data)
-        .args([
-            "--weights",
-            "tests/fixtures/small/model.safetensors",
-            "--items",
-            "6",
-            "--states",
-            "2",
-            "--samples",
-            "2",
-            "--chunk",
-            "2",
-            "--seed",
-            "9",
-            "--room",
-            "examples/data/room_scan1.pcd",
-            "-o",
-        ])
-        .arg(&out)
-        .output()
-        .unwrap();
+    let other = run("9");
     assert!(!other.status.success());
     assert!(
         String::from_utf8_lossy(&other.stderr).contains("other parameters"),

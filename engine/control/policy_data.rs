@@ -6,7 +6,8 @@
 //! human; a scene around it (a placed room scan or walls and boxes, as the motion model's
 //! training scenes) with its ESDF; the first 28 frames observed and HumanFlow's S futures of the
 //! last 20 (one planned call, replayed for every window). Then `states` MAV states around the
-//! human (0.9–3.5 m from the pelvis, moving at up to 1.5 m/s, tilted up to ±0.2 rad), each with
+//! human (0.9–3.5 m from the pelvis; half flying towards the goal at up to the top speed, half
+//! drifting at up to 1.5 m/s; tilted up to ±0.2 rad), each with
 //! a goal across the human's path (or, one time in four, anywhere 1–5 m away), and the scenario
 //! MPC's certified controls for every scenario (the expert). Everything the policy reads is in
 //! its [`PolicyFrame`]: z_noisy of the window seen from the MAV, z_S of the window's grid, the
@@ -256,8 +257,17 @@ impl<'a> PolicyDataGenerator<'a> {
             };
             let mut x0 = [0.0; NX];
             x0[..3].copy_from_slice(&p);
-            let speed = 1.5 * rv;
-            let dir = std::f64::consts::TAU * rd;
+            // Half the states fly towards the goal (±30°) at up to the MAV's top speed, as in
+            // flight; the others drift in any direction at up to 1.5 m/s.
+            let (speed, dir) = if v(902) < 0.5 {
+                let to_goal = (goal[1] - p[1]).atan2(goal[0] - p[0]);
+                (
+                    self.mav.params.max_speed * rv,
+                    to_goal + (rd - 0.5) * std::f64::consts::FRAC_PI_3,
+                )
+            } else {
+                (1.5 * rv, std::f64::consts::TAU * rd)
+            };
             x0[3] = speed * dir.cos();
             x0[4] = speed * dir.sin();
             x0[5] = 0.3 * (rt - 0.5);

@@ -39,28 +39,46 @@ from safetensors import safe_open  # noqa: E402
 from humanflow_ref import HumanFlow, policy_act  # noqa: E402
 from humanflow_ref.config import FORMAT_VERSION, default_config, small_config  # noqa: E402
 
+sys.path.insert(0, HERE)
+from train import export  # noqa: E402  (the same export step as the motion model's)
+
 
 def presets():
     """Policy configs by name: `paper` (SPEC §4) and `tiny` (for tests)."""
     return {"paper": default_config()["policy"], "tiny": small_config()["policy"]}
 
 
-def load_shards(folder):
-    files = sorted(f for f in os.listdir(folder) if f.startswith("policy-data") and f.endswith(".safetensors"))
-    if not files:
-        raise SystemExit(f"{folder}: no policy-data shards (run `humanflow make-policy-data`)")
+def load_shards(folders):
+    """Every shard of every folder (runs of make-policy-data, e.g. with other seeds); item
+    indices of later folders are offset so that windows stay apart."""
     parts = {k: [] for k in ("z_noisy", "z_scene", "state", "controls", "item")}
-    meta = None
-    for f in files:
-        with safe_open(os.path.join(folder, f), "np") as st:
-            m = st.metadata() or {}
-            if m.get("format") != "humanflow-policy-data":
-                raise SystemExit(f"{folder}/{f}: not a humanflow-policy-data shard (format {m.get('format')!r})")
-            meta = meta or m
-            if len(st.keys()) == 0 or st.get_tensor("item").shape[0] == 0:
-                continue
-            for k in parts:
-                parts[k].append(st.get_tensor(k))
+    meta, files, offset = None, [], 0
+    for folder in folders:
+        names = sorted(f for f in os.listdir(folder) if f.startswith("policy-data") and f.endswith(".safetensors"))
+        if not names:
+            raise SystemExit(f"{folder}: no policy-data shards (run `humanflow make-policy-data`)")
+        top = 0
+        for f in names:
+            files.append(os.path.join(folder, f))
+            with safe_open(os.path.join(folder, f), "np") as st:
+                m = st.metadata() or {}
+                if m.get("format") != "humanflow-policy-data":
+                    raise SystemExit(f"{folder}/{f}: not a humanflow-policy-data shard (format {m.get('format')!r})")
+                if meta is not None and (m.get("states"), m.get("samples")) != (meta.get("states"), meta.get("samples")):
+                    raise SystemExit(f"{folder}/{f}: {m.get('states')} states and {m.get('samples')} scenarios "
+                                     f"per window, the first shard has {meta.get('states')} and {meta.get('samples')}")
+                meta = meta or m
+                if len(st.keys()) == 0 or st.get_tensor("item").shape[0] == 0:
+                    continue
+                for k in parts:
+                    v = st.get_tensor(k)
+                    if k == "item":
+                        top = max(top, int(v.max()) + 1)
+                        v = v + offset
+                    parts[k].append(v)
+        # Whole windows: the next folder's first window starts on a window boundary.
+        states = int(meta.get("states", 1)) if meta else 1
+        offset += -(-top // states) * states
     if not parts["item"]:
         raise SystemExit(f"{folder}: {len(files)} shard(s) but no item in them")
     out = {k: torch.from_numpy(np.concatenate(v)) for k, v in parts.items()}
@@ -115,7 +133,7 @@ def plot_losses(log_path, out_png):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--data", required=True, help="folder of make-policy-data shards")
+    ap.add_argument("--data", required=True, nargs="+", help="folder(s) of make-policy-data shards")
     ap.add_argument("--run-dir", "--run", dest="run", required=True)
     ap.add_argument("--preset", default="paper", choices=list(presets()))
     ap.add_argument("--steps", type=int, default=40000)
@@ -229,7 +247,7 @@ def main(argv=None):
     def record():
         return json.dumps({"trainer": "tools/train/train_policy.py",
                            "stages": {"policy": {"steps": step, "minutes": round(elapsed / 60, 1), "args": vars(a)}},
-                           "data": {"folder": os.path.abspath(a.data), "shards": len(files), "items": int(n_items),
+                           "data": {"folders": [os.path.abspath(d) for d in a.data], "shards": len(files), "items": int(n_items),
                                     "train_items": int(len(train_idx)), "val_items": int(len(val_idx)),
                                     "scenarios": int(n_s)}})
 
@@ -273,14 +291,6 @@ def main(argv=None):
         save()
         if a.export:
             export(a.run, a.export, record())
-
-
-def export(run, out, training):
-    sys.path.insert(0, os.path.dirname(HERE))
-    import export as exporter
-    rc = exporter.main([os.path.join(run, "model.pt"), "-o", out, "--training", training])
-    if rc:
-        raise SystemExit(f"export of {run}/model.pt failed")
 
 
 if __name__ == "__main__":
