@@ -97,7 +97,7 @@ fn draw(
     top.draw(&Text::new(
         title,
         (20, 12),
-        ("sans-serif", 20).into_font().color(&BLACK),
+        ("sans-serif", 17).into_font().color(&BLACK),
     ))?;
     let (left, right) = rest.split_horizontally(SIZE.0 / 2);
     // The side view looks across the start→goal line: its horizontal axis is the distance

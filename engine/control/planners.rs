@@ -11,14 +11,22 @@ use super::sim::{Plan, PlanInput, Planner, SimSettings};
 use crate::gpu::Gpu;
 use crate::model::HumanFlow;
 use crate::motion::skeleton::J;
-use crate::motion::window::{build_observation, Frame, Observation, WINDOW};
+use crate::motion::skeleton::{LEFT_HIP, LEFT_SHOULDER, PELVIS, RIGHT_HIP, RIGHT_SHOULDER};
+use crate::motion::window::{build_observation, Frame, Observation, WindowError, WINDOW};
+
+/// The joints that define the canonical frame (SPEC §1).
+const TORSO: [usize; 5] = [PELVIS, LEFT_HIP, RIGHT_HIP, LEFT_SHOULDER, RIGHT_SHOULDER];
 use crate::sampling::flow::ActPlan;
 use crate::tracking::TrackingMethod;
 use crate::Result;
 
 /// The observation of the last `t_obs` observed frames as a window (the first frame repeated
 /// before the clip's start; visibility as observed), the rest to be forecast: what the
-/// forecasting planners, the policy and its training data all build.
+/// forecasting planners and the policy build at every step.
+///
+/// Where the MAV's view hides the torso in every observed frame (no canonical frame, SPEC §1),
+/// the pelvis, hips and shoulders count as observed at the positions they were last seen at
+/// (what the distance-constraint baselines plan against), so that the planner still plans.
 pub fn observation_window(
     observed: &[Joints],
     visible: &[[bool; J]],
@@ -33,7 +41,7 @@ pub fn observation_window(
     let frames: Vec<Frame> = (0..WINDOW)
         .map(|k| observed[pick(k.min(t_obs.saturating_sub(1)))])
         .collect();
-    let vis: Vec<[bool; J]> = (0..WINDOW)
+    let mut vis: Vec<[bool; J]> = (0..WINDOW)
         .map(|k| {
             if k < t_obs {
                 visible[pick(k)]
@@ -42,7 +50,17 @@ pub fn observation_window(
             }
         })
         .collect();
-    Ok(build_observation(&frames, &vis, t_obs, mean)?)
+    match build_observation(&frames, &vis, t_obs, mean) {
+        Err(WindowError::NoReferenceFrame) => {
+            for v in vis.iter_mut().take(t_obs) {
+                for j in TORSO {
+                    v[j] = true;
+                }
+            }
+            Ok(build_observation(&frames, &vis, t_obs, mean)?)
+        }
+        other => Ok(other?),
+    }
 }
 
 /// Distance-constraint MPC against the model's forecasts: one sample (`dc-forecast`) or S

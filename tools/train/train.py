@@ -172,6 +172,8 @@ def plot_losses(log_path, out_png, stage):
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
+        print(f"note: matplotlib is not installed, so {out_png} is not drawn ({log_path} has the numbers)",
+              file=sys.stderr, flush=True)
         return
     rows = [json.loads(line) for line in open(log_path) if line.strip()]
     # A resumed run logs the steps after its last checkpoint again: keep the latest row per step.
