@@ -10,7 +10,7 @@
 //! planner over them and [`Summary`] makes its row of the table.
 
 use super::mav::MavModel;
-use super::mpc::{body_distance, Joints};
+use super::mpc::{body_distance, dist, Joints};
 use super::sim::{percentile, run_episode, Episode, EpisodeScene, Outcome, Planner, SimSettings};
 use crate::motion::clip::{MotionError, SkeletalClip};
 use crate::motion::protocol::{uniform, GaussianPoseNoise};
@@ -186,7 +186,7 @@ fn start_goal_across(
     // flight but does not wall the goal off (a wall between them would ask for a global
     // planner, which none of the planners is).
     if let Some(sc) = scene {
-        let len = dist3(start, goal);
+        let len = dist(start, goal);
         let n = (len / 0.1).ceil() as usize;
         for i in 0..=n {
             let f = i as f64 / n.max(1) as f64;
@@ -197,10 +197,6 @@ fn start_goal_across(
         }
     }
     Ok((start, goal))
-}
-
-fn dist3(a: [f64; 3], b: [f64; 3]) -> f64 {
-    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
 /// Draw `s.episodes` episodes over `clips` by seed (see the module). Every clip must have a

@@ -178,7 +178,8 @@ fn csc_rows(rows: &[(Vec<(usize, f64)>, f64)], n: usize) -> CscMatrix<f64> {
     CscMatrix::new(rows.len(), n, colptr, rowval, nzval)
 }
 
-fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+/// Euclidean distance of two points.
+pub(crate) fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 

@@ -19,7 +19,7 @@
 
 use super::mav::{MavModel, NX};
 pub use super::mpc::body_distance;
-use super::mpc::{solve, Joints, MpcSettings, ScenarioProblem};
+use super::mpc::{closest_on_segment, dist, solve, Joints, MpcSettings, ScenarioProblem};
 use crate::scene::esdf::Esdf;
 
 /// Simulation settings.
@@ -254,16 +254,7 @@ fn segment_distance(p0: [f64; 3], p1: [f64; 3], q0: [f64; 3], q1: [f64; 3]) -> f
     for i in 0..=16 {
         let t = i as f64 / 16.0;
         let p = [0, 1, 2].map(|a| p0[a] + (p1[a] - p0[a]) * t);
-        let d = [q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2]];
-        let l2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-        let u = if l2 > 0.0 {
-            (((p[0] - q0[0]) * d[0] + (p[1] - q0[1]) * d[1] + (p[2] - q0[2]) * d[2]) / l2)
-                .clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        let c = [0, 1, 2].map(|a| q0[a] + d[a] * u);
-        best = best.min(dist(p, c));
+        best = best.min(dist(p, closest_on_segment(p, q0, q1)));
     }
     best
 }
@@ -293,10 +284,6 @@ pub fn visible_joints(eye: [f64; 3], human: &Joints) -> [bool; 22] {
         }
     }
     vis
-}
-
-fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
-    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
 /// How an episode ended.
