@@ -42,6 +42,17 @@ shaders!(
         "prelude/linear_epilogue",
         "prelude/weights_f16"
     ],
+    "encoder_layer" = [
+        "encoder_layer",
+        "prelude/activations",
+        "prelude/weights_f32"
+    ],
+    "encoder_layer_f16" = [
+        "prelude/enable_f16",
+        "encoder_layer",
+        "prelude/activations",
+        "prelude/weights_f16"
+    ],
     "layer_norm" = ["layer_norm"],
     "attention" = ["attention"],
     "film" = ["film"],

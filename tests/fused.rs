@@ -162,11 +162,13 @@ fn encoder_layer_with_fused_film_matches_layer_then_film() {
     for (norm_first, act, batch, seq, d, heads, ff) in [
         (true, Activation::Gelu, 3, 12, 64, 4, 96),
         (false, Activation::Gelu, 2, 13, 96, 8, 200),
-        (true, Activation::Relu, 1, 7, 40, 5, 72),
+        (true, Activation::Relu, 2, 7, 40, 5, 72),
     ] {
         let w = EncoderLayerWeights::random(&mut r, d, ff);
         let x = r.vec(batch * seq * d, -1.0, 1.0);
-        let gb = r.vec(batch * 2 * d, -0.5, 0.5);
+        // One γβ row for every sample in the third case (the denoiser's shared scene).
+        let gb_rows = if seq == 7 { 1 } else { batch };
+        let gb = r.vec(gb_rows * 2 * d, -0.5, 0.5);
         let cfg = EncoderLayerConfig {
             d_model: d,
             heads,
@@ -175,9 +177,14 @@ fn encoder_layer_with_fused_film_matches_layer_then_film() {
             activation: act,
             eps: 1e-5,
         };
-        let layer = EncoderLayer::new(g, "layers.0", cfg, &w).unwrap();
+        let layer = EncoderLayer::unfused(g, "layers.0", cfg, &w).unwrap();
+        let one = EncoderLayer::new(g, "layers.0", cfg, &w).unwrap();
+        assert!(
+            one.is_fused(),
+            "d{d} h{heads} ff{ff}: the fused kernel covers it"
+        );
         let xt = upload("x", &[batch * seq, d], &x);
-        let gbt = upload("gb", &[batch, 2 * d], &gb);
+        let gbt = upload("gb", &[gb_rows, 2 * d], &gb);
         let fused = output("fused", &[batch * seq, d]);
         let mid = output("mid", &[batch * seq, d]);
         let unfused = output("unfused", &[batch * seq, d]);
@@ -197,6 +204,24 @@ fn encoder_layer_with_fused_film_matches_layer_then_film() {
             7 + 7 + 1,
             "{what}: a layer is 7 dispatches, FiLM included"
         );
+        // The one-dispatch layer with its FiLM against the same reference and the unfused pair.
+        let whole = output("whole", &[batch * seq, d]);
+        let mut q = Program::new();
+        one.record_film(g, &mut q, &xt, &whole, batch, seq, Some(&gbt))
+            .unwrap();
+        assert_eq!(
+            q.len(),
+            1,
+            "{what}: the fused layer is one dispatch, FiLM included"
+        );
+        check(
+            &format!("{what} (one dispatch)"),
+            &q,
+            &whole,
+            &film_host(&want, &gb, d, seq),
+            2e-5,
+        );
+        unfused_vs_fused(&format!("{what} (one dispatch)"), &whole, &unfused, &q);
     }
 }
 

@@ -11,3 +11,4 @@ pub mod policy_fused;
 pub mod scene_encoder;
 pub mod scope;
 pub mod transformer;
+pub mod transformer_fused;

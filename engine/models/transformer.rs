@@ -3,6 +3,7 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{Gpu, Program, Tensor};
+use crate::models::transformer_fused::FusedEncoderLayer;
 use crate::ops::linear::{Epilogue, Linear};
 use crate::ops::{attention, layer_norm::LayerNorm, Activation, Film};
 
@@ -48,10 +49,22 @@ pub struct EncoderLayerConfig {
     pub eps: f32,
 }
 
-/// One encoder layer, weights on the GPU.
+/// One encoder layer, weights on the GPU: the fused one-dispatch kernel
+/// ([`FusedEncoderLayer`]) where it covers the shapes, else the seven-dispatch path, which is
+/// also the tested reference ([`EncoderLayer::unfused`]).
 pub struct EncoderLayer {
     name: String,
     cfg: EncoderLayerConfig,
+    path: Path,
+}
+
+enum Path {
+    Fused(FusedEncoderLayer),
+    Unfused(Box<Unfused>),
+}
+
+/// The seven-dispatch path's weights: one launcher per sub-layer.
+struct Unfused {
     in_proj: Linear,
     out_proj: Linear,
     linear1: Linear,
@@ -60,25 +73,48 @@ pub struct EncoderLayer {
     norm2: LayerNorm,
 }
 
+fn check_heads(name: &str, cfg: &EncoderLayerConfig) -> Result<()> {
+    let d = cfg.d_model;
+    if cfg.heads == 0 || !d.is_multiple_of(cfg.heads) {
+        return Err(Error::shape(
+            name,
+            format!("d_model {d} does not divide into {} heads", cfg.heads),
+        ));
+    }
+    Ok(())
+}
+
 impl EncoderLayer {
-    /// Upload a layer's weights.
+    /// Upload a layer's weights, for the fused kernel where it covers the shapes.
     pub fn new(
         gpu: &Gpu,
         name: &str,
         cfg: EncoderLayerConfig,
         w: &EncoderLayerWeights,
     ) -> Result<Self> {
-        let d = cfg.d_model;
-        if cfg.heads == 0 || !d.is_multiple_of(cfg.heads) {
-            return Err(Error::shape(
-                name,
-                format!("d_model {d} does not divide into {} heads", cfg.heads),
-            ));
+        check_heads(name, &cfg)?;
+        match FusedEncoderLayer::new(gpu, name, cfg, w)? {
+            Some(f) => Ok(EncoderLayer {
+                name: name.into(),
+                cfg,
+                path: Path::Fused(f),
+            }),
+            None => Self::unfused(gpu, name, cfg, w),
         }
+    }
+
+    /// Upload a layer's weights for the seven-dispatch path (one kernel per sub-layer): the
+    /// reference of the fused kernel, and the path for shapes it does not cover.
+    pub fn unfused(
+        gpu: &Gpu,
+        name: &str,
+        cfg: EncoderLayerConfig,
+        w: &EncoderLayerWeights,
+    ) -> Result<Self> {
+        check_heads(name, &cfg)?;
+        let d = cfg.d_model;
         let p = |s: &str| format!("{name}.{s}");
-        Ok(EncoderLayer {
-            name: name.into(),
-            cfg,
+        let unfused = Unfused {
             in_proj: Linear::new(
                 gpu,
                 &p("self_attn.in_proj"),
@@ -117,7 +153,17 @@ impl EncoderLayer {
             )?,
             norm1: LayerNorm::new(gpu, &p("norm1"), &w.norm1.0, &w.norm1.1, d, cfg.eps)?,
             norm2: LayerNorm::new(gpu, &p("norm2"), &w.norm2.0, &w.norm2.1, d, cfg.eps)?,
+        };
+        Ok(EncoderLayer {
+            name: name.into(),
+            cfg,
+            path: Path::Unfused(Box::new(unfused)),
         })
+    }
+
+    /// Whether the layer runs as one fused dispatch.
+    pub fn is_fused(&self) -> bool {
+        matches!(self.path, Path::Fused(_))
     }
 
     /// The configuration.
@@ -139,10 +185,11 @@ impl EncoderLayer {
         self.record_film(gpu, program, x, out, batch, seq, None)
     }
 
-    /// Record the layer followed by a FiLM `[γ | β]` (the denoiser's scene conditioning), fused
-    /// into the layer's last kernel: the second norm (post-norm) or the feed-forward's output
-    /// projection with its residual (pre-norm). The residual adds of a pre-norm layer are the
-    /// addends of the output projections, so a layer is 7 dispatches either way, FiLM included.
+    /// Record the layer followed by a FiLM `[γ | β]` (the denoiser's scene conditioning): one
+    /// dispatch on the fused path; on the unfused path the FiLM is fused into the layer's last
+    /// kernel (the second norm (post-norm) or the feed-forward's output projection with its
+    /// residual (pre-norm)), and the residual adds of a pre-norm layer are the addends of the
+    /// output projections, so a layer is 7 dispatches either way, FiLM included.
     #[allow(clippy::too_many_arguments)]
     pub fn record_film(
         &self,
@@ -154,15 +201,19 @@ impl EncoderLayer {
         seq: usize,
         film: Option<&Tensor>,
     ) -> Result<()> {
+        let film = film.map(|gb| Film {
+            gamma_beta: gb,
+            rows_per_sample: seq,
+        });
+        let u = match &self.path {
+            Path::Fused(f) => return f.record(gpu, program, x, out, batch, seq, film),
+            Path::Unfused(u) => u,
+        };
         let c = &self.cfg;
         let (d, rows) = (c.d_model, batch * seq);
         let t = |s: &str, cols: usize| {
             Tensor::scratch(gpu, &format!("{}.{s}", self.name), &[rows, cols])
         };
-        let film = film.map(|gb| Film {
-            gamma_beta: gb,
-            rows_per_sample: seq,
-        });
         let qkv = t("qkv", 3 * d);
         let att = t("attention", d);
         let x1 = t("x1", d);
@@ -171,8 +222,8 @@ impl EncoderLayer {
         if c.norm_first {
             let n1 = t("norm1_out", d);
             let n2 = t("norm2_out", d);
-            self.norm1.record(gpu, program, x, None, &n1, rows)?;
-            self.in_proj.record(gpu, program, &n1, &qkv, rows)?;
+            u.norm1.record(gpu, program, x, None, &n1, rows)?;
+            u.in_proj.record(gpu, program, &n1, &qkv, rows)?;
             attention::record(
                 gpu,
                 program,
@@ -185,21 +236,21 @@ impl EncoderLayer {
                 d / c.heads,
             )?;
             // x1 = x + out_proj(attention), out = x1 + linear2(…): the residuals as addends.
-            self.out_proj
+            u.out_proj
                 .record_with_addend(gpu, program, &att, Some(x), &x1, rows)?;
-            self.norm2.record(gpu, program, &x1, None, &n2, rows)?;
-            self.linear1.record(gpu, program, &n2, &hidden, rows)?;
+            u.norm2.record(gpu, program, &x1, None, &n2, rows)?;
+            u.linear1.record(gpu, program, &n2, &hidden, rows)?;
             let epilogue = Epilogue {
                 addend: Some(&x1),
                 film,
                 ..Epilogue::default()
             };
-            self.linear2
+            u.linear2
                 .record_fused(gpu, program, &hidden, epilogue, out, rows)
         } else {
             let sa = t("self_attention", d);
             let ffo = t("ff_out", d);
-            self.in_proj.record(gpu, program, x, &qkv, rows)?;
+            u.in_proj.record(gpu, program, x, &qkv, rows)?;
             attention::record(
                 gpu,
                 program,
@@ -211,11 +262,11 @@ impl EncoderLayer {
                 c.heads,
                 d / c.heads,
             )?;
-            self.out_proj.record(gpu, program, &att, &sa, rows)?;
-            self.norm1.record(gpu, program, &sa, Some(x), &x1, rows)?;
-            self.linear1.record(gpu, program, &x1, &hidden, rows)?;
-            self.linear2.record(gpu, program, &hidden, &ffo, rows)?;
-            self.norm2
+            u.out_proj.record(gpu, program, &att, &sa, rows)?;
+            u.norm1.record(gpu, program, &sa, Some(x), &x1, rows)?;
+            u.linear1.record(gpu, program, &x1, &hidden, rows)?;
+            u.linear2.record(gpu, program, &hidden, &ffo, rows)?;
+            u.norm2
                 .record_film(gpu, program, &ffo, Some(&x1), film, out, rows)
         }
     }

@@ -57,6 +57,25 @@ impl Tiling {
     }
 }
 
+/// Upload repacked vec4 weights (`repack_columns` layout) as the weights preludes read them:
+/// f16 where the adapter and [`crate::gpu::F16Weights`] say so (then true), else f32.
+pub(crate) fn upload_weights4(gpu: &Gpu, name: &str, w4: &[f32]) -> Result<(Tensor, bool)> {
+    if !gpu.f16_weights_for(w4) {
+        return Ok((Tensor::from_f32(gpu, name, &[w4.len()], w4)?, false));
+    }
+    // Pairs of f16 in u32 words (little-endian, as WGSL's array<vec4<f16>> reads them).
+    crate::gpu::check_finite(name, w4)?;
+    let words: Vec<u32> = w4
+        .chunks(2)
+        .map(|p| {
+            let lo = half::f16::from_f32(p[0]).to_bits() as u32;
+            let hi = half::f16::from_f32(p[1]).to_bits() as u32;
+            lo | (hi << 16)
+        })
+        .collect();
+    Ok((Tensor::from_u32(gpu, name, &[words.len()], &words)?, true))
+}
+
 impl Linear {
     /// Upload a layer. `weight` is PyTorch's `[out, in]`, `bias` `[out]` or none.
     pub fn new(
@@ -80,22 +99,7 @@ impl Linear {
         }
         let w4 = repack_columns(weight, out_features, in_features);
         let b4 = pad_bias(bias, out_features);
-        let f16 = gpu.f16_weights_for(&w4);
-        let w4 = if f16 {
-            // Pairs of f16 in u32 words (little-endian, as WGSL's array<vec4<f16>> reads them).
-            crate::gpu::check_finite(&format!("{name}.weight"), &w4)?;
-            let words: Vec<u32> = w4
-                .chunks(2)
-                .map(|p| {
-                    let lo = half::f16::from_f32(p[0]).to_bits() as u32;
-                    let hi = half::f16::from_f32(p[1]).to_bits() as u32;
-                    lo | (hi << 16)
-                })
-                .collect();
-            Tensor::from_u32(gpu, &format!("{name}.weight"), &[words.len()], &words)?
-        } else {
-            Tensor::from_f32(gpu, &format!("{name}.weight"), &[w4.len()], &w4)?
-        };
+        let (w4, f16) = upload_weights4(gpu, &format!("{name}.weight"), &w4)?;
         Ok(Linear {
             f16,
             name: name.into(),
