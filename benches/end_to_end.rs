@@ -115,26 +115,28 @@ fn stages(gpu: &Gpu, program: &Program, steps: usize) {
             "one denoiser step",
             den / steps as f64
         );
-        // Each step: its denoiser dispatches up to and including its sampler update.
+        // Each step: its denoiser dispatches up to and including its sampler update (one
+        // dispatch where the step is fused).
         let mut per_step = Vec::new();
         let mut acc = 0.0;
         for d in &t.dispatches {
-            if d.label.starts_with("denoiser") {
+            if d.label.starts_with("denoiser.step") {
+                per_step.push(acc + d.micros);
+                acc = 0.0;
+            } else if d.label.starts_with("denoiser") {
                 acc += d.micros;
             } else if d.label.starts_with("sample.step") {
-                per_step.push((
-                    d.label.trim_start_matches("sample.step").to_string(),
-                    acc + d.micros,
-                ));
+                per_step.push(acc + d.micros);
                 acc = 0.0;
             }
         }
         if acc > 0.0 {
-            per_step.push(("0".into(), acc));
+            per_step.push(acc);
         }
         let list: Vec<String> = per_step
             .iter()
-            .map(|(t, us)| format!("t={t}: {:.1} ms", us / 1e3))
+            .enumerate()
+            .map(|(i, us)| format!("{}: {:.1} ms", i + 1, us / 1e3))
             .collect();
         println!("    steps: {}", list.join(", "));
     }

@@ -37,7 +37,7 @@ fn case(
         activation: act,
         eps: 1e-5,
     };
-    let fused = EncoderLayer::new(gpu(), "layers.0", cfg, &w).unwrap();
+    let fused = EncoderLayer::fused(gpu(), "layers.0", cfg, &w).unwrap();
     assert_eq!(
         fused.is_fused(),
         FusedEncoderLayer::supports(&cfg),
@@ -101,6 +101,8 @@ fn awkward_sizes() {
     case(3, 13, 20, 5, 36, false, Activation::Gelu);
     case(2, 7, 24, 2, 44, true, Activation::Gelu);
     case(4, 1, 8, 2, 12, false, Activation::Relu);
+    // The small fixture's post-norm shape.
+    case(1, 12, 64, 4, 96, false, Activation::Relu);
     case(1, 3, 8, 2, 12, true, Activation::Relu);
 }
 

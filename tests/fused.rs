@@ -178,7 +178,7 @@ fn encoder_layer_with_fused_film_matches_layer_then_film() {
             eps: 1e-5,
         };
         let layer = EncoderLayer::unfused(g, "layers.0", cfg, &w).unwrap();
-        let one = EncoderLayer::new(g, "layers.0", cfg, &w).unwrap();
+        let one = EncoderLayer::fused(g, "layers.0", cfg, &w).unwrap();
         assert!(
             one.is_fused(),
             "d{d} h{heads} ff{ff}: the fused kernel covers it"
@@ -258,8 +258,8 @@ fn planned_denoiser_step_matches_the_per_sample_step() {
                 .record_step(g, &mut p, &cond, &x, &ti, batch, tok)
                 .unwrap();
             let step = &den.step_constants(g, &[t], tok).unwrap()[0];
-            let b = den
-                .record_planned_step(g, &mut p, &cond, &x, step, batch, tok)
+            let (b, _) = den
+                .record_planned_step(g, &mut p, &cond, &x, step, None, batch, tok)
                 .unwrap();
             p.keep(&a);
             p.keep(&b);
@@ -271,6 +271,103 @@ fn planned_denoiser_step_matches_the_per_sample_step() {
                 &want,
                 1e-5,
             );
+        }
+    }
+}
+
+/// The whole denoising step as one dispatch (input projection, every layer with its FiLM,
+/// output projection, DDPM posterior) against the per-layer path on the same weights, on both
+/// fixtures: x̂0 and the next x_t, with noise, without, and the last step without an update;
+/// and the per-sample-timestep step.
+#[test]
+fn fused_denoiser_step_matches_the_per_layer_step() {
+    use humanflow::models::denoiser::Denoiser;
+    use humanflow::models::scope::Scope;
+    use humanflow::ops::sampler::DdpmStep;
+    let g = gpu();
+    let mut r = rng("fused denoiser step");
+    for fixture in ["small/model.safetensors", "paper/model.safetensors.gz"] {
+        let path = format!("{}/tests/fixtures/{fixture}", env!("CARGO_MANIFEST_DIR"));
+        let w = humanflow::weights::Weights::load(&path).unwrap();
+        let model = humanflow::HumanFlow::load(g, &w).unwrap();
+        let m = model.motion().unwrap();
+        let c = m.config();
+        let fused = &Denoiser::load_fused(g, &Scope::new(&w, "denoiser"), c).unwrap();
+        assert!(fused.is_fused(), "{fixture}: the kernel covers the fixture");
+        let layers = Denoiser::load_unfused(g, &Scope::new(&w, "denoiser"), c).unwrap();
+        assert!(!layers.is_fused());
+        let (batch, tok, d) = (3, c.latent_tokens, c.latent_dim);
+        let ds = c.scene_encoder.out_features;
+        let zn = upload(
+            "z_noisy",
+            &[batch, tok, d],
+            &r.vec(batch * tok * d, -1.0, 1.0),
+        );
+        let x = upload("x_t", &[batch, tok, d], &r.vec(batch * tok * d, -1.5, 1.5));
+        let eps = upload("eps", &[batch, tok, d], &r.vec(batch * tok * d, -2.0, 2.0));
+        for scene_rows in [1, batch] {
+            let zs = upload(
+                "z_scene",
+                &[scene_rows, ds],
+                &r.vec(scene_rows * ds, -1.0, 1.0),
+            );
+            let ts = &c.diffusion.inference_timesteps;
+            let (t, t_s) = (ts[1], ts[2]);
+            let ab = m.alphas_cumprod();
+            for (what, update) in [
+                (
+                    "noise",
+                    Some((DdpmStep::new(ab[t], ab[t_s], true), Some(&eps))),
+                ),
+                (
+                    "no noise",
+                    Some((DdpmStep::new(ab[t], ab[t_s], false), None)),
+                ),
+                ("no update", None),
+            ] {
+                let mut outs = Vec::new();
+                for den in [fused, &layers] {
+                    let mut p = Program::new();
+                    let cond = den
+                        .record_conditioning(g, &mut p, &zn, &zs, batch, tok)
+                        .unwrap();
+                    let step = &den.step_constants(g, &[t], tok).unwrap()[0];
+                    let (x0, next) = den
+                        .record_planned_step(g, &mut p, &cond, &x, step, update, batch, tok)
+                        .unwrap();
+                    assert_eq!(next.is_some(), update.is_some());
+                    let ti = Tensor::from_u32(g, "t", &[batch], &vec![t as u32; batch]).unwrap();
+                    let per_sample = den
+                        .record_step(g, &mut p, &cond, &x, &ti, batch, tok)
+                        .unwrap();
+                    for o in [&x0, &per_sample].into_iter().chain(next.as_ref()) {
+                        p.keep(o);
+                    }
+                    p.run(g).unwrap();
+                    let read = |t: &Tensor| t.read_f32(g).unwrap();
+                    outs.push((read(&x0), next.as_ref().map(read), read(&per_sample)));
+                    if den.is_fused() {
+                        let steps = p
+                            .labels()
+                            .filter(|l| l.starts_with("denoiser.step"))
+                            .count();
+                        assert_eq!(steps, 2, "{fixture}: one dispatch per step");
+                    }
+                }
+                let f64s = |v: &[f32]| v.iter().map(|&v| v as f64).collect::<Vec<_>>();
+                let what = format!("{fixture} {what}, {scene_rows} scene rows");
+                let (a, b) = (&outs[0], &outs[1]);
+                check_values(&format!("{what}: fused x̂0"), &a.0, &f64s(&b.0), 1e-5);
+                if let (Some(an), Some(bn)) = (&a.1, &b.1) {
+                    check_values(&format!("{what}: fused x_s"), an, &f64s(bn), 1e-5);
+                }
+                check_values(
+                    &format!("{what}: fused per-sample step"),
+                    &a.2,
+                    &f64s(&b.2),
+                    1e-5,
+                );
+            }
         }
     }
 }

@@ -7,9 +7,12 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{Gpu, Program, Tensor};
+use crate::models::denoiser_fused::{FusedDenoiser, HeadAddends};
 use crate::models::scope::Scope;
 use crate::models::transformer::EncoderLayer;
+use crate::models::transformer_fused::fusion_wanted;
 use crate::ops::linear::{Epilogue, Linear};
+use crate::ops::sampler::{self, DdpmStep};
 use crate::ops::{columns, elementwise, embedding, Activation};
 use crate::weights::MotionConfig;
 
@@ -18,12 +21,23 @@ pub struct Denoiser {
     latent_dim: usize,
     d_model: usize,
     train_steps: usize,
-    inp_x: Linear,
     inp_z: Linear,
     t_emb: Tensor,
     t_embed_dim: usize,
     t_mlp0: Linear,
     t_mlp2: Linear,
+    body: Body,
+}
+
+/// The step from the layers' input on: one fused dispatch, or kernel by kernel.
+enum Body {
+    Fused(Box<FusedDenoiser>),
+    Layers(Box<Layers>),
+}
+
+/// The per-layer path (the fused step's reference, and the path for shapes it does not cover).
+struct Layers {
+    inp_x: Linear,
     layers: Vec<EncoderLayer>,
     film: Vec<Linear>,
     out: Linear,
@@ -37,21 +51,33 @@ pub struct Conditioning {
 }
 
 impl Denoiser {
-    /// Load `denoiser`.
+    /// Load `denoiser`, with the whole step as one fused dispatch where
+    /// [`fusion_wanted`] says so and the kernel covers it.
     pub fn load(gpu: &Gpu, scope: &Scope, m: &MotionConfig) -> Result<Self> {
+        Self::load_with(gpu, scope, m, fusion_wanted(gpu)?)
+    }
+
+    /// Load `denoiser` with the whole step as one fused dispatch, on any adapter, where the
+    /// kernel covers it.
+    pub fn load_fused(gpu: &Gpu, scope: &Scope, m: &MotionConfig) -> Result<Self> {
+        Self::load_with(gpu, scope, m, true)
+    }
+
+    /// Load `denoiser` kernel by kernel (the fused step's reference).
+    pub fn load_unfused(gpu: &Gpu, scope: &Scope, m: &MotionConfig) -> Result<Self> {
+        Self::load_with(gpu, scope, m, false)
+    }
+
+    /// Whether a step runs as one fused dispatch.
+    pub fn is_fused(&self) -> bool {
+        matches!(self.body, Body::Fused(_))
+    }
+
+    fn load_with(gpu: &Gpu, scope: &Scope, m: &MotionConfig, fuse: bool) -> Result<Self> {
         let den = &m.denoiser;
         let (d, dm) = (m.latent_dim, den.transformer.d_model);
         let w = scope.get("inp.weight")?;
         let b = scope.get("inp.bias")?;
-        let inp_x = Linear::new(
-            gpu,
-            "denoiser.inp[x_t]",
-            &columns(w, dm, 2 * d, 0, d),
-            None,
-            d,
-            dm,
-            Activation::None,
-        )?;
         let inp_z = Linear::new(
             gpu,
             "denoiser.inp[z_noisy]",
@@ -61,27 +87,75 @@ impl Denoiser {
             dm,
             Activation::None,
         )?;
-        let film = if den.film {
-            (0..den.transformer.layers)
-                .map(|i| {
-                    scope.linear(
-                        gpu,
-                        &format!("film.{i}"),
-                        m.scene_encoder.out_features,
-                        2 * dm,
-                        Activation::None,
-                    )
-                })
-                .collect::<Result<_>>()?
+        let layers = den.transformer.layers;
+        let film_names: Vec<String> = if den.film {
+            (0..layers).map(|i| format!("film.{i}")).collect()
         } else {
             Vec::new()
+        };
+        let ds = m.scene_encoder.out_features;
+        let fused = if fuse {
+            let parts = (0..layers)
+                .map(|i| scope.encoder_layer_weights(&format!("layers.{i}"), &den.transformer))
+                .collect::<Result<Vec<_>>>()?;
+            let film = film_names
+                .iter()
+                .map(|f| {
+                    let s = scope.sub(f);
+                    Ok((s.get("weight")?, s.get("bias")?))
+                })
+                .collect::<Result<Vec<_>>>()?;
+            match parts.first() {
+                Some((cfg, _)) => FusedDenoiser::new(
+                    gpu,
+                    *cfg,
+                    &parts.iter().map(|(_, w)| w.clone()).collect::<Vec<_>>(),
+                    d,
+                    &columns(w, dm, 2 * d, 0, d),
+                    (scope.get("out.weight")?, scope.get("out.bias")?),
+                    &film,
+                    ds,
+                )?,
+                None => None,
+            }
+        } else {
+            None
+        };
+        let body = match fused {
+            Some(f) => Body::Fused(Box::new(f)),
+            None => Body::Layers(Box::new(Layers {
+                inp_x: Linear::new(
+                    gpu,
+                    "denoiser.inp[x_t]",
+                    &columns(w, dm, 2 * d, 0, d),
+                    None,
+                    d,
+                    dm,
+                    Activation::None,
+                )?,
+                layers: if fuse {
+                    scope.transformer(gpu, "layers", &den.transformer)?
+                } else {
+                    (0..layers)
+                        .map(|i| {
+                            let name = format!("layers.{i}");
+                            let (cfg, w) = scope.encoder_layer_weights(&name, &den.transformer)?;
+                            EncoderLayer::unfused(gpu, &scope.name(&name), cfg, &w)
+                        })
+                        .collect::<Result<_>>()?
+                },
+                film: film_names
+                    .iter()
+                    .map(|f| scope.linear(gpu, f, ds, 2 * dm, Activation::None))
+                    .collect::<Result<_>>()?,
+                out: scope.linear(gpu, "out", dm, d, Activation::None)?,
+            })),
         };
         let steps = m.diffusion.train_steps;
         Ok(Denoiser {
             latent_dim: d,
             d_model: dm,
             train_steps: steps,
-            inp_x,
             inp_z,
             t_emb: Tensor::from_f32(
                 gpu,
@@ -92,9 +166,7 @@ impl Denoiser {
             t_embed_dim: den.t_embed_dim,
             t_mlp0: scope.linear(gpu, "t_mlp.0", den.t_embed_dim, dm, Activation::Silu)?,
             t_mlp2: scope.linear(gpu, "t_mlp.2", dm, dm, Activation::None)?,
-            layers: scope.transformer(gpu, "layers", &den.transformer)?,
-            film,
-            out: scope.linear(gpu, "out", dm, d, Activation::None)?,
+            body,
         })
     }
 
@@ -124,10 +196,15 @@ impl Denoiser {
             ));
         }
         let mut gamma_beta = Vec::new();
-        for f in &self.film {
-            let gb = Tensor::scratch(gpu, "denoiser.film", &[scene_rows, 2 * self.d_model]);
-            f.record(gpu, program, z_scene, &gb, scene_rows)?;
-            gamma_beta.push(gb);
+        match &self.body {
+            Body::Fused(f) => gamma_beta.extend(f.record_film(gpu, program, z_scene, scene_rows)?),
+            Body::Layers(l) => {
+                for f in &l.film {
+                    let gb = Tensor::scratch(gpu, "denoiser.film", &[scene_rows, 2 * self.d_model]);
+                    f.record(gpu, program, z_scene, &gb, scene_rows)?;
+                    gamma_beta.push(gb);
+                }
+            }
         }
         Ok(Conditioning { z_proj, gamma_beta })
     }
@@ -167,10 +244,23 @@ impl Denoiser {
         )?;
         let c2 = Tensor::scratch(gpu, "denoiser.cond_pe", &[rows, dm]);
         embedding::record_add_positional(gpu, program, "denoiser.pe", &c1, &c2, batch, tokens, dm)?;
+        let l = match &self.body {
+            Body::Fused(f) => {
+                let add = HeadAddends {
+                    z_proj: &c2,
+                    step: None,
+                };
+                let gb = cond.gamma_beta.first();
+                return Ok(f
+                    .record_step(gpu, program, x_t, add, gb, None, batch, tokens)?
+                    .0);
+            }
+            Body::Layers(l) => l,
+        };
         let h = Tensor::scratch(gpu, "denoiser.h", &[rows, dm]);
-        self.inp_x
+        l.inp_x
             .record_with_addend(gpu, program, x_t, Some(&c2), &h, rows)?;
-        self.record_layers_and_out(gpu, program, cond, h, batch, tokens)
+        self.record_layers_and_out(gpu, program, l, cond, h, batch, tokens)
     }
 
     /// The timestep part of a step's input, `t_mlp(t_emb[t])` + positional encoding
@@ -220,8 +310,10 @@ impl Denoiser {
     }
 
     /// Record one step of a planned loop: x̂0 = f(x_t, t) with the step's constant from
-    /// [`Denoiser::step_constants`]. The input projection adds W_z·z_noisy + b and that
-    /// constant in its epilogue, so a step is one kernel plus its layers and the output.
+    /// [`Denoiser::step_constants`], then with `update` (the step's coefficients and its ε
+    /// where it adds noise) the DDPM posterior x_s. Returns (x̂0, x_s). Fused, the whole step
+    /// is one dispatch; kernel by kernel, the input projection adds W_z·z_noisy + b and that
+    /// constant in its epilogue, then the layers, the output and the posterior.
     #[allow(clippy::too_many_arguments)]
     pub fn record_planned_step(
         &self,
@@ -230,9 +322,21 @@ impl Denoiser {
         cond: &Conditioning,
         x_t: &Tensor,
         step: &Tensor,
+        update: Option<(DdpmStep, Option<&Tensor>)>,
         batch: usize,
         tokens: usize,
-    ) -> Result<Tensor> {
+    ) -> Result<(Tensor, Option<Tensor>)> {
+        let l = match &self.body {
+            Body::Fused(f) => {
+                let add = HeadAddends {
+                    z_proj: &cond.z_proj,
+                    step: Some(step),
+                };
+                let gb = cond.gamma_beta.first();
+                return f.record_step(gpu, program, x_t, add, gb, update, batch, tokens);
+            }
+            Body::Layers(l) => l,
+        };
         let rows = batch * tokens;
         let h = Tensor::scratch(gpu, "denoiser.h", &[rows, self.d_model]);
         let epilogue = Epilogue {
@@ -240,9 +344,24 @@ impl Denoiser {
             row_addend: Some((step, tokens)),
             film: None,
         };
-        self.inp_x
+        l.inp_x
             .record_fused(gpu, program, x_t, epilogue, &h, rows)?;
-        self.record_layers_and_out(gpu, program, cond, h, batch, tokens)
+        let x0 = self.record_layers_and_out(gpu, program, l, cond, h, batch, tokens)?;
+        let Some((coef, eps)) = update else {
+            return Ok((x0, None));
+        };
+        let next = Tensor::scratch(gpu, "sample.x", &[batch, tokens, self.latent_dim]);
+        sampler::record_ddpm_posterior(
+            gpu,
+            program,
+            "sample.step",
+            coef,
+            &x0,
+            x_t,
+            eps.unwrap_or(&x0),
+            &next,
+        )?;
+        Ok((x0, Some(next)))
     }
 
     /// t_mlp(t_emb[t]) `[batch, d_model]` for one u32 timestep per row.
@@ -273,17 +392,19 @@ impl Denoiser {
     }
 
     /// The layers (FiLM fused into each) and the output projection from the layers' input h.
+    #[allow(clippy::too_many_arguments)]
     fn record_layers_and_out(
         &self,
         gpu: &Gpu,
         program: &mut Program,
+        l: &Layers,
         cond: &Conditioning,
         mut h: Tensor,
         batch: usize,
         tokens: usize,
     ) -> Result<Tensor> {
         let (dm, rows) = (self.d_model, batch * tokens);
-        for (i, layer) in self.layers.iter().enumerate() {
+        for (i, layer) in l.layers.iter().enumerate() {
             let out = Tensor::scratch(gpu, &format!("denoiser.layers.{i}.out"), &[rows, dm]);
             layer.record_film(
                 gpu,
@@ -297,7 +418,7 @@ impl Denoiser {
             h = out;
         }
         let x0 = Tensor::scratch(gpu, "denoiser.x0", &[batch, tokens, self.latent_dim]);
-        self.out.record(gpu, program, &h, &x0, rows)?;
+        l.out.record(gpu, program, &h, &x0, rows)?;
         Ok(x0)
     }
 }

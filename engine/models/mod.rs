@@ -5,6 +5,7 @@
 
 pub mod autoencoder;
 pub mod denoiser;
+pub mod denoiser_fused;
 pub mod humanflow;
 pub mod policy;
 pub mod policy_fused;

@@ -124,6 +124,16 @@ impl<'a> Scope<'a> {
         name: &str,
         t: &TransformerConfig,
     ) -> Result<EncoderLayer> {
+        let (cfg, w) = self.encoder_layer_weights(name, t)?;
+        EncoderLayer::new(gpu, &self.name(name), cfg, &w)
+    }
+
+    /// The host weights and shape of the `nn.TransformerEncoderLayer` under `name`.
+    pub fn encoder_layer_weights(
+        &self,
+        name: &str,
+        t: &TransformerConfig,
+    ) -> Result<(EncoderLayerConfig, EncoderLayerWeights)> {
         let s = self.sub(name);
         let v = |n: &str| s.get(n).map(<[f32]>::to_vec);
         let w = EncoderLayerWeights {
@@ -152,7 +162,7 @@ impl<'a> Scope<'a> {
             })?,
             eps: t.layer_norm_eps as f32,
         };
-        EncoderLayer::new(gpu, &s.prefix, cfg, &w)
+        Ok((cfg, w))
     }
 
     /// The `layers` layers of a transformer stack under `name.{i}`.

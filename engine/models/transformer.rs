@@ -3,7 +3,7 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{Gpu, Program, Tensor};
-use crate::models::transformer_fused::FusedEncoderLayer;
+use crate::models::transformer_fused::{fusion_wanted, FusedEncoderLayer};
 use crate::ops::linear::{Epilogue, Linear};
 use crate::ops::{attention, layer_norm::LayerNorm, Activation, Film};
 
@@ -85,8 +85,24 @@ fn check_heads(name: &str, cfg: &EncoderLayerConfig) -> Result<()> {
 }
 
 impl EncoderLayer {
-    /// Upload a layer's weights, for the fused kernel where it covers the shapes.
+    /// Upload a layer's weights: for the fused kernel where [`fusion_wanted`] says so and
+    /// the kernel covers the shapes, else for the seven-dispatch path.
     pub fn new(
+        gpu: &Gpu,
+        name: &str,
+        cfg: EncoderLayerConfig,
+        w: &EncoderLayerWeights,
+    ) -> Result<Self> {
+        if fusion_wanted(gpu)? {
+            Self::fused(gpu, name, cfg, w)
+        } else {
+            Self::unfused(gpu, name, cfg, w)
+        }
+    }
+
+    /// Upload a layer's weights for the fused kernel, on any adapter, where it covers the
+    /// shapes (else for the seven-dispatch path).
+    pub fn fused(
         gpu: &Gpu,
         name: &str,
         cfg: EncoderLayerConfig,

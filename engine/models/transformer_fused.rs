@@ -10,6 +10,24 @@ use crate::models::transformer::{EncoderLayerConfig, EncoderLayerWeights};
 use crate::ops::linear::upload_weights4;
 use crate::ops::{expect_distinct, expect_numel, repack_columns, Film};
 
+/// Whether layers and denoising steps are recorded fused: `HUMANFLOW_FUSED` = `always`,
+/// `never`, or `auto` (unset: the default), which fuses on hardware adapters and not on CPU
+/// adapters. On lavapipe the fused kernels run one workgroup per sample on one CPU thread each
+/// and a whole track+forecast took 8.9 s against 2.2 s kernel by kernel (`examples` timing,
+/// this project's 2-core machine), so `auto` keeps the unfused path there; on a GPU the fused
+/// path is 55 dispatches instead of 855 for the paper-size plan with 10 samples.
+pub fn fusion_wanted(gpu: &Gpu) -> Result<bool> {
+    match std::env::var("HUMANFLOW_FUSED").as_deref() {
+        Err(_) | Ok("auto") => Ok(!gpu.is_software()),
+        Ok("always") => Ok(true),
+        Ok("never") => Ok(false),
+        Ok(other) => Err(Error::Input {
+            call: "HUMANFLOW_FUSED".into(),
+            problem: format!("{other:?}: use always, never or auto"),
+        }),
+    }
+}
+
 /// One encoder layer's weights packed for the fused kernel.
 pub struct FusedEncoderLayer {
     name: String,
@@ -21,12 +39,6 @@ pub struct FusedEncoderLayer {
     /// P_N2G, P_N2B.
     offsets: [u32; 12],
 }
-
-/// The override names of [`FusedEncoderLayer::offsets`], in order.
-const OFFSET_NAMES: [&str; 12] = [
-    "W_QKV", "W_OUT", "W_L1", "W_L2", "P_QKV", "P_OUT", "P_L1", "P_L2", "P_N1G", "P_N1B", "P_N2G",
-    "P_N2B",
-];
 
 impl FusedEncoderLayer {
     /// Whether the fused kernel covers `cfg`: every width (d, the feed-forward, a head) a
@@ -40,56 +52,19 @@ impl FusedEncoderLayer {
             && (d / cfg.heads).is_multiple_of(4)
     }
 
-    /// Pack and upload a layer; `None` where [`FusedEncoderLayer::supports`] says no.
+    /// Pack and upload a layer; `None` where [`FusedEncoderLayer::supports`] says no or the
+    /// adapter binds fewer than the kernel's 10 storage buffers.
     pub(crate) fn new(
         gpu: &Gpu,
         name: &str,
         cfg: EncoderLayerConfig,
         w: &EncoderLayerWeights,
     ) -> Result<Option<Self>> {
-        if !Self::supports(&cfg) {
+        if !Self::supports(&cfg) || !adapter_binds_enough(gpu) {
             return Ok(None);
         }
-        let (d, ff) = (cfg.d_model, cfg.ff);
-        let mut weights: Vec<f32> = Vec::new();
-        let mut offsets = [0u32; 12];
-        let matrices: [(&[f32], usize, usize); 4] = [
-            (&w.in_proj_weight, 3 * d, d),
-            (&w.out_proj_weight, d, d),
-            (&w.linear1_weight, ff, d),
-            (&w.linear2_weight, d, ff),
-        ];
-        for (i, (m, out, inp)) in matrices.into_iter().enumerate() {
-            if m.len() != out * inp {
-                return Err(Error::shape(
-                    name,
-                    format!("matrix {i} has {} values, expected {out}×{inp}", m.len()),
-                ));
-            }
-            offsets[i] = vec4_offset(name, weights.len())?;
-            weights.extend(repack_columns(m, out, inp));
-        }
-        let mut small: Vec<f32> = Vec::new();
-        let vectors: [(&[f32], usize); 8] = [
-            (&w.in_proj_bias, 3 * d),
-            (&w.out_proj_bias, d),
-            (&w.linear1_bias, ff),
-            (&w.linear2_bias, d),
-            (&w.norm1.0, d),
-            (&w.norm1.1, d),
-            (&w.norm2.0, d),
-            (&w.norm2.1, d),
-        ];
-        for (i, (v, n)) in vectors.into_iter().enumerate() {
-            if v.len() != n {
-                return Err(Error::shape(
-                    name,
-                    format!("vector {i} has {} values, expected {n}", v.len()),
-                ));
-            }
-            offsets[4 + i] = vec4_offset(name, small.len())?;
-            small.extend_from_slice(v);
-        }
+        let (mut weights, mut small) = (Vec::new(), Vec::new());
+        let offsets = pack_layer(name, &cfg, w, &mut weights, &mut small)?;
         let (w4, f16) = upload_weights4(gpu, &format!("{name}.fused.weights"), &weights)?;
         let p4 = Tensor::from_f32(
             gpu,
@@ -152,29 +127,8 @@ impl FusedEncoderLayer {
             &format!("{}.fused.scratch", self.name),
             &[batch * Self::scratch_floats(c, seq)],
         );
-        let u = |v: usize| v as u32;
-        let mut key = PipelineKey::new(
-            if self.f16 {
-                "encoder_layer_f16"
-            } else {
-                "encoder_layer"
-            },
-            "main",
-        )
-        .with("T", u(seq))
-        .with("D", u(c.d_model))
-        .with("H", u(c.heads))
-        .with("FF", u(c.ff))
-        .with("NORM_FIRST", c.norm_first)
-        .with("ACT", c.activation.code())
-        .with("EPS", c.eps)
-        .with("ROWS", rows_per_tile(gpu, seq));
-        for (name, &v) in OFFSET_NAMES.iter().zip(&self.offsets) {
-            key = key.with(name, v);
-        }
-        if let Some(gb_rows) = film_rows {
-            key = key.with("HAS_FILM", true).with("FILM_ROWS", u(gb_rows));
-        }
+        let key = layer_key(gpu, "layer_main", c, self.f16, seq, film_rows);
+        let plan = Plan::layers(c, self.offsets, seq, [1, 0, 0, (2 * c.d_model / 4) as u32]);
         let film_binding = film.map_or(&self.p4, |f| f.gamma_beta);
         program.dispatch(
             gpu,
@@ -187,8 +141,14 @@ impl FusedEncoderLayer {
                 Binding::Tensor(out),
                 Binding::Tensor(&scratch),
                 Binding::Tensor(film_binding),
+                // The head's and tail's bindings, which `layer_main` does not have.
+                Binding::Unused,
+                Binding::Unused,
+                Binding::Unused,
+                Binding::Unused,
+                Binding::Uniform(bytemuck::bytes_of(&plan)),
             ],
-            [u(batch), 1, 1],
+            [batch as u32, 1, 1],
         )
     }
 }
@@ -196,7 +156,7 @@ impl FusedEncoderLayer {
 /// Rows of a register tile: a divisor of `seq` near the linear kernels' tile (8 on CPU
 /// adapters, 4 on GPUs; see `Tiling::for_layer`), so that no tile computes rows past the
 /// sample's end where that is possible.
-fn rows_per_tile(gpu: &Gpu, seq: usize) -> u32 {
+pub(crate) fn rows_per_tile(gpu: &Gpu, seq: usize) -> u32 {
     let top = if gpu.is_software() { 8 } else { 4 };
     let best = (1..=top.min(seq.max(1)))
         .rev()
@@ -208,6 +168,129 @@ fn rows_per_tile(gpu: &Gpu, seq: usize) -> u32 {
     } else {
         best as u32
     }
+}
+
+/// Append a layer's four matrices (transposed vec4 columns) to `weights` and its biases and
+/// norms to `small`; returns the vec4 offsets W_QKV, W_OUT, W_L1, W_L2, P_QKV, P_OUT, P_L1,
+/// P_L2, P_N1G, P_N1B, P_N2G, P_N2B (`shaders/encoder_layer.wgsl`) relative to the block starts.
+pub(crate) fn pack_layer(
+    name: &str,
+    cfg: &EncoderLayerConfig,
+    w: &EncoderLayerWeights,
+    weights: &mut Vec<f32>,
+    small: &mut Vec<f32>,
+) -> Result<[u32; 12]> {
+    let (d, ff) = (cfg.d_model, cfg.ff);
+    let (w0, s0) = (weights.len(), small.len());
+    let mut offsets = [0u32; 12];
+    let matrices: [(&[f32], usize, usize); 4] = [
+        (&w.in_proj_weight, 3 * d, d),
+        (&w.out_proj_weight, d, d),
+        (&w.linear1_weight, ff, d),
+        (&w.linear2_weight, d, ff),
+    ];
+    for (i, (m, out, inp)) in matrices.into_iter().enumerate() {
+        if m.len() != out * inp {
+            return Err(Error::shape(
+                name,
+                format!("matrix {i} has {} values, expected {out}×{inp}", m.len()),
+            ));
+        }
+        offsets[i] = vec4_offset(name, weights.len() - w0)?;
+        weights.extend(repack_columns(m, out, inp));
+    }
+    let vectors: [(&[f32], usize); 8] = [
+        (&w.in_proj_bias, 3 * d),
+        (&w.out_proj_bias, d),
+        (&w.linear1_bias, ff),
+        (&w.linear2_bias, d),
+        (&w.norm1.0, d),
+        (&w.norm1.1, d),
+        (&w.norm2.0, d),
+        (&w.norm2.1, d),
+    ];
+    for (i, (v, n)) in vectors.into_iter().enumerate() {
+        if v.len() != n {
+            return Err(Error::shape(
+                name,
+                format!("vector {i} has {} values, expected {n}", v.len()),
+            ));
+        }
+        offsets[4 + i] = vec4_offset(name, small.len() - s0)?;
+        small.extend_from_slice(v);
+    }
+    Ok(offsets)
+}
+
+/// The pipeline of the fused kernel for a layer's norm placement and activation, a sequence
+/// length (its register tile) and a FiLM; shapes and offsets are in the [`Plan`].
+pub(crate) fn layer_key(
+    gpu: &Gpu,
+    entry: &'static str,
+    cfg: &EncoderLayerConfig,
+    f16: bool,
+    seq: usize,
+    film_rows: Option<usize>,
+) -> PipelineKey {
+    let u = |v: usize| v as u32;
+    let shader = if f16 {
+        "encoder_layer_f16"
+    } else {
+        "encoder_layer"
+    };
+    let mut key = PipelineKey::new(shader, entry)
+        .with("NORM_FIRST", cfg.norm_first)
+        .with("ACT", cfg.activation.code())
+        .with("EPS", cfg.eps)
+        .with("ROWS", rows_per_tile(gpu, seq));
+    if let Some(gb_rows) = film_rows {
+        key = key.with("HAS_FILM", true).with("FILM_ROWS", u(gb_rows));
+    }
+    key
+}
+
+/// The kernel's uniform `Plan` (shaders/encoder_layer.wgsl).
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
+pub(crate) struct Plan {
+    /// Layers, vec4 of weights per layer, vec4 of vectors per layer, vec4 per γβ row.
+    pub layers: [u32; 4],
+    /// On, weights, bias, unused.
+    pub head: [u32; 4],
+    /// On, weights, bias, add noise.
+    pub tail: [u32; 4],
+    /// c_x0, c_xt, σ, unused.
+    pub coef: [f32; 4],
+    /// T, D, H, FF.
+    pub dims: [u32; 4],
+    /// The vec4 offsets within a layer's blocks, as [`pack_layer`] returns them.
+    pub offsets: [u32; 12],
+    /// The latent width (head input, tail output), unused ×3.
+    pub misc: [u32; 4],
+}
+
+impl Plan {
+    /// The plan of `layers` layers of `cfg` packed at `offsets`, for `seq` tokens, without a
+    /// head or a tail; γβ rows of `film_row4` vec4.
+    pub(crate) fn layers(
+        cfg: &EncoderLayerConfig,
+        offsets: [u32; 12],
+        seq: usize,
+        layers: [u32; 4],
+    ) -> Self {
+        let u = |v: usize| v as u32;
+        Plan {
+            layers,
+            dims: [u(seq), u(cfg.d_model), u(cfg.heads), u(cfg.ff)],
+            offsets,
+            ..Plan::default()
+        }
+    }
+}
+
+/// The fused kernel needs 10 storage buffers per stage.
+pub(crate) fn adapter_binds_enough(gpu: &Gpu) -> bool {
+    gpu.report().limits.max_storage_buffers_per_shader_stage >= 10
 }
 
 fn vec4_offset(name: &str, floats: usize) -> Result<u32> {

@@ -98,25 +98,18 @@ pub(crate) fn record_loop(
     // The timestep embedding and positional encoding of every step: computed once, here.
     let constants = den.step_constants(gpu, ts, tokens)?;
     for (i, (&t, step)) in ts.iter().zip(&constants).enumerate() {
-        x0 = den.record_planned_step(gpu, program, &cond, &x, step, samples, tokens)?;
         let ab_s = if i + 1 < ts.len() { ab[ts[i + 1]] } else { 1.0 };
-        let step = sampler::DdpmStep::new(ab[t], ab_s, t > 0);
-        if i + 1 == ts.len() && t == 0 {
-            break; // the posterior mean at t = 0 is x̂0 itself
+        // The posterior mean at t = 0 is x̂0 itself: the last step has no update.
+        let update = (i + 1 < ts.len() || t != 0).then(|| {
+            let coef = sampler::DdpmStep::new(ab[t], ab_s, t > 0);
+            (coef, (t > 0).then(|| &noise[i + 1]))
+        });
+        let (x0_t, next) =
+            den.record_planned_step(gpu, program, &cond, &x, step, update, samples, tokens)?;
+        x0 = x0_t;
+        if let Some(next) = next {
+            x = next;
         }
-        let next = Tensor::scratch(gpu, "sample.x", &[samples, tokens, d]);
-        let eps = if t > 0 { &noise[i + 1] } else { &x0 };
-        sampler::record_ddpm_posterior(
-            gpu,
-            program,
-            &format!("sample.step{t}"),
-            step,
-            &x0,
-            &x,
-            eps,
-            &next,
-        )?;
-        x = next;
         debug_assert_eq!(x.numel(), n);
     }
     let latent = if ts.last() == Some(&0) { x0 } else { x };
