@@ -266,6 +266,44 @@ fn main() {
         );
         stages(&gpu, plan.program(), steps);
     }
+    // The fused path (what HUMANFLOW_FUSED=auto takes on hardware adapters) against the
+    // adapter's own choice, both in this process: the same weights loaded a second time with
+    // the variable forced.
+    let before = std::env::var("HUMANFLOW_FUSED").ok();
+    std::env::set_var("HUMANFLOW_FUSED", "always");
+    let fused_model = HumanFlow::load(&gpu, &w).unwrap();
+    match before {
+        Some(v) => std::env::set_var("HUMANFLOW_FUSED", v),
+        None => std::env::remove_var("HUMANFLOW_FUSED"),
+    }
+    let mut medians = Vec::new();
+    for (name, mm) in [("as loaded", m), ("fused", fused_model.motion().unwrap())] {
+        let plan = TrackForecastPlan::new(&gpu, mm, 10).unwrap();
+        let t0 = Instant::now();
+        plan.run(&gpu, &obs, &grid, 0).unwrap();
+        let first = t0.elapsed().as_secs_f64();
+        let times: Vec<f64> = (0..runs)
+            .map(|i| {
+                let t0 = Instant::now();
+                plan.run(&gpu, &obs, &grid, i as u64).unwrap();
+                t0.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        medians.push(median(times.clone()));
+        row(
+            format!("track+forecast, 10 samples, {name}"),
+            plan.program(),
+            times,
+        );
+        println!("    first run (pipeline compiles included): {first:.1} s");
+    }
+    if let [loaded, fused] = medians[..] {
+        println!(
+            "track+forecast, 10 samples: fused/as-loaded median wall-clock {:.2} (same process; fused on this adapter: {})",
+            fused / loaded,
+            m.denoiser().is_fused()
+        );
+    }
     if let Ok(policy) = model.policy() {
         let pc = policy.config().clone();
         let zn = rng.vec(pc.latent_tokens * pc.latent_dim, -1.0, 1.0);

@@ -12,10 +12,10 @@ use crate::ops::{expect_distinct, expect_numel, repack_columns, Film};
 
 /// Whether layers and denoising steps are recorded fused: `HUMANFLOW_FUSED` = `always`,
 /// `never`, or `auto` (unset: the default), which fuses on hardware adapters and not on CPU
-/// adapters. On lavapipe the fused kernels run one workgroup per sample on one CPU thread each
-/// and a whole track+forecast took 8.9 s against 2.2 s kernel by kernel (`examples` timing,
-/// this project's 2-core machine), so `auto` keeps the unfused path there; on a GPU the fused
-/// path is 55 dispatches instead of 855 for the paper-size plan with 10 samples.
+/// adapters. On lavapipe each workgroup (one sample) runs on one CPU thread, and the fused
+/// paper-size track+forecast with 10 samples took 1.67× the kernel-by-kernel wall-clock
+/// (`cargo bench --bench end_to_end`, both in one process), so `auto` keeps the unfused path
+/// there; the fused plan is 55 dispatches instead of 855.
 pub fn fusion_wanted(gpu: &Gpu) -> Result<bool> {
     match std::env::var("HUMANFLOW_FUSED").as_deref() {
         Err(_) | Ok("auto") => Ok(!gpu.is_software()),
