@@ -28,6 +28,14 @@ fn film_host(y: &[f64], gb: &[f32], width: usize, t: usize) -> Vec<f64> {
         .collect()
 }
 
+/// Both test fixtures (small and paper-size random weights).
+const FIXTURES: [&str; 2] = ["small/model.safetensors", "paper/model.safetensors.gz"];
+
+fn fixture_weights(fixture: &str) -> humanflow::weights::Weights {
+    let path = format!("{}/tests/fixtures/{fixture}", env!("CARGO_MANIFEST_DIR"));
+    humanflow::weights::Weights::load(&path).unwrap()
+}
+
 fn unfused_vs_fused(what: &str, fused: &Tensor, unfused: &Tensor, p: &Program) {
     p.run(gpu()).unwrap();
     let a = fused.read_f32(gpu()).unwrap();
@@ -231,9 +239,8 @@ fn encoder_layer_with_fused_film_matches_layer_then_film() {
 fn planned_denoiser_step_matches_the_per_sample_step() {
     let g = gpu();
     let mut r = rng("planned step");
-    for fixture in ["small/model.safetensors", "paper/model.safetensors.gz"] {
-        let path = format!("{}/tests/fixtures/{fixture}", env!("CARGO_MANIFEST_DIR"));
-        let w = humanflow::weights::Weights::load(&path).unwrap();
+    for fixture in FIXTURES {
+        let w = fixture_weights(fixture);
         let model = humanflow::HumanFlow::load(g, &w).unwrap();
         let m = model.motion().unwrap();
         let c = m.config();
@@ -286,9 +293,8 @@ fn fused_denoiser_step_matches_the_per_layer_step() {
     use humanflow::ops::sampler::DdpmStep;
     let g = gpu();
     let mut r = rng("fused denoiser step");
-    for fixture in ["small/model.safetensors", "paper/model.safetensors.gz"] {
-        let path = format!("{}/tests/fixtures/{fixture}", env!("CARGO_MANIFEST_DIR"));
-        let w = humanflow::weights::Weights::load(&path).unwrap();
+    for fixture in FIXTURES {
+        let w = fixture_weights(fixture);
         let model = humanflow::HumanFlow::load(g, &w).unwrap();
         let m = model.motion().unwrap();
         let c = m.config();
