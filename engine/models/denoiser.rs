@@ -105,11 +105,12 @@ impl Denoiser {
                     Ok((s.get("weight")?, s.get("bias")?))
                 })
                 .collect::<Result<Vec<_>>>()?;
-            match parts.first() {
-                Some((cfg, _)) => FusedDenoiser::new(
+            let (cfgs, weights): (Vec<_>, Vec<_>) = parts.into_iter().unzip();
+            match cfgs.first() {
+                Some(cfg) => FusedDenoiser::new(
                     gpu,
                     *cfg,
-                    &parts.iter().map(|(_, w)| w.clone()).collect::<Vec<_>>(),
+                    &weights,
                     d,
                     &columns(w, dm, 2 * d, 0, d),
                     (scope.get("out.weight")?, scope.get("out.bias")?),
