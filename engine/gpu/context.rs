@@ -354,7 +354,6 @@ impl Gpu {
         self.pipelines.counts()
     }
 
-    /// Wait until the queue is idle.
     /// The most bytes one tensor may hold on this adapter: its buffer and its storage binding
     /// limits, whichever is lower.
     pub fn max_tensor_bytes(&self) -> u64 {

@@ -103,6 +103,10 @@ impl FusedDenoiser {
         small.extend(std::iter::repeat_n(0.0, d));
         let tail_p = v4(small.len())?;
         small.extend_from_slice(out.1);
+        // A step too big for one binding runs kernel by kernel, where each matrix is its own.
+        if 4 * weights.len() as u64 > gpu.max_tensor_bytes() {
+            return Ok(None);
+        }
         let (w4, f16) = upload_weights4(gpu, "denoiser.fused.weights", &weights)?;
         let p4 = Tensor::from_f32(gpu, "denoiser.fused.vectors", &[small.len()], &small)?;
         let film = if film.is_empty() {

@@ -52,8 +52,9 @@ impl FusedEncoderLayer {
             && (d / cfg.heads).is_multiple_of(4)
     }
 
-    /// Pack and upload a layer; `None` where [`FusedEncoderLayer::supports`] says no or the
-    /// adapter binds fewer than the kernel's 10 storage buffers.
+    /// Pack and upload a layer; `None` where [`FusedEncoderLayer::supports`] says no, the
+    /// adapter binds fewer than the kernel's 10 storage buffers, or the packed matrices exceed
+    /// one binding.
     pub(crate) fn new(
         gpu: &Gpu,
         name: &str,
@@ -65,6 +66,9 @@ impl FusedEncoderLayer {
         }
         let (mut weights, mut small) = (Vec::new(), Vec::new());
         let offsets = pack_layer(name, &cfg, w, &mut weights, &mut small)?;
+        if 4 * weights.len() as u64 > gpu.max_tensor_bytes() {
+            return Ok(None);
+        }
         let (w4, f16) = upload_weights4(gpu, &format!("{name}.fused.weights"), &weights)?;
         let p4 = Tensor::from_f32(
             gpu,
