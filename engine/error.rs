@@ -68,6 +68,14 @@ pub enum Error {
         /// The I/O error.
         source: std::io::Error,
     },
+    /// An output file (a shard of training material, a table) could not be written.
+    #[error("writing {file}: {problem}")]
+    Write {
+        /// The file.
+        file: String,
+        /// What went wrong, naming the tensor where one is at fault.
+        problem: String,
+    },
     /// Inputs given to a model call are inconsistent.
     #[error("{call}: {problem}")]
     Input {
@@ -76,7 +84,6 @@ pub enum Error {
         /// What is wrong.
         problem: String,
     },
-    /// Reading a buffer back failed.
     /// Motion input (BVH, joint arrays, evaluation) failed.
     #[error(transparent)]
     Motion(#[from] crate::motion::clip::MotionError),
@@ -90,6 +97,7 @@ pub enum Error {
     #[cfg(feature = "control")]
     #[error(transparent)]
     Mpc(#[from] crate::control::mpc::MpcError),
+    /// Reading a buffer back failed.
     #[error("reading back {name} failed: {message}")]
     Readback {
         /// Tensor name.

@@ -331,33 +331,28 @@ pub fn write_shard(
     latent_dim: usize,
     samples: usize,
     states: usize,
-) -> std::result::Result<(), String> {
+) -> crate::Result<()> {
+    use crate::training::shards::{write_atomic, OutTensor};
     let n = items.len();
-    let bytes =
-        |v: &mut dyn Iterator<Item = f32>| -> Vec<u8> { v.flat_map(f32::to_le_bytes).collect() };
-    let b_zn = bytes(&mut items.iter().flat_map(|i| i.z_noisy.iter().copied()));
-    let b_zs = bytes(&mut items.iter().flat_map(|i| i.z_scene.iter().copied()));
-    let b_st = bytes(&mut items.iter().flat_map(|i| i.state));
-    let b_ct = bytes(&mut items.iter().flat_map(|i| i.controls.iter().copied()));
-    let b_id: Vec<u8> = items
-        .iter()
-        .flat_map(|i| (i.item as i64).to_le_bytes())
-        .collect();
+    let cat = |f: &dyn Fn(&PolicyItem) -> &[f32]| -> Vec<f32> {
+        items.iter().flat_map(|i| f(i).iter().copied()).collect()
+    };
     let zs_len = items.first().map_or(0, |i| i.z_scene.len());
-    fn view(
-        dtype: safetensors::Dtype,
-        shape: Vec<usize>,
-        data: &[u8],
-    ) -> std::result::Result<safetensors::tensor::TensorView<'_>, String> {
-        safetensors::tensor::TensorView::new(dtype, shape, data).map_err(|e| e.to_string())
-    }
-    use safetensors::Dtype::{F32, I64};
-    let views = vec![
-        ("z_noisy", view(F32, vec![n, tokens, latent_dim], &b_zn)?),
-        ("z_scene", view(F32, vec![n, zs_len], &b_zs)?),
-        ("state", view(F32, vec![n, 8], &b_st)?),
-        ("controls", view(F32, vec![n, samples, HORIZON, 3], &b_ct)?),
-        ("item", view(I64, vec![n], &b_id)?),
+    let ids: Vec<i64> = items.iter().map(|i| i.item as i64).collect();
+    let tensors = [
+        OutTensor::f32(
+            "z_noisy",
+            vec![n, tokens, latent_dim],
+            &cat(&|i| &i.z_noisy),
+        ),
+        OutTensor::f32("z_scene", vec![n, zs_len], &cat(&|i| &i.z_scene)),
+        OutTensor::f32("state", vec![n, 8], &cat(&|i| &i.state)),
+        OutTensor::f32(
+            "controls",
+            vec![n, samples, HORIZON, 3],
+            &cat(&|i| &i.controls),
+        ),
+        OutTensor::i64("item", vec![n], &ids),
     ];
     let failures: Vec<serde_json::Value> = failures
         .iter()
@@ -373,10 +368,8 @@ pub fn write_shard(
         ("states".to_string(), states.to_string()),
         (
             "failures".to_string(),
-            serde_json::to_string(&failures).map_err(|e| e.to_string())?,
+            serde_json::Value::Array(failures).to_string(),
         ),
     ]);
-    let tmp = file.with_extension("partial");
-    safetensors::serialize_to_file(views, Some(meta), &tmp).map_err(|e| e.to_string())?;
-    std::fs::rename(&tmp, file).map_err(|e| e.to_string())
+    write_atomic(file, &tensors, meta)
 }

@@ -541,20 +541,19 @@ pub struct Split {
 impl Split {
     /// Read a split file (from `humanflow split`) and its mean configuration as a frame; errors
     /// name the file.
-    pub fn load(path: &std::path::Path) -> Result<(Self, Frame), String> {
-        let text = std::fs::read_to_string(path).map_err(|e| {
-            format!(
-                "{}: {e} (make one with `humanflow split --data DIR`)",
-                path.display()
-            )
-        })?;
-        let split: Split =
-            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    pub fn load(path: &std::path::Path) -> Result<(Self, Frame), MotionError> {
+        let file = |message: String| MotionError::File {
+            file: path.display().to_string(),
+            message,
+        };
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| file(format!("{e} (make one with `humanflow split --data DIR`)")))?;
+        let split: Split = serde_json::from_str(&text).map_err(|e| file(e.to_string()))?;
         let mean: Frame = split
             .mean_pose
             .clone()
             .try_into()
-            .map_err(|_| format!("{}: mean_pose must have 22 joints", path.display()))?;
+            .map_err(|_| file("mean_pose must have 22 joints".into()))?;
         Ok((split, mean))
     }
 }

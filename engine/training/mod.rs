@@ -332,14 +332,17 @@ pub fn write_dataset(
     clips_per_shard: usize,
     threads: usize,
     progress: &(dyn Fn(usize) + Sync),
-) -> Result<DatasetSummary, String> {
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+) -> crate::Result<DatasetSummary> {
+    std::fs::create_dir_all(out).map_err(|source| crate::Error::Io {
+        file: out.display().to_string(),
+        source,
+    })?;
     let groups: Vec<(usize, &[SkeletalClip])> =
         clips.chunks(clips_per_shard.max(1)).enumerate().collect();
     let next = std::sync::atomic::AtomicUsize::new(0);
     let done = std::sync::atomic::AtomicUsize::new(0);
     let summary = std::sync::Mutex::new(DatasetSummary::default());
-    let first_error = std::sync::Mutex::new(None::<String>);
+    let first_error = std::sync::Mutex::new(None::<crate::Error>);
     let meta_settings = format!("{settings:?}");
     std::thread::scope(|scope| {
         for _ in 0..threads.max(1) {
@@ -352,7 +355,7 @@ pub fn write_dataset(
                     break;
                 }
                 let file = out.join(format!("train-data-{gi:05}.safetensors"));
-                let result = (|| -> Result<(), String> {
+                let result = (|| -> crate::Result<()> {
                     if file.exists() {
                         summary.lock().unwrap().resumed += 1;
                         return Ok(());
@@ -364,10 +367,14 @@ pub fn write_dataset(
                             summary.lock().unwrap().short.push(clip.file.clone());
                             continue;
                         }
-                        samples.extend(
-                            clip_samples(clip, base + k, settings, mean_pose, scene_cfg, rooms)
-                                .map_err(|e| e.to_string())?,
-                        );
+                        samples.extend(clip_samples(
+                            clip,
+                            base + k,
+                            settings,
+                            mean_pose,
+                            scene_cfg,
+                            rooms,
+                        )?);
                     }
                     let names: Vec<&str> = group.iter().map(|c| c.file.as_str()).collect();
                     let meta = HashMap::from([

@@ -42,6 +42,15 @@ impl OutTensor {
             v.iter().flat_map(|x| x.to_le_bytes()).collect(),
         )
     }
+    /// An int64 tensor.
+    pub fn i64(name: &str, shape: Vec<usize>, v: &[i64]) -> Self {
+        Self::of(
+            name,
+            Dtype::I64,
+            shape,
+            v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+        )
+    }
     /// An int8 tensor.
     pub fn i8(name: &str, shape: Vec<usize>, v: &[i8]) -> Self {
         Self::of(name, Dtype::I8, shape, v.iter().map(|&x| x as u8).collect())
@@ -61,19 +70,26 @@ pub fn write_atomic(
     path: &Path,
     tensors: &[OutTensor],
     metadata: HashMap<String, String>,
-) -> Result<(), String> {
+) -> crate::Result<()> {
+    let write = |file: &Path, problem: String| crate::Error::Write {
+        file: file.display().to_string(),
+        problem,
+    };
     let views = tensors
         .iter()
         .map(|t| {
             TensorView::new(t.dtype, t.shape.clone(), &t.bytes)
                 .map(|v| (t.name.clone(), v))
-                .map_err(|e| format!("{}: tensor {}: {e}", path.display(), t.name))
+                .map_err(|e| write(path, format!("tensor {}: {e}", t.name)))
         })
-        .collect::<Result<Vec<_>, _>>()?;
+        .collect::<crate::Result<Vec<_>>>()?;
     let tmp = path.with_extension("partial");
     safetensors::serialize_to_file(views, Some(metadata), &tmp)
-        .map_err(|e| format!("{}: {e}", tmp.display()))?;
-    std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
+        .map_err(|e| write(&tmp, e.to_string()))?;
+    std::fs::rename(&tmp, path).map_err(|source| crate::Error::Io {
+        file: path.display().to_string(),
+        source,
+    })
 }
 
 /// The tensors of a shard of training samples:

@@ -2,6 +2,8 @@
 //! rate) to the SMPL-22 joints at 10 fps, metres, z up, as a `.npz` that every command reads
 //! (`joints` [T, 22, 3] with NaN where unobserved, `mask` [T, 22], `fps`).
 
+use crate::CliResult;
+
 use std::path::PathBuf;
 
 use humanflow::motion::input::load_motion;
@@ -22,14 +24,11 @@ pub struct Args {
 }
 
 /// Run it.
-pub fn run(a: Args) -> Result<(), String> {
+pub fn run(a: Args) -> CliResult {
     if a.output.extension().and_then(|e| e.to_str()) != Some("npz") {
-        return Err(format!(
-            "-o {}: the output must be a .npz",
-            a.output.display()
-        ));
+        return Err(format!("-o {}: the output must be a .npz", a.output.display()).into());
     }
-    let m = load_motion(&a.input, &JointMap::bandai(), a.fps).map_err(|e| e.to_string())?;
+    let m = load_motion(&a.input, &JointMap::bandai(), a.fps)?;
     let t = m.frames.len();
     let joints: Vec<f32> = m
         .frames
@@ -54,8 +53,7 @@ pub fn run(a: Args) -> Result<(), String> {
             ("mask", vec![t, J], &mask),
             ("fps", vec![1], &[10.0]),
         ],
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     println!(
         "{}: {t} frames at 10 fps from {}",
         a.output.display(),

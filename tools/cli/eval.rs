@@ -62,7 +62,7 @@ pub(crate) struct Args {
 }
 
 /// Run it.
-pub(crate) fn run(a: Args) -> Result<(), String> {
+pub(crate) fn run(a: Args) -> CliResult {
     eval(EvalArgs {
         data: &a.data,
         protocol: &a.protocol,
@@ -102,7 +102,7 @@ pub(crate) struct EvalArgs<'a> {
     pub(crate) smooth_sigma: Option<f64>,
 }
 
-pub(crate) fn eval(a: EvalArgs) -> Result<(), String> {
+pub(crate) fn eval(a: EvalArgs) -> CliResult {
     use humanflow::motion::baselines::Smoothed;
     use humanflow::motion::eval::{
         baseline_methods, choose_smoothing, evaluate_in_scenes, markdown, EvalClip, EvalSettings,
@@ -129,7 +129,7 @@ pub(crate) fn eval(a: EvalArgs) -> Result<(), String> {
     let use_scenes = match a.scenes {
         "synthetic" => true,
         "none" => false,
-        s => return Err(format!("--scenes {s:?}: expected synthetic or none")),
+        s => return Err(format!("--scenes {s:?}: expected synthetic or none").into()),
     };
     if a.near_obstacles.is_some() && !use_scenes {
         return Err("--near-obstacles needs --scenes synthetic".into());
@@ -166,7 +166,7 @@ pub(crate) fn eval(a: EvalArgs) -> Result<(), String> {
     };
     let sigma = match (a.smooth_sigma, &split) {
         (Some(s), _) if s >= 0.0 && s.is_finite() => Some(s),
-        (Some(s), _) => return Err(format!("--smooth-sigma {s} must be ≥ 0")),
+        (Some(s), _) => return Err(format!("--smooth-sigma {s} must be ≥ 0").into()),
         (None, None) => {
             eprintln!("note: the smoothed baseline is left out: its width is chosen on a split's training clips (give --split, or --smooth-sigma)");
             None
@@ -179,7 +179,7 @@ pub(crate) fn eval(a: EvalArgs) -> Result<(), String> {
                     "{}: none of the split's training clips loads from {}, so the smoothing width cannot be chosen on them; give --smooth-sigma",
                     split_file.map_or(String::new(), |f| f.display().to_string()),
                     data.display()
-                ));
+                ).into());
             }
             let tune = EvalSettings {
                 near_obstacles: None,
@@ -187,8 +187,7 @@ pub(crate) fn eval(a: EvalArgs) -> Result<(), String> {
                 ..settings
             };
             let (best, scored) =
-                choose_smoothing(&train, &tune, &mean, &[0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0])
-                    .map_err(|e| e.to_string())?;
+                choose_smoothing(&train, &tune, &mean, &[0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0])?;
             eprintln!(
                 "smoothing width chosen on {} training clips: σ = {best} frames (GMPJPE-all {})",
                 train.len(),
@@ -251,8 +250,7 @@ pub(crate) fn eval(a: EvalArgs) -> Result<(), String> {
             done += 1;
             bar.set(done)
         },
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     bar.finish();
     let unloadable = left.len();
     left.extend(skipped);
@@ -275,7 +273,8 @@ pub(crate) fn eval(a: EvalArgs) -> Result<(), String> {
             "no window was evaluated ({} clips loaded, {} left out; see above)",
             clips.len(),
             left.len()
-        ));
+        )
+        .into());
     }
     let md = markdown(&title, &results);
     println!("{md}");
@@ -339,9 +338,8 @@ pub(crate) fn eval(a: EvalArgs) -> Result<(), String> {
     std::fs::write(
         out.join(format!("{stem}.json")),
         serde_json::to_string_pretty(&json).unwrap(),
-    )
-    .map_err(|e| e.to_string())?;
-    std::fs::write(out.join(format!("{stem}.md")), md).map_err(|e| e.to_string())?;
+    )?;
+    std::fs::write(out.join(format!("{stem}.md")), md)?;
     println!("wrote {}/{stem}.json and {stem}.md", out.display());
     Ok(())
 }

@@ -75,7 +75,7 @@ struct DrawSet {
     indices: Vec<usize>,
 }
 
-fn parse_draw(s: &str, episodes: usize) -> Result<DrawSet, String> {
+fn parse_draw(s: &str, episodes: usize) -> CliResult<DrawSet> {
     let mut d = DrawSet {
         all: false,
         failed: false,
@@ -93,7 +93,8 @@ fn parse_draw(s: &str, episodes: usize) -> Result<DrawSet, String> {
                 if i >= episodes {
                     return Err(format!(
                         "--draw {s:?}: episode {i} is not among the {episodes} episodes"
-                    ));
+                    )
+                    .into());
                 }
                 d.indices.push(i);
             }
@@ -103,7 +104,7 @@ fn parse_draw(s: &str, episodes: usize) -> Result<DrawSet, String> {
 }
 
 /// Run it.
-pub(crate) fn run(a: Args) -> Result<(), String> {
+pub(crate) fn run(a: Args) -> CliResult {
     use humanflow::control::episodes::{draw_episodes, fly, EpisodeSettings, Scenes, Summary};
     use humanflow::control::mav::{MavModel, MavParams};
     use humanflow::control::planners::{ForecastPlanner, PolicyPlanner};
@@ -115,16 +116,13 @@ pub(crate) fn run(a: Args) -> Result<(), String> {
         return Err("--max-steps 0: an episode needs ≥ 1 step".into());
     }
     if !(0.0..=10.0).contains(&a.noise) {
-        return Err(format!(
-            "--noise {}: the noise level must be in 0..=10",
-            a.noise
-        ));
+        return Err(format!("--noise {}: the noise level must be in 0..=10", a.noise).into());
     }
     if a.samples == 0 {
         return Err("--samples must be ≥ 1".into());
     }
     if !(0.0..=1.0).contains(&a.p_room) {
-        return Err(format!("--p-room {}: a probability is in 0..=1", a.p_room));
+        return Err(format!("--p-room {}: a probability is in 0..=1", a.p_room).into());
     }
     let planners: Vec<&str> = if a.planner == "all" {
         PLANNERS.to_vec()
@@ -136,7 +134,8 @@ pub(crate) fn run(a: Args) -> Result<(), String> {
             return Err(format!(
                 "--planner: unknown planner {p:?} ({}, or all)",
                 PLANNERS.join(", ")
-            ));
+            )
+            .into());
         }
     }
     let draw = parse_draw(&a.draw, a.episodes)?;
@@ -150,12 +149,13 @@ pub(crate) fn run(a: Args) -> Result<(), String> {
             "no validation clip of {} loaded from {}",
             a.split.display(),
             a.data.display()
-        ));
+        )
+        .into());
     }
     let rooms = match a.scenes.as_str() {
         "around" => load_rooms(&a.rooms)?,
         "none" => Vec::new(),
-        other => return Err(format!("--scenes {other:?}: around or none")),
+        other => return Err(format!("--scenes {other:?}: around or none").into()),
     };
     let scenes = match a.scenes.as_str() {
         "around" => Scenes::Around {
@@ -180,7 +180,7 @@ pub(crate) fn run(a: Args) -> Result<(), String> {
         sim,
     };
     let clip_refs: Vec<_> = clips.iter().collect();
-    let setups = draw_episodes(&clip_refs, &settings).map_err(|e| e.to_string())?;
+    let setups = draw_episodes(&clip_refs, &settings)?;
     let model = MavModel::new(MavParams::default());
     let needs_motion = planners
         .iter()
@@ -206,15 +206,17 @@ pub(crate) fn run(a: Args) -> Result<(), String> {
                 mean.expect("loaded for model planners"),
             )),
             _ => {
-                let gpu = Gpu::new().map_err(|e| e.to_string())?;
-                let motion = humanflow::HumanFlow::load(&gpu, &load_weights(&a.weights)?)
-                    .map_err(|e| e.to_string())?;
+                let gpu = Gpu::new()?;
+                let motion = humanflow::HumanFlow::load(&gpu, &load_weights(&a.weights)?)?;
                 let policy = humanflow::HumanFlow::load(&gpu, &load_weights(&a.policy)?)
                     .map_err(|e| format!("--policy {}: {e}", a.policy.display()))?;
-                Box::new(
-                    PolicyPlanner::new(gpu, &motion, &policy, mean.expect("loaded"), a.seed)
-                        .map_err(|e| e.to_string())?,
-                )
+                Box::new(PolicyPlanner::new(
+                    gpu,
+                    &motion,
+                    &policy,
+                    mean.expect("loaded"),
+                    a.seed,
+                )?)
             }
         };
         let bar = progress::Progress::new(setups.len() as u64, &format!("{name}: episodes"));
@@ -223,8 +225,7 @@ pub(crate) fn run(a: Args) -> Result<(), String> {
                 bar.suspend(|| eprintln!("{name}: episode {} ({}): {c}", setup.index, setup.clip));
             }
             bar.inc(1);
-        })
-        .map_err(|e| e.to_string())?;
+        })?;
         bar.finish();
         rows.push(Summary::of(&p.name(), &episodes));
         flown.push((*name, p.name(), episodes));
@@ -282,11 +283,8 @@ pub(crate) fn run(a: Args) -> Result<(), String> {
         "flights": flown.iter().map(|(n, _, eps)| serde_json::json!({"planner": n, "episodes": eps})).collect::<Vec<_>>(),
     });
     let json_path = a.output.join(format!("{stem}.json"));
-    std::fs::write(
-        &json_path,
-        serde_json::to_string_pretty(&json).map_err(|e| e.to_string())?,
-    )
-    .map_err(|e| format!("{}: {e}", json_path.display()))?;
+    std::fs::write(&json_path, serde_json::to_string_pretty(&json)?)
+        .map_err(|e| format!("{}: {e}", json_path.display()))?;
     let md_path = a.output.join(format!("{stem}.md"));
     let header = format!(
         "<!-- {} -->\n{} episodes of validation motion, seed {}, noise {}, occlusion {}, scenes {}; every row on the same episodes.\n\n",

@@ -15,6 +15,12 @@ mod split;
 mod track;
 mod train_data;
 
+/// What a subcommand fails with: any typed error of the library, or a message of the CLI's own
+/// (a bad flag), printed as `error: …` with the exit status 1.
+pub type CliError = Box<dyn std::error::Error + Send + Sync>;
+/// A subcommand's result.
+pub type CliResult<T = ()> = Result<T, CliError>;
+
 /// The shipped default weights.
 pub const DEFAULT_WEIGHTS: &str = "weights/humanflow-default.safetensors.gz";
 /// The shipped policy weights (the flow-matching MAV policy on the default motion weights).
@@ -22,7 +28,7 @@ pub const DEFAULT_POLICY: &str = "weights/humanflow-policy.safetensors.gz";
 
 /// Load a weights file; say on stderr when it carries no training record (test fixtures with
 /// random weights), so that nobody reads its numbers as a model's.
-pub fn load_weights(path: &std::path::Path) -> Result<humanflow::weights::Weights, String> {
+pub fn load_weights(path: &std::path::Path) -> CliResult<humanflow::weights::Weights> {
     // The default path is relative to the repository; from elsewhere, look beside the crate.
     let fallback = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
     let path = if !path.exists()
@@ -34,7 +40,7 @@ pub fn load_weights(path: &std::path::Path) -> Result<humanflow::weights::Weight
     } else {
         path
     };
-    let w = humanflow::weights::Weights::load(path).map_err(|e| e.to_string())?;
+    let w = humanflow::weights::Weights::load(path)?;
     if w.training().is_none() {
         eprintln!(
             "warning: {} has no training record: these are untrained weights (e.g. a test fixture with random weights), and what the model outputs means nothing",
@@ -232,8 +238,8 @@ fn info(self_check: bool, seed: u64) -> ExitCode {
 fn for_each_file(
     files: &[std::path::PathBuf],
     done: &str,
-    mut one: impl FnMut(&std::path::Path) -> Result<(), String>,
-) -> Result<(), String> {
+    mut one: impl FnMut(&std::path::Path) -> CliResult,
+) -> CliResult {
     let mut failed = Vec::new();
     for f in files {
         if let Err(e) = one(f) {
@@ -250,7 +256,8 @@ fn for_each_file(
             failed.len(),
             files.len(),
             failed.join(", ")
-        ));
+        )
+        .into());
     }
     Ok(())
 }
@@ -275,7 +282,7 @@ fn output_label(root: &std::path::Path, f: &std::path::Path) -> String {
         .replace(['/', '\\'], "_")
 }
 
-fn report(r: Result<(), String>) -> ExitCode {
+fn report(r: CliResult) -> ExitCode {
     match r {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -288,9 +295,7 @@ fn report(r: Result<(), String>) -> ExitCode {
 /// A scan's points; points with a non-finite coordinate are left out, and said so on stderr.
 /// Room scans to place around motion (`--room` of eval, make-train-data, fly,
 /// make-policy-data), each named by its file stem.
-fn load_rooms(
-    paths: &[std::path::PathBuf],
-) -> Result<Vec<humanflow::scene::synth::RoomScan>, String> {
+fn load_rooms(paths: &[std::path::PathBuf]) -> CliResult<Vec<humanflow::scene::synth::RoomScan>> {
     paths
         .iter()
         .map(|r| {
@@ -299,13 +304,13 @@ fn load_rooms(
                 .file_stem()
                 .map_or("room".into(), |s| s.to_string_lossy().into_owned());
             humanflow::scene::synth::RoomScan::new(&name, &pts)
-                .ok_or_else(|| format!("{}: fewer than 100 finite points", r.display()))
+                .ok_or_else(|| format!("{}: fewer than 100 finite points", r.display()).into())
         })
         .collect()
 }
 
-fn load_scan_points(path: &std::path::Path) -> Result<Vec<[f32; 3]>, String> {
-    let cloud = humanflow::scene::load_points(path).map_err(|e| e.to_string())?;
+fn load_scan_points(path: &std::path::Path) -> CliResult<Vec<[f32; 3]>> {
+    let cloud = humanflow::scene::load_points(path)?;
     if cloud.non_finite > 0 {
         eprintln!(
             "note: {}: {} point(s) with a NaN or infinite coordinate (no return) left out; {} used",
@@ -315,7 +320,7 @@ fn load_scan_points(path: &std::path::Path) -> Result<Vec<[f32; 3]>, String> {
         );
     }
     if cloud.points.is_empty() {
-        return Err(format!("{}: the scan has no finite point", path.display()));
+        return Err(format!("{}: the scan has no finite point", path.display()).into());
     }
     Ok(cloud.points)
 }
@@ -331,14 +336,15 @@ fn load_motion_clips(
         Vec<humanflow::motion::eval::LeftOut>,
         usize,
     ),
-    String,
+    CliError,
 > {
-    let files = humanflow::motion::input::find_motion_files(data).map_err(|e| e.to_string())?;
+    let files = humanflow::motion::input::find_motion_files(data)?;
     if files.is_empty() {
         return Err(format!(
             "{}: no motion file (.bvh, .bvh.gz, .npy, .npz) found",
             data.display()
-        ));
+        )
+        .into());
     }
     let named: Vec<_> = files
         .iter()
@@ -418,26 +424,26 @@ fn model_method(
     weights: &std::path::Path,
     samples: usize,
     first_seed: u64,
-) -> Result<humanflow::tracking::TrackingMethod, String> {
-    let gpu = Gpu::new().map_err(|e| e.to_string())?;
+) -> CliResult<humanflow::tracking::TrackingMethod> {
+    let gpu = Gpu::new()?;
     let wf = load_weights(weights)?;
-    let model = humanflow::HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
-    let m = model.motion().map_err(|e| e.to_string())?;
-    humanflow::tracking::TrackingMethod::new(gpu, m, samples, first_seed).map_err(|e| e.to_string())
+    let model = humanflow::HumanFlow::load(&gpu, &wf)?;
+    let m = model.motion()?;
+    Ok(humanflow::tracking::TrackingMethod::new(
+        gpu, m, samples, first_seed,
+    )?)
 }
 
 /// The mean pose a weights file holds (SPEC §1), as a frame.
-fn weights_mean_pose(w: &std::path::Path) -> Result<humanflow::motion::window::Frame, String> {
-    let m = load_weights(w)?
-        .get("mean_pose")
-        .map_err(|e| e.to_string())?
-        .to_vec();
+fn weights_mean_pose(w: &std::path::Path) -> CliResult<humanflow::motion::window::Frame> {
+    let m = load_weights(w)?.get("mean_pose")?.to_vec();
     if m.len() != 3 * humanflow::motion::skeleton::J {
         return Err(format!(
             "{}: mean_pose holds {} values, not 66",
             w.display(),
             m.len()
-        ));
+        )
+        .into());
     }
     Ok(std::array::from_fn(|j| {
         [m[3 * j] as f64, m[3 * j + 1] as f64, m[3 * j + 2] as f64]
@@ -451,7 +457,7 @@ fn checked_protocol(
     observed: usize,
     noise: f64,
     samples: usize,
-) -> Result<humanflow::motion::protocol::Protocol, String> {
+) -> CliResult<humanflow::motion::protocol::Protocol> {
     use humanflow::motion::window::WINDOW;
     let p = humanflow::motion::protocol::Protocol::parse(protocol, observed)
         .ok_or_else(|| format!("unknown protocol {protocol:?} (occ-l, occ-10, forecast)"))?;
@@ -459,12 +465,10 @@ fn checked_protocol(
         return Err(format!(
             "--observed {observed}: the forecast protocol observes 1..={} of the {WINDOW} frames of a window",
             WINDOW - 1
-        ));
+        ).into());
     }
     if !(0.0..=10.0).contains(&noise) {
-        return Err(format!(
-            "--noise {noise}: the noise level must be in 0..=10"
-        ));
+        return Err(format!("--noise {noise}: the noise level must be in 0..=10").into());
     }
     if samples == 0 {
         return Err("--samples must be ≥ 1".into());

@@ -42,7 +42,7 @@ pub(crate) struct Args {
 }
 
 /// Run it.
-pub(crate) fn run(a: Args) -> Result<(), String> {
+pub(crate) fn run(a: Args) -> CliResult {
     use humanflow::control::policy_data::{write_shard, PolicyDataGenerator};
     use humanflow::motion::window::WINDOW;
     let (si, sn) = a
@@ -101,25 +101,22 @@ pub(crate) fn run(a: Args) -> Result<(), String> {
                 "{} holds a run with other parameters ({}); choose another --output",
                 a.output.display(),
                 manifest_path.display()
-            ));
+            )
+            .into());
         }
     } else {
         let mut m = manifest.clone();
         m["command"] = serde_json::json!(provenance::command());
-        std::fs::write(
-            &manifest_path,
-            serde_json::to_string_pretty(&m).map_err(|e| e.to_string())?,
-        )
-        .map_err(|e| format!("{}: {e}", manifest_path.display()))?;
+        std::fs::write(&manifest_path, serde_json::to_string_pretty(&m)?)
+            .map_err(|e| format!("{}: {e}", manifest_path.display()))?;
     }
-    let gpu = Gpu::new().map_err(|e| e.to_string())?;
+    let gpu = Gpu::new()?;
     let wf = load_weights(&a.weights)?;
-    let model = humanflow::HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
-    let m = model.motion().map_err(|e| e.to_string())?;
+    let model = humanflow::HumanFlow::load(&gpu, &wf)?;
+    let m = model.motion()?;
     let c = m.config().clone();
     let generator =
-        PolicyDataGenerator::new(&gpu, m, &clips, &rooms, mean, a.samples, a.states, a.seed)
-            .map_err(|e| e.to_string())?;
+        PolicyDataGenerator::new(&gpu, m, &clips, &rooms, mean, a.samples, a.states, a.seed)?;
     let windows = a.items.div_ceil(a.states);
     let mine: Vec<usize> = (0..windows).filter(|w| w % sn == si).collect();
     let bar = progress::Progress::new(mine.len() as u64, &format!("shard {si}/{sn}: windows"));
@@ -163,9 +160,9 @@ pub(crate) fn run(a: Args) -> Result<(), String> {
     }
     bar.finish();
     if written + resumed == 0 {
-        return Err(format!(
-            "shard {si}/{sn}: no item written ({failed} failed, listed above)"
-        ));
+        return Err(
+            format!("shard {si}/{sn}: no item written ({failed} failed, listed above)").into(),
+        );
     }
     println!("shard {si}/{sn}: {written} items written, {failed} failed (listed in each file's metadata), windows already done: {resumed}");
     Ok(())

@@ -46,7 +46,7 @@ pub(crate) struct Args {
 }
 
 /// Run it.
-pub(crate) fn run(a: Args) -> Result<(), String> {
+pub(crate) fn run(a: Args) -> CliResult {
     render(
         &a.data,
         a.clip.as_deref(),
@@ -77,16 +77,16 @@ pub(crate) fn render(
     split_file: &std::path::Path,
     fps: f64,
     output: &std::path::Path,
-) -> Result<(), String> {
+) -> CliResult {
     use humanflow::motion::eval::EvalClip;
     let protocol_p = checked_protocol(protocol, observed, noise, samples)?;
     let map = humanflow::motion::skeleton::JointMap::bandai();
     let files = match clip {
         Some(c) => vec![data.join(c)],
-        None => humanflow::motion::input::find_motion_files(data).map_err(|e| e.to_string())?,
+        None => humanflow::motion::input::find_motion_files(data)?,
     };
     if files.is_empty() {
-        return Err(format!("{}: no motion file found", data.display()));
+        return Err(format!("{}: no motion file found", data.display()).into());
     }
     // The mean pose of the observation: the weights' (SPEC §1), else the split's.
     let mut model = match weights {
@@ -102,7 +102,7 @@ pub(crate) fn render(
         .map_or("baseline".to_string(), |h| format!("w{}", &h[..8]));
     for_each_file(&files, "drawn", |f| {
         let label = output_label(data, f);
-        let m = humanflow::motion::input::load_motion(f, &map, fps).map_err(|e| e.to_string())?;
+        let m = humanflow::motion::input::load_motion(f, &map, fps)?;
         render_one(
             &EvalClip::from_input(m),
             &label,
@@ -136,7 +136,7 @@ fn render_one(
     model: Option<&mut humanflow::tracking::TrackingMethod>,
     weights_tag: &str,
     output: &std::path::Path,
-) -> Result<(), String> {
+) -> CliResult {
     use humanflow::motion::baselines::Baseline;
     use humanflow::motion::eval::Method;
     use humanflow::motion::render::{panel, strip, write_gif, Scene};
@@ -153,19 +153,20 @@ fn render_one(
             "{}: {} frames at 10 fps, no 48-frame window starts at {start}",
             c.file(),
             c.frames()
-        ));
+        )
+        .into());
     }
     if !c.complete(start..start + WINDOW) {
         return Err(format!(
             "{}: the file leaves joints unobserved in frames {start}..{}, so there is no ground truth to draw the protocol against",
             c.file(),
             start + WINDOW
-        ));
+        ).into());
     }
-    let (clean, noisy) = c.clean_and_noisy(noise, seed).map_err(|e| e.to_string())?;
+    let (clean, noisy) = c.clean_and_noisy(noise, seed)?;
     let (gt, obs) = (&clean[start..start + WINDOW], &noisy[start..start + WINDOW]);
     let (visible, t_obs) = protocol.visibility(WINDOW, seed);
-    let observation = build_observation(obs, &visible, t_obs, mean).map_err(|e| e.to_string())?;
+    let observation = build_observation(obs, &visible, t_obs, mean)?;
     let with_model = model.is_some();
     let predicted: Vec<Vec<Frame>> = if let Some(m) = model {
         m.predict(&humanflow::motion::eval::WindowInput {
@@ -174,8 +175,7 @@ fn render_one(
             t_obs,
             observation: &observation,
             scene: None,
-        })
-        .map_err(|e| e.to_string())?
+        })?
     } else {
         // Tracking: linear interpolation; forecasting: constant velocity (per-joint linear
         // extrapolation over 24 frames flies apart).

@@ -23,7 +23,7 @@ pub(crate) struct Args {
 }
 
 /// Run it.
-pub(crate) fn run(a: Args) -> Result<(), String> {
+pub(crate) fn run(a: Args) -> CliResult {
     split(&a.data, &a.output, a.val_percent, a.force, a.fps)
 }
 
@@ -33,19 +33,20 @@ pub(crate) fn split(
     val_percent: u64,
     force: bool,
     fps: f64,
-) -> Result<(), String> {
+) -> CliResult {
     use humanflow::motion::eval::{find_clips, is_validation, mean_configuration, Split};
     if !(1..=99).contains(&val_percent) {
         return Err(format!(
             "--val-percent {val_percent}: must be in 1..=99 (a split needs training clips for the mean pose, and validation clips)"
-        ));
+        ).into());
     }
-    let all = find_clips(data).map_err(|e| e.to_string())?;
+    let all = find_clips(data)?;
     if all.is_empty() {
         return Err(format!(
             "{}: no motion files (.bvh, .bvh.gz, .npy, .npz)",
             data.display()
-        ));
+        )
+        .into());
     }
     let (val, train): (Vec<String>, Vec<String>) =
         all.into_iter().partition(|c| is_validation(c, val_percent));
@@ -55,7 +56,7 @@ pub(crate) fn split(
             data.display(),
             train.len(),
             val.len()
-        ));
+        ).into());
     }
     let (clips, left) = load_eval_clips(data, &train, fps);
     for l in &left {
@@ -66,22 +67,23 @@ pub(crate) fn split(
             "{}: none of the {} training clips loaded, so there is no mean pose",
             data.display(),
             train.len()
-        ));
+        )
+        .into());
     }
-    let mean = mean_configuration(&clips).map_err(|e| e.to_string())?;
+    let mean = mean_configuration(&clips)?;
     let s = Split {
         rule: format!("validation when a hash of the file name falls in the lowest {val_percent} % (humanflow split)"),
         train,
         val,
         mean_pose: mean.to_vec(),
     };
-    let text = serde_json::to_string_pretty(&s).map_err(|e| e.to_string())?;
+    let text = serde_json::to_string_pretty(&s)?;
     if let Ok(old) = std::fs::read_to_string(output) {
         if old != text && !force {
             return Err(format!(
                 "{} exists and holds a different split; write elsewhere with -o, or pass --force to replace it",
                 output.display()
-            ));
+            ).into());
         }
     }
     if let Some(dir) = output.parent() {

@@ -1,6 +1,8 @@
 //! `humanflow track`: track and forecast a person from the user's own motion file, optionally
 //! in a scanned scene, on the shipped default weights unless told otherwise.
 
+use crate::CliResult;
+
 use std::path::PathBuf;
 
 use humanflow::motion::input::load_motion;
@@ -69,7 +71,7 @@ pub struct Args {
     output: PathBuf,
 }
 
-fn parse_point(s: &str) -> Result<[f64; 3], String> {
+fn parse_point(s: &str) -> CliResult<[f64; 3]> {
     let v: Vec<f64> = s
         .split(',')
         .map(|x| {
@@ -80,30 +82,30 @@ fn parse_point(s: &str) -> Result<[f64; 3], String> {
         .collect::<Result<_, _>>()?;
     match v.as_slice() {
         [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([*x, *y, *z]),
-        _ => Err(format!("{s:?}: expected three finite numbers x,y,z")),
+        _ => Err(format!("{s:?}: expected three finite numbers x,y,z").into()),
     }
 }
 
 /// Run it.
-pub fn run(a: Args) -> Result<(), String> {
+pub fn run(a: Args) -> CliResult {
     if a.samples == 0 {
         return Err("--samples must be ≥ 1".into());
     }
     {
         use humanflow::motion::joints_file::{MAX_FPS, MIN_FPS};
         if !(MIN_FPS..=MAX_FPS).contains(&a.fps) {
-            return Err(format!("--fps {} must be in [{MIN_FPS}, {MAX_FPS}]", a.fps));
+            return Err(format!("--fps {} must be in [{MIN_FPS}, {MAX_FPS}]", a.fps).into());
         }
     }
     let map = match &a.map {
         Some(p) => {
             let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
-            JointMap::parse(&p.display().to_string(), &text).map_err(|e| e.to_string())?
+            JointMap::parse(&p.display().to_string(), &text)?
         }
         None => JointMap::bandai(),
     };
     let files = if a.input.is_dir() {
-        humanflow::motion::input::find_motion_files(&a.input).map_err(|e| e.to_string())?
+        humanflow::motion::input::find_motion_files(&a.input)?
     } else {
         vec![a.input.clone()]
     };
@@ -111,20 +113,21 @@ pub fn run(a: Args) -> Result<(), String> {
         return Err(format!(
             "{}: no motion file (.bvh, .bvh.gz, .npy, .npz) in the folder",
             a.input.display()
-        ));
+        )
+        .into());
     }
     if !a.scene_yaw.is_finite() {
-        return Err(format!("--scene-yaw {} must be finite", a.scene_yaw));
+        return Err(format!("--scene-yaw {} must be finite", a.scene_yaw).into());
     }
     let raw_scene = match &a.scene {
         Some(p) => Some(crate::load_scan_points(p)?),
         None => None,
     };
-    let gpu = Gpu::new().map_err(|e| e.to_string())?;
+    let gpu = Gpu::new()?;
     let wf = crate::load_weights(&a.weights)?;
-    let model = HumanFlow::load(&gpu, &wf).map_err(|e| e.to_string())?;
-    let m = model.motion().map_err(|e| e.to_string())?;
-    let plan = TrackForecastPlan::new(&gpu, m, a.samples).map_err(|e| e.to_string())?;
+    let model = HumanFlow::load(&gpu, &wf)?;
+    let m = model.motion()?;
+    let plan = TrackForecastPlan::new(&gpu, m, a.samples)?;
     let weights_tag = crate::provenance::sha256_file(&a.weights)
         .map_or("w".to_string(), |h| format!("w{}", &h[..8]));
     crate::for_each_file(&files, "tracked", |f| {
@@ -157,7 +160,7 @@ struct Job<'a> {
     plan: &'a TrackForecastPlan,
 }
 
-fn track_file(a: &Args, job: Job) -> Result<(), String> {
+fn track_file(a: &Args, job: Job) -> CliResult {
     let Job {
         input,
         label,
@@ -168,14 +171,15 @@ fn track_file(a: &Args, job: Job) -> Result<(), String> {
         m,
         plan,
     } = job;
-    let motion = load_motion(input, map, a.fps).map_err(|e| e.to_string())?;
+    let motion = load_motion(input, map, a.fps)?;
     let frames = motion.frames.len();
     if let Some(n) = a.observed {
         if n == 0 || n > frames {
             return Err(format!(
                 "--observed {n}: {} has {frames} frames at 10 fps, so 1–{frames}",
                 input.display()
-            ));
+            )
+            .into());
         }
     }
     let mut placement = ScanPlacement {
@@ -198,7 +202,7 @@ fn track_file(a: &Args, job: Job) -> Result<(), String> {
                     return Err(format!(
                         "--place-scene: {} has no frame with every joint observed to place the scene around",
                         input.display()
-                    ));
+                    ).into());
                 }
                 placement = room
                     .place_around(&finite, &SceneSettings::default(), seed)
@@ -237,8 +241,7 @@ fn track_file(a: &Args, job: Job) -> Result<(), String> {
         &motion.visible,
         scene.as_ref(),
         &settings,
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     let seconds = t0.elapsed().as_secs_f64();
     let total = tr.mean.len();
     std::fs::create_dir_all(&a.output).map_err(|e| format!("{}: {e}", a.output.display()))?;
@@ -275,8 +278,7 @@ fn track_file(a: &Args, job: Job) -> Result<(), String> {
             ("mask", vec![total, J], &mask),
             ("fps", vec![1], &[10.0]),
         ],
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     let provenance = serde_json::json!({
         "command": std::env::args().collect::<Vec<_>>(),
         "input": motion.file,

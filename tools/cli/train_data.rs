@@ -1,6 +1,8 @@
 //! `humanflow make-train-data`: the motion model's training material, written by the engine's
 //! own observation code (see `humanflow::training`).
 
+use crate::CliResult;
+
 use std::path::PathBuf;
 
 use humanflow::motion::eval::Split;
@@ -50,7 +52,7 @@ pub struct Args {
 }
 
 /// Run it.
-pub fn run(a: Args) -> Result<(), String> {
+pub fn run(a: Args) -> CliResult {
     if a.stride == 0 {
         return Err("--stride must be ≥ 1".into());
     }
@@ -58,10 +60,7 @@ pub fn run(a: Args) -> Result<(), String> {
         return Err("--variants must be ≥ 1".into());
     }
     if !(a.max_noise >= 0.0 && a.max_noise.is_finite()) {
-        return Err(format!(
-            "--max-noise {} must be a finite level ≥ 0",
-            a.max_noise
-        ));
+        return Err(format!("--max-noise {} must be a finite level ≥ 0", a.max_noise).into());
     }
     if a.clips_per_shard == 0 || a.threads == 0 {
         return Err("--clips-per-shard and --threads must be ≥ 1".into());
@@ -69,19 +68,20 @@ pub fn run(a: Args) -> Result<(), String> {
     let scenes = match a.scenes.as_str() {
         "synthetic" => true,
         "none" => false,
-        s => return Err(format!("--scenes {s:?}: expected synthetic or none")),
+        s => return Err(format!("--scenes {s:?}: expected synthetic or none").into()),
     };
     let (split, mean) = Split::load(&a.split)?;
     if split.train.is_empty() {
         return Err(format!(
             "{}: the split has no training clips, so no mean pose",
             a.split.display()
-        ));
+        )
+        .into());
     }
     let names = match a.part.as_str() {
         "train" => &split.train,
         "val" => &split.val,
-        p => return Err(format!("--part {p:?}: expected train or val")),
+        p => return Err(format!("--part {p:?}: expected train or val").into()),
     };
     let (clips, left) = crate::load_clips(&a.data, names);
     for l in &left {
@@ -92,7 +92,8 @@ pub fn run(a: Args) -> Result<(), String> {
             "no clip of the split's {} part loads from {}",
             a.part,
             a.data.display()
-        ));
+        )
+        .into());
     }
     let rooms = crate::load_rooms(&a.room)?;
     let settings = TrainDataSettings {
