@@ -125,12 +125,19 @@ pub fn closest_on_segment(p: [f64; 3], a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 /// Distance from `p` to the human's body: the nearest point of its bones (each joint to its
 /// parent), which holds every joint too.
 pub fn body_distance(p: [f64; 3], human: &Joints) -> f64 {
-    let mut best = dist(p, human[0]);
+    closest_body_point(p, human).1
+}
+
+/// The point of the human's body (its bones, each joint to its parent) nearest to `p`, and its
+/// distance.
+pub fn closest_body_point(p: [f64; 3], human: &Joints) -> ([f64; 3], f64) {
+    let mut best = (human[0], dist(p, human[0]));
     for (j, &parent) in SMPL_PARENTS.iter().enumerate().skip(1) {
-        best = best.min(dist(
-            p,
-            closest_on_segment(p, human[j], human[parent as usize]),
-        ));
+        let c = closest_on_segment(p, human[j], human[parent as usize]);
+        let d = dist(p, c);
+        if d < best.1 {
+            best = (c, d);
+        }
     }
     best
 }

@@ -7,7 +7,7 @@
 use plotters::prelude::*;
 
 use super::episodes::EpisodeSetup;
-use super::mpc::{closest_on_segment, Joints};
+use super::mpc::{closest_body_point, Joints};
 use super::sim::{Episode, Outcome};
 use crate::motion::skeleton::SMPL_PARENTS;
 
@@ -123,16 +123,8 @@ fn draw(
     // The closest approach: the MAV at step k + 1 and the nearest point of the body then.
     let k = ep.min_distance_step;
     let near = ep.path.get(k + 1).map(|&p| {
-        let body = setup.human_at(k + 1);
-        let mut best = (f64::INFINITY, body[0]);
-        for (j, &parent) in SMPL_PARENTS.iter().enumerate().skip(1) {
-            let c = closest_on_segment(p, body[j], body[parent as usize]);
-            let d = ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt();
-            if d < best.0 {
-                best = (d, c);
-            }
-        }
-        (p, best.1, best.0)
+        let (c, d) = closest_body_point(p, setup.human_at(k + 1));
+        (p, c, d)
     });
 
     for (panel, area) in [(0, &left), (1, &right)] {

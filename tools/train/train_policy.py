@@ -40,7 +40,7 @@ from humanflow_ref import HumanFlow, policy_act  # noqa: E402
 from humanflow_ref.config import FORMAT_VERSION, default_config, small_config  # noqa: E402
 
 sys.path.insert(0, HERE)
-from train import export  # noqa: E402  (the same export step as the motion model's)
+from train import draw_loss_log, export  # noqa: E402  (the same export step as the motion model's)
 
 
 def presets():
@@ -97,40 +97,12 @@ def config_for(preset, data):
 
 
 def plot_losses(log_path, out_png):
-    try:
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        print(f"note: matplotlib is not installed, so {out_png} is not drawn ({log_path} has the numbers)",
-              file=sys.stderr, flush=True)
-        return
-    rows = [json.loads(line) for line in open(log_path) if line.strip()]
-    latest = {r["step"]: r for r in rows}
-    rows = [latest[k] for k in sorted(latest)]
-    if not rows:
-        return
-    fig, ax = plt.subplots(figsize=(7, 4))
-    ax.plot([r["step"] for r in rows], [r["loss"] for r in rows], label="train flow-matching loss")
-    vr = [r for r in rows if "val" in r]
-    if vr:
-        ax.plot([r["step"] for r in vr], [r["val"] for r in vr], "k.-", label="validation flow-matching loss")
-    ar = [r for r in rows if "val_act_u0" in r]
-    if ar:
-        ax2 = ax.twinx()
-        ax2.plot([r["step"] for r in ar], [r["val_act_u0"] for r in ar], "m^--",
-                 label="validation act(): |u₀ − expert u₀| (right axis)")
-        ax2.set_ylabel("mean abs error of u₀ (τ m/s², θʳ/φʳ rad)")
-        ax2.legend(fontsize=8, loc="upper right")
-    ax.set_yscale("log")
-    ax.set_xlabel("step")
-    ax.set_ylabel("loss (normalised controls²)")
-    ax.set_title("HumanFlow MAV policy, flow matching")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, loc="upper left" if ar else "best")
-    fig.tight_layout()
-    fig.savefig(out_png, dpi=100)
-    plt.close(fig)
+    draw_loss_log(
+        log_path, out_png, lambda r: True,
+        [("loss", "train flow-matching loss", "-"), ("val", "validation flow-matching loss", "k.-")],
+        ("val_act_u0", "validation act(): |u₀ − expert u₀| (right axis)",
+         "mean abs error of u₀ (τ m/s², θʳ/φʳ rad)"),
+        "loss (normalised controls²)", "HumanFlow MAV policy, flow matching")
 
 
 def main(argv=None):
