@@ -231,7 +231,7 @@ impl HumanFlow {
     ) -> Result<Vec<f32>> {
         let p = self.policy()?;
         let c = p.config();
-        let b = batch_of("act", "state", state.len(), 8)?;
+        let b = batch_of("act", "state", state.len(), c.state_features())?;
         input(
             "act",
             "z_noisy",

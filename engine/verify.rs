@@ -83,6 +83,10 @@ const GROUPS: &[(&str, &[&str], &[&str])] = &[
     ),
 ];
 
+/// Inputs a group has only for some configs: the vector to the human of a policy with
+/// `human_position` (an extension of SPEC §4; [`crate::weights::PolicyConfig`]).
+const OPTIONAL_INPUTS: &[&str] = &["policy.to_human"];
+
 impl Golden {
     /// Read a golden file (plain or gzip-compressed, as weights files).
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
@@ -125,6 +129,7 @@ impl Golden {
         let known: Vec<&str> = GROUPS
             .iter()
             .flat_map(|(_, i, o)| i.iter().chain(o.iter()).copied())
+            .chain(OPTIONAL_INPUTS.iter().copied())
             .collect();
         for name in tensors.keys() {
             if !known.contains(&name.as_str()) {
@@ -296,11 +301,20 @@ pub fn verify(gpu: &Gpu, model: &HumanFlow, golden: &Golden) -> Result<Vec<Compa
                 let vel = golden.f32("policy.velocity")?.1;
                 let pitch = golden.f32("policy.pitch")?.1;
                 let roll = golden.f32("policy.roll")?.1;
+                // The vector to the human, for a policy with `human_position` (SPEC §4's has none).
+                let human_position = model.policy()?.config().human_position;
+                let to_human: &[f32] = if human_position {
+                    golden.f32("policy.to_human")?.1
+                } else {
+                    &[]
+                };
+                let per_human = if human_position { 3 } else { 0 };
                 for (name, len, per) in [
                     ("policy.goal", goal.len(), 3),
                     ("policy.velocity", vel.len(), 3),
                     ("policy.pitch", pitch.len(), 1),
                     ("policy.roll", roll.len(), 1),
+                    ("policy.to_human", to_human.len(), per_human),
                 ] {
                     if b == 0 || len != b * per {
                         return Err(Error::Weights {
@@ -312,12 +326,13 @@ pub fn verify(gpu: &Gpu, model: &HumanFlow, golden: &Golden) -> Result<Vec<Compa
                         });
                     }
                 }
-                let mut state = Vec::with_capacity(8 * b);
+                let mut state = Vec::with_capacity((8 + per_human) * b);
                 for i in 0..b {
                     state.extend_from_slice(&goal[3 * i..3 * i + 3]);
                     state.extend_from_slice(&vel[3 * i..3 * i + 3]);
                     state.push(pitch[i]);
                     state.push(roll[i]);
+                    state.extend_from_slice(&to_human[per_human * i..per_human * (i + 1)]);
                 }
                 let got = model.act(
                     gpu,

@@ -20,7 +20,7 @@ override ACT: u32 = 0u;
 struct Plan {
     // tokens T', latent width d, token-MLP layers, velocity-MLP layers after the first
     dims: vec4<u32>,
-    // y length, first hidden width h₀, condition columns (T'·tok + tok + 8), Euler steps
+    // y length, first hidden width h₀, condition columns (T'·tok + tok + state width), Euler steps
     dims2: vec4<u32>,
     // params offsets: first layer's condition part [cond][h₀], its bias, its y part [y][h₀], its t column
     first: vec4<u32>,
@@ -30,7 +30,8 @@ struct Plan {
     keep: vec4<u32>,
     // scratch (token phase): z_noisy, z_S, ping, pong
     tok: vec4<u32>,
-    // scratch (Euler phase): ping, pong, velocity, unused
+    // scratch (Euler phase): ping, pong, velocity; then the state width (8, or 11 with the
+    // vector to the human)
     euler: vec4<u32>,
     // (weight offset, bias offset, in, out) of the cm layers, then cs, then the velocity MLP's rest
     layers: array<vec4<u32>, 24>,
@@ -118,8 +119,9 @@ fn act(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: ve
     for (var i = lid; i < d; i += WG) {
         s[plan.tok.y + i] = z_scene[b * d + i];
     }
-    for (var i = lid; i < 8u; i += WG) {
-        s[cat + tokens * tok + tok + i] = state[b * 8u + i];
+    let sw = plan.euler.w;
+    for (var i = lid; i < sw; i += WG) {
+        s[cat + tokens * tok + tok + i] = state[b * sw + i];
     }
     for (var i = lid; i < ylen; i += WG) {
         s[y + i] = y0[b * ylen + i];

@@ -124,7 +124,10 @@ fn schema_paths(s: &serde_json::Value, at: &str, out: &mut Vec<String>, objects:
             } else {
                 format!("{at}.{k}")
             };
-            out.push(p.clone());
+            // The one optional key (this project's extension) is absent from SPEC configs.
+            if p != "policy.human_position" {
+                out.push(p.clone());
+            }
             schema_paths(x, &p, out, objects);
         }
     }
@@ -169,6 +172,10 @@ fn the_published_config_schema_matches_the_engine_and_the_exporter() {
     let parse = |v: &serde_json::Value| {
         serde_json::from_value::<humanflow::weights::config::Config>(v.clone())
     };
+    // The optional policy key parses where the schema has it.
+    let mut c = rust_cfg.clone();
+    c["policy"]["human_position"] = true.into();
+    assert!(parse(&c).unwrap().policy.unwrap().human_position);
     for obj in &objects {
         let mut c = rust_cfg.clone();
         pointer_mut(&mut c, obj)["not_a_key"] = 1.into();

@@ -120,7 +120,8 @@ fn check_paths(what: &str, p: &PolicyConfig, batch: usize, rng: &mut Rng) {
     );
     let zn = rng.vec(batch * p.latent_tokens * p.latent_dim, -1.5, 1.5);
     let zs = rng.vec(batch * p.latent_dim, -1.5, 1.5);
-    let state = rng.vec(batch * 8, -2.0, 2.0);
+    let sw = p.state_features();
+    let state = rng.vec(batch * sw, -2.0, 2.0);
     let y0 = rng.vec(batch * p.y_len(), -2.0, 2.0);
     let mut want = Vec::new();
     for b in 0..batch {
@@ -130,7 +131,7 @@ fn check_paths(what: &str, p: &PolicyConfig, batch: usize, rng: &mut Rng) {
             &w,
             &row(&zn, p.latent_tokens * p.latent_dim),
             &row(&zs, p.latent_dim),
-            &row(&state, 8),
+            &row(&state, sw),
             &row(&y0, p.y_len()),
         ));
     }
@@ -173,6 +174,7 @@ fn fused_act_matches_the_layers_and_f64_at_awkward_shapes() {
         token_mlp_final_relu: false,
         hidden: vec![19, 11, 6],
         euler_steps: 4,
+        human_position: true,
     };
     check_paths("odd", &odd, 3, &mut rng);
     // Wider than one workgroup (257 > 256 lanes), one token layer, one hidden layer.
@@ -185,6 +187,7 @@ fn fused_act_matches_the_layers_and_f64_at_awkward_shapes() {
         token_mlp_final_relu: true,
         hidden: vec![257],
         euler_steps: 3,
+        human_position: false,
     };
     check_paths("wide", &wide, 2, &mut rng);
     // The paper's sizes (SPEC §4), batch 1 as a MAV flies it.
@@ -197,6 +200,7 @@ fn fused_act_matches_the_layers_and_f64_at_awkward_shapes() {
         token_mlp_final_relu: true,
         hidden: vec![256, 128, 64],
         euler_steps: 10,
+        human_position: false,
     };
     check_paths("paper", &paper, 1, &mut rng);
 }
@@ -213,6 +217,7 @@ fn a_policy_too_wide_for_workgroup_memory_runs_the_layers() {
         token_mlp_final_relu: true,
         hidden: vec![16],
         euler_steps: 2,
+        human_position: false,
     };
     let g = gpu();
     let policy = Policy::new(g, &p, &random_policy(&mut rng, &p)).unwrap();

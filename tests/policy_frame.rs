@@ -121,3 +121,31 @@ fn the_observation_is_seen_from_the_mav() {
         }
     }
 }
+
+/// The `human_position` policy's vector to the human: from the MAV to the window's canonical
+/// origin on the floor, in the frame, so that a world joint is the MAV plus `to_human` plus the
+/// joint's canonical coordinates, all rotated back.
+#[test]
+fn to_human_places_the_canonical_window_relative_to_the_mav() {
+    let frames = walking(0.7);
+    let obs = build_observation(&frames, &vec![[true; J]; WINDOW], 28, &[[0.0; 3]; J]).unwrap();
+    let mav = [2.0, -1.5, 1.3];
+    let frame = PolicyFrame::new(&obs, mav);
+    let h = frame.to_human(mav[2]).map(|v| v as f64);
+    let canonical = obs.encoder_input();
+    for (t, f) in frames.iter().enumerate().take(28) {
+        for j in 0..J {
+            let row = t * 4 * J;
+            let c: [f64; 3] = std::array::from_fn(|a| canonical[row + 3 * j + a] as f64);
+            let rel = frame.vector_to_world([h[0] + c[0], h[1] + c[1], h[2] + c[2]]);
+            for a in 0..3 {
+                let got = mav[a] + rel[a];
+                assert!(
+                    (got - f[j][a]).abs() < 1e-4,
+                    "frame {t}, joint {j}, axis {a}: {got} vs {}",
+                    f[j][a]
+                );
+            }
+        }
+    }
+}

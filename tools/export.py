@@ -234,9 +234,12 @@ def golden(model, config, seed=0, batch=2, samples=4):
         goal, vel = randn(batch, 3), randn(batch, 3)
         pitch, roll = 0.2 * randn(batch), 0.2 * randn(batch)
         y0 = randn(batch, p["controls"] * p["horizon"])
+        to_human = randn(batch, 3) if p.get("human_position", False) else None
         out.update({"policy.z_noisy": zn, "policy.z_scene": zs, "policy.goal": goal, "policy.velocity": vel,
                     "policy.pitch": pitch, "policy.roll": roll, "policy.y0": y0,
-                    "policy.output": policy_act(model, zn, zs, goal, vel, pitch, roll, y0)})
+                    "policy.output": policy_act(model, zn, zs, goal, vel, pitch, roll, y0, to_human)})
+        if to_human is not None:
+            out["policy.to_human"] = to_human
     return {k: (v.to(torch.int64) if k == "denoiser.t" else v.to(torch.float32)).contiguous() for k, v in out.items()}
 
 

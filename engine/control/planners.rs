@@ -142,6 +142,7 @@ pub struct PolicyPlanner {
     mean: Frame,
     calls: u64,
     seed: u64,
+    human_position: bool,
 }
 
 impl PolicyPlanner {
@@ -166,6 +167,7 @@ impl PolicyPlanner {
             mean,
             calls: 0,
             seed,
+            human_position: p.config().human_position,
         })
     }
 }
@@ -182,13 +184,21 @@ impl Planner for PolicyPlanner {
         let obs = observation_window(input.observed, input.visible, t_obs, &self.mean)?;
         let x = input.x;
         let frame = PolicyFrame::new(&obs, [x[0], x[1], x[2]]);
-        let z = self.encoders.z_noisy(&self.gpu, &obs, &frame)?;
+        // A policy told where the human is reads the canonical window (see PolicyConfig).
+        let z = if self.human_position {
+            self.encoders.z_canonical(&self.gpu, &obs)?
+        } else {
+            self.encoders.z_noisy(&self.gpu, &obs, &frame)?
+        };
         let grid = self.encoders.grid(
             &obs,
             input.scene.map(|sc| (sc.sensor, sc.points.as_slice())),
         );
         let z_scene = self.encoders.z_scene(&self.gpu, &grid)?;
-        let state = frame.state(&x, input.goal);
+        let mut state = frame.state(&x, input.goal).to_vec();
+        if self.human_position {
+            state.extend(frame.to_human(x[2]));
+        }
         self.act.write_inputs(
             &self.gpu,
             &z,

@@ -40,6 +40,11 @@ pub struct PolicyItem {
     pub item: usize,
     /// E_B of the window in the policy's frame `[T', d]`.
     pub z_noisy: Vec<f32>,
+    /// E_B of the window in its own canonical frame `[T', d]` (for a policy told where the
+    /// human is by `to_human`).
+    pub z_canonical: Vec<f32>,
+    /// [`PolicyFrame::to_human`]: from the MAV to the window's canonical origin on the floor.
+    pub to_human: [f32; 3],
     /// E_S of the window's grid `[d_S]`.
     pub z_scene: Vec<f32>,
     /// `[goal − position (3), velocity (3), pitch, roll]`.
@@ -180,6 +185,7 @@ impl<'a> PolicyDataGenerator<'a> {
         let esdf = esdf_around(&sc.points, truth, 5.0);
         let grid = self.encoders.grid(&obs, Some((sc.sensor, &seen)));
         let z_scene = self.encoders.z_scene(self.gpu, &grid)?;
+        let z_canonical = self.encoders.z_canonical(self.gpu, &obs)?;
         let motion = self.plan.run(
             self.gpu,
             &obs.encoder_input(),
@@ -301,6 +307,8 @@ impl<'a> PolicyDataGenerator<'a> {
                     out.push(Ok(PolicyItem {
                         item,
                         z_noisy: self.encoders.z_noisy(self.gpu, &obs, &frame)?,
+                        z_canonical: z_canonical.clone(),
+                        to_human: frame.to_human(p[2]),
                         z_scene: z_scene.clone(),
                         state: frame.state(&x0, goal),
                         controls,
@@ -345,6 +353,12 @@ pub fn write_shard(
             vec![n, tokens, latent_dim],
             &cat(&|i| &i.z_noisy),
         ),
+        OutTensor::f32(
+            "z_canonical",
+            vec![n, tokens, latent_dim],
+            &cat(&|i| &i.z_canonical),
+        ),
+        OutTensor::f32("to_human", vec![n, 3], &cat(&|i| &i.to_human)),
         OutTensor::f32("z_scene", vec![n, zs_len], &cat(&|i| &i.z_scene)),
         OutTensor::f32("state", vec![n, 8], &cat(&|i| &i.state)),
         OutTensor::f32(
@@ -363,6 +377,10 @@ pub fn write_shard(
         (
             "state".to_string(),
             "goal − position (3), velocity (3), pitch, roll; all in the policy frame (canonical yaw of the window, origin at the MAV)".to_string(),
+        ),
+        (
+            "to_human".to_string(),
+            "from the MAV to the window's canonical origin on the floor (reference pelvis, z = 0), in the policy frame; z_canonical is E_B of the window in its canonical frame".to_string(),
         ),
         ("samples".to_string(), samples.to_string()),
         ("states".to_string(), states.to_string()),

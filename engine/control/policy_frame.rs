@@ -86,6 +86,17 @@ impl PolicyFrame {
         out
     }
 
+    /// The vector from the MAV (at height `mav_z`) to the window's canonical origin on the
+    /// floor (the reference pelvis, z = 0), in this frame: where the human is, for a policy that
+    /// reads z_noisy in the canonical frame ([`PolicyEncoders::z_canonical`]), where the motion
+    /// model represents it best.
+    pub fn to_human(&self, mav_z: f64) -> [f32; 3] {
+        let o = self.human_origin;
+        let m = self.transform.origin;
+        self.vector([o[0] - m[0], o[1] - m[1], -mav_z])
+            .map(|v| v as f32)
+    }
+
     /// The policy's state `[goal − position (3), velocity (3), pitch, roll]` in this frame.
     pub fn state(&self, x: &[f64; NX], goal: [f64; 3]) -> [f32; 8] {
         let g = self.vector([goal[0] - x[0], goal[1] - x[1], goal[2] - x[2]]);
@@ -155,6 +166,14 @@ impl PolicyEncoders {
     /// z_noisy `[T', d]` of `obs` seen from `frame`.
     pub fn z_noisy(&self, gpu: &Gpu, obs: &Observation, frame: &PolicyFrame) -> Result<Vec<f32>> {
         self.observation.write_f32(gpu, &frame.encoder_input(obs))?;
+        self.encode.run(gpu)?;
+        self.z_noisy.read_f32(gpu)
+    }
+
+    /// z_noisy `[T', d]` of `obs` in its own canonical frame (the human at the origin, as the
+    /// motion model reads it).
+    pub fn z_canonical(&self, gpu: &Gpu, obs: &Observation) -> Result<Vec<f32>> {
+        self.observation.write_f32(gpu, &obs.encoder_input())?;
         self.encode.run(gpu)?;
         self.z_noisy.read_f32(gpu)
     }

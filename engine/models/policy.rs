@@ -181,7 +181,7 @@ pub(crate) fn first_columns(p: &PolicyConfig) -> [usize; 5] {
     [
         a0,
         a0 + tok,
-        a0 + tok + 8,
+        a0 + tok + p.state_features(),
         p.input_features() - 1,
         p.input_features(),
     ]
@@ -223,7 +223,7 @@ impl Policy {
             "policy.net.0[state]",
             &columns(net0, h, cols, a1, a2),
             None,
-            8,
+            p.state_features(),
             h,
             Activation::None,
         )?;
@@ -308,7 +308,8 @@ impl Policy {
     }
 
     /// Record the conditioning of act(): z_noisy `[batch, tokens, d]`, z_S `[batch, d]`, state
-    /// `[batch, 8]` = `[goal (3), velocity (3), pitch, roll]` in the body frame, through the
+    /// `[batch, s]` = `[goal (3), velocity (3), pitch, roll]` in the body frame (s = 8; with
+    /// [`PolicyConfig::human_position`], then the vector to the human, s = 11), through the
     /// token MLPs and the first layer's condition part; returns `[batch, hidden₀]`, the same for
     /// every Euler step.
     pub fn record_conditioning(
@@ -322,10 +323,11 @@ impl Policy {
     ) -> Result<Tensor> {
         let p = &self.cfg;
         let h = p.hidden[0];
-        if state.numel() != 8 * batch {
+        let sw = p.state_features();
+        if state.numel() != sw * batch {
             return Err(Error::shape(
                 "policy",
-                format!("state must be [{batch}, 8], got {:?}", state.shape()),
+                format!("state must be [{batch}, {sw}], got {:?}", state.shape()),
             ));
         }
         let cm = Self::record_mlp(gpu, program, &self.cm, z_noisy, batch * p.latent_tokens)?;

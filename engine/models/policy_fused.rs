@@ -125,7 +125,7 @@ impl FusedPolicy {
             u(e_ping),
             u(e_pong),
             u(vel),
-            0,
+            u(p.state_features()),
         ];
         for k in 0..FUSED_MAX_LAYERS {
             plan.extend(table.get(k).unwrap_or(&[0; 4]).map(u));
@@ -145,7 +145,7 @@ impl FusedPolicy {
     }
 
     /// Record the whole act() for `batch` rows as one dispatch: z_noisy `[batch, T', d]`, z_S
-    /// `[batch, d]`, state `[batch, 8]`, y(0) `[batch, horizon·controls]` into the controls
+    /// `[batch, d]`, state `[batch, s]` (s = [`PolicyConfig::state_features`]), y(0) `[batch, horizon·controls]` into the controls
     /// `[batch, horizon, controls]`.
     #[allow(clippy::too_many_arguments)]
     pub fn record(
@@ -168,7 +168,7 @@ impl FusedPolicy {
             batch * p.latent_tokens * p.latent_dim,
         )?;
         expect_numel(op, "z_scene", z_scene, batch * p.latent_dim)?;
-        expect_numel(op, "state", state, batch * 8)?;
+        expect_numel(op, "state", state, batch * p.state_features())?;
         expect_numel(op, "y0", y0, batch * p.y_len())?;
         expect_numel(op, "controls", controls, batch * p.y_len())?;
         expect_distinct(op, controls, &[z_noisy, z_scene, state, y0])?;

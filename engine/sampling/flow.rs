@@ -84,7 +84,7 @@ impl ActPlan {
             &[batch, p.latent_tokens, p.latent_dim],
         );
         let z_scene = Tensor::zeros(gpu, "policy.z_scene", &[batch, p.latent_dim]);
-        let state = Tensor::zeros(gpu, "policy.state", &[batch, 8]);
+        let state = Tensor::zeros(gpu, "policy.state", &[batch, p.state_features()]);
         let y0 = Tensor::zeros(gpu, "policy.y0", &[batch, p.y_len()]);
         let seed = if generated {
             let s = random::seed_tensor(gpu, 0);
@@ -164,8 +164,8 @@ impl ActPlan {
         self.batch
     }
 
-    /// Write one call's inputs: z_noisy `[B·T'·d]`, z_S `[B·d]`, state `[B·8]` = [goal, velocity,
-    /// pitch, roll] per row, and y(0) `[B·3T]` when planned without the generator (else `seed`).
+    /// Write one call's inputs: z_noisy `[B·T'·d]`, z_S `[B·d]`, state `[B·s]` = [goal, velocity,
+    /// pitch, roll] per row (s = 8; with `human_position`, then the vector to the human, s = 11), and y(0) `[B·3T]` when planned without the generator (else `seed`).
     pub fn write_inputs(
         &self,
         gpu: &Gpu,

@@ -310,9 +310,26 @@ pub struct PolicyConfig {
     pub hidden: Vec<usize>,
     /// Euler steps from t = 0 to 1.
     pub euler_steps: usize,
+    /// An extension of SPEC §4 (absent or false: the SPEC's policy). When true, the state gains
+    /// the vector from the MAV to the human ([`crate::control::policy_frame`]'s `to_human`,
+    /// 3 values after pitch and roll) and z_noisy is E_B of the window in its own canonical
+    /// frame: the motion model's latents do not carry a human moved metres from the origin
+    /// faithfully, so the policy is told where the human is instead.
+    #[serde(default)]
+    pub human_position: bool,
 }
 
 impl PolicyConfig {
+    /// Width of the state after the latents: goal 3, velocity 3, pitch, roll, and with
+    /// [`PolicyConfig::human_position`] the vector to the human (3).
+    pub fn state_features(&self) -> usize {
+        if self.human_position {
+            11
+        } else {
+            8
+        }
+    }
+
     /// Length of the flow state y (controls × horizon).
     pub fn y_len(&self) -> usize {
         self.controls * self.horizon
@@ -324,9 +341,13 @@ impl PolicyConfig {
     }
 
     /// Width of the velocity MLP's input: [cm(z_noisy) flat, cs(z_S), goal 3, velocity 3,
-    /// pitch, roll, y, t] (SPEC §8).
+    /// pitch, roll, (to the human 3), y, t] (SPEC §8).
     pub fn input_features(&self) -> usize {
-        self.latent_tokens * self.token_out() + self.token_out() + 8 + self.y_len() + 1
+        self.latent_tokens * self.token_out()
+            + self.token_out()
+            + self.state_features()
+            + self.y_len()
+            + 1
     }
 }
 

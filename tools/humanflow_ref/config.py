@@ -116,10 +116,17 @@ def expected_tensors(cfg):
     return {k: list(v.shape) for k, v in model.state_dict().items()}
 
 
+def policy_state_features(p):
+    """goal 3, velocity 3, pitch, roll (SPEC §4), and with this project's `human_position`
+    extension the vector from the MAV to the human (3)."""
+    return 3 + 3 + 1 + 1 + (3 if p.get("human_position", False) else 0)
+
+
 def policy_input_features(p):
-    """[cm(z_noisy) flattened, cs(z_S), goal 3, velocity 3, pitch, roll, y, t] (SPEC §8)."""
+    """[cm(z_noisy) flattened, cs(z_S), goal 3, velocity 3, pitch, roll, (to_human 3), y, t]
+    (SPEC §8)."""
     tok = p["token_mlp"][-1]
-    return p["latent_tokens"] * tok + tok + 3 + 3 + 1 + 1 + p["controls"] * p["horizon"] + 1
+    return p["latent_tokens"] * tok + tok + policy_state_features(p) + p["controls"] * p["horizon"] + 1
 
 
 def copy_config(cfg):

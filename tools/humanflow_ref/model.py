@@ -159,6 +159,7 @@ class Policy(nn.Module):
         from .config import policy_input_features
         self.cm = _mlp(p["latent_dim"], p["token_mlp"], p["token_mlp_final_relu"])
         self.cs = _mlp(p["latent_dim"], p["token_mlp"], p["token_mlp_final_relu"])
+        self.human_position = bool(p.get("human_position", False))
         dims = p["hidden"] + [p["controls"] * p["horizon"]]
         layers, i = [], policy_input_features(p)
         for n, o in enumerate(dims):
@@ -168,10 +169,15 @@ class Policy(nn.Module):
             i = o
         self.net = nn.Sequential(*layers)
 
-    def condition(self, z_noisy, z_scene, goal, velocity, pitch, roll):
-        """The part of the input that is fixed during one act() call."""
-        return torch.cat([self.cm(z_noisy).flatten(1), self.cs(z_scene), goal, velocity,
-                          pitch[:, None], roll[:, None]], dim=-1)
+    def condition(self, z_noisy, z_scene, goal, velocity, pitch, roll, to_human=None):
+        """The part of the input that is fixed during one act() call; `to_human` [B, 3] (the
+        vector from the MAV to the human) exactly when the config has `human_position`."""
+        parts = [self.cm(z_noisy).flatten(1), self.cs(z_scene), goal, velocity, pitch[:, None], roll[:, None]]
+        if self.human_position != (to_human is not None):
+            raise ValueError("to_human is given exactly when the policy config has human_position")
+        if to_human is not None:
+            parts.append(to_human)
+        return torch.cat(parts, dim=-1)
 
     def forward(self, cond, y, t):  # [B, C], [B, 3T], [B] → [B, 3T]
         return self.net(torch.cat([cond, y, t[:, None]], dim=-1))

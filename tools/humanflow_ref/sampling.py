@@ -45,12 +45,13 @@ def sample_latent(model, z_noisy, z_scene, noise):
 
 
 @torch.no_grad()
-def policy_act(model, z_noisy, z_scene, goal, velocity, pitch, roll, y0):
+def policy_act(model, z_noisy, z_scene, goal, velocity, pitch, roll, y0, to_human=None):
     """Euler-integrate dy/dt = v(y, t, o) from t = 0 to 1 in `euler_steps` steps and
-    de-normalise: controls [B, horizon, controls]."""
+    de-normalise: controls [B, horizon, controls]. `to_human` [B, 3] for a policy with
+    `human_position`."""
     p = model.cfg["policy"]
     n = p["euler_steps"]
-    cond = model.policy.condition(z_noisy, z_scene, goal, velocity, pitch, roll)
+    cond = model.policy.condition(z_noisy, z_scene, goal, velocity, pitch, roll, to_human)
     y = y0
     for k in range(n):
         t = torch.full((y.shape[0],), k / n, dtype=y.dtype)

@@ -187,6 +187,11 @@ def problems(c):
     return p
 
 
+# Keys the engine reads that SPEC's configs do not have (so not in the default config): this
+# project's extensions, off when absent.
+OPTIONAL_KEYS = {"policy.human_position"}
+
+
 def unknown_keys(c, reference):
     """Keys of config `c` that the reference config (every key the engine reads) does not have,
     as dotted paths; the engine refuses them (serde deny_unknown_fields)."""
@@ -196,7 +201,8 @@ def unknown_keys(c, reference):
         if isinstance(a, dict) and isinstance(b, dict):
             for k, v in a.items():
                 if k not in b:
-                    out.append(f"{at}{k}")
+                    if f"{at}{k}" not in OPTIONAL_KEYS:
+                        out.append(f"{at}{k}")
                 else:
                     walk(v, b[k], f"{at}{k}.")
     walk(c, reference, "")

@@ -159,6 +159,25 @@ def policy_part(binary, data, out, motion_file, split_path):
     print(v.stdout, v.stderr)
     check("humanflow verify passes on the trained policy", v.returncode == 0)
 
+    # The human_position extension: the canonical window's latents and the vector to the human,
+    # from the same shards; the engine reproduces it too.
+    hrun = os.path.join(out, "policy-run-human")
+    hfile = os.path.join(out, "tiny-policy-human.safetensors")
+    hcommon = [x if x != prun else hrun for x in common] + ["--human-position"]
+    train_policy.main(["--steps", "40", "--export", hfile] + hcommon)
+    hcfg = json.load(open(os.path.join(hrun, "config.json")))
+    check("--human-position sets the policy config", hcfg["policy"].get("human_position") is True, str(hcfg["policy"]))
+    hgolden = os.path.join(out, "tiny_policy_human_golden.safetensors")
+    rc = exporter.main([os.path.join(hrun, "model.pt"), "-o", os.path.join(out, "tiny-policy-human2.safetensors"),
+                        "--golden", hgolden])
+    check("human_position policy export with a golden file", rc == 0)
+    from safetensors import safe_open
+    with safe_open(hgolden, "np") as g:
+        check("the golden file holds policy.to_human", "policy.to_human" in g.keys(), str(list(g.keys())))
+    v = subprocess.run([binary, "verify", hfile, hgolden], capture_output=True, text=True)
+    print(v.stdout, v.stderr)
+    check("humanflow verify passes on the human_position policy", v.returncode == 0)
+
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -48,10 +48,14 @@ def presets():
     return {"paper": default_config()["policy"], "tiny": small_config()["policy"]}
 
 
-def load_shards(folders):
+def load_shards(folders, human_position=False):
     """Every shard of every folder (runs of make-policy-data, e.g. with other seeds); item
-    indices of later folders are offset so that windows stay apart."""
-    parts = {k: [] for k in ("z_noisy", "z_scene", "state", "controls", "item")}
+    indices of later folders are offset so that windows stay apart. With `human_position`,
+    also E_B of the canonical window (`z_canonical`) and the vector to the human (`to_human`)."""
+    keys = ("z_noisy", "z_scene", "state", "controls", "item")
+    if human_position:
+        keys += ("z_canonical", "to_human")
+    parts = {k: [] for k in keys}
     meta, files, offset = None, [], 0
     for folder in folders:
         names = sorted(f for f in os.listdir(folder) if f.startswith("policy-data") and f.endswith(".safetensors"))
@@ -71,6 +75,9 @@ def load_shards(folders):
                 if len(st.keys()) == 0 or st.get_tensor("item").shape[0] == 0:
                     continue
                 for k in parts:
+                    if k not in st.keys():
+                        raise SystemExit(f"{folder}/{f}: no {k!r} tensor (written by make-policy-data since "
+                                         "the human_position policy; --human-position needs it)")
                     v = st.get_tensor(k)
                     if k == "item":
                         top = max(top, int(v.max()) + 1)
@@ -85,8 +92,10 @@ def load_shards(folders):
     return out, files, meta
 
 
-def config_for(preset, data):
+def config_for(preset, data, human_position=False):
     p = dict(presets()[preset])
+    if human_position:
+        p["human_position"] = True
     n, tokens, d = data["z_noisy"].shape
     if data["z_scene"].shape[1] != d:
         raise SystemExit(f"z_scene has {data['z_scene'].shape[1]} features, z_noisy {d}: the policy's "
@@ -110,6 +119,9 @@ def main(argv=None):
     ap.add_argument("--data", required=True, nargs="+", help="folder(s) of make-policy-data shards")
     ap.add_argument("--run-dir", "--run", dest="run", required=True)
     ap.add_argument("--preset", default="paper", choices=list(presets()))
+    ap.add_argument("--human-position", action="store_true",
+                    help="this project's extension of SPEC §4: the state gains the vector from the MAV to the "
+                         "human and z_noisy is E_B of the canonical window (engine/control/policy_frame.rs)")
     ap.add_argument("--steps", type=int, default=40000)
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--lr", type=float, default=4e-4)
@@ -129,8 +141,11 @@ def main(argv=None):
         torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
     os.makedirs(a.run, exist_ok=True)
-    data, files, meta = load_shards(a.data)
-    cfg = config_for(a.preset, data)
+    data, files, meta = load_shards(a.data, a.human_position)
+    if a.human_position:
+        data["z_noisy"] = data.pop("z_canonical")
+        data["state"] = torch.cat([data["state"], data.pop("to_human")], dim=1)
+    cfg = config_for(a.preset, data, a.human_position)
     cfg_path = os.path.join(a.run, "config.json")
     if os.path.exists(cfg_path):
         if json.load(open(cfg_path)) != cfg:
@@ -176,9 +191,16 @@ def main(argv=None):
     y_all = ((flat.float() - y_mean) / y_std).to(dev)  # [n, S, 3T]
     gen = torch.Generator(device="cpu").manual_seed(a.seed + step)
 
-    def cond_of(idx):
+    def inputs(idx):
+        """z_noisy, z_S, goal, velocity, pitch, roll (and to_human) of items `idx`."""
         s = st[idx]
-        return model.policy.condition(zn[idx], zs[idx], s[:, :3], s[:, 3:6], s[:, 6], s[:, 7])
+        return (zn[idx], zs[idx], s[:, :3], s[:, 3:6], s[:, 6], s[:, 7])
+
+    def to_human(idx):
+        return st[idx][:, 8:11] if p.get("human_position", False) else None
+
+    def cond_of(idx):
+        return model.policy.condition(*inputs(idx), to_human(idx))
 
     def fm_loss(idx, g):
         c = cond_of(idx)
@@ -199,9 +221,8 @@ def main(argv=None):
             losses.append(float(fm_loss(val_idx[i:i + 512], g)))
         # The engine's sampler: 10 Euler steps from y(0) ~ N(0, I), de-normalised.
         idx = val_idx[:512]
-        s = st[idx]
         y0 = torch.randn((len(idx), p["controls"] * p["horizon"]), generator=g).to(dev)
-        u = policy_act(model, zn[idx], zs[idx], s[:, :3], s[:, 3:6], s[:, 6], s[:, 7], y0)
+        u = policy_act(model, *inputs(idx), y0, to_human(idx))
         expert = data["controls"][idx.cpu()].to(dev)  # [n, S, T, 3]
         u0_err = (u[:, 0, :] - expert[:, 0, 0, :]).abs().mean()
         seq = (u[:, None] - expert).abs().mean(dim=(2, 3)).min(dim=1).values.mean()
