@@ -174,7 +174,11 @@ impl PolicyPlanner {
 
 impl Planner for PolicyPlanner {
     fn name(&self) -> String {
-        "HumanFlow policy (flow matching)".into()
+        if self.human_position {
+            "HumanFlow policy (flow matching, told where the human is)".into()
+        } else {
+            "HumanFlow policy (flow matching)".into()
+        }
     }
 
     fn plan(&mut self, input: &PlanInput, _model: &MavModel, s: &SimSettings) -> Result<Plan> {

@@ -54,9 +54,10 @@ pub(crate) struct Args {
     /// Motion-model weights (dc-forecast, scenario, and the policy's encoders).
     #[arg(long, default_value = DEFAULT_WEIGHTS)]
     pub(crate) weights: std::path::PathBuf,
-    /// Policy weights (the policy planner).
+    /// Policy weights (the policy planner); repeat the flag to fly several policies, each its
+    /// own row (`policy`, `policy2`, … in file names), on the same episodes.
     #[arg(long, default_value = DEFAULT_POLICY)]
-    pub(crate) policy: std::path::PathBuf,
+    pub(crate) policy: Vec<std::path::PathBuf>,
     /// Human futures of the scenario planner.
     #[arg(long, default_value_t = 10)]
     pub(crate) samples: usize,
@@ -101,6 +102,14 @@ fn parse_draw(s: &str, episodes: usize) -> CliResult<DrawSet> {
         }
     }
     Ok(d)
+}
+
+/// A policy file's name without its extensions, for its row.
+fn file_label(f: &std::path::Path) -> String {
+    let name = f
+        .file_name()
+        .map_or(String::new(), |n| n.to_string_lossy().into_owned());
+    name.split('.').next().unwrap_or(&name).to_string()
 }
 
 /// Run it.
@@ -190,10 +199,26 @@ pub(crate) fn run(a: Args) -> CliResult {
     } else {
         None
     };
+    // One row per planner, and per policy file for `policy`.
+    let mut runs: Vec<(String, &str, Option<&std::path::PathBuf>)> = Vec::new();
+    for kind in &planners {
+        if *kind == "policy" {
+            for (i, f) in a.policy.iter().enumerate() {
+                let label = if i == 0 {
+                    "policy".to_string()
+                } else {
+                    format!("policy{}", i + 1)
+                };
+                runs.push((label, kind, Some(f)));
+            }
+        } else {
+            runs.push((kind.to_string(), kind, None));
+        }
+    }
     let mut rows = Vec::new();
     let mut flown = Vec::new();
-    for name in &planners {
-        let mut p: Box<dyn Planner> = match *name {
+    for (name, kind, policy_file) in &runs {
+        let mut p: Box<dyn Planner> = match *kind {
             "dc-static" => Box::new(DcPlanner::new(DcBaseline::Static)),
             "dc-cv" => Box::new(DcPlanner::new(DcBaseline::ConstantVelocity)),
             "reachable" => Box::new(DcPlanner::new(DcBaseline::Reachable)),
@@ -206,10 +231,11 @@ pub(crate) fn run(a: Args) -> CliResult {
                 mean.expect("loaded for model planners"),
             )),
             _ => {
+                let file = policy_file.expect("a policy row has its file");
                 let gpu = Gpu::new()?;
                 let motion = humanflow::HumanFlow::load(&gpu, &load_weights(&a.weights)?)?;
-                let policy = humanflow::HumanFlow::load(&gpu, &load_weights(&a.policy)?)
-                    .map_err(|e| format!("--policy {}: {e}", a.policy.display()))?;
+                let policy = humanflow::HumanFlow::load(&gpu, &load_weights(file)?)
+                    .map_err(|e| format!("--policy {}: {e}", file.display()))?;
                 Box::new(PolicyPlanner::new(
                     gpu,
                     &motion,
@@ -227,8 +253,12 @@ pub(crate) fn run(a: Args) -> CliResult {
             bar.inc(1);
         })?;
         bar.finish();
-        rows.push(Summary::of(&p.name(), &episodes));
-        flown.push((*name, p.name(), episodes));
+        let full = match policy_file {
+            Some(f) if a.policy.len() > 1 => format!("{} — {}", p.name(), file_label(f)),
+            _ => p.name(),
+        };
+        rows.push(Summary::of(&full, &episodes));
+        flown.push((name.as_str(), full, episodes));
     }
     let md = Summary::table(&rows);
     println!("{md}");
@@ -254,7 +284,9 @@ pub(crate) fn run(a: Args) -> CliResult {
         stem += &tag(&a.weights, "w");
     }
     if planners.contains(&"policy") {
-        stem += &tag(&a.policy, "p");
+        for f in &a.policy {
+            stem += &tag(f, "p");
+        }
     }
     let json = serde_json::json!({
         "command": provenance::command(),
@@ -271,7 +303,7 @@ pub(crate) fn run(a: Args) -> CliResult {
         "p_room": a.p_room,
         "samples": a.samples,
         "weights": needs_motion.then(|| provenance::weights(&a.weights)),
-        "policy": planners.contains(&"policy").then(|| provenance::weights(&a.policy)),
+        "policy": planners.contains(&"policy").then(|| a.policy.iter().map(|f| provenance::weights(f)).collect::<Vec<_>>()),
         "data": a.data.display().to_string(),
         "split": {"path": a.split.display().to_string(), "sha256": provenance::sha256_file(&a.split)},
         "engine": {"version": env!("CARGO_PKG_VERSION")},

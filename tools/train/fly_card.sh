@@ -4,10 +4,12 @@
 # boxes placed around the motion), without noise and at noise level 5, each without and with
 # self-occlusion.
 #
-#   tools/train/fly_card.sh POLICY OUT [DATA]
+#   tools/train/fly_card.sh POLICY[,POLICY…] OUT [DATA]   (several policies: one row each)
 #   PLANNERS=dc-static,dc-cv,reachable,dc-forecast,scenario,policy EPISODES=50 SEED=1
 set -euo pipefail
-policy=$1; out=$2; data=${3:-../shared/data}
+policy_flags=(); IFS=, read -ra policies <<< "$1"
+for p in "${policies[@]}"; do policy_flags+=(--policy "$p"); done
+out=$2; data=${3:-../shared/data}
 bin=${HUMANFLOW_BIN:-target/release/humanflow}
 planners=${PLANNERS:-all}
 episodes=${EPISODES:-50}
@@ -18,6 +20,6 @@ for noise in 0 5; do
     # shellcheck disable=SC2086 # $occ is empty or one flag
     "$bin" fly --planner "$planners" --episodes "$episodes" --seed "$seed" --noise "$noise" $occ \
       --data "$data" --room "$data/scenes/room_scan1.pcd" --room "$data/scenes/room_scan2.pcd" \
-      --policy "$policy" --draw 0,failed -o "$out" | tee -a "$out/tables.log"
+      "${policy_flags[@]}" --draw 0,failed -o "$out" | tee -a "$out/tables.log"
   done
 done
