@@ -57,6 +57,9 @@ fn f16_weights_match_f32_and_the_reference() {
             .collect();
         let b = r.vec(n, -0.2, 0.2);
         let x = r.vec(m * k, -1.0, 1.0);
+        // f32 accumulation: its rounding error grows like √K (2e-6 at K = 36; a seed at K = 256
+        // reached 2.6e-6).
+        let tol = 2e-6 * (k as f64 / 36.0).sqrt().max(1.0);
         let want = |w: &[f32]| -> Vec<f64> {
             let mut out = Vec::with_capacity(m * n);
             for i in 0..m {
@@ -80,7 +83,7 @@ fn f16_weights_match_f32_and_the_reference() {
             &format!("f16 storage {m}×{k}×{n} vs f64"),
             &got16,
             &ref16,
-            2e-6,
+            tol,
         );
         let f32_path: Vec<f64> = got32.iter().map(|&v| v as f64).collect();
         check_values(
@@ -100,7 +103,7 @@ fn f16_weights_match_f32_and_the_reference() {
                 &format!("Always {m}×{k}×{n} vs f64 of the rounded weights"),
                 &lossy,
                 &ref16,
-                2e-6,
+                tol,
             );
             let (abs, rel, _) = reference::compare(&lossy, &want(&w32));
             eprintln!("Always {m}×{k}×{n}: vs f32 weights {rel:.2e} relative ({abs:.2e} abs)");
