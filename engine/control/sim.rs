@@ -520,8 +520,23 @@ pub fn run_episode(
             ep.min_distance_step = k;
         }
         if d < s.margin {
+            // What tells collisions apart: the nearest joint (SPEC §5's constraint names joints;
+            // the check here holds the bones too) and how fast each was moving.
+            let body = at(human, k + 1);
+            let joint = body
+                .iter()
+                .map(|&j| dist(p, j))
+                .fold(f64::INFINITY, f64::min);
+            let before = at(human, k);
+            let human_speed = dist(
+                [body[0][0], body[0][1], 0.0],
+                [before[0][0], before[0][1], 0.0],
+            ) / model.params.dt;
+            let mav_speed = (x[3] * x[3] + x[4] * x[4] + x[5] * x[5]).sqrt();
             ep.outcome = Outcome::HumanCollision;
-            ep.collision = Some(format!("step {k}: {d:.3} m from the human's body"));
+            ep.collision = Some(format!(
+                "step {k}: {d:.3} m from the human's body (nearest joint {joint:.3} m; human {human_speed:.2} m/s, MAV {mav_speed:.2} m/s)"
+            ));
             break;
         }
         if let Some(sc) = scene {
