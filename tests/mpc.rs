@@ -261,3 +261,50 @@ fn non_finite_inputs_are_refused() {
         Err(MpcError::Input(m)) if m.contains("scenario 0, frame 3")
     ));
 }
+
+/// `SimSettings::body_buffer`: the DC planner keeps the collision distance plus the buffer
+/// from the (static) human along its whole plan, where without it the plan may go to d.
+#[test]
+fn the_body_buffer_widens_what_the_dc_planner_keeps() {
+    use humanflow::control::sim::{
+        body_distance, DcBaseline, DcPlanner, PlanInput, Planner, SimSettings,
+    };
+    let model = MavModel::new(MavParams::default());
+    let human = standing(2.0, 0.05);
+    let observed = vec![human; 3];
+    let visible = vec![[true; 22]; 3];
+    let closest = |buffer: f64| {
+        let s = SimSettings {
+            body_buffer: buffer,
+            ..SimSettings::default()
+        };
+        let input = PlanInput {
+            x: state([0.0, 0.0, 1.2]),
+            goal: [4.0, 0.0, 1.2],
+            observed: &observed,
+            visible: &visible,
+            scene: None,
+        };
+        let plan = DcPlanner::new(DcBaseline::Static)
+            .plan(&input, &model, &s)
+            .unwrap();
+        let mut x = input.x.to_vec();
+        let mut d = f64::INFINITY;
+        for u in &plan.controls {
+            x = model.step(&x, u);
+            d = d.min(body_distance([x[0], x[1], x[2]], &human));
+        }
+        (d, s.margin)
+    };
+    let (plain, margin) = closest(0.0);
+    let (wide, _) = closest(0.15);
+    assert!(plain >= margin - 1e-3, "without a buffer: {plain} m");
+    assert!(
+        wide >= margin + 0.15 - 1e-3,
+        "with a 0.15 m buffer: {wide} m"
+    );
+    assert!(
+        plain < margin + 0.1,
+        "the goal lies behind the human, so the plain plan goes close: {plain} m"
+    );
+}

@@ -110,7 +110,7 @@ impl Planner for ForecastPlanner {
             horizon: s.horizon,
             humans: &futures,
             esdf: input.scene.map(|sc| &sc.esdf),
-            margin: s.margin,
+            margin: s.margin + s.body_buffer,
             scene_margin: s.scene_margin + s.scene_buffer,
             growth: &[],
             warm_start: &self.warm,

@@ -97,6 +97,12 @@ impl<'a> PolicyDataGenerator<'a> {
         })
     }
 
+    /// Make the expert keep `buffer` metres beyond the collision distance from the human's body
+    /// ([`SimSettings::body_buffer`]; 0 by default).
+    pub fn set_body_buffer(&mut self, buffer: f64) {
+        self.sim.body_buffer = buffer;
+    }
+
     /// MAV states per window.
     pub fn states(&self) -> usize {
         self.states
@@ -213,7 +219,7 @@ impl<'a> PolicyDataGenerator<'a> {
                     .iter()
                     .flatten()
                     .chain(std::iter::once(&now))
-                    .all(|f| body_distance(p, f) > s.margin + extra)
+                    .all(|f| body_distance(p, f) > s.margin + s.body_buffer + extra)
                     && esdf.distance_at(p) > s.scene_margin + s.scene_buffer + extra
             };
             let mut found = None;
@@ -286,7 +292,7 @@ impl<'a> PolicyDataGenerator<'a> {
                 horizon: HORIZON,
                 humans: &futures,
                 esdf: Some(&esdf),
-                margin: s.margin,
+                margin: s.margin + s.body_buffer,
                 scene_margin: s.scene_margin + s.scene_buffer,
                 growth: &[],
                 warm_start: &[],

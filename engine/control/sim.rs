@@ -34,6 +34,10 @@ pub struct SimSettings {
     /// What planners keep beyond `scene_margin` (the ESDF constraint is linearised and the
     /// field interpolated, so a plan at exactly the margin can end a millimetre inside it).
     pub scene_buffer: f64,
+    /// What planners keep beyond `margin` from the human's body (0: plan to exactly the
+    /// collision distance d, as SPEC §5; the human moves between steps and a plan at d grazes
+    /// it).
+    pub body_buffer: f64,
     /// Steps before an episode times out.
     pub max_steps: usize,
     /// Distance to the goal that counts as reached.
@@ -52,6 +56,7 @@ impl Default for SimSettings {
             margin: 0.5,
             scene_margin: 0.3,
             scene_buffer: 0.1,
+            body_buffer: 0.0,
             max_steps: 150,
             goal_radius: 0.3,
             human_speed: 1.5,
@@ -222,7 +227,7 @@ impl Planner for DcPlanner {
             horizon: t,
             humans: &humans,
             esdf: input.scene.map(|s| &s.esdf),
-            margin: s.margin,
+            margin: s.margin + s.body_buffer,
             scene_margin: s.scene_margin + s.scene_buffer,
             growth: &growth,
             warm_start: &self.warm,

@@ -32,6 +32,10 @@ pub(crate) struct Args {
     /// Split file: its validation clips are replayed.
     #[arg(long, default_value = "weights/splits/bandai.json")]
     pub(crate) split: std::path::PathBuf,
+    /// Metres the MPC planners keep beyond the 0.5 m collision distance from the human's body
+    /// (0: plan to exactly the collision distance).
+    #[arg(long, default_value_t = 0.0)]
+    pub(crate) body_buffer: f64,
     /// Steps (0.1 s) before an episode times out.
     #[arg(long, default_value_t = 150)]
     pub(crate) max_steps: usize,
@@ -127,6 +131,9 @@ pub(crate) fn run(a: Args) -> CliResult {
     if !(0.0..=10.0).contains(&a.noise) {
         return Err(format!("--noise {}: the noise level must be in 0..=10", a.noise).into());
     }
+    if !(a.body_buffer.is_finite() && a.body_buffer >= 0.0) {
+        return Err(format!("--body-buffer {}: metres ≥ 0", a.body_buffer).into());
+    }
     if a.samples == 0 {
         return Err("--samples must be ≥ 1".into());
     }
@@ -178,6 +185,7 @@ pub(crate) fn run(a: Args) -> CliResult {
     };
     let sim = SimSettings {
         max_steps: a.max_steps,
+        body_buffer: a.body_buffer,
         occlusion: a.occlusion,
         ..SimSettings::default()
     };
@@ -277,6 +285,9 @@ pub(crate) fn run(a: Args) -> CliResult {
         a.episodes,
         a.max_steps
     );
+    if a.body_buffer > 0.0 {
+        stem += &format!("-buffer{}", a.body_buffer);
+    }
     if planners.contains(&"scenario") {
         stem += &format!("-s{}", a.samples);
     }

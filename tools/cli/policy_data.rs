@@ -36,6 +36,9 @@ pub(crate) struct Args {
     /// Seed.
     #[arg(long, default_value_t = 0)]
     pub(crate) seed: u64,
+    /// Metres the expert keeps beyond the 0.5 m collision distance from the human's body.
+    #[arg(long, default_value_t = 0.0)]
+    pub(crate) body_buffer: f64,
     /// Output folder.
     #[arg(short, long, default_value = "out/policy-data")]
     pub(crate) output: std::path::PathBuf,
@@ -53,6 +56,9 @@ pub(crate) fn run(a: Args) -> CliResult {
         .ok_or_else(|| format!("--shard {:?} must be i/n with 0 ≤ i < n", a.shard))?;
     if a.chunk == 0 || a.samples == 0 || a.states == 0 {
         return Err("--chunk, --samples and --states must be ≥ 1".into());
+    }
+    if !(a.body_buffer.is_finite() && a.body_buffer >= 0.0) {
+        return Err(format!("--body-buffer {}: metres ≥ 0", a.body_buffer).into());
     }
     if a.items == 0 {
         return Err("--items 0: a run that writes no item is an error (≥ 1)".into());
@@ -80,6 +86,7 @@ pub(crate) fn run(a: Args) -> CliResult {
         "chunk": a.chunk,
         "shard": a.shard,
         "seed": a.seed,
+        "body_buffer": a.body_buffer,
         "rooms": a.rooms.iter().map(|r| provenance::sha256_file(r)).collect::<Vec<_>>(),
         "clips": clips.len(),
     });
@@ -115,8 +122,9 @@ pub(crate) fn run(a: Args) -> CliResult {
     let model = humanflow::HumanFlow::load(&gpu, &wf)?;
     let m = model.motion()?;
     let c = m.config().clone();
-    let generator =
+    let mut generator =
         PolicyDataGenerator::new(&gpu, m, &clips, &rooms, mean, a.samples, a.states, a.seed)?;
+    generator.set_body_buffer(a.body_buffer);
     let windows = a.items.div_ceil(a.states);
     let mine: Vec<usize> = (0..windows).filter(|w| w % sn == si).collect();
     let bar = progress::Progress::new(mine.len() as u64, &format!("shard {si}/{sn}: windows"));
