@@ -217,7 +217,7 @@ fn the_published_config_schema_matches_the_engine_and_the_exporter() {
 
 /// One tensor list on each side, and the two agree: the engine's `Config::expected_tensors()`
 /// (what validation and the loaders use) against the Python reference's, which is derived from
-/// its modules' state dict, for the paper, small and shipped (cpu preset, policy) configs.
+/// its modules' state dict, for the paper, small and shipped (cpu preset, both policies) configs.
 #[test]
 fn engine_and_reference_tensor_lists_agree() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -227,6 +227,7 @@ fn engine_and_reference_tensor_lists_agree() {
         "tests/fixtures/paper/model.safetensors.gz",
         "weights/humanflow-default.safetensors.gz",
         "weights/humanflow-policy.safetensors.gz",
+        "weights/humanflow-policy-human-position.safetensors.gz",
     ] {
         let w = Weights::load(root.join(f)).unwrap();
         configs.push(serde_json::from_str(w.metadata("config").unwrap()).unwrap());

@@ -298,12 +298,38 @@ fn draw(
             ("sans-serif", 14),
         )))?;
         if panel == 0 {
+            // The legend goes to the corner where it hides the fewest points of the path, the
+            // start, the goal and the human (it spans about 2/3 of the width, 1/4 of the
+            // height); the scale bar holds the lower left.
+            let (lw, lh) = (0.6 * sx, 0.25 * sy);
+            // The start and the goal weigh as much as 20 points of the path.
+            let hidden = |left: bool, top: bool| {
+                let (ax, ay) = (
+                    if left { x0 } else { x1 - lw },
+                    if top { y1 - lh } else { y0 },
+                );
+                let inside =
+                    |(a, b): &(f64, f64)| *a >= ax && *a <= ax + lw && *b >= ay && *b <= ay + lh;
+                pts.iter().filter(|p| inside(p)).count()
+                    + 20 * [project(&ep.start), project(&ep.goal)]
+                        .iter()
+                        .filter(|p| inside(p))
+                        .count()
+            };
+            let corner = [
+                (false, true, SeriesLabelPosition::UpperRight),
+                (true, true, SeriesLabelPosition::UpperLeft),
+                (false, false, SeriesLabelPosition::LowerRight),
+            ]
+            .into_iter()
+            .min_by_key(|(l, t, _)| hidden(*l, *t))
+            .map_or(SeriesLabelPosition::UpperRight, |c| c.2);
             chart
                 .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
+                .position(corner)
                 .background_style(WHITE.mix(0.85))
                 .border_style(RGBColor(180, 180, 180))
-                .label_font(("sans-serif", 14))
+                .label_font(("sans-serif", 12))
                 .draw()?;
         }
     }
