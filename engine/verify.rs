@@ -301,14 +301,14 @@ pub fn verify(gpu: &Gpu, model: &HumanFlow, golden: &Golden) -> Result<Vec<Compa
                 let vel = golden.f32("policy.velocity")?.1;
                 let pitch = golden.f32("policy.pitch")?.1;
                 let roll = golden.f32("policy.roll")?.1;
-                // The vector to the human, for a policy with `human_position` (SPEC §4's has none).
-                let human_position = model.policy()?.config().human_position;
-                let to_human: &[f32] = if human_position {
+                // The vector to the human, for a policy with `human_position` (SPEC §4's state
+                // has the 8 values above only).
+                let per_human = model.policy()?.config().state_features() - 8;
+                let to_human: &[f32] = if per_human > 0 {
                     golden.f32("policy.to_human")?.1
                 } else {
                     &[]
                 };
-                let per_human = if human_position { 3 } else { 0 };
                 for (name, len, per) in [
                     ("policy.goal", goal.len(), 3),
                     ("policy.velocity", vel.len(), 3),

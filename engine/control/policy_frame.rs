@@ -165,15 +165,18 @@ impl PolicyEncoders {
 
     /// z_noisy `[T', d]` of `obs` seen from `frame`.
     pub fn z_noisy(&self, gpu: &Gpu, obs: &Observation, frame: &PolicyFrame) -> Result<Vec<f32>> {
-        self.observation.write_f32(gpu, &frame.encoder_input(obs))?;
-        self.encode.run(gpu)?;
-        self.z_noisy.read_f32(gpu)
+        self.encode(gpu, &frame.encoder_input(obs))
     }
 
     /// z_noisy `[T', d]` of `obs` in its own canonical frame (the human at the origin, as the
     /// motion model reads it).
     pub fn z_canonical(&self, gpu: &Gpu, obs: &Observation) -> Result<Vec<f32>> {
-        self.observation.write_f32(gpu, &obs.encoder_input())?;
+        self.encode(gpu, &obs.encoder_input())
+    }
+
+    /// E_B of one encoder input `[T][4J]` through the planned program.
+    fn encode(&self, gpu: &Gpu, input: &[f32]) -> Result<Vec<f32>> {
+        self.observation.write_f32(gpu, input)?;
         self.encode.run(gpu)?;
         self.z_noisy.read_f32(gpu)
     }

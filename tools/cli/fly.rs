@@ -223,6 +223,12 @@ pub(crate) fn run(a: Args) -> CliResult {
             runs.push((kind.to_string(), kind, None));
         }
     }
+    // The policy rows share one read of the motion weights (E_B and E_S of every policy).
+    let motion_weights = if planners.contains(&"policy") {
+        Some(load_weights(&a.weights)?)
+    } else {
+        None
+    };
     let mut rows = Vec::new();
     let mut flown = Vec::new();
     for (name, kind, policy_file) in &runs {
@@ -241,7 +247,10 @@ pub(crate) fn run(a: Args) -> CliResult {
             _ => {
                 let file = policy_file.expect("a policy row has its file");
                 let gpu = Gpu::new()?;
-                let motion = humanflow::HumanFlow::load(&gpu, &load_weights(&a.weights)?)?;
+                let motion = humanflow::HumanFlow::load(
+                    &gpu,
+                    motion_weights.as_ref().expect("read for policy rows"),
+                )?;
                 let policy = humanflow::HumanFlow::load(&gpu, &load_weights(file)?)
                     .map_err(|e| format!("--policy {}: {e}", file.display()))?;
                 Box::new(PolicyPlanner::new(

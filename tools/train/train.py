@@ -167,10 +167,11 @@ def make_schedule(ab, t, x0, noise):
 
 
 def draw_loss_log(log_path, out_png, keep, left, right, ylabel, title):
-    """Draw a JSON-lines training log: `left` curves [(key, label, style)] on a log axis and
-    one `right` curve (key, label, axis label) or None on a linear one, over the rows `keep`
-    accepts, the latest per step (a resumed run logs the steps after its last checkpoint
-    again). Says so and draws nothing where matplotlib is missing."""
+    """Draw a JSON-lines training log: `left` curves [(key, label, style)], or a function of the
+    kept rows giving them, on a log axis and one `right` curve (key, label, axis label) or None
+    on a linear one, over the rows `keep` accepts, the latest per step (a resumed run logs the
+    steps after its last checkpoint again). Says so and draws nothing where matplotlib is
+    missing."""
     try:
         import matplotlib
         matplotlib.use("Agg")
@@ -189,7 +190,7 @@ def draw_loss_log(log_path, out_png, keep, left, right, ylabel, title):
     if not rows:
         return
     fig, ax = plt.subplots(figsize=(7, 4))
-    for key, label, style in left:
+    for key, label, style in (left(rows) if callable(left) else left):
         sel = [r for r in rows if key in r]
         if sel:
             ax.plot([r["step"] for r in sel], [r[key] for r in sel], style, label=label)
@@ -211,14 +212,9 @@ def draw_loss_log(log_path, out_png, keep, left, right, ylabel, title):
 
 
 def plot_losses(log_path, out_png, stage):
-    rows = [json.loads(line) for line in open(log_path) if line.strip()]
-    keys = []
-    for r in rows:
-        if r.get("stage") == stage:
-            keys = [k for k in r if k.startswith("loss")]
     draw_loss_log(
         log_path, out_png, lambda r: r.get("stage") == stage,
-        [(k, k, "-") for k in keys] + [("val", "val (pos L2)", "k.-")],
+        lambda rows: [(k, k, "-") for k in rows[-1] if k.startswith("loss")] + [("val", "val (pos L2)", "k.-")],
         ("val_sampled_mm", "val, whole sampler: mean joint error (mm, right axis)", "mm"),
         "loss (m²)" if stage == "ae" else "loss (latent / its variance; decoded terms in dm²)",
         f"HumanFlow training, stage {stage}")
