@@ -6,9 +6,8 @@
 use humanflow::control::episodes::{draw_episodes, fly, EpisodeSettings, Scenes, Summary};
 use humanflow::control::mav::{MavModel, MavParams};
 use humanflow::control::mpc::{body_distance, Joints};
-use humanflow::control::sim::{
-    run_episode, DcBaseline, DcPlanner, Outcome, Plan, PlanInput, Planner, SimSettings,
-};
+use humanflow::control::planners::{DcBaseline, DcPlanner};
+use humanflow::control::sim::{run_episode, Outcome, Plan, PlanInput, Planner, SimSettings};
 use humanflow::motion::clip::SkeletalClip;
 use humanflow::scene::synth::{RoomScan, SceneSettings};
 
@@ -195,6 +194,27 @@ fn a_failing_planner_is_counted_and_the_mav_brakes() {
     assert_eq!(ep.planning_seconds.len(), 40);
 }
 
+/// One episode from (−1, 0, 1.2) to (9, 0, 1.2): the straight line the collision tests cross.
+fn along_x(
+    planner: &mut dyn Planner,
+    model: &MavModel,
+    human: &[Joints],
+    scene: Option<&humanflow::control::sim::EpisodeScene>,
+    s: &SimSettings,
+) -> humanflow::control::sim::Episode {
+    run_episode(
+        planner,
+        model,
+        human,
+        None,
+        scene,
+        [-1.0, 0.0, 1.2],
+        [9.0, 0.0, 1.2],
+        s,
+    )
+    .unwrap()
+}
+
 #[test]
 fn collisions_with_the_body_and_the_scene_are_told_apart() {
     let model = MavModel::new(MavParams::default());
@@ -225,17 +245,7 @@ fn collisions_with_the_body_and_the_scene_are_told_apart() {
     let mut h = standing(10.0, 10.0);
     h[19] = [1.5, -0.9, 1.2];
     h[21] = [1.5, 0.9, 1.2];
-    let ep = run_episode(
-        &mut Straight,
-        &model,
-        &[h],
-        None,
-        None,
-        [-1.0, 0.0, 1.2],
-        [9.0, 0.0, 1.2],
-        &s,
-    )
-    .unwrap();
+    let ep = along_x(&mut Straight, &model, &[h], None, &s);
     assert_eq!(ep.outcome, Outcome::HumanCollision, "{:?}", ep.collision);
     // A wall across the line.
     let mut pts = Vec::new();
@@ -252,32 +262,12 @@ fn collisions_with_the_body_and_the_scene_are_told_apart() {
         sensor: [0.0, 0.0, 1.5],
         esdf,
     };
-    let ep = run_episode(
-        &mut Straight,
-        &model,
-        &far,
-        None,
-        Some(&scene),
-        [-1.0, 0.0, 1.2],
-        [9.0, 0.0, 1.2],
-        &s,
-    )
-    .unwrap();
+    let ep = along_x(&mut Straight, &model, &far, Some(&scene), &s);
     assert_eq!(ep.outcome, Outcome::SceneCollision, "{:?}", ep.collision);
     assert!(ep.min_scene_distance < s.scene_margin);
     // The DC baseline keeps the wall's margin and flies around or stops before it.
     let mut dc = DcPlanner::new(DcBaseline::Static);
-    let ep = run_episode(
-        &mut dc,
-        &model,
-        &far,
-        None,
-        Some(&scene),
-        [-1.0, 0.0, 1.2],
-        [9.0, 0.0, 1.2],
-        &s,
-    )
-    .unwrap();
+    let ep = along_x(&mut dc, &model, &far, Some(&scene), &s);
     assert_ne!(ep.outcome, Outcome::SceneCollision, "{:?}", ep.collision);
     assert!(ep.min_scene_distance >= s.scene_margin);
     let sum = Summary::of("dc", std::slice::from_ref(&ep));

@@ -7,9 +7,10 @@ use std::path::Path;
 
 use humanflow::motion::baselines::Baseline;
 use humanflow::motion::clip::SkeletalClip;
-use humanflow::motion::eval::{baseline_methods, evaluate, EvalClip, EvalSettings, Split};
+use humanflow::motion::eval::{baseline_methods, evaluate, EvalClip, EvalSettings};
 use humanflow::motion::protocol::{GaussianPoseNoise, Protocol};
 use humanflow::motion::skeleton::{JointMap, J, LOWER_BODY};
+use humanflow::motion::split::Split;
 use humanflow::motion::window::{CanonicalTransform, Frame};
 
 #[test]
@@ -181,7 +182,7 @@ fn committed_split_separates_clips_and_covers_the_data() {
         "canonical: left hip at +y"
     );
     if let Some(dir) = data_dir() {
-        let all = humanflow::motion::eval::find_clips(&dir).unwrap();
+        let all = humanflow::motion::split::find_clips(&dir).unwrap();
         assert_eq!(
             all.len(),
             split.train.len() + split.val.len(),

@@ -152,7 +152,8 @@ fn an_infeasible_start_is_reported() {
 
 #[test]
 fn closed_loop_among_a_walking_human() {
-    use humanflow::control::sim::{percentile, run_episode, DcBaseline, DcPlanner, SimSettings};
+    use humanflow::control::planners::{DcBaseline, DcPlanner};
+    use humanflow::control::sim::{percentile, run_episode, SimSettings};
     let model = MavModel::new(MavParams::default());
     // The human walks along +y at 1 m/s through the MAV's straight route from −x to +x.
     let human: Vec<Joints> = (0..80)
@@ -266,9 +267,8 @@ fn non_finite_inputs_are_refused() {
 /// from the (static) human along its whole plan, where without it the plan may go to d.
 #[test]
 fn the_body_buffer_widens_what_the_dc_planner_keeps() {
-    use humanflow::control::sim::{
-        body_distance, DcBaseline, DcPlanner, PlanInput, Planner, SimSettings,
-    };
+    use humanflow::control::planners::{DcBaseline, DcPlanner};
+    use humanflow::control::sim::{body_distance, PlanInput, Planner, SimSettings};
     let model = MavModel::new(MavParams::default());
     let human = standing(2.0, 0.05);
     let observed = vec![human; 3];

@@ -1,24 +1,26 @@
-//! The model-based planners of the closed loop ([`super::sim::Planner`]): the distance-
-//! constraint / scenario MPC on HumanFlow forecasts, and the learned flow-matching policy.
-//! Each plans its GPU work once when made and replays it at every 0.1 s step.
+//! The planners of the closed loop ([`super::sim::Planner`]): the distance-constraint baselines
+//! of the paper's Table III (static, constant-velocity and reachable-set humans), the
+//! distance-constraint / scenario MPC on HumanFlow forecasts, and the learned flow-matching
+//! policy. The model-based ones plan their GPU work once when made and replay it at every
+//! 0.1 s step.
 
 use std::time::Instant;
 
 use super::mav::MavModel;
 use super::mpc::{solve, Joints, MpcSettings, ScenarioProblem};
 use super::policy_frame::{PolicyEncoders, PolicyFrame};
-use super::sim::{Plan, PlanInput, Planner, SimSettings};
+use super::sim::{no_human, Plan, PlanInput, Planner, SimSettings};
 use crate::gpu::Gpu;
 use crate::model::HumanFlow;
 use crate::motion::skeleton::J;
 use crate::motion::skeleton::{LEFT_HIP, LEFT_SHOULDER, PELVIS, RIGHT_HIP, RIGHT_SHOULDER};
 use crate::motion::window::{build_observation, Frame, Observation, WindowError, WINDOW};
-
-/// The joints that define the canonical frame (SPEC §1).
-const TORSO: [usize; 5] = [PELVIS, LEFT_HIP, RIGHT_HIP, LEFT_SHOULDER, RIGHT_SHOULDER];
 use crate::sampling::flow::ActPlan;
 use crate::tracking::TrackingMethod;
 use crate::Result;
+
+/// The joints that define the canonical frame (SPEC §1).
+const TORSO: [usize; 5] = [PELVIS, LEFT_HIP, RIGHT_HIP, LEFT_SHOULDER, RIGHT_SHOULDER];
 
 /// The observation of the last `t_obs` observed frames as a window (the first frame repeated
 /// before the clip's start; visibility as observed), the rest to be forecast: what the
@@ -35,7 +37,7 @@ pub fn observation_window(
 ) -> Result<Observation> {
     let n = observed.len();
     if n == 0 || visible.len() != n {
-        return Err(super::sim::no_human());
+        return Err(no_human());
     }
     let pick = |k: usize| (n as isize - t_obs as isize + k as isize).max(0) as usize;
     let frames: Vec<Frame> = (0..WINDOW)
@@ -127,7 +129,7 @@ impl Planner for ForecastPlanner {
                 *m += v / sol.controls.len() as f64;
             }
         }
-        self.warm = super::sim::shifted(&mean);
+        self.warm = shifted(&mean);
         Ok(Plan::from_flat(&mean, t0.elapsed().as_secs_f64()))
     }
 }
@@ -220,5 +222,114 @@ impl Planner for PolicyPlanner {
             controls: plan,
             seconds: t0.elapsed().as_secs_f64(),
         })
+    }
+}
+
+/// The distance-constraint baselines.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DcBaseline {
+    /// The last pose held still.
+    Static,
+    /// The last pose moving with the pelvis velocity.
+    ConstantVelocity,
+    /// The last pose with a margin growing at the human's top speed.
+    Reachable,
+}
+
+/// A [`DcBaseline`] planner; it keeps the scene margin of the episode's scene, if any, and
+/// linearises each step's MPC around its previous plan shifted by one step.
+pub struct DcPlanner {
+    kind: DcBaseline,
+    warm: Vec<f64>,
+}
+
+impl DcPlanner {
+    /// A planner of `kind`.
+    pub fn new(kind: DcBaseline) -> Self {
+        DcPlanner {
+            kind,
+            warm: Vec::new(),
+        }
+    }
+}
+
+/// A plan `[T·3]` shifted by one step (the last control repeated): where the next step's MPC
+/// starts its linearisation.
+pub fn shifted(plan: &[f64]) -> Vec<f64> {
+    let mut w = plan.get(3..).unwrap_or(&[]).to_vec();
+    if let Some(last) = plan.rchunks_exact(3).next() {
+        w.extend_from_slice(last);
+    }
+    w
+}
+
+impl Planner for DcPlanner {
+    fn reset(&mut self) {
+        self.warm.clear();
+    }
+
+    fn name(&self) -> String {
+        match self.kind {
+            DcBaseline::Static => "DC MPC, static human".into(),
+            DcBaseline::ConstantVelocity => "DC MPC, constant-velocity human".into(),
+            DcBaseline::Reachable => "forward reachable set".into(),
+        }
+    }
+
+    fn plan(
+        &mut self,
+        input: &PlanInput,
+        model: &MavModel,
+        s: &SimSettings,
+    ) -> crate::Result<Plan> {
+        let last = *input.observed.last().ok_or_else(no_human)?;
+        let t = s.horizon;
+        let future: Vec<Joints> = match self.kind {
+            DcBaseline::Static | DcBaseline::Reachable => vec![last; t],
+            DcBaseline::ConstantVelocity => {
+                let n = input.observed.len();
+                let back = n.saturating_sub(6);
+                let dt = (n - 1 - back).max(1) as f64;
+                let v: Vec<f64> = (0..3)
+                    .map(|c| {
+                        if n > 1 {
+                            (last[0][c] - input.observed[back][0][c]) / dt
+                        } else {
+                            0.0
+                        }
+                    })
+                    .collect();
+                (1..=t)
+                    .map(|k| last.map(|p| [p[0] + v[0] * k as f64, p[1] + v[1] * k as f64, p[2]]))
+                    .collect()
+            }
+        };
+        let growth: Vec<f64> = if self.kind == DcBaseline::Reachable {
+            (1..=t)
+                .map(|k| s.human_speed * model.params.dt * k as f64)
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let humans = [future];
+        let problem = ScenarioProblem {
+            model,
+            x0: input.x,
+            goal: input.goal,
+            horizon: t,
+            humans: &humans,
+            esdf: input.scene.map(|s| &s.esdf),
+            margin: s.margin + s.body_buffer,
+            scene_margin: s.scene_margin + s.scene_buffer,
+            growth: &growth,
+            warm_start: &self.warm,
+        };
+        let sol = solve(&problem, &MpcSettings::default());
+        self.warm = match &sol {
+            Ok(sol) => shifted(&sol.controls[0]),
+            Err(_) => Vec::new(),
+        };
+        let sol = sol?;
+        Ok(Plan::from_flat(&sol.controls[0], sol.solve_time))
     }
 }

@@ -9,17 +9,18 @@
 //! control, or, with none left, a brake towards hover. It is counted, and the episode goes on;
 //! it is a collision only if a collision follows.
 //!
-//! Planners (the paper's Table III baselines):
+//! Planners plug in through [`Planner`]; those of the paper's Table III are in
+//! [`super::planners`]:
 //! - `dc-static`: distance-constraint MPC against the last observed pose held still;
 //! - `dc-cv`: against the last pose moving with the pelvis's recent velocity;
 //! - `reachable`: against the last pose with a margin growing by the human's top speed
 //!   (a forward-reachable set);
-//! - forecast-based planners (`dc-forecast`, the scenario MPC, the learned policy) plug in
-//!   through [`Planner`] with model samples.
+//! - the forecast-based planners (`dc-forecast`, the scenario MPC, the learned policy) on
+//!   model samples.
 
 use super::mav::{MavModel, NX};
 pub use super::mpc::body_distance;
-use super::mpc::{closest_on_segment, dist, solve, Joints, MpcSettings, ScenarioProblem};
+use super::mpc::{closest_on_segment, dist, Joints};
 use crate::scene::esdf::Esdf;
 
 /// Simulation settings.
@@ -131,115 +132,6 @@ pub trait Planner {
         model: &MavModel,
         settings: &SimSettings,
     ) -> crate::Result<Plan>;
-}
-
-/// The distance-constraint baselines.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum DcBaseline {
-    /// The last pose held still.
-    Static,
-    /// The last pose moving with the pelvis velocity.
-    ConstantVelocity,
-    /// The last pose with a margin growing at the human's top speed.
-    Reachable,
-}
-
-/// A [`DcBaseline`] planner; it keeps the scene margin of the episode's scene, if any, and
-/// linearises each step's MPC around its previous plan shifted by one step.
-pub struct DcPlanner {
-    kind: DcBaseline,
-    warm: Vec<f64>,
-}
-
-impl DcPlanner {
-    /// A planner of `kind`.
-    pub fn new(kind: DcBaseline) -> Self {
-        DcPlanner {
-            kind,
-            warm: Vec::new(),
-        }
-    }
-}
-
-/// A plan `[T·3]` shifted by one step (the last control repeated): where the next step's MPC
-/// starts its linearisation.
-pub fn shifted(plan: &[f64]) -> Vec<f64> {
-    let mut w = plan.get(3..).unwrap_or(&[]).to_vec();
-    if let Some(last) = plan.rchunks_exact(3).next() {
-        w.extend_from_slice(last);
-    }
-    w
-}
-
-impl Planner for DcPlanner {
-    fn reset(&mut self) {
-        self.warm.clear();
-    }
-
-    fn name(&self) -> String {
-        match self.kind {
-            DcBaseline::Static => "DC MPC, static human".into(),
-            DcBaseline::ConstantVelocity => "DC MPC, constant-velocity human".into(),
-            DcBaseline::Reachable => "forward reachable set".into(),
-        }
-    }
-
-    fn plan(
-        &mut self,
-        input: &PlanInput,
-        model: &MavModel,
-        s: &SimSettings,
-    ) -> crate::Result<Plan> {
-        let last = *input.observed.last().ok_or_else(no_human)?;
-        let t = s.horizon;
-        let future: Vec<Joints> = match self.kind {
-            DcBaseline::Static | DcBaseline::Reachable => vec![last; t],
-            DcBaseline::ConstantVelocity => {
-                let n = input.observed.len();
-                let back = n.saturating_sub(6);
-                let dt = (n - 1 - back).max(1) as f64;
-                let v: Vec<f64> = (0..3)
-                    .map(|c| {
-                        if n > 1 {
-                            (last[0][c] - input.observed[back][0][c]) / dt
-                        } else {
-                            0.0
-                        }
-                    })
-                    .collect();
-                (1..=t)
-                    .map(|k| last.map(|p| [p[0] + v[0] * k as f64, p[1] + v[1] * k as f64, p[2]]))
-                    .collect()
-            }
-        };
-        let growth: Vec<f64> = if self.kind == DcBaseline::Reachable {
-            (1..=t)
-                .map(|k| s.human_speed * model.params.dt * k as f64)
-                .collect()
-        } else {
-            Vec::new()
-        };
-        let humans = [future];
-        let problem = ScenarioProblem {
-            model,
-            x0: input.x,
-            goal: input.goal,
-            horizon: t,
-            humans: &humans,
-            esdf: input.scene.map(|s| &s.esdf),
-            margin: s.margin + s.body_buffer,
-            scene_margin: s.scene_margin + s.scene_buffer,
-            growth: &growth,
-            warm_start: &self.warm,
-        };
-        let sol = solve(&problem, &MpcSettings::default());
-        self.warm = match &sol {
-            Ok(sol) => shifted(&sol.controls[0]),
-            Err(_) => Vec::new(),
-        };
-        let sol = sol?;
-        Ok(Plan::from_flat(&sol.controls[0], sol.solve_time))
-    }
 }
 
 /// The error of a planner called before any human frame was observed.

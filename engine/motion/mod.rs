@@ -1,7 +1,7 @@
 //! Human motion in and out: BVH mocap ([`bvh`]), joint maps to the 22 SMPL joints
 //! ([`skeleton`]), clips at 10 fps in metres with z up ([`clip`]), windows, the canonical frame
-//! and observations ([`window`]), and tracking metrics
-//! ([`metrics`]).
+//! and observations ([`window`]), tracking metrics ([`metrics`]), the evaluation of the
+//! paper's Table I ([`eval`]) and the data split with its mean pose ([`split`]).
 
 pub mod baselines;
 pub mod bvh;
@@ -14,4 +14,5 @@ pub mod protocol;
 #[cfg(feature = "render")]
 pub mod render;
 pub mod skeleton;
+pub mod split;
 pub mod window;

@@ -106,9 +106,10 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
     use humanflow::motion::baselines::Smoothed;
     use humanflow::motion::eval::{
         baseline_methods, choose_smoothing, evaluate_in_scenes, markdown, EvalClip, EvalSettings,
-        LeftOut, SmoothedMethod, Split, WindowScene,
+        LeftOut, SmoothedMethod, WindowScene,
     };
     use humanflow::motion::protocol::Protocol;
+    use humanflow::motion::split::Split;
     let EvalArgs {
         data,
         protocol,

@@ -120,8 +120,9 @@ fn file_label(f: &std::path::Path) -> String {
 pub(crate) fn run(a: Args) -> CliResult {
     use humanflow::control::episodes::{draw_episodes, fly, EpisodeSettings, Scenes, Summary};
     use humanflow::control::mav::{MavModel, MavParams};
+    use humanflow::control::planners::{DcBaseline, DcPlanner};
     use humanflow::control::planners::{ForecastPlanner, PolicyPlanner};
-    use humanflow::control::sim::{DcBaseline, DcPlanner, Planner, SimSettings};
+    use humanflow::control::sim::{Planner, SimSettings};
     if a.episodes == 0 {
         return Err("--episodes 0: a run of no episode measures nothing (≥ 1)".into());
     }
@@ -155,7 +156,7 @@ pub(crate) fn run(a: Args) -> CliResult {
         }
     }
     let draw = parse_draw(&a.draw, a.episodes)?;
-    let (split, _) = humanflow::motion::eval::Split::load(&a.split)?;
+    let (split, _) = humanflow::motion::split::Split::load(&a.split)?;
     let (clips, left) = load_clips(&a.data, &split.val);
     for l in &left {
         eprintln!("left out: {}: {}", l.clip, l.reason);

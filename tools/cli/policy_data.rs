@@ -63,7 +63,7 @@ pub(crate) fn run(a: Args) -> CliResult {
     if a.items == 0 {
         return Err("--items 0: a run that writes no item is an error (≥ 1)".into());
     }
-    let (split, mean) = humanflow::motion::eval::Split::load(&a.split)?;
+    let (split, mean) = humanflow::motion::split::Split::load(&a.split)?;
     let (clips, left) = load_clips(&a.data, &split.train);
     for l in &left {
         eprintln!("left out: {}: {}", l.clip, l.reason);

@@ -95,7 +95,7 @@ pub(crate) fn render(
     };
     let mean: humanflow::motion::window::Frame = match weights {
         Some(w) => weights_mean_pose(w)?,
-        None => humanflow::motion::eval::Split::load(split_file)?.1,
+        None => humanflow::motion::split::Split::load(split_file)?.1,
     };
     let weights_tag = weights
         .and_then(provenance::sha256_file)

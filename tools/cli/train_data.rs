@@ -5,7 +5,7 @@ use crate::CliResult;
 
 use std::path::PathBuf;
 
-use humanflow::motion::eval::Split;
+use humanflow::motion::split::Split;
 use humanflow::training::{write_dataset, TrainDataSettings};
 use humanflow::weights::config::SceneConfig;
 
