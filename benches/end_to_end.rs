@@ -5,6 +5,11 @@
 //!
 //! `cargo bench --bench end_to_end [-- --runs N] [-- WEIGHTS]`
 //!
+//! Last, the first result from a fresh process: the bench runs itself again as a child that
+//! opens the adapter, reads the file, plans and runs track+forecast with 10 samples once, first
+//! with the adapter's shader cache pointed at an empty folder (every pipeline compiled), then
+//! with that folder as it left it (what every later process on the machine sees).
+//!
 //! The reference timings (PyTorch and ONNX Runtime on the same machine) come from
 //! `python tools/bench_reference.py` (`--engine` runs both and prints the ratios); `tools/device_check.sh`
 //! runs parity and every bench on whatever adapter is present in one go.
@@ -149,7 +154,76 @@ fn stages(gpu: &Gpu, program: &Program, steps: usize) {
     );
 }
 
+/// The environment variable that makes the bench a first-result child, holding the weights.
+const CHILD: &str = "HUMANFLOW_BENCH_FIRST_RESULT";
+
+/// The child: open the adapter, read `path`, plan and run track+forecast with 10 samples once,
+/// print the stages' times, exit.
+fn first_result_child(path: &str) {
+    let start = Instant::now();
+    let lap = |from: &mut f64| {
+        let now = start.elapsed().as_secs_f64();
+        let d = now - *from;
+        *from = now;
+        d
+    };
+    let mut at = 0.0;
+    let gpu = Gpu::new().expect("no adapter");
+    let adapter = lap(&mut at);
+    let w = Weights::load(path).unwrap();
+    let read = lap(&mut at);
+    let model = HumanFlow::load(&gpu, &w).unwrap();
+    let m = model.motion().unwrap();
+    let upload = lap(&mut at);
+    let c = m.config();
+    let plan = TrackForecastPlan::new(&gpu, m, 10).unwrap();
+    let planning = lap(&mut at);
+    let obs = vec![0.0f32; c.window * c.noisy_encoder.in_features];
+    let grid = vec![c.scene_encoder.values.free; c.scene_encoder.grid.iter().product()];
+    plan.run(&gpu, &obs, &grid, 0).unwrap();
+    let run = lap(&mut at);
+    println!(
+        "adapter {adapter:.1} s, reading the file {read:.1} s, uploading {upload:.1} s, planning {planning:.1} s, first run {run:.1} s"
+    );
+}
+
+/// Run the bench as a first-result child twice on one new shader-cache folder (Mesa's and
+/// NVIDIA's cache variables): empty, then as the first child left it. Prints the wall-clock
+/// time from spawning each child to its exit, and the child's stages.
+fn first_result(path: &str) {
+    let dir = std::env::temp_dir().join(format!("humanflow-first-result-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let exe = std::env::current_exe().unwrap();
+    println!("\nfirst result from a fresh process (track+forecast, 10 samples; wall-clock from spawn to exit):");
+    for cache in ["empty shader cache", "warm shader cache"] {
+        let t0 = Instant::now();
+        let out = std::process::Command::new(&exe)
+            .env(CHILD, path)
+            .env("MESA_SHADER_CACHE_DIR", &dir)
+            .env("__GL_SHADER_DISK_CACHE_PATH", &dir)
+            .output()
+            .unwrap();
+        let wall = t0.elapsed().as_secs_f64();
+        let said = String::from_utf8_lossy(&out.stdout);
+        if !out.status.success() {
+            println!(
+                "  {cache}: the child failed ({}): {}",
+                out.status,
+                String::from_utf8_lossy(&out.stderr).trim()
+            );
+            break;
+        }
+        println!("  {cache}: {wall:.1} s ({})", said.trim());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 fn main() {
+    if let Ok(path) = std::env::var(CHILD) {
+        first_result_child(&path);
+        return;
+    }
     let args: Vec<String> = std::env::args()
         .skip(1)
         .filter(|a| a != "--bench")
@@ -406,4 +480,5 @@ fn main() {
         tracker.plan().program(),
         times,
     );
+    first_result(&path);
 }

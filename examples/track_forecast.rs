@@ -9,15 +9,20 @@ use humanflow::Gpu;
 use humanflow::HumanFlow;
 
 fn main() -> humanflow::Result<()> {
+    let start = std::time::Instant::now();
     let path = std::env::args()
         .nth(1)
         .unwrap_or_else(|| "tests/fixtures/paper/model.safetensors.gz".into());
     let gpu = Gpu::new()?;
+    let t_adapter = start.elapsed();
     let weights = Weights::load(&path)?;
+    let t_read = start.elapsed();
     let model = HumanFlow::load(&gpu, &weights)?;
+    let t_load = start.elapsed();
     let motion = model.motion()?;
     let c = motion.config();
     let plan = TrackForecastPlan::new(&gpu, motion, 10)?;
+    let t_plan = start.elapsed();
 
     // An observation window: filled joints (canonical frame) ++ per-joint visibility mask.
     // Here: the mean pose standing still, every joint visible.
@@ -34,6 +39,7 @@ fn main() -> humanflow::Result<()> {
     let t0 = std::time::Instant::now();
     plan.run(&gpu, &observation, &grid, 41)?;
     let first = t0.elapsed();
+    let t_first = start.elapsed();
     let t1 = std::time::Instant::now();
     let samples = plan.run(&gpu, &observation, &grid, 42)?;
     println!(
@@ -72,6 +78,15 @@ fn main() -> humanflow::Result<()> {
             .map(|(s, n)| format!("{s} {n}"))
             .collect::<Vec<_>>()
             .join(", ")
+    );
+    println!(
+        "first result {:.1} s after the process started: adapter {:.1} s, reading the file {:.1} s, uploading {:.1} s, planning {:.1} s, first run {:.1} s",
+        t_first.as_secs_f64(),
+        t_adapter.as_secs_f64(),
+        (t_read - t_adapter).as_secs_f64(),
+        (t_load - t_read).as_secs_f64(),
+        (t_plan - t_load).as_secs_f64(),
+        (t_first - t_plan).as_secs_f64()
     );
     let pelvis_last = &samples[(c.window - 1) * 3 * j..(c.window - 1) * 3 * j + 3];
     println!("sample 0, last frame, pelvis: {pelvis_last:?}");
