@@ -6,8 +6,8 @@
 //! human; a scene around it (a placed room scan or walls and boxes, as the motion model's
 //! training scenes) with its ESDF; the first 28 frames observed and HumanFlow's S futures of the
 //! last 20 (one planned call, replayed for every window). Then `states` MAV states around the
-//! human (0.9–3.5 m from the pelvis; half flying towards the goal at up to the top speed, half
-//! drifting at up to 1.5 m/s; tilted up to ±0.2 rad), each with
+//! human (0.9–3.5 m from the pelvis; half flying towards the goal at up to the top speed on
+//! each horizontal axis, half drifting at up to 1.5 m/s; tilted up to ±0.2 rad), each with
 //! a goal across the human's path (or, one time in four, anywhere 1–5 m away), and the scenario
 //! MPC's certified controls for every scenario (the expert). Everything the policy reads is in
 //! its [`PolicyFrame`]: z_noisy of the window seen from the MAV, z_S of the window's grid, the
@@ -269,20 +269,8 @@ impl<'a> PolicyDataGenerator<'a> {
             };
             let mut x0 = [0.0; NX];
             x0[..3].copy_from_slice(&p);
-            // Half the states fly towards the goal (±30°) at up to the MAV's top speed, as in
-            // flight; the others drift in any direction at up to 1.5 m/s.
-            let (speed, dir) = if v(902) < 0.5 {
-                let to_goal = (goal[1] - p[1]).atan2(goal[0] - p[0]);
-                (
-                    self.mav.params.max_speed * rv,
-                    to_goal + (rd - 0.5) * std::f64::consts::FRAC_PI_3,
-                )
-            } else {
-                (1.5 * rv, std::f64::consts::TAU * rd)
-            };
-            x0[3] = speed * dir.cos();
-            x0[4] = speed * dir.sin();
-            x0[5] = 0.3 * (rt - 0.5);
+            let top = self.mav.params.max_speed;
+            x0[3..6].copy_from_slice(&start_velocity(top, p, goal, v(902) < 0.5, [rv, rd, rt]));
             x0[6] = 0.4 * (v(900) - 0.5);
             x0[7] = 0.4 * (v(901) - 0.5);
             let problem = ScenarioProblem {
@@ -396,4 +384,63 @@ pub fn write_shard(
         ),
     ]);
     write_atomic(file, &tensors, meta)
+}
+
+/// A MAV state's velocity. Flying (half the states): towards the goal (±30° in heading) at
+/// up to the top speed on each horizontal axis, as in flight, where the MPCs and the policy
+/// fly diagonals at up to √2 · 3 m/s; climbing or sinking towards the goal's height at 0.5–1.5
+/// times the vertical speed that reaches it along the way. Drifting: any heading at up to
+/// 1.5 m/s, ±0.15 m/s vertically. `r` holds three uniform numbers in [0, 1) (speed, heading,
+/// vertical); `top` is the per-axis speed bound.
+fn start_velocity(top: f64, p: [f64; 3], goal: [f64; 3], flying: bool, r: [f64; 3]) -> [f64; 3] {
+    let [rv, rd, rt] = r;
+    if !flying {
+        let dir = std::f64::consts::TAU * rd;
+        return [1.5 * rv * dir.cos(), 1.5 * rv * dir.sin(), 0.3 * (rt - 0.5)];
+    }
+    let to_goal = (goal[1] - p[1]).atan2(goal[0] - p[0]);
+    let dir = to_goal + (rd - 0.5) * std::f64::consts::FRAC_PI_3;
+    let speed = std::f64::consts::SQRT_2 * top * rv;
+    let mut v = [speed * dir.cos(), speed * dir.sin(), 0.0];
+    // Within the per-axis bound, the heading kept.
+    let over = v[0].abs().max(v[1].abs()) / top;
+    if over > 1.0 {
+        v = v.map(|c| c / over);
+    }
+    let horizontal = ((goal[0] - p[0]).powi(2) + (goal[1] - p[1]).powi(2)).sqrt();
+    let rate = (goal[2] - p[2]) / horizontal.max(0.1);
+    let h = (v[0] * v[0] + v[1] * v[1]).sqrt();
+    v[2] = (rate * h).clamp(-top, top) * (0.5 + rt);
+    v[2] = v[2].clamp(-top, top);
+    v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::start_velocity;
+
+    #[test]
+    fn flying_states_reach_the_diagonal_top_speed_within_the_axis_bounds() {
+        let (p, goal) = ([0.0, 0.0, 1.0], [3.0, 3.0, 1.8]);
+        let mut fastest: f64 = 0.0;
+        for i in 0..200 {
+            let r = [(i % 20) as f64 / 20.0, (i / 20) as f64 / 10.0, 0.37];
+            let v = start_velocity(3.0, p, goal, true, r);
+            assert!(v.iter().all(|c| c.abs() <= 3.0 + 1e-12), "{v:?}");
+            let heading = v[1].atan2(v[0]);
+            if v[0].hypot(v[1]) > 1e-9 {
+                let off = (heading - std::f64::consts::FRAC_PI_4).abs();
+                assert!(
+                    off <= std::f64::consts::FRAC_PI_6 + 1e-9,
+                    "heading {heading}"
+                );
+                assert!(v[2] > 0.0, "climbs towards the higher goal: {v:?}");
+            }
+            fastest = fastest.max(v[0].hypot(v[1]));
+        }
+        // Towards a diagonal goal the MAV flies faster than the bound of one axis, as in flight.
+        assert!(fastest > 3.9, "fastest {fastest}");
+        let drift = start_velocity(3.0, p, goal, false, [0.99, 0.3, 0.9]);
+        assert!(drift[0].hypot(drift[1]) <= 1.5 && drift[2].abs() <= 0.15);
+    }
 }
