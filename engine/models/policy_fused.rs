@@ -4,7 +4,7 @@
 
 use crate::error::Result;
 use crate::gpu::{Binding, Gpu, PipelineKey, Program, Tensor};
-use crate::models::policy::{
+use crate::models::policy_weights::{
     first_columns, rest_activation, rest_dims, token_activation, PolicyWeights,
 };
 use crate::ops::{expect_distinct, expect_numel};

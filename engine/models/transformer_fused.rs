@@ -6,7 +6,7 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{Binding, Gpu, PipelineKey, Program, Tensor};
-use crate::models::transformer::{EncoderLayerConfig, EncoderLayerWeights};
+use crate::models::transformer_weights::{EncoderLayerConfig, EncoderLayerWeights};
 use crate::ops::linear::upload_weights4;
 use crate::ops::{expect_distinct, expect_numel, repack_columns, Film};
 

@@ -105,17 +105,6 @@ def small_config():
     return cfg
 
 
-def expected_tensors(cfg):
-    """name → shape of every tensor a checkpoint of `cfg` holds (SPEC §8), derived from the
-    reference modules themselves: their state dict, built on the meta device (nothing is
-    allocated). tests/export_tool.rs checks that the engine's own list agrees."""
-    import torch
-    from .model import HumanFlow
-    with torch.device("meta"):
-        model = HumanFlow(cfg)
-    return {k: list(v.shape) for k, v in model.state_dict().items()}
-
-
 def policy_state_features(p):
     """goal 3, velocity 3, pitch, roll (SPEC §4), and with this project's `human_position`
     extension the vector from the MAV to the human (3)."""

@@ -13,6 +13,8 @@ contradicts is an error naming both (raised as ValueError).
 import copy
 import math
 
+from .config import policy_state_features
+
 
 def _count(state, fmt):
     n = 0
@@ -130,7 +132,6 @@ def infer_config(state, base, given=None):
         _set(p, "horizon", y // controls, "policy", given)
         first_in = _shape(state, "policy.net.0.weight")[1]
         t_out = tok[-1]
-        from .config import policy_state_features
         tokens = (first_in - t_out - policy_state_features(p) - y - 1) / t_out
         if tokens != int(tokens) or tokens < 1:
             raise Contradiction(f"policy.net.0 reads {first_in} features, which no latent token count gives")

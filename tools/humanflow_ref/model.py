@@ -9,6 +9,8 @@ import torch
 from torch import nn
 import torch.nn.functional as F
 
+from .config import policy_input_features
+
 
 def sinusoidal_encoding(length, dim):
     """PE(t, 2i) = sin(t / 10000^(2i/d)), PE(t, 2i+1) = cos(t / 10000^(2i/d)) (SPEC §2)."""
@@ -156,7 +158,6 @@ class Policy(nn.Module):
 
     def __init__(self, p):
         super().__init__()
-        from .config import policy_input_features
         self.cm = _mlp(p["latent_dim"], p["token_mlp"], p["token_mlp_final_relu"])
         self.cs = _mlp(p["latent_dim"], p["token_mlp"], p["token_mlp_final_relu"])
         self.human_position = bool(p.get("human_position", False))
@@ -223,3 +224,12 @@ class HumanFlow(nn.Module):
 
 __all__ = ["HumanFlow", "MotionEncoder", "MotionDecoder", "SceneEncoder", "Denoiser", "Policy",
            "sinusoidal_encoding"]
+
+
+def expected_tensors(cfg):
+    """name → shape of every tensor a checkpoint of `cfg` holds (SPEC §8), derived from the
+    reference modules themselves: their state dict, built on the meta device (nothing is
+    allocated). tests/export_tool.rs checks that the engine's own list agrees."""
+    with torch.device("meta"):
+        model = HumanFlow(cfg)
+    return {k: list(v.shape) for k, v in model.state_dict().items()}

@@ -218,7 +218,7 @@ if __name__ == "__main__":
         # python tools/humanflow_ref/validate.py --tensors CONFIGS.json: each config's tensor
         # list (name → shape) from the reference modules.
         sys.path.insert(0, os.path.dirname(HERE))
-        from humanflow_ref.config import expected_tensors
+        from humanflow_ref.model import expected_tensors
         with open(sys.argv[2]) as f:
             print(json.dumps([expected_tensors(c) for c in json.load(f)]))
         sys.exit(0)
