@@ -6,6 +6,8 @@
 #
 #   tools/train/fly_card.sh POLICY[,POLICY…] OUT [DATA]   (several policies: one row each)
 #   PLANNERS=dc-static,dc-cv,reachable,dc-forecast,scenario,policy EPISODES=50 SEED=1
+#   BODY_BUFFER=0.2 (metres the MPC planners keep beyond the 0.5 m collision distance; 0 = SPEC §5)
+#   NOISE="0 5" OCCLUSION="no yes" (the tables to run)
 set -euo pipefail
 policy_flags=(); IFS=, read -ra policies <<< "$1"
 for p in "${policies[@]}"; do policy_flags+=(--policy "$p"); done
@@ -14,11 +16,14 @@ bin=${HUMANFLOW_BIN:-target/release/humanflow}
 planners=${PLANNERS:-all}
 episodes=${EPISODES:-50}
 seed=${SEED:-1}
+buffer=${BODY_BUFFER:-0}
 mkdir -p "$out"
-for noise in 0 5; do
-  for occ in "" --occlusion; do
+for noise in ${NOISE:-0 5}; do
+  for o in ${OCCLUSION:-no yes}; do
+    occ=""; [ "$o" = yes ] && occ=--occlusion
     # shellcheck disable=SC2086 # $occ is empty or one flag
     "$bin" fly --planner "$planners" --episodes "$episodes" --seed "$seed" --noise "$noise" $occ \
+      --body-buffer "$buffer" \
       --data "$data" --room "$data/scenes/room_scan1.pcd" --room "$data/scenes/room_scan2.pcd" \
       "${policy_flags[@]}" --draw 0,failed -o "$out" | tee -a "$out/tables.log"
   done
