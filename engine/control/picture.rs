@@ -15,6 +15,9 @@ const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 /// Picture size, pixels.
 pub const SIZE: (u32, u32) = (1400, 640);
 
+/// Height of the title band (two lines) above the two views, pixels.
+const TITLE_HEIGHT: u32 = 52;
+
 fn register_font() -> Result<(), String> {
     static ONCE: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
     ONCE.get_or_init(|| {
@@ -86,18 +89,27 @@ fn draw(
         Outcome::SceneCollision => "collision with the scene".into(),
         Outcome::TimedOut => format!("timed out after {:.1} s", steps as f64 * dt),
     };
+    // Two lines, so that a long planner name or clip name is not cut at the right edge.
     let title = format!(
-        "{planner} — episode {} ({}, from frame {}) — {outcome}, {} planner failures",
+        "{planner} — {outcome}, {} planner failures",
+        ep.planner_failures.len()
+    );
+    let subtitle = format!(
+        "episode {}: {}, from frame {}",
         setup.index,
         setup.clip.rsplit('/').next().unwrap_or(&setup.clip),
         setup.human_start,
-        ep.planner_failures.len()
     );
-    let (top, rest) = root.split_vertically(40);
+    let (top, rest) = root.split_vertically(TITLE_HEIGHT);
     top.draw(&Text::new(
         title,
-        (20, 12),
+        (20, 8),
         ("sans-serif", 17).into_font().color(&BLACK),
+    ))?;
+    top.draw(&Text::new(
+        subtitle,
+        (20, 30),
+        ("sans-serif", 14).into_font().color(&RGBColor(80, 80, 80)),
     ))?;
     let (left, right) = rest.split_horizontally(SIZE.0 / 2);
     // The side view looks across the start→goal line: its horizontal axis is the distance
@@ -152,7 +164,10 @@ fn draw(
             lo.1 = lo.1.min(0.0);
         }
         // One scale on both axes: widen the shorter span to the panel's aspect.
-        let (pw, ph) = (SIZE.0 as f64 / 2.0 - 90.0, SIZE.1 as f64 - 40.0 - 90.0);
+        let (pw, ph) = (
+            SIZE.0 as f64 / 2.0 - 90.0,
+            SIZE.1 as f64 - TITLE_HEIGHT as f64 - 90.0,
+        );
         let pad = 0.6;
         let (mut sx, mut sy) = (hi.0 - lo.0 + 2.0 * pad, hi.1 - lo.1 + 2.0 * pad);
         if sx / pw > sy / ph {
