@@ -375,3 +375,58 @@ fn the_shipped_policy_flies() {
     };
     assert!(d(*ep.path.last().unwrap()) < d(ep.start), "{:?}", ep.path);
 }
+
+#[test]
+fn commands_beyond_the_vehicle_limits_are_saturated_and_counted() {
+    let model = MavModel::new(MavParams::default());
+    let p = model.params;
+    /// Commands twice the tilt limit and thrust beyond its bound on every step but the first.
+    struct Wild(usize);
+    impl Planner for Wild {
+        fn name(&self) -> String {
+            "wild".into()
+        }
+        fn plan(
+            &mut self,
+            _: &PlanInput,
+            m: &MavModel,
+            _: &SimSettings,
+        ) -> humanflow::Result<Plan> {
+            self.0 += 1;
+            let t = if self.0 == 1 {
+                0.1
+            } else {
+                2.0 * m.params.max_tilt
+            };
+            Ok(Plan {
+                controls: vec![[if self.0 == 1 { 0.0 } else { 9.0 }, t, -t]],
+                seconds: 0.0,
+            })
+        }
+    }
+    let s = SimSettings {
+        max_steps: 12,
+        ..SimSettings::default()
+    };
+    let far = [standing(50.0, 50.0)];
+    let ep = along_x(&mut Wild(0), &model, &far, None, &s);
+    assert_eq!(ep.saturated_steps, 11, "{ep:?}");
+    // Flown saturated: the same path as commanding the limits themselves.
+    let mut x = [0.0; humanflow::control::mav::NX];
+    x[..3].copy_from_slice(&[-1.0, 0.0, 1.2]);
+    for (k, want) in ep.path.iter().enumerate().skip(1) {
+        let u = if k == 1 {
+            [0.0, 0.1, -0.1]
+        } else {
+            [p.thrust[1], p.max_tilt, -p.max_tilt]
+        };
+        let next = model.step(&x, &u);
+        x.copy_from_slice(&next);
+        for a in 0..3 {
+            assert!((x[a] - want[a]).abs() < 1e-9, "step {k}");
+        }
+    }
+    let sum = Summary::of("wild", std::slice::from_ref(&ep));
+    assert_eq!((sum.saturated_steps, sum.steps), (11, 12));
+    assert!(Summary::table(&[sum]).contains("| 11 of 12 |"));
+}

@@ -308,3 +308,59 @@ fn the_body_buffer_widens_what_the_dc_planner_keeps() {
         "the goal lies behind the human, so the plain plan goes close: {plain} m"
     );
 }
+
+#[test]
+fn a_start_beyond_the_speed_bound_comes_back_within_the_braking_envelope() {
+    use humanflow::control::mpc::braking_envelope;
+    let model = MavModel::new(MavParams::default());
+    let p = model.params;
+    let envelope = [
+        p.max_speed,
+        p.max_speed,
+        p.max_speed,
+        p.max_tilt,
+        p.max_tilt,
+    ];
+    // At rest the braking envelope is the envelope itself.
+    assert!(braking_envelope(&model, &state([0.0, 0.0, 1.0]), 20)
+        .iter()
+        .all(|b| *b == envelope));
+    // 5 m/s along x, above the 3 m/s bound: the bound on vx starts above 3, never grows, and
+    // is the envelope's again within the horizon; the other axes keep theirs.
+    let mut x = state([-4.0, 0.0, 1.2]);
+    x[3] = 5.0;
+    let b = braking_envelope(&model, &x, 20);
+    assert!(b[0][0] > p.max_speed + 0.5 && b[0][0] < 5.1, "{:?}", b[0]);
+    assert!(b.windows(2).all(|w| w[1][0] <= w[0][0] + 1e-12));
+    assert_eq!(b[19][0], p.max_speed);
+    assert!(b.iter().all(|r| r[1..] == envelope[1..]));
+    let humans = vec![vec![standing(10.0, 10.0); 20]];
+    let problem = ScenarioProblem {
+        model: &model,
+        x0: x,
+        goal: [3.0, 0.0, 1.2],
+        horizon: 20,
+        humans: &humans,
+        esdf: None,
+        margin: 0.5,
+        scene_margin: 0.3,
+        growth: &[],
+        warm_start: &[],
+    };
+    // The bounds from step 1 on leave no solution; with `recover` the plan brakes back into
+    // them, every step within its bound.
+    assert!(solve(&problem, &MpcSettings::default()).is_err());
+    let recover = MpcSettings {
+        recover: true,
+        ..MpcSettings::default()
+    };
+    let sol = solve(&problem, &recover).unwrap();
+    let mut s = x.to_vec();
+    for (k, u) in sol.controls[0].chunks_exact(3).enumerate() {
+        s = model.step(&s, u);
+        for (j, r) in (3..8).enumerate() {
+            assert!(s[r].abs() <= b[k][j] + 1e-5, "step {k}: x[{r}] = {}", s[r]);
+        }
+    }
+    assert!(s[3].abs() <= p.max_speed + 1e-5);
+}

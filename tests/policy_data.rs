@@ -86,3 +86,78 @@ fn policy_data_is_written_in_chunks_and_resumes() {
     );
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn dagger_labels_the_policys_own_flights_in_chunks_and_resumes() {
+    let Some(data) = common::data_dir() else {
+        return;
+    };
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = std::env::temp_dir().join(format!("humanflow-dagger-{}", std::process::id()));
+    let run = || {
+        Command::new(env!("CARGO_BIN_EXE_humanflow"))
+            .current_dir(root)
+            .args(["make-policy-data", "--data"])
+            .arg(&data)
+            .args([
+                "--weights",
+                "tests/fixtures/small/model.safetensors",
+                "--dagger",
+                "tests/fixtures/small/model.safetensors",
+                "--episodes",
+                "2",
+                "--chunk",
+                "1",
+                "--every",
+                "3",
+                "--samples",
+                "2",
+                "--room",
+                "examples/data/room_scan1.pcd",
+                "-o",
+            ])
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    let first = run();
+    let text = String::from_utf8_lossy(&first.stdout);
+    let err = String::from_utf8_lossy(&first.stderr);
+    assert!(first.status.success(), "{text}\n{err}");
+    // One file per episode; its items and unlabelled situations are the labelled steps (every
+    // third of the flight), numbered from episode · ⌈150 / 3⌉.
+    let mut labelled = 0;
+    for e in 0..2usize {
+        let f = out.join(format!("policy-data-dagger-0of1-{e:05}.safetensors"));
+        let bytes = std::fs::read(&f).unwrap();
+        let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+        let n = st.tensor("item").unwrap().shape()[0];
+        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+        let meta = header.metadata().clone().unwrap();
+        assert_eq!(meta.get("states").map(String::as_str), Some("50"));
+        let failures: Vec<serde_json::Value> =
+            serde_json::from_str(meta.get("failures").unwrap()).unwrap();
+        assert!(n + failures.len() >= 1, "episode {e}: nothing labelled");
+        labelled += n;
+        if n > 0 {
+            let items: Vec<i64> = st
+                .tensor("item")
+                .unwrap()
+                .data()
+                .chunks_exact(8)
+                .map(|b| i64::from_le_bytes(b.try_into().unwrap()))
+                .collect();
+            assert!(
+                items.iter().all(|&i| (i as usize) / 50 == e),
+                "episode {e}: items {items:?}"
+            );
+            assert_eq!(st.tensor("controls").unwrap().shape(), [n, 2, 20, 3]);
+        }
+    }
+    assert!(labelled > 0, "no situation labelled: {err}");
+    assert!(text.contains(&format!("{labelled} items written")), "{text}");
+    let again = run();
+    let text = String::from_utf8_lossy(&again.stdout);
+    assert!(text.contains("episodes already done: 2"), "{text}");
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -365,6 +365,10 @@ pub struct Summary {
     pub planner_failures: usize,
     /// Episodes with at least one planner failure.
     pub episodes_with_failures: usize,
+    /// Steps whose command was saturated at the vehicle's limits, over all episodes.
+    pub saturated_steps: usize,
+    /// Steps flown, over all episodes.
+    pub steps: usize,
     /// Smallest MAV–body distance per episode: 5th and 50th percentile, metres.
     pub min_distance: [Option<f64>; 2],
     /// Time to goal percentiles 25/50/75 over the episodes that reached it, seconds.
@@ -405,6 +409,8 @@ impl Summary {
                 .iter()
                 .filter(|e| !e.planner_failures.is_empty())
                 .count(),
+            saturated_steps: episodes.iter().map(|e| e.saturated_steps).sum(),
+            steps: episodes.iter().map(|e| e.planning_seconds.len()).sum(),
             min_distance: [5.0, 50.0].map(|q| percentile(&dmin, q)),
             time_to_goal: [25.0, 50.0, 75.0].map(|q| percentile(&ttg, q)),
             planning_ms: [50.0, 99.0].map(|q| percentile(&plan, q)),
@@ -416,11 +422,11 @@ impl Summary {
         let f1 = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.1}"));
         let f2 = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.2}"));
         let mut s = String::from(
-            "| Planner | episodes | collision-free | goal | timeouts | collisions human / scene | planner failures (steps / episodes) | min distance p5 / p50 (m) | time-to-goal p25 / p50 / p75 (s) | planning ms/step p50 / p99 |\n|---|---|---|---|---|---|---|---|---|---|\n",
+            "| Planner | episodes | collision-free | goal | timeouts | collisions human / scene | planner failures (steps / episodes) | commands saturated (steps) | min distance p5 / p50 (m) | time-to-goal p25 / p50 / p75 (s) | planning ms/step p50 / p99 |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
         );
         for r in rows {
             s += &format!(
-                "| {} | {} | {:.0} % | {:.0} % | {} | {} / {} | {} / {} | {} / {} | {} / {} / {} | {} / {} |\n",
+                "| {} | {} | {:.0} % | {:.0} % | {} | {} / {} | {} / {} | {} of {} | {} / {} | {} / {} / {} | {} / {} |\n",
                 r.planner,
                 r.episodes,
                 r.collision_free_percent,
@@ -430,6 +436,8 @@ impl Summary {
                 r.scene_collisions,
                 r.planner_failures,
                 r.episodes_with_failures,
+                r.saturated_steps,
+                r.steps,
                 f2(r.min_distance[0]),
                 f2(r.min_distance[1]),
                 f1(r.time_to_goal[0]),

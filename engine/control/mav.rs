@@ -220,6 +220,17 @@ impl MavModel {
         ax.iter().zip(&bu).map(|(a, b)| a + b).collect()
     }
 
+    /// `u` = [τ, θʳ, φʳ] within the model's command limits (τ bounds, |θʳ|, |φʳ| ≤ the tilt
+    /// limit): what the vehicle's autopilot accepts of a command.
+    pub fn saturate(&self, u: &[f64; 3]) -> [f64; 3] {
+        let p = &self.params;
+        [
+            u[0].clamp(p.thrust[0], p.thrust[1]),
+            u[1].clamp(-p.max_tilt, p.max_tilt),
+            u[2].clamp(-p.max_tilt, p.max_tilt),
+        ]
+    }
+
     /// Φ ((T+1)·NX × NX) and Γ ((T+1)·NX × T·NU) with x_{0:T} = Φ x₀ + Γ u_{0:T−1}.
     pub fn stacked(&self, horizon: usize) -> (Mat, Mat) {
         let mut phi = Mat::zeros((horizon + 1) * NX, NX);

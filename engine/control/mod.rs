@@ -2,6 +2,7 @@
 //! discretisation ([`mav`]) and the scenario MPC on Clarabel ([`mpc`]). (Baselines and
 //! closed-loop simulation build on them.)
 
+pub mod dagger;
 pub mod episodes;
 pub mod mav;
 pub mod mpc;

@@ -2,7 +2,9 @@
 //! over the horizon with the first control shared, the mean over scenarios of the goal cost,
 //! body-distance (joints and bones) and ESDF constraints, input and state bounds — solved as a
 //! sequence of convex QPs with Clarabel, the distance constraints linearised around the previous
-//! iterate.
+//! iterate. With [`MpcSettings::recover`], a start that no control keeps inside the speed and
+//! tilt bounds (a policy flew there) gets the bounds of the hardest braking instead
+//! ([`braking_envelope`]), so the expert can say how to come back.
 //!
 //! The body-distance linearisation n̂ᵀ(p − c) ≥ d, per bone (c the bone's point nearest the
 //! previous iterate, n̂ the unit direction from c to it), is a half-space inside the non-convex
@@ -18,6 +20,47 @@ use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, S
 use super::mav::{MavModel, NU, NX};
 use crate::motion::skeleton::SMPL_PARENTS;
 use crate::scene::esdf::Esdf;
+
+/// Slack above the braking rollout's speed or tilt where it leaves the envelope, so that the
+/// bound it gives is reachable.
+const ENVELOPE_SLACK: f64 = 0.05;
+
+/// The bounds on |velocity| (x, y, z) and |pitch|, |roll| at steps 1..=t from `x0`: the
+/// envelope's (speed and tilt limits), except where braking as hard as the command limits
+/// allow (full tilt and thrust against each axis's motion, from `x0`) still leaves it: there
+/// that braking's value plus a slack. From a start inside the envelope that braking keeps
+/// inside, these are the envelope's bounds.
+pub fn braking_envelope(m: &MavModel, x0: &[f64; NX], t: usize) -> Vec<[f64; 5]> {
+    let p = &m.params;
+    let envelope = [
+        p.max_speed,
+        p.max_speed,
+        p.max_speed,
+        p.max_tilt,
+        p.max_tilt,
+    ];
+    let mut x = x0.to_vec();
+    (0..t)
+        .map(|_| {
+            // ẍ = gθ − c ẋ, ÿ = −gφ − c ẏ: tilt against the motion, thrust against the climb.
+            let against = |v: f64, limit: f64| if v > 0.0 { -limit } else { limit };
+            let u = [
+                against(x[5], p.thrust[1].min(-p.thrust[0])),
+                against(x[3], p.max_tilt),
+                -against(x[4], p.max_tilt),
+            ];
+            x = m.step(&x, &u);
+            std::array::from_fn(|j| {
+                let v = x[3 + j].abs();
+                if v > envelope[j] + ENVELOPE_SLACK {
+                    v + ENVELOPE_SLACK
+                } else {
+                    envelope[j]
+                }
+            })
+        })
+        .collect()
+}
 
 /// Joint positions of one human frame, metres, world frame.
 pub type Joints = [[f64; 3]; 22];
@@ -57,6 +100,9 @@ pub struct MpcSettings {
     pub tolerance: f64,
     /// Weight of ‖u‖² (keeps the QP strictly convex).
     pub regularisation: f64,
+    /// State bounds from [`braking_envelope`] where a start leaves no control within them
+    /// (labelling a policy's own flights); off: the bounds hold from step 1 on.
+    pub recover: bool,
 }
 
 impl Default for MpcSettings {
@@ -65,6 +111,7 @@ impl Default for MpcSettings {
             max_iterations: 15,
             tolerance: 1e-4,
             regularisation: 1e-3,
+            recover: false,
         }
     }
 }
@@ -294,6 +341,19 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
             }
         }
     }
+    // State bounds per step: the envelope, or with `recover` the braking envelope.
+    let envelope = [
+        p.max_speed,
+        p.max_speed,
+        p.max_speed,
+        p.max_tilt,
+        p.max_tilt,
+    ];
+    let bounds: Vec<[f64; 5]> = if settings.recover {
+        braking_envelope(m, &problem.x0, t)
+    } else {
+        vec![envelope; t]
+    };
     // Fixed inequalities (G z ≤ h): input and state bounds, one variable each.
     let mut fixed: Vec<(Vec<(usize, f64)>, f64)> = Vec::new();
     for i in 0..s {
@@ -310,13 +370,8 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
             }
         }
         for k in 1..=t {
-            for (r, bound) in [
-                (3, p.max_speed),
-                (4, p.max_speed),
-                (5, p.max_speed),
-                (6, p.max_tilt),
-                (7, p.max_tilt),
-            ] {
+            for (j, r) in (3..8).enumerate() {
+                let bound = bounds[k - 1][j];
                 fixed.push((vec![(xcol(i, k, r), 1.0)], bound));
                 fixed.push((vec![(xcol(i, k, r), -1.0)], bound));
             }

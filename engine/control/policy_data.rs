@@ -25,8 +25,9 @@ use crate::models::humanflow::MotionModel;
 use crate::motion::clip::{MotionError, SkeletalClip};
 use crate::motion::protocol::{uniform, GaussianPoseNoise};
 use crate::motion::skeleton::J;
-use crate::motion::window::{build_observation, Frame, WINDOW};
+use crate::motion::window::{build_observation, Frame, Observation, WINDOW};
 use crate::sampling::ddpm::TrackForecastPlan;
+use crate::scene::esdf::Esdf;
 use crate::scene::synth::{scene_around, RoomScan, SceneSettings};
 use crate::Result;
 
@@ -51,6 +52,96 @@ pub struct PolicyItem {
     pub state: [f32; 8],
     /// The scenario MPC's controls `[S, horizon, 3]`.
     pub controls: Vec<f32>,
+}
+
+/// What the expert labels a MAV state against: one window's observation, HumanFlow's futures
+/// of it (world frame, the horizon's steps), the scene's distance field, and the window's
+/// latents. Shared by the generator and by the labelling of the policy's own flights
+/// ([`super::dagger`]), so both make items the same way.
+pub struct ExpertContext<'c> {
+    /// The adapter.
+    pub gpu: &'c Gpu,
+    /// E_B and E_S, planned.
+    pub encoders: &'c PolicyEncoders,
+    /// The MAV model.
+    pub mav: &'c MavModel,
+    /// Margins and the body buffer the expert keeps.
+    pub sim: &'c SimSettings,
+    /// The window as observed.
+    pub obs: &'c Observation,
+    /// S futures `[horizon]` of joints.
+    pub futures: &'c [Vec<Joints>],
+    /// The scene's distance field, if any.
+    pub esdf: Option<&'c Esdf>,
+    /// E_B of the window in its canonical frame.
+    pub z_canonical: &'c [f32],
+    /// E_S of the window's grid.
+    pub z_scene: &'c [f32],
+    /// Let the expert come back from outside the speed and tilt bounds
+    /// ([`MpcSettings::recover`]): on for the policy's own flights.
+    pub recover: bool,
+}
+
+impl ExpertContext<'_> {
+    /// The scenario MPC from `x0` to `goal`: `Ok(Ok(item))` with certified controls, `Ok(Err)`
+    /// with the reason where it found none; `Err` is an engine failure.
+    pub fn label(
+        &self,
+        item: usize,
+        x0: [f64; NX],
+        goal: [f64; 3],
+    ) -> Result<std::result::Result<PolicyItem, (usize, String)>> {
+        let s = self.sim;
+        let problem = ScenarioProblem {
+            model: self.mav,
+            x0,
+            goal,
+            horizon: HORIZON,
+            humans: self.futures,
+            esdf: self.esdf,
+            margin: s.margin + s.body_buffer,
+            scene_margin: s.scene_margin + s.scene_buffer,
+            growth: &[],
+            warm_start: &[],
+        };
+        let p = [x0[0], x0[1], x0[2]];
+        let settings = MpcSettings {
+            recover: self.recover,
+            ..MpcSettings::default()
+        };
+        Ok(match solve(&problem, &settings) {
+            Ok(sol) if sol.certified => {
+                let frame = PolicyFrame::new(self.obs, p);
+                let controls = sol
+                    .controls
+                    .iter()
+                    .flat_map(|c| {
+                        c.chunks_exact(3)
+                            .flat_map(|u| frame.control([u[0], u[1], u[2]]))
+                            .collect::<Vec<_>>()
+                    })
+                    .map(|v| v as f32)
+                    .collect();
+                Ok(PolicyItem {
+                    item,
+                    z_noisy: self.encoders.z_noisy(self.gpu, self.obs, &frame)?,
+                    z_canonical: self.z_canonical.to_vec(),
+                    to_human: frame.to_human(p[2]),
+                    z_scene: self.z_scene.to_vec(),
+                    state: frame.state(&x0, goal),
+                    controls,
+                })
+            }
+            Ok(sol) => Err((
+                item,
+                format!(
+                    "not certified: min body distance {:.3} m, scene {:.3} m",
+                    sol.min_body_distance, sol.min_scene_distance
+                ),
+            )),
+            Err(e) => Err((item, e.to_string())),
+        })
+    }
 }
 
 /// Makes [`PolicyItem`]s from training clips with one planned HumanFlow call and planned
@@ -273,50 +364,19 @@ impl<'a> PolicyDataGenerator<'a> {
             x0[3..6].copy_from_slice(&start_velocity(top, p, goal, v(902) < 0.5, [rv, rd, rt]));
             x0[6] = 0.4 * (v(900) - 0.5);
             x0[7] = 0.4 * (v(901) - 0.5);
-            let problem = ScenarioProblem {
-                model: &self.mav,
-                x0,
-                goal,
-                horizon: HORIZON,
-                humans: &futures,
+            let ctx = ExpertContext {
+                gpu: self.gpu,
+                encoders: &self.encoders,
+                mav: &self.mav,
+                sim: &self.sim,
+                obs: &obs,
+                futures: &futures,
                 esdf: Some(&esdf),
-                margin: s.margin + s.body_buffer,
-                scene_margin: s.scene_margin + s.scene_buffer,
-                growth: &[],
-                warm_start: &[],
+                z_canonical: &z_canonical,
+                z_scene: &z_scene,
+                recover: false,
             };
-            match solve(&problem, &MpcSettings::default()) {
-                Ok(sol) if sol.certified => {
-                    let frame = PolicyFrame::new(&obs, p);
-                    let controls = sol
-                        .controls
-                        .iter()
-                        .flat_map(|c| {
-                            c.chunks_exact(3)
-                                .flat_map(|u| frame.control([u[0], u[1], u[2]]))
-                                .collect::<Vec<_>>()
-                        })
-                        .map(|v| v as f32)
-                        .collect();
-                    out.push(Ok(PolicyItem {
-                        item,
-                        z_noisy: self.encoders.z_noisy(self.gpu, &obs, &frame)?,
-                        z_canonical: z_canonical.clone(),
-                        to_human: frame.to_human(p[2]),
-                        z_scene: z_scene.clone(),
-                        state: frame.state(&x0, goal),
-                        controls,
-                    }));
-                }
-                Ok(sol) => out.push(Err((
-                    item,
-                    format!(
-                        "not certified: min body distance {:.3} m, scene {:.3} m",
-                        sol.min_body_distance, sol.min_scene_distance
-                    ),
-                ))),
-                Err(e) => out.push(Err((item, e.to_string()))),
-            }
+            out.push(ctx.label(item, x0, goal)?);
         }
         Ok(out)
     }

@@ -23,6 +23,10 @@ pub use super::mpc::body_distance;
 use super::mpc::{closest_on_segment, dist, Joints};
 use crate::scene::esdf::Esdf;
 
+/// How far a command may leave the vehicle's limits before the step counts as saturated (the
+/// QP solver's tolerance on the MPCs' bounds).
+pub const SATURATION_TOLERANCE: f64 = 1e-6;
+
 /// Simulation settings.
 #[derive(Debug, Clone, Copy, serde::Serialize)]
 pub struct SimSettings {
@@ -234,6 +238,9 @@ pub struct Episode {
     pub planning_seconds: Vec<f64>,
     /// Every step at which the planner failed.
     pub planner_failures: Vec<PlannerFailure>,
+    /// Steps whose command left the vehicle's limits and was saturated
+    /// ([`MavModel::saturate`]).
+    pub saturated_steps: usize,
     /// MAV positions: the start, then one per step.
     pub path: Vec<[f64; 3]>,
     /// Index of the human's first frame in the clip.
@@ -335,6 +342,7 @@ pub fn run_episode(
         min_scene_distance: f64::INFINITY,
         planning_seconds: Vec::new(),
         planner_failures: Vec::new(),
+        saturated_steps: 0,
         path: vec![start],
         human_start: 0,
         human_held_from: None,
@@ -402,6 +410,17 @@ pub fn run_episode(
                 next.unwrap_or_else(|| brake_control(model, &x))
             }
         };
+        // The vehicle takes commands within its limits only (the MPCs plan within them; a
+        // policy's may leave them): saturated, and counted.
+        let applied = model.saturate(&u);
+        if applied
+            .iter()
+            .zip(&u)
+            .any(|(a, b)| (a - b).abs() > SATURATION_TOLERANCE)
+        {
+            ep.saturated_steps += 1;
+        }
+        let u = applied;
         let next = model.step(&x, &u);
         x.copy_from_slice(&next);
         if !finite(&x) {

@@ -16,18 +16,29 @@ pub(crate) struct Args {
     #[arg(long, default_value = DEFAULT_WEIGHTS)]
     pub(crate) weights: std::path::PathBuf,
     /// Items in all shards together (MAV states; `--states` of them share a window).
-    #[arg(long, default_value_t = 10000)]
+    #[arg(long, default_value_t = 10000, conflicts_with = "dagger")]
     pub(crate) items: usize,
     /// MAV states per window (each with its own goal and expert controls).
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = 4, conflicts_with = "dagger")]
     pub(crate) states: usize,
+    /// Label the policy's own flights instead of random MAV states (DAgger): this policy file
+    /// flies episodes of the training clips in scenes (noise 0 or up to 5 and self-occlusion
+    /// from the MAV, drawn per file), and the expert labels the states it reaches.
+    #[arg(long)]
+    pub(crate) dagger: Option<std::path::PathBuf>,
+    /// With --dagger: episodes in all shards together (`--chunk` of them per file).
+    #[arg(long, default_value_t = 96, requires = "dagger")]
+    pub(crate) episodes: usize,
+    /// With --dagger: label every N-th step of each flight.
+    #[arg(long, default_value_t = 2, requires = "dagger")]
+    pub(crate) every: usize,
     /// This machine's shard, `i/n`: windows with index ≡ i (mod n).
     #[arg(long, default_value = "0/1")]
     pub(crate) shard: String,
     /// Human futures per window (the expert's scenarios).
     #[arg(long, default_value_t = 10)]
     pub(crate) samples: usize,
-    /// Windows per output file.
+    /// Windows per output file (with --dagger: episodes per output file).
     #[arg(long, default_value_t = 16)]
     pub(crate) chunk: usize,
     /// Room scans placed around the windows (else walls and boxes); repeatable.
@@ -54,8 +65,8 @@ pub(crate) fn run(a: Args) -> CliResult {
         .and_then(|(x, y)| Some((x.parse::<usize>().ok()?, y.parse::<usize>().ok()?)))
         .filter(|(x, y)| *y > 0 && x < y)
         .ok_or_else(|| format!("--shard {:?} must be i/n with 0 ≤ i < n", a.shard))?;
-    if a.chunk == 0 || a.samples == 0 || a.states == 0 {
-        return Err("--chunk, --samples and --states must be ≥ 1".into());
+    if a.chunk == 0 || a.samples == 0 || a.states == 0 || a.every == 0 || a.episodes == 0 {
+        return Err("--chunk, --samples, --states, --episodes and --every must be ≥ 1".into());
     }
     if !(a.body_buffer.is_finite() && a.body_buffer >= 0.0) {
         return Err(format!("--body-buffer {}: metres ≥ 0", a.body_buffer).into());
@@ -87,6 +98,9 @@ pub(crate) fn run(a: Args) -> CliResult {
         "shard": a.shard,
         "seed": a.seed,
         "body_buffer": a.body_buffer,
+        "dagger": a.dagger.as_ref().map(|p| provenance::sha256_file(p)),
+        "episodes": a.dagger.as_ref().map(|_| a.episodes),
+        "every": a.dagger.as_ref().map(|_| a.every),
         "rooms": a.rooms.iter().map(|r| provenance::sha256_file(r)).collect::<Vec<_>>(),
         "clips": clips.len(),
     });
@@ -122,6 +136,9 @@ pub(crate) fn run(a: Args) -> CliResult {
     let model = humanflow::HumanFlow::load(&gpu, &wf)?;
     let m = model.motion()?;
     let c = m.config().clone();
+    if let Some(policy_file) = &a.dagger {
+        return dagger(&a, policy_file, (si, sn), &clips, &rooms, &gpu, &wf, &model);
+    }
     let mut generator =
         PolicyDataGenerator::new(&gpu, m, &clips, &rooms, mean, a.samples, a.states, a.seed)?;
     generator.set_body_buffer(a.body_buffer);
@@ -173,5 +190,125 @@ pub(crate) fn run(a: Args) -> CliResult {
         );
     }
     println!("shard {si}/{sn}: {written} items written, {failed} failed (listed in each file's metadata), windows already done: {resumed}");
+    Ok(())
+}
+
+/// `--dagger`: the policy flies chunks of episodes of the training clips, the expert labels
+/// every `--every`-th step; one file per chunk, resumable like the generator's.
+#[allow(clippy::too_many_arguments)]
+fn dagger(
+    a: &Args,
+    policy_file: &std::path::Path,
+    (si, sn): (usize, usize),
+    clips: &[humanflow::motion::clip::SkeletalClip],
+    rooms: &[humanflow::scene::synth::RoomScan],
+    gpu: &Gpu,
+    motion_weights: &humanflow::weights::Weights,
+    model: &humanflow::HumanFlow,
+) -> CliResult {
+    use humanflow::control::dagger::{fly_and_label, Dagger};
+    use humanflow::control::episodes::{draw_episodes, EpisodeSettings, Scenes};
+    use humanflow::control::mav::{MavModel, MavParams};
+    use humanflow::control::planners::PolicyPlanner;
+    use humanflow::control::policy_data::write_shard;
+    use humanflow::control::sim::SimSettings;
+    use humanflow::motion::protocol::uniform;
+    let m = model.motion()?;
+    let c = m.config().clone();
+    let mean = weights_mean_pose(&a.weights)?;
+    let flight_gpu = Gpu::new()?;
+    let motion = humanflow::HumanFlow::load(&flight_gpu, motion_weights)?;
+    let policy = humanflow::HumanFlow::load(&flight_gpu, &load_weights(policy_file)?)
+        .map_err(|e| format!("--dagger {}: {e}", policy_file.display()))?;
+    let mut planner = PolicyPlanner::new(flight_gpu, &motion, &policy, mean, a.seed)?;
+    let flight = SimSettings::default();
+    let per_episode = flight.max_steps.div_ceil(a.every);
+    let expert = SimSettings {
+        body_buffer: a.body_buffer,
+        ..SimSettings::default()
+    };
+    let mut labeller = Dagger::new(
+        &mut planner,
+        gpu,
+        m,
+        mean,
+        a.samples,
+        expert,
+        a.every,
+        per_episode,
+        a.seed,
+    )?;
+    let mav = MavModel::new(MavParams::default());
+    let clip_refs: Vec<_> = clips.iter().collect();
+    let chunks = a.episodes.div_ceil(a.chunk);
+    let mine: Vec<usize> = (0..chunks).filter(|ci| ci % sn == si).collect();
+    let bar = progress::Progress::new(
+        mine.iter()
+            .map(|ci| a.chunk.min(a.episodes - ci * a.chunk) as u64)
+            .sum(),
+        &format!("shard {si}/{sn}: episodes"),
+    );
+    let (mut written, mut resumed, mut failed) = (0usize, 0usize, 0usize);
+    for &ci in &mine {
+        let n = a.chunk.min(a.episodes - ci * a.chunk);
+        let file = a
+            .output
+            .join(format!("policy-data-dagger-{si}of{sn}-{ci:05}.safetensors"));
+        if file.exists() {
+            resumed += n;
+            bar.inc(n as u64);
+            continue;
+        }
+        // Each file its own noise level (0 half the time) and self-occlusion (half the time).
+        let u = |k: u64| uniform(a.seed, ci as u64, k, 7);
+        let noise = if u(0) < 0.5 { 0.0 } else { 5.0 * u(1) };
+        let sim = SimSettings {
+            occlusion: u(2) < 0.5,
+            ..flight
+        };
+        let settings = EpisodeSettings {
+            episodes: n,
+            seed: a.seed ^ (ci as u64 + 1).wrapping_mul(0x2545_F491_4F6C_DD1D),
+            noise,
+            scenes: Scenes::Around {
+                rooms,
+                settings: Default::default(),
+            },
+            sim,
+        };
+        let setups = draw_episodes(&clip_refs, &settings)?;
+        labeller.items.clear();
+        labeller.failures.clear();
+        let episodes = fly_and_label(&mut labeller, &mav, &setups, ci * a.chunk, &sim)?;
+        bar.inc(n as u64);
+        let collisions = episodes.iter().filter(|e| e.outcome.is_collision()).count();
+        bar.suspend(|| {
+            eprintln!(
+                "file {ci}: noise {noise:.1}, occlusion {}: {} items, {} unlabelled, {collisions}/{n} flights collided",
+                sim.occlusion,
+                labeller.items.len(),
+                labeller.failures.len()
+            )
+        });
+        written += labeller.items.len();
+        failed += labeller.failures.len();
+        write_shard(
+            &file,
+            &labeller.items,
+            &labeller.failures,
+            c.latent_tokens,
+            c.latent_dim,
+            a.samples,
+            per_episode,
+        )?;
+    }
+    bar.finish();
+    if written + resumed == 0 {
+        return Err(format!(
+            "shard {si}/{sn}: no item written ({failed} situations unlabelled, listed in the files)"
+        )
+        .into());
+    }
+    println!("shard {si}/{sn}: {written} items written, {failed} unlabelled (listed in each file's metadata), episodes already done: {resumed}");
     Ok(())
 }

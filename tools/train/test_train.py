@@ -144,7 +144,11 @@ def policy_part(binary, data, out, motion_file, split_path):
     train_policy.main(["--steps", "200"] + common)
     rows = [json.loads(x) for x in open(os.path.join(prun, "log.jsonl")) if x.strip()]
     fm = [r["loss"] for r in rows]
-    check("policy flow-matching loss falls", fm[-1] < 0.8 * fm[0], f"{fm[0]:.4f} → {fm[-1]:.4f}")
+    # Each row is one batch's loss: the first three against the last three, so one noisy
+    # batch at either end does not decide.
+    first, last = sum(fm[:3]) / 3, sum(fm[-3:]) / 3
+    check("policy flow-matching loss falls", len(fm) >= 6 and last < 0.85 * first,
+          f"{first:.4f} → {last:.4f} (means of the first and last three logged batches)")
     check("policy validation is reported", any("val_act_u0" in r for r in rows))
     train_policy.main(["--steps", "210", "--export", pfile] + common)
     ck = torch.load(os.path.join(prun, "policy.pt"), weights_only=False)

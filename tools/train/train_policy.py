@@ -49,15 +49,20 @@ def presets():
 
 
 def load_shards(folders, human_position=False):
-    """Every shard of every folder (runs of make-policy-data, e.g. with other seeds); item
-    indices of later folders are offset so that windows stay apart. With `human_position`,
-    also E_B of the canonical window (`z_canonical`) and the vector to the human (`to_human`)."""
+    """Every shard of every folder (runs of make-policy-data, e.g. with other seeds, or the
+    labelled flights of `--dagger`); item indices of later folders are offset so that windows
+    stay apart, and `window` numbers the windows over all folders (items of one window share a
+    human and a scene: `states` of them in a folder's shards, a whole flight for --dagger).
+    With `human_position`, also E_B of the canonical window (`z_canonical`) and the vector to
+    the human (`to_human`)."""
     keys = ("z_noisy", "z_scene", "state", "controls", "item")
     if human_position:
         keys += ("z_canonical", "to_human")
     parts = {k: [] for k in keys}
-    meta, files, offset = None, [], 0
+    windows = []
+    meta, files, offset, window_offset = None, [], 0, 0
     for folder in folders:
+        folder_meta = None
         names = sorted(f for f in os.listdir(folder) if f.startswith("policy-data") and f.endswith(".safetensors"))
         if not names:
             raise SystemExit(f"{folder}: no policy-data shards (run `humanflow make-policy-data`)")
@@ -68,10 +73,16 @@ def load_shards(folders, human_position=False):
                 m = st.metadata() or {}
                 if m.get("format") != "humanflow-policy-data":
                     raise SystemExit(f"{folder}/{f}: not a humanflow-policy-data shard (format {m.get('format')!r})")
-                if meta is not None and (m.get("states"), m.get("samples")) != (meta.get("states"), meta.get("samples")):
-                    raise SystemExit(f"{folder}/{f}: {m.get('states')} states and {m.get('samples')} scenarios "
-                                     f"per window, the first shard has {meta.get('states')} and {meta.get('samples')}")
+                if meta is not None and m.get("samples") != meta.get("samples"):
+                    raise SystemExit(f"{folder}/{f}: {m.get('samples')} scenarios per item, "
+                                     f"the first shard has {meta.get('samples')}")
+                if folder_meta is not None and m.get("states") != folder_meta.get("states"):
+                    raise SystemExit(f"{folder}/{f}: {m.get('states')} items per window, this folder's "
+                                     f"first shard has {folder_meta.get('states')}")
+                if "states" not in m:
+                    raise SystemExit(f"{folder}/{f}: the metadata does not say how many items share a window")
                 meta = meta or m
+                folder_meta = folder_meta or m
                 if len(st.keys()) == 0 or st.get_tensor("item").shape[0] == 0:
                     continue
                 for k in parts:
@@ -81,14 +92,17 @@ def load_shards(folders, human_position=False):
                     v = st.get_tensor(k)
                     if k == "item":
                         top = max(top, int(v.max()) + 1)
+                        windows.append(v // int(m["states"]) + window_offset)
                         v = v + offset
                     parts[k].append(v)
-        # Whole windows: the next folder's first window starts on a window boundary.
-        states = int(meta.get("states", 1)) if meta else 1
+        # Whole windows: the next folder's items and windows come after this folder's.
+        states = int(folder_meta["states"]) if folder_meta else 1
         offset += -(-top // states) * states
+        window_offset += -(-top // states)
     if not parts["item"]:
         raise SystemExit(f"{folder}: {len(files)} shard(s) but no item in them")
     out = {k: torch.from_numpy(np.concatenate(v)) for k, v in parts.items()}
+    out["window"] = torch.from_numpy(np.concatenate(windows))
     return out, files, meta
 
 
@@ -156,10 +170,7 @@ def main(argv=None):
     dev = torch.device(a.device)
 
     # Split by window: items of one window share its scene and its human.
-    if "states" not in meta:
-        raise SystemExit(f"{a.data}: the shards' metadata does not say how many MAV states share a window")
-    states = int(meta["states"])
-    window = data["item"] // states
+    window = data["window"]
     cut = torch.unique(window).sort().values
     if len(cut) <= a.val_windows:
         raise SystemExit(f"{len(cut)} windows of data: too few to hold out {a.val_windows} (--val-windows)")
