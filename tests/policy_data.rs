@@ -155,7 +155,10 @@ fn dagger_labels_the_policys_own_flights_in_chunks_and_resumes() {
         }
     }
     assert!(labelled > 0, "no situation labelled: {err}");
-    assert!(text.contains(&format!("{labelled} items written")), "{text}");
+    assert!(
+        text.contains(&format!("{labelled} items written")),
+        "{text}"
+    );
     let again = run();
     let text = String::from_utf8_lossy(&again.stdout);
     assert!(text.contains("episodes already done: 2"), "{text}");
