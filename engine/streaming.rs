@@ -92,14 +92,11 @@ impl<'g> Tracker<'g> {
         let plan = TrackForecastPlan::new(gpu, model, settings.samples)?;
         plan.warm_up(gpu)?;
         let c = model.config();
-        let m = model.mean_pose();
         Ok(Tracker {
             gpu,
             plan,
             settings,
-            mean_pose: std::array::from_fn(|j| {
-                [m[3 * j] as f64, m[3 * j + 1] as f64, m[3 * j + 2] as f64]
-            }),
+            mean_pose: model.mean_frame(),
             unknown: vec![c.scene_encoder.values.unknown; c.scene_encoder.grid.iter().product()],
             scene_cfg: c.scene_encoder.clone(),
             scene: None,

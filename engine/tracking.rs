@@ -144,10 +144,7 @@ pub fn track(
         starts.push(padded - WINDOW);
     }
     let c = model.config();
-    let mean_pose: Frame = {
-        let m = model.mean_pose();
-        std::array::from_fn(|j| [m[3 * j] as f64, m[3 * j + 1] as f64, m[3 * j + 2] as f64])
-    };
+    let mean_pose: Frame = model.mean_frame();
     let unknown = vec![c.scene_encoder.values.unknown; c.scene_encoder.grid.iter().product()];
     let s_count = plan.samples();
     let mut sum = vec![vec![[[0.0f64; 3]; J]; padded]; s_count];

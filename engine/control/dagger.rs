@@ -9,7 +9,7 @@
 
 use super::mav::MavModel;
 use super::planners::observation_window;
-use super::policy_data::{ExpertContext, PolicyItem, HORIZON};
+use super::policy_data::{forecast_window, ExpertContext, PolicyItem, WindowForecast, HORIZON};
 use super::policy_frame::PolicyEncoders;
 use super::sim::{Plan, PlanInput, Planner, SimSettings};
 use crate::gpu::Gpu;
@@ -31,6 +31,7 @@ pub struct Dagger<'a> {
     per_episode: usize,
     seed: u64,
     episode: usize,
+    next_episode: usize,
     step: usize,
     labels: usize,
     /// Labelled items so far.
@@ -72,6 +73,7 @@ impl<'a> Dagger<'a> {
             per_episode,
             seed,
             episode: 0,
+            next_episode: 0,
             step: 0,
             labels: 0,
             items: Vec::new(),
@@ -79,11 +81,10 @@ impl<'a> Dagger<'a> {
         })
     }
 
-    /// Number the next episode's items from `episode · per_episode`.
-    pub fn start_episode(&mut self, episode: usize) {
-        self.episode = episode;
-        self.step = 0;
-        self.labels = 0;
+    /// Number the items of the next episode flown (each episode starts with the planner's
+    /// reset) from `episode · per_episode`, the one after from `(episode + 1) · per_episode`…
+    pub fn number_from(&mut self, episode: usize) {
+        self.next_episode = episode;
     }
 
     fn label(&mut self, input: &PlanInput, model: &MavModel) -> Result<()> {
@@ -92,21 +93,18 @@ impl<'a> Dagger<'a> {
         let t_obs = WINDOW - HORIZON;
         let obs = observation_window(input.observed, input.visible, t_obs, &self.mean)?;
         let scan = input.scene.map(|sc| (sc.sensor, sc.points.as_slice()));
-        let grid = self.encoders.grid(&obs, scan);
-        let z_scene = self.encoders.z_scene(self.gpu, &grid)?;
-        let z_canonical = self.encoders.z_canonical(self.gpu, &obs)?;
-        let motion = self.plan.run(
+        let WindowForecast {
+            z_scene,
+            z_canonical,
+            futures,
+        } = forecast_window(
             self.gpu,
-            &obs.encoder_input(),
-            &grid,
+            &self.plan,
+            &self.encoders,
+            &obs,
+            scan,
             self.seed ^ (item as u64).wrapping_mul(0x9E37_79B9),
         )?;
-        let futures: Vec<Vec<_>> = obs
-            .transform
-            .motions_to_world(&motion, self.plan.samples())
-            .into_iter()
-            .map(|f| f[t_obs..].to_vec())
-            .collect();
         let ctx = ExpertContext {
             gpu: self.gpu,
             encoders: &self.encoders,
@@ -155,6 +153,10 @@ impl<'a> Dagger<'a> {
 
 impl Planner for Dagger<'_> {
     fn reset(&mut self) {
+        self.episode = self.next_episode;
+        self.next_episode += 1;
+        self.step = 0;
+        self.labels = 0;
         self.policy.reset();
     }
 
@@ -169,32 +171,4 @@ impl Planner for Dagger<'_> {
         self.step += 1;
         self.policy.plan(input, model, s)
     }
-}
-
-/// Fly every episode of `setups` with `dagger` (episode `first + i` numbers the items of
-/// `setups[i]`) under the flight settings `sim`; returns the episodes flown.
-pub fn fly_and_label(
-    dagger: &mut Dagger,
-    model: &MavModel,
-    setups: &[super::episodes::EpisodeSetup],
-    first: usize,
-    sim: &SimSettings,
-) -> Result<Vec<super::sim::Episode>> {
-    let mut out = Vec::with_capacity(setups.len());
-    for (i, setup) in setups.iter().enumerate() {
-        dagger.start_episode(first + i);
-        let mut ep = super::sim::run_episode(
-            dagger,
-            model,
-            &setup.human,
-            setup.observed.as_deref(),
-            setup.scene.as_ref(),
-            setup.start,
-            setup.goal,
-            sim,
-        )?;
-        ep.human_start = setup.human_start;
-        out.push(ep);
-    }
-    Ok(out)
 }

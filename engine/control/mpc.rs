@@ -17,13 +17,24 @@ use std::time::Instant;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 
-use super::mav::{MavModel, NU, NX};
+use super::mav::{MavModel, MavParams, NU, NX};
 use crate::motion::skeleton::SMPL_PARENTS;
 use crate::scene::esdf::Esdf;
 
 /// Slack above the braking rollout's speed or tilt where it leaves the envelope, so that the
 /// bound it gives is reachable.
 const ENVELOPE_SLACK: f64 = 0.05;
+
+/// The envelope's bounds on |velocity| (x, y, z) and |pitch|, |roll| (state indices 3..8).
+pub fn state_envelope(p: &MavParams) -> [f64; 5] {
+    [
+        p.max_speed,
+        p.max_speed,
+        p.max_speed,
+        p.max_tilt,
+        p.max_tilt,
+    ]
+}
 
 /// The bounds on |velocity| (x, y, z) and |pitch|, |roll| at steps 1..=t from `x0`: the
 /// envelope's (speed and tilt limits), except where braking as hard as the command limits
@@ -32,13 +43,7 @@ const ENVELOPE_SLACK: f64 = 0.05;
 /// inside, these are the envelope's bounds.
 pub fn braking_envelope(m: &MavModel, x0: &[f64; NX], t: usize) -> Vec<[f64; 5]> {
     let p = &m.params;
-    let envelope = [
-        p.max_speed,
-        p.max_speed,
-        p.max_speed,
-        p.max_tilt,
-        p.max_tilt,
-    ];
+    let envelope = state_envelope(p);
     let mut x = x0.to_vec();
     (0..t)
         .map(|_| {
@@ -342,13 +347,7 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
         }
     }
     // State bounds per step: the envelope, or with `recover` the braking envelope.
-    let envelope = [
-        p.max_speed,
-        p.max_speed,
-        p.max_speed,
-        p.max_tilt,
-        p.max_tilt,
-    ];
+    let envelope = state_envelope(p);
     let bounds: Vec<[f64; 5]> = if settings.recover {
         braking_envelope(m, &problem.x0, t)
     } else {

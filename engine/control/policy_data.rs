@@ -54,6 +54,45 @@ pub struct PolicyItem {
     pub controls: Vec<f32>,
 }
 
+/// One observed window through the motion model, as the expert needs it: E_S of its grid of
+/// `scan` (sensor, points), E_B of the window in its canonical frame, and HumanFlow's futures
+/// of the horizon's steps in the world frame (`plan` run with `seed`).
+pub struct WindowForecast {
+    /// E_S of the window's grid.
+    pub z_scene: Vec<f32>,
+    /// E_B of the window in its canonical frame.
+    pub z_canonical: Vec<f32>,
+    /// S futures `[horizon]` of joints.
+    pub futures: Vec<Vec<Joints>>,
+}
+
+/// Make the [`WindowForecast`] of `obs` (see there).
+pub fn forecast_window(
+    gpu: &Gpu,
+    plan: &TrackForecastPlan,
+    encoders: &PolicyEncoders,
+    obs: &Observation,
+    scan: Option<([f64; 3], &[[f64; 3]])>,
+    seed: u64,
+) -> Result<WindowForecast> {
+    let t_obs = WINDOW - HORIZON;
+    let grid = encoders.grid(obs, scan);
+    let z_scene = encoders.z_scene(gpu, &grid)?;
+    let z_canonical = encoders.z_canonical(gpu, obs)?;
+    let motion = plan.run(gpu, &obs.encoder_input(), &grid, seed)?;
+    let futures = obs
+        .transform
+        .motions_to_world(&motion, plan.samples())
+        .into_iter()
+        .map(|f| f[t_obs..].to_vec())
+        .collect();
+    Ok(WindowForecast {
+        z_scene,
+        z_canonical,
+        futures,
+    })
+}
+
 /// What the expert labels a MAV state against: one window's observation, HumanFlow's futures
 /// of it (world frame, the horizon's steps), the scene's distance field, and the window's
 /// latents. Shared by the generator and by the labelling of the policy's own flights
@@ -280,21 +319,18 @@ impl<'a> PolicyDataGenerator<'a> {
             sc.visible_points(1.0)
         };
         let esdf = esdf_around(&sc.points, truth, 5.0);
-        let grid = self.encoders.grid(&obs, Some((sc.sensor, &seen)));
-        let z_scene = self.encoders.z_scene(self.gpu, &grid)?;
-        let z_canonical = self.encoders.z_canonical(self.gpu, &obs)?;
-        let motion = self.plan.run(
+        let WindowForecast {
+            z_scene,
+            z_canonical,
+            futures,
+        } = forecast_window(
             self.gpu,
-            &obs.encoder_input(),
-            &grid,
+            &self.plan,
+            &self.encoders,
+            &obs,
+            Some((sc.sensor, &seen)),
             seed ^ (w as u64).wrapping_mul(0x9E37_79B9),
         )?;
-        let futures: Vec<Vec<Joints>> = obs
-            .transform
-            .motions_to_world(&motion, self.plan.samples())
-            .into_iter()
-            .map(|f| f[t_obs..].to_vec())
-            .collect();
         let way = [
             truth[WINDOW - 1][0][0] - pelvis[0],
             truth[WINDOW - 1][0][1] - pelvis[1],

@@ -75,6 +75,13 @@ impl MotionModel {
         &self.mean_pose
     }
 
+    /// [`Self::mean_pose`] as a frame of the 22 joints, in metres as f64 (what windows are
+    /// built with).
+    pub fn mean_frame(&self) -> crate::motion::window::Frame {
+        let m = &self.mean_pose;
+        std::array::from_fn(|j| [m[3 * j] as f64, m[3 * j + 1] as f64, m[3 * j + 2] as f64])
+    }
+
     /// E.
     pub fn encoder(&self) -> &MotionEncoder {
         &self.encoder

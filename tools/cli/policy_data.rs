@@ -206,8 +206,8 @@ fn dagger(
     motion_weights: &humanflow::weights::Weights,
     model: &humanflow::HumanFlow,
 ) -> CliResult {
-    use humanflow::control::dagger::{fly_and_label, Dagger};
-    use humanflow::control::episodes::{draw_episodes, EpisodeSettings, Scenes};
+    use humanflow::control::dagger::Dagger;
+    use humanflow::control::episodes::{draw_episodes, fly, EpisodeSettings, Scenes};
     use humanflow::control::mav::{MavModel, MavParams};
     use humanflow::control::planners::PolicyPlanner;
     use humanflow::control::policy_data::write_shard;
@@ -215,7 +215,7 @@ fn dagger(
     use humanflow::motion::protocol::uniform;
     let m = model.motion()?;
     let c = m.config().clone();
-    let mean = weights_mean_pose(&a.weights)?;
+    let mean = m.mean_frame();
     let flight_gpu = Gpu::new()?;
     let motion = humanflow::HumanFlow::load(&flight_gpu, motion_weights)?;
     let policy = humanflow::HumanFlow::load(&flight_gpu, &load_weights(policy_file)?)
@@ -279,7 +279,8 @@ fn dagger(
         let setups = draw_episodes(&clip_refs, &settings)?;
         labeller.items.clear();
         labeller.failures.clear();
-        let episodes = fly_and_label(&mut labeller, &mav, &setups, ci * a.chunk, &sim)?;
+        labeller.number_from(ci * a.chunk);
+        let episodes = fly(&mut labeller, &mav, &setups, &sim, |_, _| {})?;
         bar.inc(n as u64);
         let collisions = episodes.iter().filter(|e| e.outcome.is_collision()).count();
         bar.suspend(|| {
