@@ -4,17 +4,29 @@
 // Output: o[B·T, D], heads concatenated (the out-projection is a separate linear).
 // One invocation per (batch, head, query); the softmax is computed online (running max and
 // sum), so the sequence length has no limit; DH ≤ 128.
+//
+// The batch, the sequence length and the head dimension come in a uniform, not as override
+// constants: with them constant, LLVM unrolls the loops over keys and over DH, and lavapipe's
+// first dispatch of the paper-size denoiser's attention compiled for 3 s (1 s for the
+// encoders'); at run time it is under 0.1 s, for ~20 ms more over a whole track+forecast.
 
-override B: u32;
-override T: u32;
 override H: u32;
-override DH: u32;
+
+struct Shape {
+    batch: u32,
+    seq: u32,
+    head_dim: u32,
+}
 
 @group(0) @binding(0) var<storage, read> qkv: array<f32>;
 @group(0) @binding(1) var<storage, read_write> o: array<f32>;
+@group(0) @binding(2) var<uniform> shape: Shape;
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let B = shape.batch;
+    let T = shape.seq;
+    let DH = shape.head_dim;
     let idx = gid.x + gid.y * nwg.x * 64u;
     if (idx >= B * H * T) {
         return;

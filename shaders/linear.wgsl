@@ -7,9 +7,7 @@
 // No shared memory and no barriers: this is what runs best on lavapipe and is fine on GPUs at
 // the small M (tokens × samples) of these models.
 
-override M: u32;
-override N: u32;
-override K: u32;
+// M, N, K: the uniform `shape` of shaders/prelude/linear_epilogue.wgsl.
 // 0 none, 1 ReLU, 2 GELU (erf), 3 GELU (tanh), 4 SiLU.
 override ACT: u32 = 0u;
 // `columns_in_lanes`: rows per invocation, 1..=8, and vec4 column groups per lane, 1..=2.
@@ -30,6 +28,8 @@ override COLS4: u32 = 1u;
 
 // Write an invocation's tile: + addend, activation, bounds-checked.
 fn store_tile(acc: array<vec4<f32>, 16>, jbase: u32, m0: u32) {
+    let M = shape.m;
+    let N = shape.n;
     let n4_count = (N + 3u) / 4u;
     for (var c = 0u; c < COLS4; c++) {
         let j = jbase + c * 64u;
@@ -52,6 +52,9 @@ fn store_tile(acc: array<vec4<f32>, 16>, jbase: u32, m0: u32) {
 
 @compute @workgroup_size(64)
 fn columns_in_lanes(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    let M = shape.m;
+    let N = shape.n;
+    let K = shape.k;
     let n4_count = (N + 3u) / 4u;
     // Lane j owns vec4 column groups j, j + G, …, j + (COLS4 − 1)·G of this workgroup's span,
     // G = 64, so neighbouring lanes still read neighbouring weights.
@@ -93,6 +96,9 @@ fn columns_in_lanes(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(work
 // k, which on lavapipe costs about a quarter of four scalar loads.
 @compute @workgroup_size(64)
 fn columns_in_lanes_k4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    let M = shape.m;
+    let N = shape.n;
+    let K = shape.k;
     let n4_count = (N + 3u) / 4u;
     let span = 64u * COLS4;
     let lane = gid.x % 64u;

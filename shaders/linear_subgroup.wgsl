@@ -9,9 +9,7 @@
 // (naga 30 takes subgroup operations without `enable subgroups;`, which it does not parse yet;
 // the device must have the SUBGROUP feature.)
 
-override M: u32;
-override N: u32;
-override K: u32;
+// M, N, K: the uniform `shape` of shaders/prelude/linear_epilogue.wgsl.
 // 0 none, 1 ReLU, 2 GELU (erf), 3 GELU (tanh), 4 SiLU.
 override ACT: u32 = 0u;
 override ROWS: u32 = 8u;
@@ -32,6 +30,9 @@ fn main(
     @builtin(subgroup_invocation_id) lane: u32,
     @builtin(subgroup_size) sg: u32,
 ) {
+    let M = shape.m;
+    let N = shape.n;
+    let K = shape.k;
     let n4_count = (N + 3u) / 4u;
     let j = gid.x;
     let col = min(j, n4_count - 1u);

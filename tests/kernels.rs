@@ -116,6 +116,49 @@ fn linear_at_awkward_shapes() {
     linear_case(9, 300, 260, Activation::None, 5, true); // K % 4 == 0, N4 not a multiple of 64
 }
 
+/// The shape of a linear layer and of an attention core travels in a uniform per dispatch, so
+/// one pipeline serves every shape: layers of different shapes recorded into one program (one
+/// submission) each get their own result, also where the second is larger than the first.
+#[test]
+fn one_pipeline_serves_every_shape_in_one_program() {
+    let mut p = Program::new();
+    let mut checks = Vec::new();
+    for (i, (m, k, n)) in [(7, 61, 67), (120, 256, 768), (1, 3, 1), (13, 257, 5)]
+        .into_iter()
+        .enumerate()
+    {
+        let mut r = rng(&format!("shared pipeline {i}"));
+        let s = 1.0 / (k as f32).sqrt();
+        let (x, w, b) = (
+            r.vec(m * k, -1.0, 1.0),
+            r.vec(n * k, -s, s),
+            r.vec(n, -0.5, 0.5),
+        );
+        let lin = Linear::new(gpu(), "lin", &w, Some(&b), k, n, Activation::Gelu).unwrap();
+        let (xt, yt) = (upload("x", &[m, k], &x), output("y", &[m, n]));
+        lin.record(gpu(), &mut p, &xt, &yt, m).unwrap();
+        let want = reference::linear(&x, &w, Some(&b), m, k, n, Activation::Gelu);
+        checks.push((format!("linear {m}×{k}→{n} in a shared program"), yt, want));
+    }
+    for (batch, t, h, dh) in [(3, 13, 8, 5), (10, 12, 8, 32), (1, 1, 8, 128)] {
+        let mut r = rng(&format!("shared attention {batch} {t} {dh}"));
+        let qkv = r.vec(batch * t * 3 * h * dh, -1.5, 1.5);
+        let qt = upload("qkv", &[batch * t, 3 * h * dh], &qkv);
+        let ot = output("o", &[batch * t, h * dh]);
+        attention::record(gpu(), &mut p, "attn", &qt, &ot, batch, t, h, dh).unwrap();
+        let want = reference::attention(&qkv, batch, t, h, dh);
+        checks.push((
+            format!("attention {batch}×{h}×{t}×{dh} in a shared program"),
+            ot,
+            want,
+        ));
+    }
+    p.run(gpu()).unwrap();
+    for (what, out, want) in checks {
+        common::check_values(&what, &out.read_f32(gpu()).unwrap(), &want, TOL);
+    }
+}
+
 #[test]
 fn linear_activations_match_pytorch_definitions() {
     // Inputs spread over [−6, 6] exercise the tails of erf, tanh and the sigmoid.

@@ -34,16 +34,19 @@ pub fn record(
     expect_numel(label, "qkv", qkv, batch * seq * 3 * d)?;
     expect_numel(label, "output", out, batch * seq * d)?;
     expect_distinct(label, out, &[qkv])?;
-    let key = PipelineKey::new("attention", "main")
-        .with("B", batch as u32)
-        .with("T", seq as u32)
-        .with("H", heads as u32)
-        .with("DH", head_dim as u32);
+    // Batch, sequence length and head dimension at run time (see the shader): one pipeline
+    // per head count.
+    let key = PipelineKey::new("attention", "main").with("H", heads as u32);
+    let shape = [batch as u32, seq as u32, head_dim as u32, 0];
     program.dispatch(
         gpu,
         label,
         key,
-        &[Binding::Tensor(qkv), Binding::Tensor(out)],
+        &[
+            Binding::Tensor(qkv),
+            Binding::Tensor(out),
+            Binding::Uniform(bytemuck::cast_slice(&shape)),
+        ],
         grid_1d(groups_of_64(batch * heads * seq)),
     )
 }

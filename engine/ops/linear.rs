@@ -248,27 +248,30 @@ impl Linear {
         } else {
             ("linear", "linear_subgroup")
         };
-        // The shape, the activation and the epilogue, shared by both kernel variants.
+        // The activation and the epilogue, shared by both kernel variants; the shape and the
+        // epilogue's periods go in a uniform (`LinearShape` of shaders/prelude/linear_epilogue.wgsl),
+        // so layers of every shape share a pipeline.
         let key = |shader, entry| {
             let mut key = PipelineKey::new(shader, entry)
-                .with("M", rows as u32)
-                .with("N", self.out_features as u32)
-                .with("K", self.in_features as u32)
                 .with("ACT", self.activation.code())
                 .with("HAS_ADDEND", addend.is_some());
-            if let Some((f, gb_rows)) = film {
-                key = key
-                    .with("HAS_FILM", true)
-                    .with("FILM_T", f.rows_per_sample as u32)
-                    .with("FILM_ROWS", gb_rows as u32);
+            if film.is_some() {
+                key = key.with("HAS_FILM", true);
             }
-            if let Some((_, period)) = row_addend {
-                key = key
-                    .with("HAS_ROW_ADDEND", true)
-                    .with("ROW_PERIOD", period as u32);
+            if row_addend.is_some() {
+                key = key.with("HAS_ROW_ADDEND", true);
             }
             key
         };
+        let shape: [u32; 6] = [
+            rows as u32,
+            self.out_features as u32,
+            self.in_features as u32,
+            film.map_or(1, |(f, _)| f.rows_per_sample as u32),
+            film.map_or(1, |(_, gb_rows)| gb_rows as u32),
+            row_addend.map_or(1, |(_, period)| period as u32),
+        ];
+        let shape = Binding::Uniform(bytemuck::cast_slice(&shape));
         let Tiling { rows: r, cols4 } = self.tiling;
         if self.subgroups {
             let key = key(subgroup, "main").with("ROWS", r);
@@ -286,6 +289,7 @@ impl Linear {
                     addend,
                     film_binding,
                     row_binding,
+                    shape,
                 ],
                 [n4.div_ceil(64), (rows as u32).div_ceil(r), 1],
             );
@@ -312,6 +316,7 @@ impl Linear {
                     addend,
                     film_binding,
                     row_binding,
+                    shape,
                 ]
             } else {
                 [
@@ -323,6 +328,7 @@ impl Linear {
                     addend,
                     film_binding,
                     row_binding,
+                    shape,
                 ]
             },
             grid,
