@@ -430,3 +430,138 @@ fn commands_beyond_the_vehicle_limits_are_saturated_and_counted() {
     assert_eq!((sum.saturated_steps, sum.steps), (11, 12));
     assert!(Summary::table(&[sum]).contains("| 11 of 12 |"));
 }
+
+/// The human of the constant-velocity check: the last pose moving on with the pelvis's
+/// horizontal velocity over the last 5 steps, height unchanged.
+#[test]
+fn constant_velocity_future_moves_the_last_pose_on() {
+    use humanflow::control::planners::constant_velocity_future;
+    assert!(constant_velocity_future(&[], 20).is_empty());
+    // 8 frames walking +x at 0.1 m a step and rising 0.05 m a step (ignored: z stays).
+    let frames: Vec<Joints> = (0..8)
+        .map(|k| {
+            let mut j = standing(0.1 * k as f64, 1.0);
+            for p in &mut j {
+                p[2] += 0.05 * k as f64;
+            }
+            j
+        })
+        .collect();
+    let f = constant_velocity_future(&frames, 20);
+    assert_eq!(f.len(), 20);
+    let last = frames.last().unwrap();
+    for (k, pose) in f.iter().enumerate() {
+        for (p, q) in pose.iter().zip(last) {
+            assert!((p[0] - (q[0] + 0.1 * (k + 1) as f64)).abs() < 1e-12);
+            assert!((p[1] - q[1]).abs() < 1e-12 && (p[2] - q[2]).abs() < 1e-12);
+        }
+    }
+    // One frame: no velocity, the pose held.
+    assert_eq!(constant_velocity_future(&frames[..1], 3), vec![frames[0]; 3]);
+}
+
+/// The fallback of the best-of-K policy brings a fast MAV to a hover within the horizon,
+/// inside the command limits.
+#[test]
+fn the_brake_sequence_stops_the_mav() {
+    use humanflow::control::planners::brake_sequence;
+    let model = MavModel::new(MavParams::default());
+    let mut x = vec![0.0; humanflow::control::mav::NX];
+    x[2] = 1.5;
+    x[3] = 3.0;
+    x[4] = -2.5;
+    x[5] = 1.0;
+    let u = brake_sequence(&model, &x, 20);
+    assert_eq!(u.len(), 20);
+    let mut s = x.clone();
+    for c in &u {
+        assert_eq!(model.saturate(c), *c, "a brake command outside the limits: {c:?}");
+        s = model.step(&s, c);
+    }
+    let speed = (s[3] * s[3] + s[4] * s[4] + s[5] * s[5]).sqrt();
+    assert!(speed < 0.1, "still {speed} m/s after 2 s of braking: {s:?}");
+}
+
+/// A drawn sequence is checked by rolling it out: straight at a standing human it comes too
+/// close, the brake keeps clear; the selection flies the clear one nearest the goal, else the
+/// least short.
+#[test]
+fn samples_are_checked_by_rollout_and_the_clear_one_nearest_the_goal_is_flown() {
+    use humanflow::control::planners::{brake_sequence, check_sample, select_sample, SampleCheck};
+    let model = MavModel::new(MavParams::default());
+    let mut x = vec![0.0; humanflow::control::mav::NX];
+    x[2] = 1.2;
+    x[3] = 2.0;
+    let human = vec![standing(2.5, 0.0); 20];
+    let goal = [6.0, 0.0, 1.2];
+    let ahead = vec![[0.0, 0.2, 0.0]; 20];
+    let go = check_sample(&model, &x, &ahead, &human, goal, None);
+    let stop = check_sample(&model, &x, &brake_sequence(&model, &x, 20), &human, goal, None);
+    assert!(go.body < 0.5, "{go:?}");
+    assert!(stop.body > 0.6, "{stop:?}");
+    assert_eq!(go.scene, f64::INFINITY);
+    // The cost is the MPC objective of the rollout.
+    let mut s = x.clone();
+    let mut cost = 0.0;
+    for c in &ahead {
+        s = model.step(&s, c);
+        cost += (0..3).map(|i| (s[i] - goal[i]).powi(2)).sum::<f64>();
+    }
+    assert!((go.cost - cost).abs() < 1e-9 * cost);
+    let c = |body, scene, cost| SampleCheck { body, scene, cost };
+    assert_eq!(select_sample(&[go, stop], 0.5, 0.3), Some(1));
+    let checks = [c(0.9, 1.0, 5.0), c(0.4, 1.0, 1.0), c(0.8, 0.5, 3.0), c(2.0, 0.2, 0.5)];
+    assert_eq!(select_sample(&checks, 0.5, 0.3), Some(2));
+    // None clear: the one whose worse clearance falls least short (0.45 − 0.5 beats the rest).
+    let checks = [c(0.3, 1.0, 1.0), c(0.45, 0.4, 9.0), c(0.6, 0.1, 0.5)];
+    assert_eq!(select_sample(&checks, 0.5, 0.3), Some(1));
+    assert_eq!(select_sample(&[], 0.5, 0.3), None);
+}
+
+/// Best of K on the shipped weights: K control sequences in one act() batch, the row named
+/// for it, the same episode runner.
+#[test]
+fn the_shipped_policy_flies_best_of_k() {
+    use humanflow::control::planners::PolicyPlanner;
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let gpu = humanflow::gpu::Gpu::new().unwrap();
+    let load = |gpu: &humanflow::gpu::Gpu, f: &str| {
+        humanflow::HumanFlow::load(
+            gpu,
+            &humanflow::weights::Weights::load(root.join(f)).unwrap(),
+        )
+        .unwrap()
+    };
+    let motion = load(&gpu, "weights/humanflow-default.safetensors.gz");
+    let policy = load(&gpu, "weights/humanflow-policy.safetensors.gz");
+    let m = motion.motion().unwrap().mean_pose();
+    let mean: humanflow::motion::window::Frame =
+        std::array::from_fn(|j| std::array::from_fn(|a| m[3 * j + a] as f64));
+    let planner = PolicyPlanner::new(gpu, &motion, &policy, mean, 1).unwrap();
+    assert!(planner.best_of(&policy, 0).is_err());
+    // A planner owns its device: the models of the next one load on a new one.
+    let gpu = humanflow::gpu::Gpu::new().unwrap();
+    let (motion, policy) = (
+        load(&gpu, "weights/humanflow-default.safetensors.gz"),
+        load(&gpu, "weights/humanflow-policy.safetensors.gz"),
+    );
+    let planner = PolicyPlanner::new(gpu, &motion, &policy, mean, 1).unwrap();
+    let mut planner = planner.best_of(&policy, 4).unwrap();
+    assert!(planner.name().contains("best of 4"), "{}", planner.name());
+    let clip = clip();
+    let s = EpisodeSettings {
+        episodes: 1,
+        seed: 5,
+        noise: 0.0,
+        scenes: Scenes::None,
+        sim: SimSettings {
+            max_steps: 8,
+            ..SimSettings::default()
+        },
+    };
+    let setups = draw_episodes(&[&clip], &s).unwrap();
+    let model = MavModel::new(MavParams::default());
+    let eps = fly(&mut planner, &model, &setups, &s.sim, |_, _| {}).unwrap();
+    assert!(eps[0].planner_failures.is_empty());
+    assert!(eps[0].path.len() >= 2);
+}

@@ -7,7 +7,7 @@
 use std::time::Instant;
 
 use super::mav::MavModel;
-use super::mpc::{solve, Joints, MpcSettings, ScenarioProblem};
+use super::mpc::{closest_body_point, solve, Joints, MpcSettings, ScenarioProblem};
 use super::policy_frame::{PolicyEncoders, PolicyFrame};
 use super::sim::{no_human, Plan, PlanInput, Planner, SimSettings};
 use crate::gpu::Gpu;
@@ -137,6 +137,11 @@ impl Planner for ForecastPlanner {
 /// The learned flow-matching policy (SPEC §4) as a planner: at every step E_B of the window in
 /// the [`PolicyFrame`], E_S of the window's grid of the scene, then act() on the GPU; its whole
 /// control sequence is the plan. E_B, E_S and act() are planned once and replayed.
+///
+/// With [`PolicyPlanner::best_of`] K > 1 (an extension, not SPEC §4), act() draws K control
+/// sequences in one batch and [`select_sample`] keeps the one whose rollout stays clear of
+/// the human (its last observed pose moving on at constant velocity) and of the scene, nearest
+/// the goal; a brake to hover ([`brake_sequence`]) is the fallback candidate.
 pub struct PolicyPlanner {
     gpu: Gpu,
     encoders: PolicyEncoders,
@@ -145,6 +150,86 @@ pub struct PolicyPlanner {
     calls: u64,
     seed: u64,
     human_position: bool,
+    samples: usize,
+}
+
+/// How one drawn control sequence fares when rolled out from the MAV's state with the MAV
+/// model (commands saturated as the simulator does) against a predicted human (one pose per
+/// step) and the scene's distance field.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SampleCheck {
+    /// Smallest distance to the human's body (joints and bones) over the horizon, metres.
+    pub body: f64,
+    /// Smallest distance to the scene over the horizon (∞ without a scene), metres.
+    pub scene: f64,
+    /// The MPC objective of the rollout: Σ_k ‖p_k − goal‖², m².
+    pub cost: f64,
+}
+
+/// Roll `controls` out from `x` and measure it (see [`SampleCheck`]) against `future`, the
+/// human at steps 1, 2, … (its last pose held beyond its end).
+pub fn check_sample(
+    model: &MavModel,
+    x: &[f64],
+    controls: &[[f64; 3]],
+    future: &[Joints],
+    goal: [f64; 3],
+    scene: Option<&crate::scene::esdf::Esdf>,
+) -> SampleCheck {
+    let mut state = x.to_vec();
+    let mut c = SampleCheck {
+        body: f64::INFINITY,
+        scene: f64::INFINITY,
+        cost: 0.0,
+    };
+    for (i, u) in controls.iter().enumerate() {
+        state = model.step(&state, &model.saturate(u));
+        let p = [state[0], state[1], state[2]];
+        if let Some(human) = future.get(i).or(future.last()) {
+            c.body = c.body.min(closest_body_point(p, human).1);
+        }
+        if let Some(e) = scene {
+            c.scene = c.scene.min(e.distance_at(p));
+        }
+        c.cost += (0..3).map(|i| (p[i] - goal[i]).powi(2)).sum::<f64>();
+    }
+    c
+}
+
+/// Controls that bring the MAV from `x` to a hover: each step, tilt against the velocity that
+/// the model predicts (a proportional brake with a 0.5 s time constant, saturated), thrust
+/// against the vertical velocity.
+pub fn brake_sequence(model: &MavModel, x: &[f64], horizon: usize) -> Vec<[f64; 3]> {
+    let p = &model.params;
+    let mut state = x.to_vec();
+    (0..horizon)
+        .map(|_| {
+            let u = model.saturate(&[-2.0 * state[5], -2.0 * state[3] / p.g, 2.0 * state[4] / p.g]);
+            state = model.step(&state, &u);
+            u
+        })
+        .collect()
+}
+
+/// Which of several checked samples to fly: among those that keep `body` ≥ `body_clear` and
+/// `scene` ≥ `scene_clear`, the lowest cost; where none does, the one whose worse clearance
+/// falls least short. None for no samples.
+pub fn select_sample(checks: &[SampleCheck], body_clear: f64, scene_clear: f64) -> Option<usize> {
+    let clear = |c: &SampleCheck| c.body >= body_clear && c.scene >= scene_clear;
+    let by = |key: &dyn Fn(&SampleCheck) -> f64, keep: &dyn Fn(&SampleCheck) -> bool| {
+        checks
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| keep(c))
+            .min_by(|a, b| key(a.1).total_cmp(&key(b.1)))
+            .map(|(i, _)| i)
+    };
+    by(&|c| c.cost, &clear).or_else(|| {
+        by(
+            &|c| -(c.body - body_clear).min(c.scene - scene_clear),
+            &|_| true,
+        )
+    })
 }
 
 impl PolicyPlanner {
@@ -170,20 +255,49 @@ impl PolicyPlanner {
             calls: 0,
             seed,
             human_position: p.config().human_position,
+            samples: 1,
         })
+    }
+
+    /// The same planner drawing `samples` control sequences per step in one act() batch and
+    /// flying the one [`select_sample`] keeps among them and [`brake_sequence`]: each rolled
+    /// out against [`constant_velocity_future`] of the observed human and the scene, with the
+    /// clearances the MPC planners keep (the safety distance plus the body buffer; the scene
+    /// margin plus its buffer). 1 is SPEC §4's policy.
+    pub fn best_of(mut self, policy: &HumanFlow, samples: usize) -> Result<Self> {
+        if samples == 0 {
+            return Err(crate::Error::Input {
+                call: "PolicyPlanner::best_of".into(),
+                problem: "0 samples: draw at least 1".into(),
+            });
+        }
+        if samples != self.samples {
+            self.act = ActPlan::new(&self.gpu, policy.policy()?, samples, true)?;
+            self.gpu.check_errors("planning the policy planner")?;
+            self.samples = samples;
+        }
+        Ok(self)
     }
 }
 
 impl Planner for PolicyPlanner {
     fn name(&self) -> String {
-        if self.human_position {
-            "HumanFlow policy (flow matching, told where the human is)".into()
+        let base = if self.human_position {
+            "HumanFlow policy (flow matching, told where the human is)"
         } else {
-            "HumanFlow policy (flow matching)".into()
+            "HumanFlow policy (flow matching)"
+        };
+        if self.samples > 1 {
+            format!(
+                "{base}, best of {} + brake, checked on a constant-velocity human",
+                self.samples
+            )
+        } else {
+            base.into()
         }
     }
 
-    fn plan(&mut self, input: &PlanInput, _model: &MavModel, s: &SimSettings) -> Result<Plan> {
+    fn plan(&mut self, input: &PlanInput, model: &MavModel, s: &SimSettings) -> Result<Plan> {
         let t0 = Instant::now();
         self.calls += 1;
         let t_obs = WINDOW - s.horizon;
@@ -205,21 +319,46 @@ impl Planner for PolicyPlanner {
         if self.human_position {
             state.extend(frame.to_human(x[2]));
         }
+        // Every row of the batch sees the same conditioning and draws its own y(0).
+        let k = self.samples;
         self.act.write_inputs(
             &self.gpu,
-            &z,
-            &z_scene,
-            &state,
+            &z.repeat(k),
+            &z_scene.repeat(k),
+            &state.repeat(k),
             None,
             self.seed.wrapping_add(self.calls),
         )?;
         let controls = self.act.run(&self.gpu)?;
-        let plan: Vec<[f64; 3]> = controls
-            .chunks_exact(3)
-            .map(|c| frame.control_to_world([c[0] as f64, c[1] as f64, c[2] as f64]))
+        let mut plans: Vec<Vec<[f64; 3]>> = controls
+            .chunks_exact(controls.len() / k)
+            .map(|row| {
+                row.chunks_exact(3)
+                    .map(|c| frame.control_to_world([c[0] as f64, c[1] as f64, c[2] as f64]))
+                    .collect()
+            })
             .collect();
+        if k > 1 {
+            // The fallback a safety layer keeps: brake to a hover where no draw is clear.
+            plans.push(brake_sequence(model, &x, s.horizon));
+        }
+        let future = constant_velocity_future(input.observed, s.horizon);
+        let chosen = if k == 1 || future.is_empty() {
+            0
+        } else {
+            let checks: Vec<SampleCheck> = plans
+                .iter()
+                .map(|p| {
+                    let esdf = input.scene.map(|sc| &sc.esdf);
+                    check_sample(model, &x, p, &future, input.goal, esdf)
+                })
+                .collect();
+            let body = s.margin + s.body_buffer;
+            let scene = s.scene_margin + s.scene_buffer;
+            select_sample(&checks, body, scene).unwrap_or(0)
+        };
         Ok(Plan {
-            controls: plan,
+            controls: plans.swap_remove(chosen),
             seconds: t0.elapsed().as_secs_f64(),
         })
     }
@@ -234,6 +373,30 @@ pub enum DcBaseline {
     ConstantVelocity,
     /// The last pose with a margin growing at the human's top speed.
     Reachable,
+}
+
+/// The last observed pose moving on with the pelvis's horizontal velocity over the last
+/// (up to) 5 steps, at steps 1..=`t` ahead: the human of the constant-velocity baseline. Empty
+/// where nothing was observed.
+pub fn constant_velocity_future(observed: &[Joints], t: usize) -> Vec<Joints> {
+    let Some(last) = observed.last() else {
+        return Vec::new();
+    };
+    let n = observed.len();
+    let back = n.saturating_sub(6);
+    let dt = (n - 1 - back).max(1) as f64;
+    let v: Vec<f64> = (0..3)
+        .map(|c| {
+            if n > 1 {
+                (last[0][c] - observed[back][0][c]) / dt
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    (1..=t)
+        .map(|k| last.map(|p| [p[0] + v[0] * k as f64, p[1] + v[1] * k as f64, p[2]]))
+        .collect()
 }
 
 /// A [`DcBaseline`] planner; it keeps the scene margin of the episode's scene, if any, and
@@ -286,23 +449,7 @@ impl Planner for DcPlanner {
         let t = s.horizon;
         let future: Vec<Joints> = match self.kind {
             DcBaseline::Static | DcBaseline::Reachable => vec![last; t],
-            DcBaseline::ConstantVelocity => {
-                let n = input.observed.len();
-                let back = n.saturating_sub(6);
-                let dt = (n - 1 - back).max(1) as f64;
-                let v: Vec<f64> = (0..3)
-                    .map(|c| {
-                        if n > 1 {
-                            (last[0][c] - input.observed[back][0][c]) / dt
-                        } else {
-                            0.0
-                        }
-                    })
-                    .collect();
-                (1..=t)
-                    .map(|k| last.map(|p| [p[0] + v[0] * k as f64, p[1] + v[1] * k as f64, p[2]]))
-                    .collect()
-            }
+            DcBaseline::ConstantVelocity => constant_velocity_future(input.observed, t),
         };
         let growth: Vec<f64> = if self.kind == DcBaseline::Reachable {
             (1..=t)

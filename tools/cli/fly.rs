@@ -65,6 +65,12 @@ pub(crate) struct Args {
     /// Human futures of the scenario planner.
     #[arg(long, default_value_t = 10)]
     pub(crate) samples: usize,
+    /// Control sequences the policy draws per step, comma-separated, one row each: 1 is SPEC
+    /// §4's policy; K > 1 draws K in one act() batch and flies the one whose rollout stays
+    /// clear of the human (its last pose at constant velocity) and the scene, nearest the goal,
+    /// with a brake to hover as the fallback (`best of K`).
+    #[arg(long, default_value = "1")]
+    pub(crate) policy_samples: String,
     /// Episodes to draw: indices, `failed`, `all` or `none`, comma-separated.
     #[arg(long, default_value = "0,failed")]
     pub(crate) draw: String,
@@ -138,6 +144,21 @@ pub(crate) fn run(a: Args) -> CliResult {
     if a.samples == 0 {
         return Err("--samples must be ≥ 1".into());
     }
+    let mut policy_samples = Vec::new();
+    for part in a.policy_samples.split(',').map(str::trim) {
+        match part.parse::<usize>() {
+            Ok(k) if (1..=256).contains(&k) && !policy_samples.contains(&k) => {
+                policy_samples.push(k)
+            }
+            _ => {
+                return Err(format!(
+                    "--policy-samples {:?}: {part:?} is not a count in 1..=256 (each once)",
+                    a.policy_samples
+                )
+                .into())
+            }
+        }
+    }
     if !(0.0..=1.0).contains(&a.p_room) {
         return Err(format!("--p-room {}: a probability is in 0..=1", a.p_room).into());
     }
@@ -208,20 +229,25 @@ pub(crate) fn run(a: Args) -> CliResult {
     } else {
         None
     };
-    // One row per planner, and per policy file for `policy`.
-    let mut runs: Vec<(String, &str, Option<&std::path::PathBuf>)> = Vec::new();
+    // One row per planner, and per policy file and draw count for `policy`.
+    let mut runs: Vec<(String, &str, Option<&std::path::PathBuf>, usize)> = Vec::new();
     for kind in &planners {
         if *kind == "policy" {
             for (i, f) in a.policy.iter().enumerate() {
-                let label = if i == 0 {
-                    "policy".to_string()
-                } else {
-                    format!("policy{}", i + 1)
-                };
-                runs.push((label, kind, Some(f)));
+                for &k in &policy_samples {
+                    let mut label = if i == 0 {
+                        "policy".to_string()
+                    } else {
+                        format!("policy{}", i + 1)
+                    };
+                    if k > 1 {
+                        label += &format!("-best{k}");
+                    }
+                    runs.push((label, kind, Some(f), k));
+                }
             }
         } else {
-            runs.push((kind.to_string(), kind, None));
+            runs.push((kind.to_string(), kind, None, 1));
         }
     }
     // The policy rows share one read of the motion weights (E_B and E_S of every policy).
@@ -232,7 +258,7 @@ pub(crate) fn run(a: Args) -> CliResult {
     };
     let mut rows = Vec::new();
     let mut flown = Vec::new();
-    for (name, kind, policy_file) in &runs {
+    for (name, kind, policy_file, draws) in &runs {
         let mut p: Box<dyn Planner> = match *kind {
             "dc-static" => Box::new(DcPlanner::new(DcBaseline::Static)),
             "dc-cv" => Box::new(DcPlanner::new(DcBaseline::ConstantVelocity)),
@@ -254,13 +280,10 @@ pub(crate) fn run(a: Args) -> CliResult {
                 )?;
                 let policy = humanflow::HumanFlow::load(&gpu, &load_weights(file)?)
                     .map_err(|e| format!("--policy {}: {e}", file.display()))?;
-                Box::new(PolicyPlanner::new(
-                    gpu,
-                    &motion,
-                    &policy,
-                    mean.expect("loaded"),
-                    a.seed,
-                )?)
+                Box::new(
+                    PolicyPlanner::new(gpu, &motion, &policy, mean.expect("loaded"), a.seed)?
+                        .best_of(&policy, *draws)?,
+                )
             }
         };
         let bar = progress::Progress::new(setups.len() as u64, &format!("{name}: episodes"));
@@ -308,6 +331,10 @@ pub(crate) fn run(a: Args) -> CliResult {
         for f in &a.policy {
             stem += &tag(f, "p");
         }
+        if policy_samples != [1] {
+            let k: Vec<String> = policy_samples.iter().map(|k| k.to_string()).collect();
+            stem += &format!("-k{}", k.join("+"));
+        }
     }
     let json = serde_json::json!({
         "command": provenance::command(),
@@ -323,6 +350,7 @@ pub(crate) fn run(a: Args) -> CliResult {
         "rooms": a.rooms.iter().map(|r| r.display().to_string()).collect::<Vec<_>>(),
         "p_room": a.p_room,
         "samples": a.samples,
+        "policy_samples": planners.contains(&"policy").then_some(&policy_samples),
         "weights": needs_motion.then(|| provenance::weights(&a.weights)),
         "policy": planners.contains(&"policy").then(|| a.policy.iter().map(|f| provenance::weights(f)).collect::<Vec<_>>()),
         "data": a.data.display().to_string(),

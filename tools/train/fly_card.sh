@@ -8,6 +8,8 @@
 #   PLANNERS=dc-static,dc-cv,reachable,dc-forecast,scenario,policy EPISODES=50 SEED=1
 #   BODY_BUFFER=0.2 (metres the MPC planners keep beyond the 0.5 m collision distance; 0 = SPEC §5)
 #   NOISE="0 5" OCCLUSION="no yes" (the tables to run)
+#   POLICY_SAMPLES=1 (comma-separated draws per step, one policy row each: 1 is SPEC §4's policy,
+#   K > 1 the best of K with the brake fallback, checked on a constant-velocity human)
 set -euo pipefail
 policy_flags=(); IFS=, read -ra policies <<< "$1"
 for p in "${policies[@]}"; do policy_flags+=(--policy "$p"); done
@@ -17,13 +19,14 @@ planners=${PLANNERS:-all}
 episodes=${EPISODES:-50}
 seed=${SEED:-1}
 buffer=${BODY_BUFFER:-0}
+policy_samples=${POLICY_SAMPLES:-1}
 mkdir -p "$out"
 for noise in ${NOISE:-0 5}; do
   for o in ${OCCLUSION:-no yes}; do
     occ=""; [ "$o" = yes ] && occ=--occlusion
     # shellcheck disable=SC2086 # $occ is empty or one flag
     "$bin" fly --planner "$planners" --episodes "$episodes" --seed "$seed" --noise "$noise" $occ \
-      --body-buffer "$buffer" \
+      --body-buffer "$buffer" --policy-samples "$policy_samples" \
       --data "$data" --room "$data/scenes/room_scan1.pcd" --room "$data/scenes/room_scan2.pcd" \
       "${policy_flags[@]}" --draw 0,failed -o "$out" | tee -a "$out/tables.log"
   done
