@@ -457,7 +457,10 @@ fn constant_velocity_future_moves_the_last_pose_on() {
         }
     }
     // One frame: no velocity, the pose held.
-    assert_eq!(constant_velocity_future(&frames[..1], 3), vec![frames[0]; 3]);
+    assert_eq!(
+        constant_velocity_future(&frames[..1], 3),
+        vec![frames[0]; 3]
+    );
 }
 
 /// The fallback of the best-of-K policy brings a fast MAV to a hover within the horizon,
@@ -475,7 +478,11 @@ fn the_brake_sequence_stops_the_mav() {
     assert_eq!(u.len(), 20);
     let mut s = x.clone();
     for c in &u {
-        assert_eq!(model.saturate(c), *c, "a brake command outside the limits: {c:?}");
+        assert_eq!(
+            model.saturate(c),
+            *c,
+            "a brake command outside the limits: {c:?}"
+        );
         s = model.step(&s, c);
     }
     let speed = (s[3] * s[3] + s[4] * s[4] + s[5] * s[5]).sqrt();
@@ -496,7 +503,14 @@ fn samples_are_checked_by_rollout_and_the_clear_one_nearest_the_goal_is_flown() 
     let goal = [6.0, 0.0, 1.2];
     let ahead = vec![[0.0, 0.2, 0.0]; 20];
     let go = check_sample(&model, &x, &ahead, &human, goal, None);
-    let stop = check_sample(&model, &x, &brake_sequence(&model, &x, 20), &human, goal, None);
+    let stop = check_sample(
+        &model,
+        &x,
+        &brake_sequence(&model, &x, 20),
+        &human,
+        goal,
+        None,
+    );
     assert!(go.body < 0.5, "{go:?}");
     assert!(stop.body > 0.6, "{stop:?}");
     assert_eq!(go.scene, f64::INFINITY);
@@ -510,7 +524,12 @@ fn samples_are_checked_by_rollout_and_the_clear_one_nearest_the_goal_is_flown() 
     assert!((go.cost - cost).abs() < 1e-9 * cost);
     let c = |body, scene, cost| SampleCheck { body, scene, cost };
     assert_eq!(select_sample(&[go, stop], 0.5, 0.3), Some(1));
-    let checks = [c(0.9, 1.0, 5.0), c(0.4, 1.0, 1.0), c(0.8, 0.5, 3.0), c(2.0, 0.2, 0.5)];
+    let checks = [
+        c(0.9, 1.0, 5.0),
+        c(0.4, 1.0, 1.0),
+        c(0.8, 0.5, 3.0),
+        c(2.0, 0.2, 0.5),
+    ];
     assert_eq!(select_sample(&checks, 0.5, 0.3), Some(2));
     // None clear: the one whose worse clearance falls least short (0.45 − 0.5 beats the rest).
     let checks = [c(0.3, 1.0, 1.0), c(0.45, 0.4, 9.0), c(0.6, 0.1, 0.5)];
