@@ -327,26 +327,44 @@ fn every_planner_flies_the_same_episodes() {
     );
 }
 
+const SHIPPED_MOTION: &str = "weights/humanflow-default.safetensors.gz";
+const SHIPPED_POLICY: &str = "weights/humanflow-policy.safetensors.gz";
+
+/// A shipped weights file loaded on `gpu`.
+fn shipped(gpu: &humanflow::gpu::Gpu, file: &str) -> humanflow::HumanFlow {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    humanflow::HumanFlow::load(
+        gpu,
+        &humanflow::weights::Weights::load(root.join(file)).unwrap(),
+    )
+    .unwrap()
+}
+
+/// The shipped policy on the shipped motion weights' encoders, on a device of its own, and
+/// the policy model on that device.
+fn shipped_policy_planner_and_policy() -> (
+    humanflow::control::planners::PolicyPlanner,
+    humanflow::HumanFlow,
+) {
+    let gpu = humanflow::gpu::Gpu::new().unwrap();
+    let (motion, policy) = (shipped(&gpu, SHIPPED_MOTION), shipped(&gpu, SHIPPED_POLICY));
+    let m = motion.motion().unwrap().mean_pose();
+    let mean: humanflow::motion::window::Frame =
+        std::array::from_fn(|j| std::array::from_fn(|a| m[3 * j + a] as f64));
+    let planner =
+        humanflow::control::planners::PolicyPlanner::new(gpu, &motion, &policy, mean, 1).unwrap();
+    (planner, policy)
+}
+
+fn shipped_policy_planner() -> humanflow::control::planners::PolicyPlanner {
+    shipped_policy_planner_and_policy().0
+}
+
 /// The shipped policy flies on the shipped motion weights' encoders, through the same episode
 /// runner as every planner: act() planned once, a whole control sequence per step.
 #[test]
 fn the_shipped_policy_flies() {
-    use humanflow::control::planners::PolicyPlanner;
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let gpu = humanflow::gpu::Gpu::new().unwrap();
-    let load = |gpu: &humanflow::gpu::Gpu, f: &str| {
-        humanflow::HumanFlow::load(
-            gpu,
-            &humanflow::weights::Weights::load(root.join(f)).unwrap(),
-        )
-        .unwrap()
-    };
-    let motion = load(&gpu, "weights/humanflow-default.safetensors.gz");
-    let policy = load(&gpu, "weights/humanflow-policy.safetensors.gz");
-    let m = motion.motion().unwrap().mean_pose();
-    let mean: humanflow::motion::window::Frame =
-        std::array::from_fn(|j| std::array::from_fn(|a| m[3 * j + a] as f64));
-    let mut planner = PolicyPlanner::new(gpu, &motion, &policy, mean, 1).unwrap();
+    let mut planner = shipped_policy_planner();
     let clip = clip();
     let rooms = [room()];
     let s = EpisodeSettings {
@@ -541,30 +559,10 @@ fn samples_are_checked_by_rollout_and_the_clear_one_nearest_the_goal_is_flown() 
 /// for it, the same episode runner.
 #[test]
 fn the_shipped_policy_flies_best_of_k() {
-    use humanflow::control::planners::PolicyPlanner;
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let gpu = humanflow::gpu::Gpu::new().unwrap();
-    let load = |gpu: &humanflow::gpu::Gpu, f: &str| {
-        humanflow::HumanFlow::load(
-            gpu,
-            &humanflow::weights::Weights::load(root.join(f)).unwrap(),
-        )
-        .unwrap()
-    };
-    let motion = load(&gpu, "weights/humanflow-default.safetensors.gz");
-    let policy = load(&gpu, "weights/humanflow-policy.safetensors.gz");
-    let m = motion.motion().unwrap().mean_pose();
-    let mean: humanflow::motion::window::Frame =
-        std::array::from_fn(|j| std::array::from_fn(|a| m[3 * j + a] as f64));
-    let planner = PolicyPlanner::new(gpu, &motion, &policy, mean, 1).unwrap();
+    let (planner, policy) = shipped_policy_planner_and_policy();
     assert!(planner.best_of(&policy, 0).is_err());
-    // A planner owns its device: the models of the next one load on a new one.
-    let gpu = humanflow::gpu::Gpu::new().unwrap();
-    let (motion, policy) = (
-        load(&gpu, "weights/humanflow-default.safetensors.gz"),
-        load(&gpu, "weights/humanflow-policy.safetensors.gz"),
-    );
-    let planner = PolicyPlanner::new(gpu, &motion, &policy, mean, 1).unwrap();
+    // best_of consumed the planner; the next one gets a device of its own.
+    let (planner, policy) = shipped_policy_planner_and_policy();
     let mut planner = planner.best_of(&policy, 4).unwrap();
     assert!(planner.name().contains("best of 4"), "{}", planner.name());
     let clip = clip();
