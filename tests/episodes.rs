@@ -561,6 +561,13 @@ fn samples_are_checked_by_rollout_and_the_clear_one_nearest_the_goal_is_flown() 
 fn the_shipped_policy_flies_best_of_k() {
     let (planner, policy) = shipped_policy_planner_and_policy();
     assert!(planner.best_of(&policy, 0).is_err());
+    // A policy of the other form is refused before anything is planned with it.
+    let other = shipped(
+        &humanflow::gpu::Gpu::new().unwrap(),
+        "weights/humanflow-policy-human-position.safetensors.gz",
+    );
+    let e = shipped_policy_planner().best_of(&other, 4).err().unwrap();
+    assert!(e.to_string().contains("human_position"), "{e}");
     // best_of consumed the planner; the next one gets a device of its own.
     let (planner, policy) = shipped_policy_planner_and_policy();
     let mut planner = planner.best_of(&policy, 4).unwrap();

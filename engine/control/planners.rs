@@ -263,16 +263,24 @@ impl PolicyPlanner {
     /// flying the one [`select_sample`] keeps among them and [`brake_sequence`]: each rolled
     /// out against [`constant_velocity_future`] of the observed human and the scene, with the
     /// clearances the MPC planners keep (the safety distance plus the body buffer; the scene
-    /// margin plus its buffer). 1 is SPEC §4's policy.
+    /// margin plus its buffer). 1 is SPEC §4's policy. `policy` is the one the planner was made
+    /// with (on its device).
     pub fn best_of(mut self, policy: &HumanFlow, samples: usize) -> Result<Self> {
+        let bad = |problem: &str| crate::Error::Input {
+            call: "PolicyPlanner::best_of".into(),
+            problem: problem.into(),
+        };
         if samples == 0 {
-            return Err(crate::Error::Input {
-                call: "PolicyPlanner::best_of".into(),
-                problem: "0 samples: draw at least 1".into(),
-            });
+            return Err(bad("0 samples: draw at least 1"));
+        }
+        let p = policy.policy()?;
+        if p.config().human_position != self.human_position {
+            return Err(bad(
+                "a policy of another form (human_position) than the planner was made with",
+            ));
         }
         if samples != self.samples {
-            self.act = ActPlan::new(&self.gpu, policy.policy()?, samples, true)?;
+            self.act = ActPlan::new(&self.gpu, p, samples, true)?;
             self.gpu.check_errors("planning the policy planner")?;
             self.samples = samples;
         }
