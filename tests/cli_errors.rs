@@ -25,6 +25,14 @@ fn bad_arguments_are_named_errors() {
     for (args, wanted) in [
         (vec!["fly", "--episodes", "0"], "--episodes 0"),
         (
+            vec!["fly", "--policy-samples", "1,0"],
+            "--policy-samples \"1,0\": \"0\" is not a count",
+        ),
+        (
+            vec!["fly", "--policy-samples", "16,16"],
+            "\"16\" is not a count in 1..=256 (each once)",
+        ),
+        (
             vec![
                 "split",
                 "--data",
