@@ -6,7 +6,7 @@
 use humanflow::control::episodes::{draw_episodes, fly, EpisodeSettings, Scenes, Summary};
 use humanflow::control::mav::{MavModel, MavParams};
 use humanflow::control::mpc::{body_distance, Joints};
-use humanflow::control::planners::{DcBaseline, DcPlanner};
+use humanflow::control::planners::{DcBaseline, DcPlanner, PolicyPlanner};
 use humanflow::control::sim::{run_episode, Outcome, Plan, PlanInput, Planner, SimSettings};
 use humanflow::motion::clip::SkeletalClip;
 use humanflow::scene::synth::{RoomScan, SceneSettings};
@@ -340,31 +340,20 @@ fn shipped(gpu: &humanflow::gpu::Gpu, file: &str) -> humanflow::HumanFlow {
     .unwrap()
 }
 
-/// The shipped policy on the shipped motion weights' encoders, on a device of its own, and
-/// the policy model on that device.
-fn shipped_policy_planner_and_policy() -> (
-    humanflow::control::planners::PolicyPlanner,
-    humanflow::HumanFlow,
-) {
+/// The shipped policy drawing `samples` per step on the shipped motion weights' encoders,
+/// on a device of its own.
+fn shipped_policy_planner(samples: usize) -> humanflow::Result<PolicyPlanner> {
     let gpu = humanflow::gpu::Gpu::new().unwrap();
     let (motion, policy) = (shipped(&gpu, SHIPPED_MOTION), shipped(&gpu, SHIPPED_POLICY));
-    let m = motion.motion().unwrap().mean_pose();
-    let mean: humanflow::motion::window::Frame =
-        std::array::from_fn(|j| std::array::from_fn(|a| m[3 * j + a] as f64));
-    let planner =
-        humanflow::control::planners::PolicyPlanner::new(gpu, &motion, &policy, mean, 1).unwrap();
-    (planner, policy)
-}
-
-fn shipped_policy_planner() -> humanflow::control::planners::PolicyPlanner {
-    shipped_policy_planner_and_policy().0
+    let mean = motion.motion().unwrap().mean_frame();
+    PolicyPlanner::best_of(gpu, &motion, &policy, mean, 1, samples)
 }
 
 /// The shipped policy flies on the shipped motion weights' encoders, through the same episode
 /// runner as every planner: act() planned once, a whole control sequence per step.
 #[test]
 fn the_shipped_policy_flies() {
-    let mut planner = shipped_policy_planner();
+    let mut planner = shipped_policy_planner(1).unwrap();
     let clip = clip();
     let rooms = [room()];
     let s = EpisodeSettings {
@@ -559,18 +548,9 @@ fn samples_are_checked_by_rollout_and_the_clear_one_nearest_the_goal_is_flown() 
 /// for it, the same episode runner.
 #[test]
 fn the_shipped_policy_flies_best_of_k() {
-    let (planner, policy) = shipped_policy_planner_and_policy();
-    assert!(planner.best_of(&policy, 0).is_err());
-    // A policy of the other form is refused before anything is planned with it.
-    let other = shipped(
-        &humanflow::gpu::Gpu::new().unwrap(),
-        "weights/humanflow-policy-human-position.safetensors.gz",
-    );
-    let e = shipped_policy_planner().best_of(&other, 4).err().unwrap();
-    assert!(e.to_string().contains("human_position"), "{e}");
-    // best_of consumed the planner; the next one gets a device of its own.
-    let (planner, policy) = shipped_policy_planner_and_policy();
-    let mut planner = planner.best_of(&policy, 4).unwrap();
+    let e = shipped_policy_planner(0).err().unwrap();
+    assert!(e.to_string().contains("0 samples"), "{e}");
+    let mut planner = shipped_policy_planner(4).unwrap();
     assert!(planner.name().contains("best of 4"), "{}", planner.name());
     let clip = clip();
     let s = EpisodeSettings {

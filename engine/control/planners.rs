@@ -7,7 +7,7 @@
 use std::time::Instant;
 
 use super::mav::MavModel;
-use super::mpc::{closest_body_point, solve, Joints, MpcSettings, ScenarioProblem};
+use super::mpc::{body_distance, solve, Joints, MpcSettings, ScenarioProblem};
 use super::policy_frame::{PolicyEncoders, PolicyFrame};
 use super::sim::{no_human, Plan, PlanInput, Planner, SimSettings};
 use crate::gpu::Gpu;
@@ -186,7 +186,7 @@ pub fn check_sample(
         state = model.step(&state, &model.saturate(u));
         let p = [state[0], state[1], state[2]];
         if let Some(human) = future.get(i).or(future.last()) {
-            c.body = c.body.min(closest_body_point(p, human).1);
+            c.body = c.body.min(body_distance(p, human));
         }
         if let Some(e) = scene {
             c.scene = c.scene.min(e.distance_at(p));
@@ -234,7 +234,7 @@ pub fn select_sample(checks: &[SampleCheck], body_clear: f64, scene_clear: f64) 
 
 impl PolicyPlanner {
     /// Plan for `motion` (E_B, E_S) and `policy` on `gpu`; `mean` is the motion weights' mean
-    /// pose; `seed` seeds y(0) (call k uses `seed + k`).
+    /// pose; `seed` seeds y(0) (call k uses `seed + k`). SPEC §4's policy: one draw per step.
     pub fn new(
         gpu: Gpu,
         motion: &HumanFlow,
@@ -242,10 +242,32 @@ impl PolicyPlanner {
         mean: Frame,
         seed: u64,
     ) -> Result<Self> {
+        Self::best_of(gpu, motion, policy, mean, seed, 1)
+    }
+
+    /// As [`PolicyPlanner::new`], drawing `samples` control sequences per step in one act()
+    /// batch and flying the one [`select_sample`] keeps among them and [`brake_sequence`]: each
+    /// rolled out against [`constant_velocity_future`] of the observed human and the scene,
+    /// with the clearances the MPC planners keep (the safety distance plus the body buffer; the
+    /// scene margin plus its buffer). 1 is SPEC §4's policy.
+    pub fn best_of(
+        gpu: Gpu,
+        motion: &HumanFlow,
+        policy: &HumanFlow,
+        mean: Frame,
+        seed: u64,
+        samples: usize,
+    ) -> Result<Self> {
+        if samples == 0 {
+            return Err(crate::Error::Input {
+                call: "PolicyPlanner::best_of".into(),
+                problem: "0 samples: draw at least 1".into(),
+            });
+        }
         let m = motion.motion()?;
         let p = policy.policy()?;
         let encoders = PolicyEncoders::new(&gpu, m)?;
-        let act = ActPlan::new(&gpu, p, 1, true)?;
+        let act = ActPlan::new(&gpu, p, samples, true)?;
         gpu.check_errors("planning the policy planner")?;
         Ok(PolicyPlanner {
             gpu,
@@ -255,36 +277,8 @@ impl PolicyPlanner {
             calls: 0,
             seed,
             human_position: p.config().human_position,
-            samples: 1,
+            samples,
         })
-    }
-
-    /// The same planner drawing `samples` control sequences per step in one act() batch and
-    /// flying the one [`select_sample`] keeps among them and [`brake_sequence`]: each rolled
-    /// out against [`constant_velocity_future`] of the observed human and the scene, with the
-    /// clearances the MPC planners keep (the safety distance plus the body buffer; the scene
-    /// margin plus its buffer). 1 is SPEC §4's policy. `policy` is the one the planner was made
-    /// with (on its device).
-    pub fn best_of(mut self, policy: &HumanFlow, samples: usize) -> Result<Self> {
-        let bad = |problem: &str| crate::Error::Input {
-            call: "PolicyPlanner::best_of".into(),
-            problem: problem.into(),
-        };
-        if samples == 0 {
-            return Err(bad("0 samples: draw at least 1"));
-        }
-        let p = policy.policy()?;
-        if p.config().human_position != self.human_position {
-            return Err(bad(
-                "a policy of another form (human_position) than the planner was made with",
-            ));
-        }
-        if samples != self.samples {
-            self.act = ActPlan::new(&self.gpu, p, samples, true)?;
-            self.gpu.check_errors("planning the policy planner")?;
-            self.samples = samples;
-        }
-        Ok(self)
     }
 }
 

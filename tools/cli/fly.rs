@@ -280,10 +280,14 @@ pub(crate) fn run(a: Args) -> CliResult {
                 )?;
                 let policy = humanflow::HumanFlow::load(&gpu, &load_weights(file)?)
                     .map_err(|e| format!("--policy {}: {e}", file.display()))?;
-                Box::new(
-                    PolicyPlanner::new(gpu, &motion, &policy, mean.expect("loaded"), a.seed)?
-                        .best_of(&policy, *draws)?,
-                )
+                Box::new(PolicyPlanner::best_of(
+                    gpu,
+                    &motion,
+                    &policy,
+                    mean.expect("loaded"),
+                    a.seed,
+                    *draws,
+                )?)
             }
         };
         let bar = progress::Progress::new(setups.len() as u64, &format!("{name}: episodes"));
