@@ -143,11 +143,13 @@ fn a_failing_planner_is_counted_and_the_mav_brakes() {
                 Ok(Plan {
                     controls: vec![[0.0, 0.3, 0.0]; 3],
                     seconds: 0.0,
+                    fallback: false,
                 })
             } else if self.0 == 2 {
                 Ok(Plan {
                     controls: vec![[f64::NAN, 0.0, 0.0]],
                     seconds: 0.0,
+                    fallback: false,
                 })
             } else {
                 Err(humanflow::Error::Input {
@@ -233,6 +235,7 @@ fn collisions_with_the_body_and_the_scene_are_told_apart() {
             Ok(Plan {
                 controls: vec![[0.0, 0.2, 0.0]],
                 seconds: 0.0,
+                fallback: false,
             })
         }
     }
@@ -408,6 +411,7 @@ fn commands_beyond_the_vehicle_limits_are_saturated_and_counted() {
             Ok(Plan {
                 controls: vec![[if self.0 == 1 { 0.0 } else { 9.0 }, t, -t]],
                 seconds: 0.0,
+                fallback: false,
             })
         }
     }
@@ -497,11 +501,10 @@ fn the_brake_sequence_stops_the_mav() {
 }
 
 /// A drawn sequence is checked by rolling it out: straight at a standing human it comes too
-/// close, the brake keeps clear; the selection flies the clear one nearest the goal, else the
-/// least short.
+/// close, the brake keeps clear; the shortfall sums what each step lacks of the clearances.
 #[test]
-fn samples_are_checked_by_rollout_and_the_clear_one_nearest_the_goal_is_flown() {
-    use humanflow::control::planners::{brake_sequence, check_sample, select_sample, SampleCheck};
+fn samples_are_checked_by_rollout_against_the_clearances() {
+    use humanflow::control::planners::{brake_sequence, check_sample, Clearances};
     let model = MavModel::new(MavParams::default());
     let mut x = vec![0.0; humanflow::control::mav::NX];
     x[2] = 1.2;
@@ -509,7 +512,11 @@ fn samples_are_checked_by_rollout_and_the_clear_one_nearest_the_goal_is_flown() 
     let human = vec![standing(2.5, 0.0); 20];
     let goal = [6.0, 0.0, 1.2];
     let ahead = vec![[0.0, 0.2, 0.0]; 20];
-    let go = check_sample(&model, &x, &ahead, &human, goal, None);
+    let clear = Clearances {
+        body: 0.5,
+        scene: 0.3,
+    };
+    let go = check_sample(&model, &x, &ahead, &human, goal, None, clear);
     let stop = check_sample(
         &model,
         &x,
@@ -517,31 +524,85 @@ fn samples_are_checked_by_rollout_and_the_clear_one_nearest_the_goal_is_flown() 
         &human,
         goal,
         None,
+        clear,
     );
-    assert!(go.body < 0.5, "{go:?}");
-    assert!(stop.body > 0.6, "{stop:?}");
+    assert!(go.body < 0.5 && !go.is_clear(), "{go:?}");
+    assert!(stop.body > 0.6 && stop.is_clear(), "{stop:?}");
     assert_eq!(go.scene, f64::INFINITY);
-    // The cost is the MPC objective of the rollout.
+    // The cost is the MPC objective of the rollout, the shortfall its clearance deficit.
     let mut s = x.clone();
-    let mut cost = 0.0;
-    for c in &ahead {
+    let (mut cost, mut short) = (0.0, 0.0);
+    for (k, c) in ahead.iter().enumerate() {
         s = model.step(&s, c);
         cost += (0..3).map(|i| (s[i] - goal[i]).powi(2)).sum::<f64>();
+        let d = humanflow::control::mpc::body_distance([s[0], s[1], s[2]], &human[k]);
+        short += (0.5 - d).max(0.0);
     }
     assert!((go.cost - cost).abs() < 1e-9 * cost);
-    let c = |body, scene, cost| SampleCheck { body, scene, cost };
-    assert_eq!(select_sample(&[go, stop], 0.5, 0.3), Some(1));
+    assert!(short > 0.0 && (go.shortfall - short).abs() < 1e-9 * short);
+}
+
+/// The selection flies the clear draw nearest the goal; only where no draw is clear a clear
+/// fallback (the candidates after the draws), nearest the goal; where nothing is clear the
+/// least shortfall.
+#[test]
+fn the_clear_draw_nearest_the_goal_is_flown_else_a_fallback() {
+    use humanflow::control::planners::{select_sample, SampleCheck};
+    let c = |cost, shortfall| SampleCheck {
+        body: 1.0,
+        scene: 1.0,
+        cost,
+        shortfall,
+    };
+    // Draws 0..3, fallbacks 3..: the clear draw of least cost, though a fallback costs less.
+    let checks = [c(5.0, 0.0), c(1.0, 0.2), c(3.0, 0.0), c(0.5, 0.0)];
+    assert_eq!(select_sample(&checks, 3), Some(2));
+    // No draw clear: the clear fallback of least cost.
     let checks = [
-        c(0.9, 1.0, 5.0),
-        c(0.4, 1.0, 1.0),
-        c(0.8, 0.5, 3.0),
-        c(2.0, 0.2, 0.5),
+        c(5.0, 0.1),
+        c(1.0, 0.2),
+        c(9.0, 0.0),
+        c(4.0, 0.0),
+        c(0.1, 0.3),
     ];
-    assert_eq!(select_sample(&checks, 0.5, 0.3), Some(2));
-    // None clear: the one whose worse clearance falls least short (0.45 − 0.5 beats the rest).
-    let checks = [c(0.3, 1.0, 1.0), c(0.45, 0.4, 9.0), c(0.6, 0.1, 0.5)];
-    assert_eq!(select_sample(&checks, 0.5, 0.3), Some(1));
-    assert_eq!(select_sample(&[], 0.5, 0.3), None);
+    assert_eq!(select_sample(&checks, 2), Some(3));
+    // Nothing clear: the least shortfall, draw or fallback.
+    let checks = [c(5.0, 0.4), c(1.0, 0.2), c(9.0, 0.05), c(0.1, 0.3)];
+    assert_eq!(select_sample(&checks, 2), Some(2));
+    assert_eq!(select_sample(&[], 2), None);
+    // More draws than candidates: all are draws.
+    assert_eq!(select_sample(&[c(2.0, 0.0), c(1.0, 0.0)], 5), Some(1));
+}
+
+/// The escape manoeuvres fly the velocity they are built for (within 0.1 m/s after 3 s, from
+/// 2 m/s forward), within the command limits; the first heads for the goal.
+#[test]
+fn escape_manoeuvres_reach_their_velocity() {
+    use humanflow::control::planners::{escape_velocities, steer_sequence};
+    let model = MavModel::new(MavParams::default());
+    let mut x = vec![0.0; humanflow::control::mav::NX];
+    x[2] = 1.5;
+    x[3] = 2.0;
+    let goal = [-3.0, 4.0, 1.5];
+    let v = escape_velocities([0.0, 0.0, 1.5], goal);
+    assert_eq!(v.len(), 58);
+    let bearing = [-0.6, 0.8];
+    assert!((v[0][0] - bearing[0]).abs() < 1e-12 && (v[0][1] - bearing[1]).abs() < 1e-12);
+    for target in [v[0], v[13], v[30], v[57]] {
+        let u = steer_sequence(&model, &x, 30, target);
+        let mut s = x.clone();
+        for c in &u {
+            assert_eq!(model.saturate(c), *c, "a command outside the limits: {c:?}");
+            s = model.step(&s, c);
+        }
+        for axis in 0..3 {
+            assert!(
+                (s[3 + axis] - target[axis]).abs() < 0.1,
+                "axis {axis}: {} m/s after 3 s towards {target:?}: {s:?}",
+                s[3 + axis]
+            );
+        }
+    }
 }
 
 /// Best of K on the shipped weights: K control sequences in one act() batch, the row named
@@ -568,4 +629,64 @@ fn the_shipped_policy_flies_best_of_k() {
     let eps = fly(&mut planner, &model, &setups, &s.sim, |_, _| {}).unwrap();
     assert!(eps[0].planner_failures.is_empty());
     assert!(eps[0].path.len() >= 2);
+}
+
+/// A person standing on the line from the start to the goal: best of 16 on the shipped
+/// weights goes round or over them to the goal, flying a fallback where no draw is clear, and
+/// keeps the safety distance; it does not hover in front of them until the time runs out.
+#[test]
+fn best_of_k_gets_past_a_person_standing_in_the_way() {
+    let mut planner = shipped_policy_planner(16).unwrap();
+    let model = MavModel::new(MavParams::default());
+    let s = SimSettings {
+        max_steps: 100,
+        body_buffer: 0.2,
+        ..SimSettings::default()
+    };
+    // The first pose of the bundled walk, its pelvis moved to (3, 0), held still.
+    let mut pose = clip().joints(None).unwrap()[0];
+    let pelvis = pose[0];
+    for j in pose.iter_mut() {
+        j[0] += 3.0 - pelvis[0];
+        j[1] -= pelvis[1];
+    }
+    let human = vec![pose; 60];
+    let ep = run_episode(
+        &mut planner,
+        &model,
+        &human,
+        None,
+        None,
+        [0.0, 0.0, 1.2],
+        [6.0, 0.0, 1.2],
+        &s,
+    )
+    .unwrap();
+    assert!(
+        ep.planner_failures.is_empty(),
+        "{:?}",
+        ep.planner_failures.first()
+    );
+    assert_eq!(
+        ep.outcome,
+        Outcome::GoalReached,
+        "{:?} {:?}",
+        ep.collision,
+        ep.path
+    );
+    // Every rollout flown was checked clear of the safety distance plus the buffer (the human
+    // stands still, so the constant-velocity future is exact).
+    assert!(
+        ep.min_distance >= s.margin + s.body_buffer - 1e-9,
+        "{}",
+        ep.min_distance
+    );
+    assert!(ep.fallback_steps <= ep.planning_seconds.len());
+    eprintln!(
+        "goal after {:?} s, {} of {} steps on a fallback, closest {:.2} m",
+        ep.time_to_goal,
+        ep.fallback_steps,
+        ep.planning_seconds.len(),
+        ep.min_distance
+    );
 }

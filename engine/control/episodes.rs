@@ -367,6 +367,8 @@ pub struct Summary {
     pub episodes_with_failures: usize,
     /// Steps whose command was saturated at the vehicle's limits, over all episodes.
     pub saturated_steps: usize,
+    /// Steps that flew a safety layer's fallback, over all episodes.
+    pub fallback_steps: usize,
     /// Steps flown, over all episodes.
     pub steps: usize,
     /// Smallest MAV–body distance per episode: 5th and 50th percentile, metres.
@@ -410,6 +412,7 @@ impl Summary {
                 .filter(|e| !e.planner_failures.is_empty())
                 .count(),
             saturated_steps: episodes.iter().map(|e| e.saturated_steps).sum(),
+            fallback_steps: episodes.iter().map(|e| e.fallback_steps).sum(),
             steps: episodes.iter().map(|e| e.planning_seconds.len()).sum(),
             min_distance: [5.0, 50.0].map(|q| percentile(&dmin, q)),
             time_to_goal: [25.0, 50.0, 75.0].map(|q| percentile(&ttg, q)),
@@ -419,14 +422,13 @@ impl Summary {
 
     /// The Markdown table of `rows` (one per planner, the same episodes).
     pub fn table(rows: &[Summary]) -> String {
-        let f1 = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.1}"));
         let f2 = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.2}"));
         let mut s = String::from(
-            "| Planner | episodes | collision-free | goal | timeouts | collisions human / scene | planner failures (steps / episodes) | commands saturated (steps) | min distance p5 / p50 (m) | time-to-goal p25 / p50 / p75 (s) | planning ms/step p50 / p99 |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+            "| Planner | episodes | collision-free | goal | timeouts | collisions human / scene | planner failures (steps / episodes) | commands saturated (steps) | fallback flown (steps) | min distance p5 / p50 (m) | time-to-goal p25 / p50 / p75 (s) | planning ms/step p50 / p99 |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
         );
         for r in rows {
             s += &format!(
-                "| {} | {} | {:.0} % | {:.0} % | {} | {} / {} | {} / {} | {} of {} | {} / {} | {} / {} / {} | {} / {} |\n",
+                "| {} | {} | {:.0} % | {:.0} % | {} | {} / {} | {} / {} | {} of {} | {} | {} / {} | {} / {} / {} | {} / {} |\n",
                 r.planner,
                 r.episodes,
                 r.collision_free_percent,
@@ -438,11 +440,12 @@ impl Summary {
                 r.episodes_with_failures,
                 r.saturated_steps,
                 r.steps,
+                r.fallback_steps,
                 f2(r.min_distance[0]),
                 f2(r.min_distance[1]),
-                f1(r.time_to_goal[0]),
-                f1(r.time_to_goal[1]),
-                f1(r.time_to_goal[2]),
+                f2(r.time_to_goal[0]),
+                f2(r.time_to_goal[1]),
+                f2(r.time_to_goal[2]),
                 f2(r.planning_ms[0]),
                 f2(r.planning_ms[1]),
             );

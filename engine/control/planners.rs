@@ -141,7 +141,9 @@ impl Planner for ForecastPlanner {
 /// With [`PolicyPlanner::best_of`] K > 1 (an extension, not SPEC §4), act() draws K control
 /// sequences in one batch and [`select_sample`] keeps the one whose rollout stays clear of
 /// the human (its last observed pose moving on at constant velocity) and of the scene, nearest
-/// the goal; a brake to hover ([`brake_sequence`]) is the fallback candidate.
+/// the goal. Where no draw is clear, it flies a fallback: a brake to hover
+/// ([`brake_sequence`]) or an escape manoeuvre ([`escape_velocities`]), the clear one nearest
+/// the goal, else the candidate that falls least short of the clearances.
 pub struct PolicyPlanner {
     gpu: Gpu,
     encoders: PolicyEncoders,
@@ -153,7 +155,16 @@ pub struct PolicyPlanner {
     samples: usize,
 }
 
-/// How one drawn control sequence fares when rolled out from the MAV's state with the MAV
+/// The clearances a safety layer keeps: from the human's body and from the scene, metres.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Clearances {
+    /// Least distance to the body (joints and bones).
+    pub body: f64,
+    /// Least distance to the scene.
+    pub scene: f64,
+}
+
+/// How one candidate control sequence fares when rolled out from the MAV's state with the MAV
 /// model (commands saturated as the simulator does) against a predicted human (one pose per
 /// step) and the scene's distance field.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -164,10 +175,21 @@ pub struct SampleCheck {
     pub scene: f64,
     /// The MPC objective of the rollout: Σ_k ‖p_k − goal‖², m².
     pub cost: f64,
+    /// How far the rollout falls short of the [`Clearances`], summed over its steps:
+    /// Σ_k max(0, body clearance − body distance_k) + max(0, scene clearance − scene
+    /// distance_k), metre-steps. 0 is clear.
+    pub shortfall: f64,
+}
+
+impl SampleCheck {
+    /// Whether the rollout keeps its clearances at every step.
+    pub fn is_clear(&self) -> bool {
+        self.shortfall == 0.0
+    }
 }
 
 /// Roll `controls` out from `x` and measure it (see [`SampleCheck`]) against `future`, the
-/// human at steps 1, 2, … (its last pose held beyond its end).
+/// human at steps 1, 2, … (its last pose held beyond its end), and `clear`.
 pub fn check_sample(
     model: &MavModel,
     x: &[f64],
@@ -175,61 +197,106 @@ pub fn check_sample(
     future: &[Joints],
     goal: [f64; 3],
     scene: Option<&crate::scene::esdf::Esdf>,
+    clear: Clearances,
 ) -> SampleCheck {
     let mut state = x.to_vec();
     let mut c = SampleCheck {
         body: f64::INFINITY,
         scene: f64::INFINITY,
         cost: 0.0,
+        shortfall: 0.0,
     };
     for (i, u) in controls.iter().enumerate() {
         state = model.step(&state, &model.saturate(u));
         let p = [state[0], state[1], state[2]];
         if let Some(human) = future.get(i).or(future.last()) {
-            c.body = c.body.min(body_distance(p, human));
+            let d = body_distance(p, human);
+            c.body = c.body.min(d);
+            c.shortfall += (clear.body - d).max(0.0);
         }
         if let Some(e) = scene {
-            c.scene = c.scene.min(e.distance_at(p));
+            let d = e.distance_at(p);
+            c.scene = c.scene.min(d);
+            c.shortfall += (clear.scene - d).max(0.0);
         }
         c.cost += (0..3).map(|i| (p[i] - goal[i]).powi(2)).sum::<f64>();
     }
     c
 }
 
-/// Controls that bring the MAV from `x` to a hover: each step, tilt against the velocity that
-/// the model predicts (a proportional brake with a 0.5 s time constant, saturated), thrust
-/// against the vertical velocity.
-pub fn brake_sequence(model: &MavModel, x: &[f64], horizon: usize) -> Vec<[f64; 3]> {
+/// Controls that make the MAV from `x` fly at `velocity` (world frame, m/s): each step a
+/// proportional law with a 0.5 s time constant plus the drag's feed-forward, on the
+/// velocity that the model predicts, tilting for x and y and thrusting for z; saturated.
+pub fn steer_sequence(
+    model: &MavModel,
+    x: &[f64],
+    horizon: usize,
+    velocity: [f64; 3],
+) -> Vec<[f64; 3]> {
     let p = &model.params;
     let mut state = x.to_vec();
+    let accel = |axis: usize, state: &[f64]| {
+        p.c[axis] * velocity[axis] + 2.0 * (velocity[axis] - state[3 + axis])
+    };
     (0..horizon)
         .map(|_| {
-            let u = model.saturate(&[-2.0 * state[5], -2.0 * state[3] / p.g, 2.0 * state[4] / p.g]);
+            // ẍ = gθ − c_x ẋ, ÿ = −gφ − c_y ẏ, z̈ = τ − c_z ż (SPEC §5).
+            let u = model.saturate(&[
+                accel(2, &state),
+                accel(0, &state) / p.g,
+                -accel(1, &state) / p.g,
+            ]);
             state = model.step(&state, &u);
             u
         })
         .collect()
 }
 
-/// Which of several checked samples to fly: among those that keep `body` ≥ `body_clear` and
-/// `scene` ≥ `scene_clear`, the lowest cost; where none does, the one whose worse clearance
-/// falls least short. None for no samples.
-pub fn select_sample(checks: &[SampleCheck], body_clear: f64, scene_clear: f64) -> Option<usize> {
-    let clear = |c: &SampleCheck| c.body >= body_clear && c.scene >= scene_clear;
-    let by = |key: &dyn Fn(&SampleCheck) -> f64, keep: &dyn Fn(&SampleCheck) -> bool| {
-        checks
-            .iter()
-            .enumerate()
-            .filter(|(_, c)| keep(c))
-            .min_by(|a, b| key(a.1).total_cmp(&key(b.1)))
-            .map(|(i, _)| i)
+/// Controls that bring the MAV from `x` to a hover: [`steer_sequence`] to zero velocity.
+pub fn brake_sequence(model: &MavModel, x: &[f64], horizon: usize) -> Vec<[f64; 3]> {
+    steer_sequence(model, x, horizon, [0.0; 3])
+}
+
+/// The velocities of the escape manoeuvres a safety layer tries beside the brake, for a MAV
+/// at `position` bound for `goal`: horizontal headings at 0, ±30, ±60 and ±90° from the
+/// goal's bearing at 1 and 2.5 m/s, each level, climbing at 1 or 2 m/s, or sinking at 1 m/s;
+/// and straight up or down at 1.5 m/s. 58 in all. They let the layer go round or over a
+/// person where no drawn sequence is clear, instead of hovering in front of them.
+pub fn escape_velocities(position: [f64; 3], goal: [f64; 3]) -> Vec<[f64; 3]> {
+    let (dx, dy) = (goal[0] - position[0], goal[1] - position[1]);
+    let bearing = if dx.hypot(dy) > 1e-6 {
+        dy.atan2(dx)
+    } else {
+        0.0
     };
-    by(&|c| c.cost, &clear).or_else(|| {
-        by(
-            &|c| -(c.body - body_clear).min(c.scene - scene_clear),
-            &|_| true,
-        )
-    })
+    let mut out = Vec::with_capacity(58);
+    for deg in [0.0f64, 30.0, -30.0, 60.0, -60.0, 90.0, -90.0] {
+        let a = bearing + deg.to_radians();
+        for speed in [1.0, 2.5] {
+            for climb in [0.0, 1.0, 2.0, -1.0] {
+                out.push([speed * a.cos(), speed * a.sin(), climb]);
+            }
+        }
+    }
+    out.push([0.0, 0.0, 1.5]);
+    out.push([0.0, 0.0, -1.5]);
+    out
+}
+
+/// Which of several checked candidates to fly, where the first `draws` are the planner's own
+/// (the policy's draws) and the rest fallbacks: the clear draw of lowest cost; else the clear
+/// fallback of lowest cost; else, where none is clear, the candidate of least shortfall.
+/// None for no candidates.
+pub fn select_sample(checks: &[SampleCheck], draws: usize) -> Option<usize> {
+    let best = |range: std::ops::Range<usize>, key: &dyn Fn(&SampleCheck) -> f64, clear: bool| {
+        range
+            .filter(|&i| !clear || checks[i].is_clear())
+            .min_by(|&a, &b| key(&checks[a]).total_cmp(&key(&checks[b])))
+    };
+    let draws = draws.min(checks.len());
+    best(0..draws, &|c| c.cost, true)
+        .or_else(|| best(draws..checks.len(), &|c| c.cost, true))
+        .or_else(|| best(0..checks.len(), &|c| c.shortfall, false))
 }
 
 impl PolicyPlanner {
@@ -246,8 +313,9 @@ impl PolicyPlanner {
     }
 
     /// As [`PolicyPlanner::new`], drawing `samples` control sequences per step in one act()
-    /// batch and flying the one [`select_sample`] keeps among them and [`brake_sequence`]: each
-    /// rolled out against [`constant_velocity_future`] of the observed human and the scene,
+    /// batch and flying the one [`select_sample`] keeps among them and the fallbacks
+    /// ([`brake_sequence`], [`escape_velocities`] through [`steer_sequence`]): each rolled out
+    /// against [`constant_velocity_future`] of the observed human and the scene,
     /// with the clearances the MPC planners keep (the safety distance plus the body buffer; the
     /// scene margin plus its buffer). 1 is SPEC §4's policy.
     pub fn best_of(
@@ -291,7 +359,7 @@ impl Planner for PolicyPlanner {
         };
         if self.samples > 1 {
             format!(
-                "{base}, best of {} + brake, checked on a constant-velocity human",
+                "{base}, best of {} + brake or escape, checked on a constant-velocity human",
                 self.samples
             )
         } else {
@@ -341,25 +409,30 @@ impl Planner for PolicyPlanner {
             })
             .collect();
         if k > 1 {
-            // The fallback a safety layer keeps: brake to a hover where no draw is clear.
+            // The fallbacks a safety layer keeps, where no draw is clear: brake to a hover, or
+            // one of the escape manoeuvres round or over the person.
             plans.push(brake_sequence(model, &x, s.horizon));
+            for v in escape_velocities([x[0], x[1], x[2]], input.goal) {
+                plans.push(steer_sequence(model, &x, s.horizon, v));
+            }
         }
         let future = constant_velocity_future(input.observed, s.horizon);
         let chosen = if k == 1 || future.is_empty() {
             0
         } else {
+            let clear = Clearances {
+                body: s.margin + s.body_buffer,
+                scene: s.scene_margin + s.scene_buffer,
+            };
+            let esdf = input.scene.map(|sc| &sc.esdf);
             let checks: Vec<SampleCheck> = plans
                 .iter()
-                .map(|p| {
-                    let esdf = input.scene.map(|sc| &sc.esdf);
-                    check_sample(model, &x, p, &future, input.goal, esdf)
-                })
+                .map(|p| check_sample(model, &x, p, &future, input.goal, esdf, clear))
                 .collect();
-            let body = s.margin + s.body_buffer;
-            let scene = s.scene_margin + s.scene_buffer;
-            select_sample(&checks, body, scene).unwrap_or(0)
+            select_sample(&checks, k).unwrap_or(0)
         };
         Ok(Plan {
+            fallback: chosen >= k,
             controls: plans.swap_remove(chosen),
             seconds: t0.elapsed().as_secs_f64(),
         })

@@ -109,6 +109,9 @@ pub struct Plan {
     pub controls: Vec<[f64; 3]>,
     /// Wall-clock seconds of planning (forecasting included, for planners that forecast).
     pub seconds: f64,
+    /// Whether these controls are a safety layer's fallback rather than the planner's own
+    /// (e.g. the brake or an escape where none of a policy's draws was clear).
+    pub fallback: bool,
 }
 
 impl Plan {
@@ -117,6 +120,7 @@ impl Plan {
         Plan {
             controls: flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
             seconds,
+            fallback: false,
         }
     }
 }
@@ -241,6 +245,8 @@ pub struct Episode {
     /// Steps whose command left the vehicle's limits and was saturated
     /// ([`MavModel::saturate`]).
     pub saturated_steps: usize,
+    /// Steps that flew a safety layer's fallback ([`Plan::fallback`]).
+    pub fallback_steps: usize,
     /// MAV positions: the start, then one per step.
     pub path: Vec<[f64; 3]>,
     /// Index of the human's first frame in the clip.
@@ -343,6 +349,7 @@ pub fn run_episode(
         planning_seconds: Vec::new(),
         planner_failures: Vec::new(),
         saturated_steps: 0,
+        fallback_steps: 0,
         path: vec![start],
         human_start: 0,
         human_held_from: None,
@@ -391,6 +398,7 @@ pub fn run_episode(
         let u = match failure {
             Ok(plan) => {
                 ep.planning_seconds.push(plan.seconds);
+                ep.fallback_steps += usize::from(plan.fallback);
                 let u = plan.controls[0];
                 last_plan = Some((plan.controls, 1));
                 u
@@ -464,9 +472,18 @@ pub fn run_episode(
                 break;
             }
         }
-        if dist(p, goal) < s.goal_radius {
+        let to_goal = dist(p, goal);
+        if to_goal < s.goal_radius {
             ep.outcome = Outcome::GoalReached;
-            ep.time_to_goal = Some((k + 1) as f64 * model.params.dt);
+            // When the goal radius was crossed within the step, linear between its ends (the
+            // step's own 0.1 s would tie planners that differ by less).
+            let before = dist(ep.path[ep.path.len() - 2], goal);
+            let within = if before > s.goal_radius {
+                (before - s.goal_radius) / (before - to_goal)
+            } else {
+                0.0
+            };
+            ep.time_to_goal = Some((k as f64 + within) * model.params.dt);
             break;
         }
     }

@@ -67,8 +67,9 @@ pub(crate) struct Args {
     pub(crate) samples: usize,
     /// Control sequences the policy draws per step, comma-separated, one row each: 1 is SPEC
     /// §4's policy; K > 1 draws K in one act() batch and flies the one whose rollout stays
-    /// clear of the human (its last pose at constant velocity) and the scene, nearest the goal,
-    /// with a brake to hover as the fallback (`best of K`).
+    /// clear of the human (its last pose at constant velocity) and the scene, nearest the goal;
+    /// where no draw is clear, a brake to hover or an escape manoeuvre round or over the person
+    /// (`best of K`; the table counts the steps flown on these fallbacks).
     #[arg(long, default_value = "1")]
     pub(crate) policy_samples: String,
     /// Episodes to draw: indices, `failed`, `all` or `none`, comma-separated.
