@@ -84,16 +84,19 @@ fn draw(
     root.fill(&WHITE)?;
     let steps = ep.path.len() - 1;
     let outcome = match ep.outcome {
-        Outcome::GoalReached => format!("goal reached in {:.1} s", ep.time_to_goal.unwrap_or(0.0)),
+        Outcome::GoalReached => format!("goal reached in {:.2} s", ep.time_to_goal.unwrap_or(0.0)),
         Outcome::HumanCollision => "collision with the human".into(),
         Outcome::SceneCollision => "collision with the scene".into(),
         Outcome::TimedOut => format!("timed out after {:.1} s", steps as f64 * dt),
     };
     // Two lines, so that a long planner name or clip name is not cut at the right edge.
-    let title = format!(
+    let mut title = format!(
         "{planner} — {outcome}, {} planner failures",
         ep.planner_failures.len()
     );
+    if ep.fallback_steps > 0 {
+        title += &format!(", {} steps on a fallback", ep.fallback_steps);
+    }
     let subtitle = format!(
         "episode {}: {}, from frame {}",
         setup.index,

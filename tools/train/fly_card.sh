@@ -9,7 +9,7 @@
 #   BODY_BUFFER=0.2 (metres the MPC planners keep beyond the 0.5 m collision distance; 0 = SPEC §5)
 #   NOISE="0 5" OCCLUSION="no yes" (the tables to run)
 #   POLICY_SAMPLES=1 (comma-separated draws per step, one policy row each: 1 is SPEC §4's policy,
-#   K > 1 the best of K with the brake fallback, checked on a constant-velocity human)
+#   K > 1 the best of K with the brake and escape fallbacks, checked on a constant-velocity human)
 set -euo pipefail
 policy_flags=(); IFS=, read -ra policies <<< "$1"
 for p in "${policies[@]}"; do policy_flags+=(--policy "$p"); done
