@@ -3,10 +3,11 @@
 
     python tools/train/test_train.py HUMANFLOW_BINARY DATA_DIR OUT_DIR
 
-Writes training material for three clips with the engine (`humanflow make-train-data`), trains
-both stages of the `tiny` preset, checks that each loss falls, that a restart resumes, that the
-exported weights equal the training-time network (normalisation folded into the first and last
-convolutions), and that `humanflow verify` passes on the export. Prints 'N passed, M failed'.
+Writes training material for three clips with the engine (`humanflow make-train-data`), runs
+the autoencoder probe (`ae_probe.py`) on it, trains both stages of the `tiny` preset, checks
+that each loss falls, that a restart resumes, that the exported weights equal the
+training-time network (normalisation folded into the first and last convolutions), and that
+`humanflow verify` passes on the export. Prints 'N passed, M failed'.
 """
 
 import json
@@ -22,6 +23,7 @@ sys.path.insert(0, HERE)
 
 import torch  # noqa: E402
 
+import ae_probe  # noqa: E402
 import train  # noqa: E402
 from humanflow_ref import HumanFlow  # noqa: E402
 
@@ -51,6 +53,10 @@ def main():
     subprocess.run([binary, "make-train-data", "--data", data, "--split", split_path, "--stride", "8",
                     "--variants", "2", "--clips-per-shard", "2", "-o", shards], check=True)
     check("make-train-data wrote shards", len(os.listdir(shards)) >= 1, str(os.listdir(shards)))
+    probe = ae_probe.main(["--data", shards, "--val-data", shards, "--subset", "8", "--steps", "30",
+                           "--warmup", "3", "--batch", "8", "--layers", "1", "--threads", "2"])
+    check("the autoencoder probe runs and its subset error falls", probe[-1][1] < 0.7 * probe[0][1],
+          f"{probe[0][1]:.1f} → {probe[-1][1]:.1f} mm")
     run = os.path.join(out, "run")
     common = ["--data", shards, "--run-dir", run, "--preset", "tiny", "--batch", "16", "--log-every", "5",
               "--threads", "2", "--lr", "2e-3", "--warmup", "5", "--mean-pose", split_path]
