@@ -474,6 +474,16 @@ fn constant_velocity_future_moves_the_last_pose_on() {
     );
 }
 
+/// The state after flying `controls` from `x`, each checked to be within the command limits.
+fn fly_within_limits(model: &MavModel, x: &[f64], controls: &[[f64; 3]]) -> Vec<f64> {
+    let mut s = x.to_vec();
+    for c in controls {
+        assert_eq!(model.saturate(c), *c, "a command outside the limits: {c:?}");
+        s = model.step(&s, c);
+    }
+    s
+}
+
 /// The fallback of the best-of-K policy brings a fast MAV to a hover within the horizon,
 /// inside the command limits.
 #[test]
@@ -487,15 +497,7 @@ fn the_brake_sequence_stops_the_mav() {
     x[5] = 1.0;
     let u = brake_sequence(&model, &x, 20);
     assert_eq!(u.len(), 20);
-    let mut s = x.clone();
-    for c in &u {
-        assert_eq!(
-            model.saturate(c),
-            *c,
-            "a brake command outside the limits: {c:?}"
-        );
-        s = model.step(&s, c);
-    }
+    let s = fly_within_limits(&model, &x, &u);
     let speed = (s[3] * s[3] + s[4] * s[4] + s[5] * s[5]).sqrt();
     assert!(speed < 0.1, "still {speed} m/s after 2 s of braking: {s:?}");
 }
@@ -589,12 +591,7 @@ fn escape_manoeuvres_reach_their_velocity() {
     let bearing = [-0.6, 0.8];
     assert!((v[0][0] - bearing[0]).abs() < 1e-12 && (v[0][1] - bearing[1]).abs() < 1e-12);
     for target in [v[0], v[13], v[30], v[57]] {
-        let u = steer_sequence(&model, &x, 30, target);
-        let mut s = x.clone();
-        for c in &u {
-            assert_eq!(model.saturate(c), *c, "a command outside the limits: {c:?}");
-            s = model.step(&s, c);
-        }
+        let s = fly_within_limits(&model, &x, &steer_sequence(&model, &x, 30, target));
         for axis in 0..3 {
             assert!(
                 (s[3 + axis] - target[axis]).abs() < 0.1,

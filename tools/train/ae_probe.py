@@ -20,7 +20,6 @@ import sys
 import time
 
 import torch
-import torch.nn.functional as F
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 sys.path.insert(0, os.path.dirname(__file__))
@@ -108,9 +107,7 @@ def main(argv=None):
             group["lr"] = lr
         x = sub[torch.randint(0, len(sub), (a.batch,), generator=g)]
         y = rec(x)
-        loss = F.mse_loss(y, x)
-        if not a.mse_only:
-            loss = loss + T.vel_loss(y, x) + 0.1 * T.bone_loss(y, x)
+        loss, _ = T.ae_loss(y, x, 0.0, 0.0) if a.mse_only else T.ae_loss(y, x)
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, 5.0)

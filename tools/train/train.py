@@ -128,6 +128,18 @@ def vel_loss(pred, gt):
     return F.mse_loss(pred[:, 1:] - pred[:, :-1], gt[:, 1:] - gt[:, :-1])
 
 
+def ae_loss(rec, tgt, lambda_vel=1.0, lambda_bone=0.1):
+    """The autoencoder stage's loss: position L2 + λ_vel·velocity + λ_bone·bone length (a term
+    whose λ is 0 is left out of the total). Returns the total and every term as floats."""
+    lp, lv, lb = F.mse_loss(rec, tgt), vel_loss(rec, tgt), bone_loss(rec, tgt)
+    total = lp
+    if lambda_vel:
+        total = total + lambda_vel * lv
+    if lambda_bone:
+        total = total + lambda_bone * lb
+    return total, {"loss": total.item(), "loss_pos": lp.item(), "loss_vel": lv.item(), "loss_bone": lb.item()}
+
+
 def foot_loss(pred, gt, fps=10.0, thresh=0.1):
     """Predicted foot velocity where the ground-truth foot is in contact (slower than thresh)."""
     p, g = joints(pred)[:, :, FEET], joints(gt)[:, :, FEET]
@@ -391,10 +403,7 @@ def main(argv=None):
         if a.stage == "ae":
             z = parts["encoder"](tgt / s_in)
             rec = parts["decoder"](z) * o_std + o_mean
-            lp = F.mse_loss(rec, tgt)
-            lv, lb = vel_loss(rec, tgt), bone_loss(rec, tgt)
-            total = lp + a.lambda_vel * lv + a.lambda_bone * lb
-            return total, {"loss": total.item(), "loss_pos": lp.item(), "loss_vel": lv.item(), "loss_bone": lb.item()}
+            return ae_loss(rec, tgt, a.lambda_vel, a.lambda_bone)
         with torch.no_grad():
             model.encoder.eval()
             z0 = model.encoder(tgt / s_in)
