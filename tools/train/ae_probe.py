@@ -4,7 +4,7 @@ windows, to tell a model that cannot fit (the subset error stays near the valida
 from one that lacks data (the subset error falls far below it).
 
     python tools/train/ae_probe.py --data TRAIN_SHARDS --val-data VAL_SHARDS \
-        [--subset 256] [--steps 1000] [--lr 1e-3] [--mse-only] [--layers N] [--mlp]
+        [--subset 256] [--steps 1000] [--lr 1e-3] [--mse-only] [--layers N] [--mlp] [--relative]
 
 The shards are `humanflow make-train-data` output (only their `target` windows are read). The
 model is the `cpu` preset's E and D (SPEC §2, pre-norm), normalised as `train.py` does; the loss
@@ -52,6 +52,8 @@ def main(argv=None):
     ap.add_argument("--mse-only", action="store_true", help="position L2 only")
     ap.add_argument("--layers", type=int, default=None, help="transformer layers of E and D")
     ap.add_argument("--mlp", action="store_true", help="an MLP E and D instead of SPEC §2's")
+    ap.add_argument("--relative", action="store_true",
+                    help="normalise in the pelvis-relative representation (pelvis; joints minus pelvis)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
@@ -65,8 +67,7 @@ def main(argv=None):
         raise SystemExit(f"--subset {a.subset}: {a.data} holds only {len(train)} windows")
     g = torch.Generator().manual_seed(a.seed)
     sub = train[torch.randperm(len(train), generator=g)[:a.subset]]
-    norm = T.norm_stats(data)
-    s_in, o_mean, o_std = norm["in_scale"], norm["out_mean"], norm["out_std"]
+    norm = T.norm_stats(data, relative=a.relative)
 
     cfg = T.presets()["cpu"]
     if a.layers is not None:
@@ -82,7 +83,7 @@ def main(argv=None):
     opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=1e-2)
 
     def rec(x):
-        return dec(enc(x / s_in)) * o_std + o_mean
+        return T.denormalise(dec(enc(T.normalise(x, norm))), norm)
 
     def error_mm(x):
         with torch.no_grad():

@@ -149,27 +149,87 @@ def foot_loss(pred, gt, fps=10.0, thresh=0.1):
     return (vp.pow(2) * contact).mean()
 
 
-def norm_stats(data):
-    """Scale of the input coordinates (RMS per axis, about 0, so that zero padding of the
-    first convolution stays exact when folded) and mean/std of every output feature."""
-    t = data["target"].reshape(-1, 22, 3).double()
-    s_in = t.pow(2).mean(dim=0).mean(dim=0).sqrt().clamp(min=1e-3)
-    flat = data["target"].reshape(-1, 66).double()
-    return {"in_scale": s_in.repeat(22).float(), "out_mean": flat.mean(0).float(),
-            "out_std": flat.std(0).clamp(min=1e-3).float()}
+def relative_matrix(sign=-1.0):
+    """The 66 × 66 matrix that maps one frame's joints to the pelvis-relative representation
+    (the pelvis; every other joint minus the pelvis), or back with `sign` +1."""
+    a = torch.eye(66, dtype=torch.float64)
+    for j in range(1, 22):
+        for c in range(3):
+            a[3 * j + c, c] = sign
+    return a
+
+
+def norm_stats(data, relative=False):
+    """The trainer's normalisation of one frame's 66 joint features ([`normalise`],
+    [`denormalise`]). Per axis (the default): E's and E_B's inputs scaled by their RMS per axis
+    (about 0, so that zero padding of the first convolution stays exact when folded), D's
+    outputs by the mean/std of every feature. `relative`: the same per feature, in the
+    pelvis-relative representation ([`relative_matrix`]), so that the pose within the body gets
+    its own scale beside the trajectory. Both fold exactly into the first and last convolutions
+    ([`folded_state`]), so the engine file holds plain SPEC §2 modules either way."""
+    x = data["target"].reshape(-1, 66).double()
+    if relative:
+        r = x @ relative_matrix(-1.0).T
+        s_in = r.pow(2).mean(dim=0).sqrt()
+    else:
+        r = x
+        s_in = x.reshape(-1, 22, 3).pow(2).mean(dim=0).mean(dim=0).sqrt().repeat(22)
+    return {"in_scale": s_in.clamp(min=1e-3).float(), "out_mean": r.mean(0).float(),
+            "out_std": r.std(0).clamp(min=1e-3).float(), "relative": torch.tensor([float(relative)])}
+
+
+def norm_matrices(norm):
+    """(A, B): the map of one frame's joints into the normalisation's representation and back
+    (identities unless `relative`; records written before it had none)."""
+    if "relative" in norm and float(norm["relative"].reshape(-1)[0]) > 0:
+        return relative_matrix(-1.0).float(), relative_matrix(1.0).float()
+    eye = torch.eye(66)
+    return eye, eye
+
+
+def normalise(x, norm):
+    """E's input (or the joint part of E_B's) in the trainer's units: `[..., 66]` → same."""
+    a, _ = norm_matrices(norm)
+    return (x @ a.to(x).T) / norm["in_scale"].to(x)
+
+
+def denormalise(y, norm):
+    """D's output from the trainer's units to metres: `[..., 66]` → same."""
+    _, b = norm_matrices(norm)
+    return (y * norm["out_std"].to(y) + norm["out_mean"].to(y)) @ b.to(y).T
 
 
 def folded_state(model, norm):
     """The state dict with the normalisation folded into E's and E_B's first convolution and
-    D's last one: the engine file holds plain SPEC §2 modules."""
-    sd = {k: v.clone() for k, v in model.state_dict().items()}
-    s_in = norm["in_scale"]
+    D's last one: the engine file holds plain SPEC §2 modules. Exact: both maps are linear in
+    the joint channels (no offset on the inputs, so zero padding stays zero). Computed in f64."""
+    return _fold(model.state_dict(), norm, forward=True)
+
+
+def unfolded_state(sd, norm):
+    """[`folded_state`] undone: the trainer's modules from an engine file's tensors."""
+    return _fold(sd, norm, forward=False)
+
+
+def _fold(state, norm, forward):
+    sd = {k: v.clone() for k, v in state.items()}
+    a, b = (m.double() for m in norm_matrices(norm))
+    s_in, mean, std = (norm[k].double() for k in ("in_scale", "out_mean", "out_std"))
     for part in ("encoder", "noisy_encoder"):
-        w = sd[f"{part}.down.0.c1.weight"]
-        w[:, :66, :] /= s_in[None, :, None]
-    w, b = sd["decoder.proj.weight"], sd["decoder.proj.bias"]
-    sd["decoder.proj.weight"] = w * norm["out_std"][:, None, None]
-    sd["decoder.proj.bias"] = b * norm["out_std"] + norm["out_mean"]
+        key = f"{part}.down.0.c1.weight"
+        w = sd[key][:, :66, :].double()
+        if forward:
+            w = torch.einsum("ock,ci->oik", w / s_in[None, :, None], a)
+        else:
+            w = torch.einsum("oik,ic->ock", w, b) * s_in[None, :, None]
+        sd[key][:, :66, :] = w.to(sd[key].dtype)
+    w, bias = sd["decoder.proj.weight"].double(), sd["decoder.proj.bias"].double()
+    if forward:
+        w, bias = torch.einsum("ic,cdk->idk", b, w * std[:, None, None]), b @ (bias * std + mean)
+    else:
+        w, bias = torch.einsum("ci,idk->cdk", a, w) / std[:, None, None], (a @ bias - mean) / std
+    sd["decoder.proj.weight"] = w.to(sd["decoder.proj.weight"].dtype)
+    sd["decoder.proj.bias"] = bias.to(sd["decoder.proj.bias"].dtype)
     return sd
 
 
@@ -384,9 +444,8 @@ def main(argv=None):
     if a.stage == "diffusion" and "latent_var" not in norm:
         with torch.no_grad():
             model.encoder.eval()
-            z = model.encoder(data["target"][:512].reshape(-1, 48, 66).to(dev) / norm["in_scale"].to(dev))
+            z = model.encoder(normalise(data["target"][:512].reshape(-1, 48, 66).to(dev), norm))
             norm["latent_var"] = z.var().reshape(1).cpu()
-    s_in, o_mean, o_std = (norm[k].to(dev) for k in ("in_scale", "out_mean", "out_std"))
     z_var = norm["latent_var"].to(dev) if "latent_var" in norm else None
     val = load_shards(a.val_data, a.max_shards) if a.val_data else None
     ramp = a.ramp if a.ramp is not None else a.steps // 2
@@ -401,14 +460,14 @@ def main(argv=None):
     def losses(b, train=True):
         tgt = b["target"].to(dev).reshape(-1, 48, 66)
         if a.stage == "ae":
-            z = parts["encoder"](tgt / s_in)
-            rec = parts["decoder"](z) * o_std + o_mean
+            z = parts["encoder"](normalise(tgt, norm))
+            rec = denormalise(parts["decoder"](z), norm)
             return ae_loss(rec, tgt, a.lambda_vel, a.lambda_bone)
         with torch.no_grad():
             model.encoder.eval()
-            z0 = model.encoder(tgt / s_in)
+            z0 = model.encoder(normalise(tgt, norm))
         obs = b["observation"].to(dev)
-        zn = parts["noisy_encoder"](torch.cat([obs[..., :66] / s_in, obs[..., 66:]], dim=-1))
+        zn = parts["noisy_encoder"](torch.cat([normalise(obs[..., :66], norm), obs[..., 66:]], dim=-1))
         grids = grid_values(b["grid"].to(dev), cfg)
         k = min(a.scene_batch, len(grids)) if train else len(grids)
         if k < len(grids):
@@ -436,7 +495,7 @@ def main(argv=None):
         dec = parts.get("decoder", model.decoder)
         if "decoder" not in parts:
             dec.eval()
-        rec = dec(x0) * o_std + o_mean
+        rec = denormalise(dec(x0), norm)
         ll = F.mse_loss(x0, z0) / z_var
         # z_noisy should be an estimate of z0, since the sampler starts from it.
         la = F.mse_loss(zn, z0) / z_var
@@ -465,11 +524,11 @@ def main(argv=None):
                     # The whole sampler, as the engine runs it: mean joint error in mm.
                     from humanflow_ref import sample_latent
                     obs = b["observation"].to(dev)
-                    zn = model.noisy_encoder(torch.cat([obs[..., :66] / s_in, obs[..., 66:]], dim=-1))
+                    zn = model.noisy_encoder(torch.cat([normalise(obs[..., :66], norm), obs[..., 66:]], dim=-1))
                     zs = model.scene_encoder(grid_values(b["grid"].to(dev), cfg))
                     steps = len(cfg["motion"]["diffusion"]["inference_timesteps"])
                     noise = torch.randn((steps + 1,) + tuple(zn.shape), generator=g).to(dev)
-                    rec = model.decoder(sample_latent(model, zn, zs, noise)) * o_std + o_mean
+                    rec = denormalise(model.decoder(sample_latent(model, zn, zs, noise)), norm)
                     tgt = b["target"].to(dev).reshape(rec.shape)
                     sampled.append(1000 * (rec - tgt).reshape(-1, 48, 22, 3).norm(dim=-1).mean().item())
         for mod in parts.values():
@@ -581,11 +640,7 @@ def seed_run_from_export(path, run, cfg):
     if not rec or "norm" not in rec:
         raise SystemExit(f"{path}: no training record with normalisation statistics")
     norm = {k: torch.tensor(v, dtype=torch.float32) for k, v in rec["norm"].items()}
-    s_in = norm["in_scale"]
-    for part in ("encoder", "noisy_encoder"):
-        sd[f"{part}.down.0.c1.weight"][:, :66, :] *= s_in[None, :, None]
-    sd["decoder.proj.bias"] = (sd["decoder.proj.bias"] - norm["out_mean"]) / norm["out_std"]
-    sd["decoder.proj.weight"] = sd["decoder.proj.weight"] / norm["out_std"][:, None, None]
+    sd = unfolded_state(sd, norm)
     model = HumanFlow(cfg)
     model.load_state_dict(sd)
     for stage, info in rec["stages"].items():
