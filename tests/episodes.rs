@@ -687,3 +687,72 @@ fn best_of_k_gets_past_a_person_standing_in_the_way() {
         ep.min_distance
     );
 }
+
+/// The paired time-to-goal compares the episodes that both planners reached the goal in, and
+/// only those: differences, their mean, a bootstrap interval that collapses on a constant
+/// difference, and an error for different episode counts.
+#[test]
+fn paired_time_to_goal_uses_the_episodes_both_reached() {
+    use humanflow::control::episodes::PairedTime;
+    let clip = clip();
+    let s = EpisodeSettings {
+        episodes: 1,
+        seed: 3,
+        noise: 0.0,
+        scenes: Scenes::None,
+        sim: SimSettings {
+            max_steps: 5,
+            ..SimSettings::default()
+        },
+    };
+    let setups = draw_episodes(&[&clip], &s).unwrap();
+    let model = MavModel::new(MavParams::default());
+    let one = fly(
+        &mut DcPlanner::new(DcBaseline::Static),
+        &model,
+        &setups,
+        &s.sim,
+        |_, _| {},
+    )
+    .unwrap()
+    .remove(0);
+    let with = |times: &[Option<f64>]| -> Vec<_> {
+        times
+            .iter()
+            .map(|&t| {
+                let mut e = one.clone();
+                e.time_to_goal = t;
+                e
+            })
+            .collect()
+    };
+    let reference = with(&[Some(2.0), Some(2.5), None, Some(3.0), Some(1.0)]);
+    let planner = with(&[Some(1.8), Some(2.9), Some(2.0), None, Some(1.0)]);
+    let p = PairedTime::of(("ref", &reference), ("new", &planner)).unwrap();
+    assert_eq!(p.pairs, 3);
+    assert!((p.mean_difference.unwrap() - 0.2 / 3.0).abs() < 1e-12);
+    assert_eq!((p.faster, p.slower), (1, 1));
+    let [lo, hi] = p.ci95.unwrap();
+    assert!(lo < p.mean_difference.unwrap() && p.mean_difference.unwrap() < hi);
+    assert!(lo >= -0.2 - 1e-12 && hi <= 0.4 + 1e-12, "{lo} {hi}");
+    assert_eq!(p.median_difference, Some(0.0));
+    let table = PairedTime::table(&[p]);
+    assert!(table.contains("| new | ref | 3 | +0.067 |"), "{table}");
+    assert!(table.contains("| +0.000 | 1 / 1 |"), "{table}");
+    // A constant difference: the interval is that difference.
+    let slower = with(&[Some(2.1), Some(2.6), None, Some(3.1), Some(1.1)]);
+    let p = PairedTime::of(("ref", &reference), ("slower", &slower)).unwrap();
+    let [lo, hi] = p.ci95.unwrap();
+    assert!(
+        (lo - 0.1).abs() < 1e-9 && (hi - 0.1).abs() < 1e-9,
+        "{lo} {hi}"
+    );
+    assert_eq!((p.pairs, p.faster, p.slower), (4, 0, 4));
+    // No pairs: nothing to compare, said as such.
+    let none = with(&[None; 5]);
+    let p = PairedTime::of(("ref", &reference), ("none", &none)).unwrap();
+    assert_eq!((p.pairs, p.mean_difference, p.ci95), (0, None, None));
+    assert!(PairedTime::table(&[p]).contains("| none | ref | 0 | – | – | – | 0 / 0 |"));
+    let err = PairedTime::of(("ref", &reference), ("short", &planner[..2])).unwrap_err();
+    assert!(err.to_string().contains("short flew 2"), "{err}");
+}

@@ -453,3 +453,109 @@ impl Summary {
         s
     }
 }
+
+/// One planner's time-to-goal against a reference planner's on the episodes both reached the
+/// goal in: the paired comparison that a "faster than" claim needs, since the medians of two
+/// [`Summary`] rows are taken over different episodes.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct PairedTime {
+    /// The planner compared.
+    pub planner: String,
+    /// The planner it is compared with.
+    pub reference: String,
+    /// Episodes that both reached the goal in.
+    pub pairs: usize,
+    /// Mean of the planner's time-to-goal minus the reference's over the pairs, seconds
+    /// (negative: the planner is faster). None without pairs.
+    pub mean_difference: Option<f64>,
+    /// Median of those differences, seconds. None without pairs.
+    pub median_difference: Option<f64>,
+    /// A 95 % bootstrap interval of that mean (percentiles of [`PAIRED_RESAMPLES`] resamples
+    /// of the pairs, from a fixed seed), seconds. None with fewer than 2 pairs.
+    pub ci95: Option<[f64; 2]>,
+    /// Pairs in which the planner was faster.
+    pub faster: usize,
+    /// Pairs in which it was slower.
+    pub slower: usize,
+}
+
+/// Bootstrap resamples behind [`PairedTime::ci95`].
+pub const PAIRED_RESAMPLES: usize = 4000;
+
+impl PairedTime {
+    /// Compare `planner`'s episodes with `reference`'s (name and episodes each), flown on the
+    /// same setups in the same order. An error where the two hold different numbers of
+    /// episodes.
+    pub fn of(reference: (&str, &[Episode]), planner: (&str, &[Episode])) -> crate::Result<Self> {
+        if reference.1.len() != planner.1.len() {
+            return Err(crate::Error::Input {
+                call: "PairedTime::of".into(),
+                problem: format!(
+                    "{} flew {} episodes and {} flew {}: a paired comparison needs the same episodes",
+                    reference.0,
+                    reference.1.len(),
+                    planner.0,
+                    planner.1.len()
+                ),
+            });
+        }
+        let d: Vec<f64> = reference
+            .1
+            .iter()
+            .zip(planner.1)
+            .filter_map(|(r, p)| Some(p.time_to_goal? - r.time_to_goal?))
+            .collect();
+        let mean = |v: &mut dyn Iterator<Item = f64>, n: usize| v.sum::<f64>() / n as f64;
+        let ci95 = (d.len() > 1).then(|| {
+            let mut rng = crate::reference::Rng::new(0x7061_6972);
+            let n = d.len();
+            let mut means: Vec<f64> = (0..PAIRED_RESAMPLES)
+                .map(|_| {
+                    mean(
+                        &mut (0..n).map(|_| d[(rng.next_u64() % n as u64) as usize]),
+                        n,
+                    )
+                })
+                .collect();
+            means.sort_by(f64::total_cmp);
+            [2.5, 97.5].map(|q| percentile(&means, q).unwrap_or(f64::NAN))
+        });
+        Ok(PairedTime {
+            planner: planner.0.into(),
+            reference: reference.0.into(),
+            pairs: d.len(),
+            mean_difference: (!d.is_empty()).then(|| mean(&mut d.iter().copied(), d.len())),
+            median_difference: {
+                let mut sorted = d.clone();
+                sorted.sort_by(f64::total_cmp);
+                percentile(&sorted, 50.0)
+            },
+            ci95,
+            faster: d.iter().filter(|&&x| x < 0.0).count(),
+            slower: d.iter().filter(|&&x| x > 0.0).count(),
+        })
+    }
+
+    /// The Markdown table of `rows`.
+    pub fn table(rows: &[PairedTime]) -> String {
+        let s2 = |v: f64| format!("{v:+.3}");
+        let mut s = String::from(
+            "| Planner | against | episodes both reached the goal in | time-to-goal difference, mean (s) | 95 % bootstrap interval of the mean (s) | median difference (s) | faster / slower in |\n|---|---|---|---|---|---|---|\n",
+        );
+        for r in rows {
+            s += &format!(
+                "| {} | {} | {} | {} | {} | {} | {} / {} |\n",
+                r.planner,
+                r.reference,
+                r.pairs,
+                r.mean_difference.map_or("–".into(), s2),
+                r.ci95
+                    .map_or("–".into(), |[a, b]| format!("{} … {}", s2(a), s2(b))),
+                r.median_difference.map_or("–".into(), s2),
+                r.faster,
+                r.slower,
+            );
+        }
+        s
+    }
+}

@@ -125,7 +125,9 @@ fn file_label(f: &std::path::Path) -> String {
 
 /// Run it.
 pub(crate) fn run(a: Args) -> CliResult {
-    use humanflow::control::episodes::{draw_episodes, fly, EpisodeSettings, Scenes, Summary};
+    use humanflow::control::episodes::{
+        draw_episodes, fly, EpisodeSettings, PairedTime, Scenes, Summary,
+    };
     use humanflow::control::mav::{MavModel, MavParams};
     use humanflow::control::planners::{DcBaseline, DcPlanner};
     use humanflow::control::planners::{ForecastPlanner, PolicyPlanner};
@@ -306,7 +308,19 @@ pub(crate) fn run(a: Args) -> CliResult {
         rows.push(Summary::of(&full, &episodes));
         flown.push((name.as_str(), full, episodes));
     }
-    let md = Summary::table(&rows);
+    let mut md = Summary::table(&rows);
+    // Time-to-goal of every other row against the first on the episodes both reached: the
+    // medians above are over different episodes.
+    let mut paired = Vec::new();
+    if let Some(((_, first, first_eps), rest)) = flown.split_first() {
+        for (_, full, eps) in rest {
+            paired.push(PairedTime::of((first, first_eps), (full, eps))?);
+        }
+    }
+    if !paired.is_empty() {
+        md += "\nTime-to-goal on the episodes that both rows reached the goal in, against the first row:\n\n";
+        md += &PairedTime::table(&paired);
+    }
     println!("{md}");
     std::fs::create_dir_all(&a.output).map_err(|e| format!("{}: {e}", a.output.display()))?;
     // Every parameter that tells runs apart is in the name, so no run overwrites another's.
@@ -345,6 +359,7 @@ pub(crate) fn run(a: Args) -> CliResult {
         "command": provenance::command(),
         "planners": flown.iter().map(|(n, full, _)| serde_json::json!({"planner": n, "name": full})).collect::<Vec<_>>(),
         "summary": rows,
+        "paired_time_to_goal": paired,
         "seed": a.seed,
         "episodes": a.episodes,
         "noise": a.noise,
