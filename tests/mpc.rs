@@ -364,3 +364,75 @@ fn a_start_beyond_the_speed_bound_comes_back_within_the_braking_envelope() {
     }
     assert!(s[3].abs() <= p.max_speed + 1e-5);
 }
+
+/// Full avoidance (the paper's ablation): one control sequence for every scenario, whose one
+/// trajectory keeps the distance from all the futures; the scenario MPC's sequences differ
+/// after u₀ where its futures differ, and its mean cost is no higher.
+#[test]
+fn full_avoidance_flies_one_sequence_clear_of_every_future() {
+    let model = MavModel::new(MavParams::default());
+    let t = 20;
+    // Three futures: the human stays, or walks 1 m to either side.
+    let humans: Vec<Vec<Joints>> = [0.0, 1.0, -1.0]
+        .iter()
+        .map(|&dy| {
+            (1..=t)
+                .map(|k| standing(0.0, dy * k as f64 / t as f64))
+                .collect()
+        })
+        .collect();
+    let problem = ScenarioProblem {
+        model: &model,
+        x0: state([-1.5, 0.05, 1.0]),
+        goal: [1.5, 0.0, 1.0],
+        horizon: t,
+        humans: &humans,
+        esdf: None,
+        margin: 0.5,
+        scene_margin: 0.3,
+        growth: &[],
+        warm_start: &[],
+    };
+    let full = MpcSettings {
+        full_avoidance: true,
+        ..MpcSettings::default()
+    };
+    let one = solve(&problem, &full).unwrap();
+    assert!(one.certified, "{one:?}");
+    for c in &one.controls {
+        assert_eq!(c, &one.controls[0], "one sequence for every scenario");
+    }
+    // Its one trajectory keeps d from every future's body at every step.
+    for h in &humans {
+        for (k, p) in one.positions[0].iter().enumerate() {
+            let d = humanflow::control::mpc::body_distance(*p, &h[k]);
+            assert!(d >= 0.5 - 1e-6, "step {k}: {d} m");
+        }
+    }
+    let scen = solve(&problem, &MpcSettings::default()).unwrap();
+    assert!(scen.certified);
+    let differ = scen.controls.iter().any(|c| {
+        c.iter()
+            .zip(&scen.controls[0])
+            .any(|(a, b)| (a - b).abs() > 1e-3)
+    });
+    assert!(differ, "the scenario MPC plans each future apart");
+    let cost = |s: &humanflow::control::mpc::MpcSolution| {
+        s.positions
+            .iter()
+            .flatten()
+            .map(|p| {
+                (0..3)
+                    .map(|a| (p[a] - problem.goal[a]).powi(2))
+                    .sum::<f64>()
+            })
+            .sum::<f64>()
+            / s.positions.len() as f64
+    };
+    assert!(
+        cost(&scen) <= cost(&one) + 1e-6,
+        "sharing only u0 costs no more: {} vs {}",
+        cost(&scen),
+        cost(&one)
+    );
+}

@@ -13,7 +13,7 @@ fn policy_data_is_written_in_chunks_and_resumes() {
     };
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let out = std::env::temp_dir().join(format!("humanflow-policy-data-{}", std::process::id()));
-    let run = |seed: &str| {
+    let run_into = |seed: &str, out: &std::path::Path, extra: &[&str]| {
         Command::new(env!("CARGO_BIN_EXE_humanflow"))
             .current_dir(root)
             .args(["make-policy-data", "--data"])
@@ -33,12 +33,14 @@ fn policy_data_is_written_in_chunks_and_resumes() {
                 seed,
                 "--room",
                 "examples/data/room_scan1.pcd",
-                "-o",
             ])
-            .arg(&out)
+            .args(extra)
+            .arg("-o")
+            .arg(out)
             .output()
             .unwrap()
     };
+    let run = |seed: &str| run_into(seed, &out, &[]);
     let first = run("0");
     let text = String::from_utf8_lossy(&first.stdout);
     assert!(
@@ -84,7 +86,38 @@ fn policy_data_is_written_in_chunks_and_resumes() {
         "{}",
         String::from_utf8_lossy(&other.stderr)
     );
+    // So is the full-avoidance expert, a parameter the earlier run's manifest does not name.
+    let full = run_into("0", &out, &["--full-avoidance"]);
+    assert!(!full.status.success());
+    assert!(String::from_utf8_lossy(&full.stderr).contains("other parameters"));
+    // Into its own folder, it labels every future of an item with the one same sequence.
+    let out_full = out.with_extension("full");
+    let full = run_into("0", &out_full, &["--full-avoidance"]);
+    assert!(
+        full.status.success(),
+        "{}",
+        String::from_utf8_lossy(&full.stderr)
+    );
+    let mut labelled = 0;
+    for c in 0..2 {
+        let bytes =
+            std::fs::read(out_full.join(format!("policy-data-0of1-{c:05}.safetensors"))).unwrap();
+        let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+        let controls: Vec<f32> = st
+            .tensor("controls")
+            .unwrap()
+            .data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        for item in controls.chunks_exact(2 * 20 * 3) {
+            assert_eq!(item[..60], item[60..], "one sequence for both futures");
+            labelled += 1;
+        }
+    }
+    assert!(labelled > 0, "the full-avoidance expert labelled no item");
     let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&out_full);
 }
 
 #[test]

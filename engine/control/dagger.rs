@@ -116,6 +116,7 @@ impl<'a> Dagger<'a> {
             z_canonical: &z_canonical,
             z_scene: &z_scene,
             recover: true,
+            full_avoidance: false,
         };
         // Where the policy's flight left no plan that keeps the buffer, the expert plans to the
         // collision distance itself (what it would do to get out of there).

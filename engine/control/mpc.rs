@@ -108,6 +108,10 @@ pub struct MpcSettings {
     /// State bounds from [`braking_envelope`] where a start leaves no control within them
     /// (labelling a policy's own flights); off: the bounds hold from step 1 on.
     pub recover: bool,
+    /// One control sequence for every scenario (the paper's "full avoidance" ablation): every
+    /// control is shared, so the one trajectory keeps d from all the futures. Off: only u₀ is
+    /// shared (the paper's expert).
+    pub full_avoidance: bool,
 }
 
 impl Default for MpcSettings {
@@ -117,6 +121,7 @@ impl Default for MpcSettings {
             tolerance: 1e-4,
             regularisation: 1e-3,
             recover: false,
+            full_avoidance: false,
         }
     }
 }
@@ -297,11 +302,20 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
     let p = &problem.model.params;
     let m = problem.model;
     // Decision vector (sparse form: the states are variables, the dynamics equalities):
-    // [u0 (3) | scenario 0's u_1..u_{T−1} | … | scenario 0's x_1..x_T | …].
+    // [u0 (3) | scenario 0's u_1..u_{T−1} | … | scenario 0's x_1..x_T | …]. With full
+    // avoidance every scenario reads scenario 0's controls.
     let per = NU * (t - 1);
-    let nu = NU + s * per;
+    let sequences = if settings.full_avoidance { 1 } else { s };
+    let nu = NU + sequences * per;
     let n = nu + s * NX * t;
-    let col = |i: usize, c: usize| if c < NU { c } else { NU + i * per + (c - NU) };
+    let col = move |i: usize, c: usize| {
+        let i = if sequences == 1 { 0 } else { i };
+        if c < NU {
+            c
+        } else {
+            NU + i * per + (c - NU)
+        }
+    };
     let xcol = |i: usize, k: usize, r: usize| nu + (i * t + (k - 1)) * NX + r;
 
     // Cost: mean over scenarios of Σ_k ‖p_k − g‖², plus regularisation of the controls.
@@ -357,8 +371,8 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
     let mut fixed: Vec<(Vec<(usize, f64)>, f64)> = Vec::new();
     for i in 0..s {
         for step in 0..t {
-            if step == 0 && i > 0 {
-                continue; // u0 is shared: bound it once
+            if (step == 0 || sequences == 1) && i > 0 {
+                continue; // a shared control: bound it once
             }
             let base = step * NU;
             fixed.push((vec![(col(i, base), 1.0)], p.thrust[1]));
@@ -380,7 +394,7 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
     // The iterate: controls, and the positions they fly (forward simulation, exact).
     let mut z = vec![0.0; nu];
     if !problem.warm_start.is_empty() {
-        for i in 0..s {
+        for i in 0..sequences {
             for c in 0..NU * t {
                 z[col(i, c)] = problem.warm_start[c];
             }

@@ -119,6 +119,9 @@ pub struct ExpertContext<'c> {
     /// Let the expert come back from outside the speed and tilt bounds
     /// ([`MpcSettings::recover`]): on for the policy's own flights.
     pub recover: bool,
+    /// One control sequence that avoids every future ([`MpcSettings::full_avoidance`], the
+    /// paper's ablation) instead of one per future with u₀ shared.
+    pub full_avoidance: bool,
 }
 
 impl ExpertContext<'_> {
@@ -146,6 +149,7 @@ impl ExpertContext<'_> {
         let p = [x0[0], x0[1], x0[2]];
         let settings = MpcSettings {
             recover: self.recover,
+            full_avoidance: self.full_avoidance,
             ..MpcSettings::default()
         };
         Ok(match solve(&problem, &settings) {
@@ -196,6 +200,7 @@ pub struct PolicyDataGenerator<'a> {
     sim: SimSettings,
     states: usize,
     seed: u64,
+    full_avoidance: bool,
 }
 
 impl<'a> PolicyDataGenerator<'a> {
@@ -224,6 +229,7 @@ impl<'a> PolicyDataGenerator<'a> {
             sim: SimSettings::default(),
             states,
             seed,
+            full_avoidance: false,
         })
     }
 
@@ -231,6 +237,13 @@ impl<'a> PolicyDataGenerator<'a> {
     /// ([`SimSettings::body_buffer`]; 0 by default).
     pub fn set_body_buffer(&mut self, buffer: f64) {
         self.sim.body_buffer = buffer;
+    }
+
+    /// Label with one control sequence that avoids every future (the paper's "full
+    /// avoidance" ablation, [`MpcSettings::full_avoidance`]) instead of the scenario MPC's one
+    /// per future with u₀ shared; off by default.
+    pub fn set_full_avoidance(&mut self, on: bool) {
+        self.full_avoidance = on;
     }
 
     /// MAV states per window.
@@ -411,6 +424,7 @@ impl<'a> PolicyDataGenerator<'a> {
                 z_canonical: &z_canonical,
                 z_scene: &z_scene,
                 recover: false,
+                full_avoidance: self.full_avoidance,
             };
             out.push(ctx.label(item, x0, goal)?);
         }

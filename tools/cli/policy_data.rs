@@ -50,6 +50,10 @@ pub(crate) struct Args {
     /// Metres the expert keeps beyond the 0.5 m collision distance from the human's body.
     #[arg(long, default_value_t = 0.0)]
     pub(crate) body_buffer: f64,
+    /// Label with one control sequence that avoids all the futures (the paper's "full
+    /// avoidance" ablation) instead of one per future with the first control shared.
+    #[arg(long, conflicts_with = "dagger")]
+    pub(crate) full_avoidance: bool,
     /// Output folder.
     #[arg(short, long, default_value = "out/policy-data")]
     pub(crate) output: std::path::PathBuf,
@@ -104,6 +108,11 @@ pub(crate) fn run(a: Args) -> CliResult {
         "rooms": a.rooms.iter().map(|r| provenance::sha256_file(r)).collect::<Vec<_>>(),
         "clips": clips.len(),
     });
+    let mut manifest = manifest;
+    if a.full_avoidance {
+        // Only where on, so that the manifests of earlier runs still match their reruns.
+        manifest["full_avoidance"] = serde_json::json!(true);
+    }
     let manifest_path = a.output.join(format!("run-{si}of{sn}.json"));
     if manifest_path.exists() {
         let old: serde_json::Value = serde_json::from_str(
@@ -112,11 +121,13 @@ pub(crate) fn run(a: Args) -> CliResult {
         )
         .map_err(|e| format!("{}: {e}", manifest_path.display()))?;
         if old.get("format") != manifest.get("format")
-            || old.as_object().map(|o| {
-                o.iter()
-                    .filter(|(k, _)| *k != "command")
-                    .any(|(k, v)| manifest.get(k) != Some(v))
-            }) != Some(false)
+            || [(&old, &manifest), (&manifest, &old)].iter().any(|(x, y)| {
+                x.as_object().is_none_or(|o| {
+                    o.iter()
+                        .filter(|(k, _)| *k != "command")
+                        .any(|(k, v)| y.get(k) != Some(v))
+                })
+            })
         {
             return Err(format!(
                 "{} holds a run with other parameters ({}); choose another --output",
@@ -142,6 +153,7 @@ pub(crate) fn run(a: Args) -> CliResult {
     let mut generator =
         PolicyDataGenerator::new(&gpu, m, &clips, &rooms, mean, a.samples, a.states, a.seed)?;
     generator.set_body_buffer(a.body_buffer);
+    generator.set_full_avoidance(a.full_avoidance);
     let windows = a.items.div_ceil(a.states);
     let mine: Vec<usize> = (0..windows).filter(|w| w % sn == si).collect();
     let bar = progress::Progress::new(mine.len() as u64, &format!("shard {si}/{sn}: windows"));
