@@ -149,9 +149,11 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
                 (clips, left, None, n)
             }
         };
+    // The weights file, read once for the mean pose and every model row.
+    let wf = weights.map(load_weights).transpose()?;
     // The mean pose of the observations: the weights' (SPEC §1), else the split's.
-    let mean: humanflow::motion::window::Frame = match (weights, &split) {
-        (Some(w), _) => weights_mean_pose(w)?,
+    let mean: humanflow::motion::window::Frame = match (weights.zip(wf.as_ref()), &split) {
+        (Some((w, wf)), _) => weights_mean_pose(wf, w)?,
         (None, Some((_, mean))) => *mean,
         (None, None) => return Err(
             "the observations need a mean pose (SPEC §1): give --weights (it holds one) or --split"
@@ -209,12 +211,12 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
         }));
     }
     let mut adapter = None;
-    if let Some(w) = weights {
-        let mm = model_method(w, samples, 0)?;
+    if let Some(wf) = &wf {
+        let mm = model_method(wf, samples, 0)?;
         adapter = Some(mm.gpu().adapter_name().to_string());
         methods.push(Box::new(mm));
         if a.scene_ablation {
-            methods.push(Box::new(model_method(w, samples, 0)?.without_scene()));
+            methods.push(Box::new(model_method(wf, samples, 0)?.without_scene()));
         }
     }
     let rooms = load_rooms(a.rooms)?;

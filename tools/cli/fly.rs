@@ -227,11 +227,16 @@ pub(crate) fn run(a: Args) -> CliResult {
     let needs_motion = planners
         .iter()
         .any(|p| matches!(*p, "dc-forecast" | "scenario" | "policy"));
-    let mean = if needs_motion {
-        Some(weights_mean_pose(&a.weights)?)
+    // The motion weights, read once for the mean pose and every model-based row.
+    let motion_weights = if needs_motion {
+        Some(load_weights(&a.weights)?)
     } else {
         None
     };
+    let mean = motion_weights
+        .as_ref()
+        .map(|wf| weights_mean_pose(wf, &a.weights))
+        .transpose()?;
     // One row per planner, and per policy file and draw count for `policy`.
     let mut runs: Vec<(String, &str, Option<&std::path::PathBuf>, usize)> = Vec::new();
     for kind in &planners {
@@ -253,12 +258,6 @@ pub(crate) fn run(a: Args) -> CliResult {
             runs.push((kind.to_string(), kind, None, 1));
         }
     }
-    // The policy rows share one read of the motion weights (E_B and E_S of every policy).
-    let motion_weights = if planners.contains(&"policy") {
-        Some(load_weights(&a.weights)?)
-    } else {
-        None
-    };
     let mut rows = Vec::new();
     let mut flown = Vec::new();
     for (name, kind, policy_file, draws) in &runs {
@@ -267,11 +266,19 @@ pub(crate) fn run(a: Args) -> CliResult {
             "dc-cv" => Box::new(DcPlanner::new(DcBaseline::ConstantVelocity)),
             "reachable" => Box::new(DcPlanner::new(DcBaseline::Reachable)),
             "dc-forecast" => Box::new(ForecastPlanner::new(
-                model_method(&a.weights, 1, a.seed)?,
+                model_method(
+                    motion_weights.as_ref().expect("read for model rows"),
+                    1,
+                    a.seed,
+                )?,
                 mean.expect("loaded for model planners"),
             )),
             "scenario" => Box::new(ForecastPlanner::new(
-                model_method(&a.weights, a.samples, a.seed)?,
+                model_method(
+                    motion_weights.as_ref().expect("read for model rows"),
+                    a.samples,
+                    a.seed,
+                )?,
                 mean.expect("loaded for model planners"),
             )),
             _ => {

@@ -419,28 +419,31 @@ fn load_eval_files(
     (clips, left)
 }
 
-/// The model as an evaluation method, from a weights file (see `humanflow::tracking::TrackingMethod`).
+/// The model as an evaluation method, from a weights file read once (see
+/// `humanflow::tracking::TrackingMethod`).
 fn model_method(
-    weights: &std::path::Path,
+    wf: &humanflow::weights::Weights,
     samples: usize,
     first_seed: u64,
 ) -> CliResult<humanflow::tracking::TrackingMethod> {
     let gpu = Gpu::new()?;
-    let wf = load_weights(weights)?;
-    let model = humanflow::HumanFlow::load(&gpu, &wf)?;
+    let model = humanflow::HumanFlow::load(&gpu, wf)?;
     let m = model.motion()?;
     Ok(humanflow::tracking::TrackingMethod::new(
         gpu, m, samples, first_seed,
     )?)
 }
 
-/// The mean pose a weights file holds (SPEC §1), as a frame.
-fn weights_mean_pose(w: &std::path::Path) -> CliResult<humanflow::motion::window::Frame> {
-    let m = load_weights(w)?.get("mean_pose")?.to_vec();
+/// The mean pose a weights file holds (SPEC §1), as a frame; `path` names the file in errors.
+fn weights_mean_pose(
+    wf: &humanflow::weights::Weights,
+    path: &std::path::Path,
+) -> CliResult<humanflow::motion::window::Frame> {
+    let m = wf.get("mean_pose")?.to_vec();
     if m.len() != 3 * humanflow::motion::skeleton::J {
         return Err(format!(
             "{}: mean_pose holds {} values, not 66",
-            w.display(),
+            path.display(),
             m.len()
         )
         .into());

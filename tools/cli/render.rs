@@ -89,12 +89,13 @@ pub(crate) fn render(
         return Err(format!("{}: no motion file found", data.display()).into());
     }
     // The mean pose of the observation: the weights' (SPEC §1), else the split's.
-    let mut model = match weights {
-        Some(w) => Some(model_method(w, samples, seed)?),
+    let wf = weights.map(load_weights).transpose()?;
+    let mut model = match &wf {
+        Some(wf) => Some(model_method(wf, samples, seed)?),
         None => None,
     };
-    let mean: humanflow::motion::window::Frame = match weights {
-        Some(w) => weights_mean_pose(w)?,
+    let mean: humanflow::motion::window::Frame = match weights.zip(wf.as_ref()) {
+        Some((w, wf)) => weights_mean_pose(wf, w)?,
         None => humanflow::motion::split::Split::load(split_file)?.1,
     };
     let weights_tag = weights
