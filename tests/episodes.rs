@@ -756,3 +756,72 @@ fn paired_time_to_goal_uses_the_episodes_both_reached() {
     let err = PairedTime::of(("ref", &reference), ("short", &planner[..2])).unwrap_err();
     assert!(err.to_string().contains("short flew 2"), "{err}");
 }
+
+/// The shipped policy's file as the past-joints ablation (its config's `conditioning` set,
+/// the same tensors: the token MLP reads 128-wide tokens either way).
+fn shipped_policy_as_past_joints() -> humanflow::weights::Weights {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let bytes = humanflow::io::read_file(&root.join(SHIPPED_POLICY)).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let mut meta = header.metadata().clone().unwrap();
+    let mut cfg: serde_json::Value = serde_json::from_str(&meta["config"]).unwrap();
+    cfg["policy"]["conditioning"] = "past_joints".into();
+    meta.insert("config".into(), cfg.to_string());
+    let tensors: Vec<(String, safetensors::tensor::TensorView)> = st.tensors();
+    let out = safetensors::serialize(tensors, Some(meta)).unwrap();
+    humanflow::weights::Weights::from_bytes("past-joints policy", &out).unwrap()
+}
+
+/// A past-joints policy (the paper's ablation) flies through the same planner, reading the
+/// observed joints instead of E_B's latents: the same weights and draws plan otherwise than
+/// on latents, and the row says which it is.
+#[test]
+fn a_past_joints_policy_reads_the_joints_instead_of_the_latents() {
+    let mut a = shipped_policy_planner(1).unwrap();
+    let gpu = humanflow::gpu::Gpu::new().unwrap();
+    let motion = shipped(&gpu, SHIPPED_MOTION);
+    let joints = humanflow::HumanFlow::load(&gpu, &shipped_policy_as_past_joints()).unwrap();
+    let mean = motion.motion().unwrap().mean_frame();
+    let mut b = PolicyPlanner::new(gpu, &motion, &joints, mean, 1).unwrap();
+    assert!(b.name().contains("past joints"), "{}", b.name());
+    assert!(!a.name().contains("past joints"));
+    // 30 frames of the bundled walk, its first pelvis moved to (2, 0.3).
+    let mut human: Vec<Joints> = clip().joints(None).unwrap()[..30].to_vec();
+    let p0 = human[0][0];
+    for f in human.iter_mut() {
+        for j in f.iter_mut() {
+            j[0] += 2.0 - p0[0];
+            j[1] += 0.3 - p0[1];
+        }
+    }
+    let visible = [[true; 22]; 30];
+    let mut x = [0.0; humanflow::control::mav::NX];
+    x[2] = 1.5;
+    let input = PlanInput {
+        x,
+        goal: [4.0, 0.0, 1.5],
+        observed: &human,
+        visible: &visible,
+        scene: None,
+    };
+    let model = MavModel::new(MavParams::default());
+    let s = SimSettings::default();
+    let (pa, pb) = (
+        a.plan(&input, &model, &s).unwrap(),
+        b.plan(&input, &model, &s).unwrap(),
+    );
+    assert_eq!(pb.controls.len(), s.horizon);
+    assert!(pb.controls.iter().flatten().all(|v| v.is_finite()));
+    let diff = pa
+        .controls
+        .iter()
+        .flatten()
+        .zip(pb.controls.iter().flatten())
+        .map(|(p, q)| (p - q).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        diff > 1e-3,
+        "the same plan from latents and from joints ({diff})"
+    );
+}

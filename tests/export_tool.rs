@@ -59,6 +59,11 @@ fn exporter_and_engine_refuse_the_same_configs_with_the_same_words() {
         |c| c["joint_order"] = serde_json::json!(["pelvis"]),
         |c| c["policy"]["latent_dim"] = 32.into(),
         |c| c["policy"]["hidden"] = serde_json::json!([]),
+        |c| c["policy"]["conditioning"] = "past_joints".into(),
+        |c| {
+            c["policy"]["conditioning"] = "past_joints".into();
+            c["policy"]["human_position"] = true.into();
+        },
     ];
     let configs: Vec<serde_json::Value> = edits
         .iter()
@@ -124,8 +129,8 @@ fn schema_paths(s: &serde_json::Value, at: &str, out: &mut Vec<String>, objects:
             } else {
                 format!("{at}.{k}")
             };
-            // The one optional key (this project's extension) is absent from SPEC configs.
-            if p != "policy.human_position" {
+            // The optional keys (this project's extensions) are absent from SPEC configs.
+            if p != "policy.human_position" && p != "policy.conditioning" {
                 out.push(p.clone());
             }
             schema_paths(x, &p, out, objects);
@@ -176,6 +181,12 @@ fn the_published_config_schema_matches_the_engine_and_the_exporter() {
     let mut c = rust_cfg.clone();
     c["policy"]["human_position"] = true.into();
     assert!(parse(&c).unwrap().policy.unwrap().human_position);
+    let mut c = rust_cfg.clone();
+    c["policy"]["conditioning"] = "past_joints".into();
+    assert_eq!(
+        parse(&c).unwrap().policy.unwrap().conditioning,
+        humanflow::weights::config::PolicyConditioning::PastJoints
+    );
     for obj in &objects {
         let mut c = rust_cfg.clone();
         pointer_mut(&mut c, obj)["not_a_key"] = 1.into();
@@ -189,15 +200,19 @@ fn the_published_config_schema_matches_the_engine_and_the_exporter() {
             for v in values {
                 let mut c = rust_cfg.clone();
                 *pointer_mut(&mut c, path) = v.clone();
+                // Accepted as a value; a value may still ask more of other keys (past_joints
+                // of a policy.latent_dim ≥ 88, which this fixture's 64 is not).
+                let p = parse(&c).unwrap().problems();
                 assert!(
-                    parse(&c).unwrap().problems().is_empty(),
-                    "{path} = {v}: refused"
+                    p.iter().all(|m| !m.starts_with(path.as_str())),
+                    "{path} = {v}: refused: {p:?}"
                 );
             }
             let mut c = rust_cfg.clone();
             *pointer_mut(&mut c, path) = "not_listed".into();
+            // Refused: by the parser (an enumeration of the engine's) or by the checks.
             assert!(
-                !parse(&c).unwrap().problems().is_empty(),
+                parse(&c).map_or(true, |c| !c.problems().is_empty()),
                 "{path} = not_listed: accepted"
             );
         }

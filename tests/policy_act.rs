@@ -175,6 +175,7 @@ fn fused_act_matches_the_layers_and_f64_at_awkward_shapes() {
         hidden: vec![19, 11, 6],
         euler_steps: 4,
         human_position: true,
+        conditioning: Default::default(),
     };
     check_paths("odd", &odd, 3, &mut rng);
     // Wider than one workgroup (257 > 256 lanes), one token layer, one hidden layer.
@@ -188,6 +189,7 @@ fn fused_act_matches_the_layers_and_f64_at_awkward_shapes() {
         hidden: vec![257],
         euler_steps: 3,
         human_position: false,
+        conditioning: Default::default(),
     };
     check_paths("wide", &wide, 2, &mut rng);
     // The paper's sizes (SPEC §4), batch 1 as a MAV flies it.
@@ -201,6 +203,7 @@ fn fused_act_matches_the_layers_and_f64_at_awkward_shapes() {
         hidden: vec![256, 128, 64],
         euler_steps: 10,
         human_position: false,
+        conditioning: Default::default(),
     };
     check_paths("paper", &paper, 1, &mut rng);
 }
@@ -218,6 +221,7 @@ fn a_policy_too_wide_for_workgroup_memory_runs_the_layers() {
         hidden: vec![16],
         euler_steps: 2,
         human_position: false,
+        conditioning: Default::default(),
     };
     let g = gpu();
     let policy = Policy::new(g, &p, &random_policy(&mut rng, &p)).unwrap();

@@ -58,6 +58,7 @@ fn policy_data_is_written_in_chunks_and_resumes() {
         let n = st.tensor("item").unwrap().shape()[0];
         items += n;
         assert_eq!(st.tensor("z_noisy").unwrap().shape(), [n, 12, 64]);
+        assert_eq!(st.tensor("past_joints").unwrap().shape(), [n, 12, 88]);
         assert_eq!(st.tensor("z_scene").unwrap().shape(), [n, 64]);
         assert_eq!(st.tensor("state").unwrap().shape(), [n, 8]);
         assert_eq!(st.tensor("controls").unwrap().shape(), [n, 2, 20, 3]);

@@ -149,3 +149,50 @@ fn to_human_places_the_canonical_window_relative_to_the_mav() {
         }
     }
 }
+
+/// The past-joints ablation's tokens: observed frames at a stride of 2 ending at the last
+/// observed one (the first frame repeated before the window), each E_B's input row in the
+/// policy frame, zero-padded; too narrow a width or no observed frame is an error.
+#[test]
+fn past_joint_tokens_are_the_observed_rows_in_the_policy_frame() {
+    let frames = walking(0.3);
+    let mut visible = vec![[true; J]; WINDOW];
+    visible[27][5] = false;
+    let t_obs = 28;
+    let obs = build_observation(&frames, &visible, t_obs, &[[0.0; 3]; J]).unwrap();
+    let frame = PolicyFrame::new(&obs, [2.0, -1.0, 1.2]);
+    let rows = frame.encoder_input(&obs);
+    let row = 4 * J;
+    let (tokens, width) = (16, 100);
+    let t = frame.past_joint_tokens(&obs, t_obs, tokens, width).unwrap();
+    assert_eq!(t.len(), tokens * width);
+    for k in 0..tokens {
+        // Token 15 is frame 27, token 14 frame 25, …, token 2 frame 1; tokens 0 and 1 would
+        // be frames −3 and −1: the first frame.
+        let f = (27 - 2 * (15 - k as isize)).max(0) as usize;
+        let tok = &t[k * width..(k + 1) * width];
+        assert_eq!(
+            &tok[..row],
+            &rows[f * row..(f + 1) * row],
+            "token {k}: frame {f}"
+        );
+        assert!(tok[row..].iter().all(|&v| v == 0.0), "token {k}: padding");
+    }
+    // The last token holds the hidden joint's mask, 0, and the pelvis where the MAV sees it:
+    // the canonical pelvis moved by the offset from the MAV to the human.
+    let last = &t[15 * width..];
+    assert_eq!(last[3 * J + 5], 0.0);
+    assert_eq!(last[3 * J + 4], 1.0);
+    let d = frame.vector([
+        frame.human_origin[0] - 2.0,
+        frame.human_origin[1] + 1.0,
+        0.0,
+    ]);
+    let p = obs.joints[27][0];
+    for a in 0..2 {
+        assert!((last[a] as f64 - (p[a] + d[a])).abs() < 1e-5);
+    }
+    assert!(frame.past_joint_tokens(&obs, t_obs, 12, 87).is_err());
+    assert!(frame.past_joint_tokens(&obs, 0, 12, 88).is_err());
+    assert!(frame.past_joint_tokens(&obs, WINDOW + 1, 12, 88).is_err());
+}

@@ -17,6 +17,7 @@ use crate::motion::skeleton::{LEFT_HIP, LEFT_SHOULDER, PELVIS, RIGHT_HIP, RIGHT_
 use crate::motion::window::{build_observation, Frame, Observation, WindowError, WINDOW};
 use crate::sampling::flow::ActPlan;
 use crate::tracking::TrackingMethod;
+use crate::weights::config::PolicyConditioning;
 use crate::Result;
 
 /// The joints that define the canonical frame (SPEC §1).
@@ -152,6 +153,8 @@ pub struct PolicyPlanner {
     calls: u64,
     seed: u64,
     human_position: bool,
+    /// With [`PolicyConditioning::PastJoints`], the z tokens' count and width.
+    past_joints: Option<(usize, usize)>,
     samples: usize,
 }
 
@@ -345,6 +348,8 @@ impl PolicyPlanner {
             calls: 0,
             seed,
             human_position: p.config().human_position,
+            past_joints: (p.config().conditioning == PolicyConditioning::PastJoints)
+                .then(|| (p.config().latent_tokens, p.config().latent_dim)),
             samples,
         })
     }
@@ -354,6 +359,8 @@ impl Planner for PolicyPlanner {
     fn name(&self) -> String {
         let base = if self.human_position {
             "HumanFlow policy (flow matching, told where the human is)"
+        } else if self.past_joints.is_some() {
+            "HumanFlow policy (flow matching) on past joints instead of latents"
         } else {
             "HumanFlow policy (flow matching)"
         };
@@ -374,8 +381,11 @@ impl Planner for PolicyPlanner {
         let obs = observation_window(input.observed, input.visible, t_obs, &self.mean)?;
         let x = input.x;
         let frame = PolicyFrame::new(&obs, [x[0], x[1], x[2]]);
-        // A policy told where the human is reads the canonical window (see PolicyConfig).
-        let z = if self.human_position {
+        // A policy told where the human is reads the canonical window, the past-joints
+        // ablation the joints themselves (see PolicyConfig).
+        let z = if let Some((tokens, width)) = self.past_joints {
+            frame.past_joint_tokens(&obs, t_obs, tokens, width)?
+        } else if self.human_position {
             self.encoders.z_canonical(&self.gpu, &obs)?
         } else {
             self.encoders.z_noisy(&self.gpu, &obs, &frame)?

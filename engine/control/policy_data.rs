@@ -34,6 +34,9 @@ use crate::Result;
 /// Control steps of the expert's plans (and of the policy).
 pub const HORIZON: usize = 20;
 
+/// Values per token of [`PolicyItem::past_joints`]: 22 joints' coordinates and their mask.
+pub const PAST_JOINT_FEATURES: usize = 4 * crate::motion::skeleton::J;
+
 /// One training item: what the policy reads and the expert's controls, in the policy's frame.
 #[derive(Debug, Clone)]
 pub struct PolicyItem {
@@ -46,6 +49,10 @@ pub struct PolicyItem {
     pub z_canonical: Vec<f32>,
     /// [`PolicyFrame::to_human`]: from the MAV to the window's canonical origin on the floor.
     pub to_human: [f32; 3],
+    /// The window's observed joints in the policy's frame `[T', 88]`
+    /// ([`PolicyFrame::past_joint_tokens`], unpadded: [`PAST_JOINT_FEATURES`] values per
+    /// token), for the paper's "past joints" ablation.
+    pub past_joints: Vec<f32>,
     /// E_S of the window's grid `[d_S]`.
     pub z_scene: Vec<f32>,
     /// `[goal − position (3), velocity (3), pitch, roll]`.
@@ -165,9 +172,16 @@ impl ExpertContext<'_> {
                     })
                     .map(|v| v as f32)
                     .collect();
+                let z_noisy = self.encoders.z_noisy(self.gpu, self.obs, &frame)?;
                 Ok(PolicyItem {
                     item,
-                    z_noisy: self.encoders.z_noisy(self.gpu, self.obs, &frame)?,
+                    past_joints: frame.past_joint_tokens(
+                        self.obs,
+                        WINDOW - HORIZON,
+                        z_noisy.len() / self.z_scene.len().max(1),
+                        PAST_JOINT_FEATURES,
+                    )?,
+                    z_noisy,
                     z_canonical: self.z_canonical.to_vec(),
                     to_human: frame.to_human(p[2]),
                     z_scene: self.z_scene.to_vec(),
@@ -463,6 +477,11 @@ pub fn write_shard(
             &cat(&|i| &i.z_canonical),
         ),
         OutTensor::f32("to_human", vec![n, 3], &cat(&|i| &i.to_human)),
+        OutTensor::f32(
+            "past_joints",
+            vec![n, tokens, PAST_JOINT_FEATURES],
+            &cat(&|i| &i.past_joints),
+        ),
         OutTensor::f32("z_scene", vec![n, zs_len], &cat(&|i| &i.z_scene)),
         OutTensor::f32("state", vec![n, 8], &cat(&|i| &i.state)),
         OutTensor::f32(
@@ -485,6 +504,10 @@ pub fn write_shard(
         (
             "to_human".to_string(),
             "from the MAV to the window's canonical origin on the floor (reference pelvis, z = 0), in the policy frame; z_canonical is E_B of the window in its canonical frame".to_string(),
+        ),
+        (
+            "past_joints".to_string(),
+            "observed frames at a stride of 2 ending at the last observed one, each the 22 joints' coordinates in the policy frame then their mask (1 seen); the past-joints ablation's tokens before zero-padding to the latent width".to_string(),
         ),
         ("samples".to_string(), samples.to_string()),
         ("states".to_string(), states.to_string()),

@@ -86,6 +86,39 @@ impl PolicyFrame {
         out
     }
 
+    /// The paper's "past joints" conditioning
+    /// ([`crate::weights::config::PolicyConditioning::PastJoints`]), `[tokens][width]`, oldest
+    /// first: `tokens` observed frames of `obs` at a stride of 2, ending at the last observed
+    /// frame `t_obs − 1` (the window's first frame repeated before its start), each its row of
+    /// [`PolicyFrame::encoder_input`] (the 22 joints' coordinates in this frame, then their
+    /// mask), zero-padded to `width`. An error for `width` below those 88 values or `t_obs`
+    /// outside the window.
+    pub fn past_joint_tokens(
+        &self,
+        obs: &Observation,
+        t_obs: usize,
+        tokens: usize,
+        width: usize,
+    ) -> Result<Vec<f32>> {
+        let row = 4 * J;
+        let frames = obs.joints.len();
+        if width < row || t_obs == 0 || t_obs > frames {
+            return Err(crate::Error::Input {
+                call: "PolicyFrame::past_joint_tokens".into(),
+                problem: format!(
+                    "width {width} (≥ {row}) and t_obs {t_obs} (1..={frames}): tokens hold the 22 joints and their mask of observed frames"
+                ),
+            });
+        }
+        let input = self.encoder_input(obs);
+        let mut out = vec![0.0; tokens * width];
+        for (k, token) in out.chunks_exact_mut(width).enumerate() {
+            let f = (t_obs - 1).saturating_sub(2 * (tokens - 1 - k));
+            token[..row].copy_from_slice(&input[f * row..(f + 1) * row]);
+        }
+        Ok(out)
+    }
+
     /// The vector from the MAV (at height `mav_z`) to the window's canonical origin on the
     /// floor (the reference pelvis, z = 0), in this frame: where the human is, for a policy that
     /// reads z_noisy in the canonical frame ([`PolicyEncoders::z_canonical`]), where the motion

@@ -317,6 +317,24 @@ pub struct PolicyConfig {
     /// faithfully, so the policy is told where the human is instead.
     #[serde(default)]
     pub human_position: bool,
+    /// What the policy's z tokens hold (absent: SPEC §4's latents).
+    #[serde(default)]
+    pub conditioning: PolicyConditioning,
+}
+
+/// What the policy reads as its `latent_tokens` z tokens, beside z_S.
+#[derive(Debug, Clone, Copy, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum PolicyConditioning {
+    /// z_noisy, E_B's latent tokens of the window (SPEC §4).
+    #[default]
+    Latent,
+    /// The paper's "past joints" ablation: the observed joints themselves, in the policy
+    /// frame, instead of the pretrained encoder's latents
+    /// ([`crate::control::policy_frame::PolicyFrame::past_joint_tokens`]): `latent_tokens`
+    /// observed frames at a stride of 2 ending at the last one, each the 22 joints'
+    /// coordinates then their mask (88 values), zero-padded to `latent_dim`.
+    PastJoints,
 }
 
 impl PolicyConfig {
@@ -606,6 +624,20 @@ impl Config {
             bound(&mut p, "policy.horizon", pc.horizon, 1, horizon);
             bound(&mut p, "policy.controls", pc.controls, 1, horizon);
             bound(&mut p, "policy.euler_steps", pc.euler_steps, 1, euler_steps);
+            if pc.conditioning == PolicyConditioning::PastJoints {
+                if pc.latent_dim < 4 * 22 {
+                    p.push(format!(
+                        "policy.latent_dim {}: past_joints tokens hold 88 values (22 joints × 3 and their mask)",
+                        pc.latent_dim
+                    ));
+                }
+                if pc.human_position {
+                    p.push(
+                        "policy: human_position and conditioning past_joints exclude each other (past joints already say where the human is)"
+                            .into(),
+                    );
+                }
+            }
             for (key, list) in [
                 ("policy.token_mlp", &pc.token_mlp),
                 ("policy.hidden", &pc.hidden),

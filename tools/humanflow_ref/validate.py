@@ -105,6 +105,11 @@ def _out_of_bounds(c, L):
         _bound(p, "policy.horizon", pc["horizon"], 1, L["horizon"])
         _bound(p, "policy.controls", pc["controls"], 1, L["horizon"])
         _bound(p, "policy.euler_steps", pc["euler_steps"], 1, L["euler_steps"])
+        if pc.get("conditioning") == "past_joints":
+            if pc["latent_dim"] < 4 * 22:
+                p.append(f"policy.latent_dim {pc['latent_dim']}: past_joints tokens hold 88 values (22 joints × 3 and their mask)")
+            if pc.get("human_position", False):
+                p.append("policy: human_position and conditioning past_joints exclude each other (past joints already say where the human is)")
         for key in ("token_mlp", "hidden"):
             lst = pc[key]
             _bound(p, f"policy.{key} (layers)", len(lst), 1, L["mlp_layers"])
@@ -189,7 +194,7 @@ def problems(c):
 
 # Keys the engine reads that SPEC's configs do not have (so not in the default config): this
 # project's extensions, off when absent.
-OPTIONAL_KEYS = {"policy.human_position"}
+OPTIONAL_KEYS = {"policy.human_position", "policy.conditioning"}
 
 
 def unknown_keys(c, reference):

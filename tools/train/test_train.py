@@ -162,6 +162,7 @@ def policy_part(binary, data, out, motion_file, split_path):
     """The policy on the tiny motion model: the engine writes expert data, the flow-matching
     trainer's loss falls, a restart resumes, and the export verifies in the engine."""
     import train_policy
+    from safetensors import safe_open
     pdata = os.path.join(out, "policy-data")
     subprocess.run([binary, "make-policy-data", "--data", data, "--split", split_path, "--weights", motion_file,
                     "--items", "48", "--states", "4", "--samples", "2", "--chunk", "4", "-o", pdata], check=True)
@@ -193,6 +194,24 @@ def policy_part(binary, data, out, motion_file, split_path):
     print(v.stdout, v.stderr)
     check("humanflow verify passes on the trained policy", v.returncode == 0)
 
+    # The past-joints ablation: the shards hold the tokens; they pad to the latent width as the
+    # engine pads them, and the tiny model's 64-wide z_S is too narrow for them (refused).
+    with safe_open(os.path.join(pdata, shards[0]), "np") as g:
+        pj = torch.from_numpy(g.get_tensor("past_joints"))
+        zn = g.get_tensor("z_noisy")
+    check("the shards hold past_joints tokens", tuple(pj.shape) == (zn.shape[0], zn.shape[1], 88),
+          str(tuple(pj.shape)))
+    padded = train_policy.pad_past_joints(pj, 128)
+    check("past joints pad with zeros to the token width",
+          tuple(padded.shape[1:]) == (zn.shape[1], 128) and bool((padded[..., :88] == pj).all())
+          and bool((padded[..., 88:] == 0).all()))
+    try:
+        train_policy.main(["--steps", "5", "--past-joints"] + [x if x != prun else prun + "-pj" for x in common])
+        refused = ""
+    except SystemExit as e:
+        refused = str(e)
+    check("--past-joints refuses a latent width below 88", "fewer than the 88" in refused, refused[:120])
+
     # The human_position extension: the canonical window's latents and the vector to the human,
     # from the same shards; the engine reproduces it too.
     hrun = os.path.join(out, "policy-run-human")
@@ -205,7 +224,6 @@ def policy_part(binary, data, out, motion_file, split_path):
     rc = exporter.main([os.path.join(hrun, "model.pt"), "-o", os.path.join(out, "tiny-policy-human2.safetensors"),
                         "--golden", hgolden])
     check("human_position policy export with a golden file", rc == 0)
-    from safetensors import safe_open
     with safe_open(hgolden, "np") as g:
         check("the golden file holds policy.to_human", "policy.to_human" in g.keys(), str(list(g.keys())))
     v = subprocess.run([binary, "verify", hfile, hgolden], capture_output=True, text=True)

@@ -48,7 +48,7 @@ def presets():
     return {"paper": default_config()["policy"], "tiny": small_config()["policy"]}
 
 
-def load_shards(folders, human_position=False):
+def load_shards(folders, human_position=False, past_joints=False):
     """Every shard of every folder (runs of make-policy-data, e.g. with other seeds, or the
     labelled flights of `--dagger`); item indices of later folders are offset so that windows
     stay apart, and `window` numbers the windows over all folders (items of one window share a
@@ -58,6 +58,8 @@ def load_shards(folders, human_position=False):
     keys = ("z_noisy", "z_scene", "state", "controls", "item")
     if human_position:
         keys += ("z_canonical", "to_human")
+    if past_joints:
+        keys += ("past_joints",)
     parts = {k: [] for k in keys}
     windows = []
     meta, files, offset, window_offset = None, [], 0, 0
@@ -87,8 +89,9 @@ def load_shards(folders, human_position=False):
                     continue
                 for k in parts:
                     if k not in st.keys():
-                        raise SystemExit(f"{folder}/{f}: no {k!r} tensor (written by make-policy-data since "
-                                         "the human_position policy; --human-position needs it)")
+                        raise SystemExit(f"{folder}/{f}: no {k!r} tensor (z_canonical and to_human are written by "
+                                         "make-policy-data since the human_position policy, past_joints since the "
+                                         "past-joints ablation; --human-position and --past-joints need them)")
                     v = st.get_tensor(k)
                     if k == "item":
                         top = max(top, int(v.max()) + 1)
@@ -106,10 +109,23 @@ def load_shards(folders, human_position=False):
     return out, files, meta
 
 
-def config_for(preset, data, human_position=False):
+def pad_past_joints(past, width):
+    """The past-joints ablation's tokens `[n, T', 88]` zero-padded to the policy's token width,
+    as the engine pads them (PolicyFrame::past_joint_tokens)."""
+    n, tokens, f = past.shape
+    if width < f:
+        raise SystemExit(f"--past-joints: z_scene has {width} features, fewer than the {f} of a past-joints "
+                         "token (22 joints × 3 and their mask); the token MLP reads both, so the motion "
+                         "model's latent width must be at least that")
+    return torch.cat([past, past.new_zeros(n, tokens, width - f)], dim=2)
+
+
+def config_for(preset, data, human_position=False, past_joints=False):
     p = dict(presets()[preset])
     if human_position:
         p["human_position"] = True
+    if past_joints:
+        p["conditioning"] = "past_joints"
     n, tokens, d = data["z_noisy"].shape
     if data["z_scene"].shape[1] != d:
         raise SystemExit(f"z_scene has {data['z_scene'].shape[1]} features, z_noisy {d}: the policy's "
@@ -136,6 +152,9 @@ def main(argv=None):
     ap.add_argument("--human-position", action="store_true",
                     help="this project's extension of SPEC §4: the state gains the vector from the MAV to the "
                          "human and z_noisy is E_B of the canonical window (engine/control/policy_frame.rs)")
+    ap.add_argument("--past-joints", action="store_true",
+                    help="the paper's 'past joints' ablation: the policy reads the observed joints in the policy "
+                         "frame (make-policy-data's past_joints tensor, zero-padded) instead of E_B's latents")
     ap.add_argument("--steps", type=int, default=40000)
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--lr", type=float, default=4e-4)
@@ -155,11 +174,15 @@ def main(argv=None):
         torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
     os.makedirs(a.run, exist_ok=True)
-    data, files, meta = load_shards(a.data, a.human_position)
+    if a.human_position and a.past_joints:
+        raise SystemExit("--human-position and --past-joints exclude each other (past joints already say where the human is)")
+    data, files, meta = load_shards(a.data, a.human_position, a.past_joints)
     if a.human_position:
         data["z_noisy"] = data.pop("z_canonical")
         data["state"] = torch.cat([data["state"], data.pop("to_human")], dim=1)
-    cfg = config_for(a.preset, data, a.human_position)
+    if a.past_joints:
+        data["z_noisy"] = pad_past_joints(data.pop("past_joints"), data["z_scene"].shape[1])
+    cfg = config_for(a.preset, data, a.human_position, a.past_joints)
     cfg_path = os.path.join(a.run, "config.json")
     if os.path.exists(cfg_path):
         if json.load(open(cfg_path)) != cfg:
