@@ -20,31 +20,42 @@ fn state(p: [f64; 3]) -> [f64; NX] {
     x
 }
 
-#[test]
-fn goes_around_a_standing_human_in_every_scenario() {
-    let model = MavModel::new(MavParams::default());
-    let t = 20;
-    // Three futures: the human stays, or steps 0.3 m to either side.
-    let humans: Vec<Vec<Joints>> = [0.0, 0.3, -0.3]
+/// Three futures over `t` steps: the human at the origin stays, or walks `side` metres to
+/// either side.
+fn stay_or_step_aside(side: f64, t: usize) -> Vec<Vec<Joints>> {
+    [0.0, side, -side]
         .iter()
         .map(|&dy| {
             (1..=t)
                 .map(|k| standing(0.0, dy * k as f64 / t as f64))
                 .collect()
         })
-        .collect();
-    let problem = ScenarioProblem {
-        model: &model,
+        .collect()
+}
+
+/// From (−1.5, 0.05, 1) at rest to (1.5, 0, 1) past those futures, no scene.
+fn across<'a>(model: &'a MavModel, humans: &'a [Vec<Joints>], t: usize) -> ScenarioProblem<'a> {
+    ScenarioProblem {
+        model,
         x0: state([-1.5, 0.05, 1.0]),
         goal: [1.5, 0.0, 1.0],
         horizon: t,
-        humans: &humans,
+        humans,
         esdf: None,
         margin: 0.5,
         scene_margin: 0.3,
         growth: &[],
         warm_start: &[],
-    };
+    }
+}
+
+#[test]
+fn goes_around_a_standing_human_in_every_scenario() {
+    let model = MavModel::new(MavParams::default());
+    let t = 20;
+    // Three futures: the human stays, or steps 0.3 m to either side.
+    let humans = stay_or_step_aside(0.3, t);
+    let problem = across(&model, &humans, t);
     let sol = solve(&problem, &MpcSettings::default()).unwrap();
     eprintln!(
         "iterations {}, {:.1} ms, min distance {:.3} m, converged {}",
@@ -373,26 +384,8 @@ fn full_avoidance_flies_one_sequence_clear_of_every_future() {
     let model = MavModel::new(MavParams::default());
     let t = 20;
     // Three futures: the human stays, or walks 1 m to either side.
-    let humans: Vec<Vec<Joints>> = [0.0, 1.0, -1.0]
-        .iter()
-        .map(|&dy| {
-            (1..=t)
-                .map(|k| standing(0.0, dy * k as f64 / t as f64))
-                .collect()
-        })
-        .collect();
-    let problem = ScenarioProblem {
-        model: &model,
-        x0: state([-1.5, 0.05, 1.0]),
-        goal: [1.5, 0.0, 1.0],
-        horizon: t,
-        humans: &humans,
-        esdf: None,
-        margin: 0.5,
-        scene_margin: 0.3,
-        growth: &[],
-        warm_start: &[],
-    };
+    let humans = stay_or_step_aside(1.0, t);
+    let problem = across(&model, &humans, t);
     let full = MpcSettings {
         full_avoidance: true,
         ..MpcSettings::default()
