@@ -825,3 +825,40 @@ fn a_past_joints_policy_reads_the_joints_instead_of_the_latents() {
         "the same plan from latents and from joints ({diff})"
     );
 }
+
+/// An episode's picture: the stated size, and drawn on (not blank).
+#[test]
+fn an_episode_picture_is_drawn() {
+    use humanflow::control::picture::{episode_picture, SIZE};
+    let clip = clip();
+    let rooms = [room()];
+    let s = EpisodeSettings {
+        episodes: 1,
+        seed: 5,
+        noise: 0.0,
+        scenes: Scenes::Around {
+            rooms: &rooms,
+            settings: SceneSettings::default(),
+        },
+        sim: SimSettings {
+            max_steps: 15,
+            ..SimSettings::default()
+        },
+    };
+    let setups = draw_episodes(&[&clip], &s).unwrap();
+    let model = MavModel::new(MavParams::default());
+    let eps = fly(
+        &mut DcPlanner::new(DcBaseline::Static),
+        &model,
+        &setups,
+        &s.sim,
+        |_, _| {},
+    )
+    .unwrap();
+    let img =
+        episode_picture(&setups[0], &eps[0], "DC MPC, static human", model.params.dt).unwrap();
+    assert_eq!(img.dimensions(), SIZE);
+    let drawn = img.pixels().filter(|p| p.0 != [255, 255, 255]).count();
+    let share = drawn as f64 / (SIZE.0 * SIZE.1) as f64;
+    assert!(share > 0.02, "{:.3} of the pixels drawn", share);
+}

@@ -48,6 +48,27 @@ fn time_colour(f: f64) -> RGBColor {
     }
 }
 
+/// A time label's extent in the views, metres (13-pixel text at the pictures' scale).
+const LABEL_BOX: (f64, f64) = (0.35, 0.15);
+
+/// Where the skeletons' time labels go: above each head (in a view's coordinates), moved up
+/// past every label placed before it that it would cover, so that a human who stands still
+/// does not print its times over each other.
+fn label_positions(heads: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    let mut out: Vec<(f64, f64)> = Vec::with_capacity(heads.len());
+    for &(x, y) in heads {
+        let mut p = (x, y + 0.25);
+        while out
+            .iter()
+            .any(|q| (q.0 - p.0).abs() < LABEL_BOX.0 && (q.1 - p.1).abs() < LABEL_BOX.1)
+        {
+            p.1 += LABEL_BOX.1;
+        }
+        out.push(p);
+    }
+    out
+}
+
 /// The instants at which the human is drawn: the start, two in between, and the episode's end.
 fn instants(steps: usize) -> Vec<usize> {
     let mut v: Vec<usize> = [0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0]
@@ -236,6 +257,12 @@ fn draw(
                 BLACK.stroke_width(1),
             ))?;
         }
+        let labels = label_positions(
+            &humans
+                .iter()
+                .map(|(_, h)| project(&h[15]))
+                .collect::<Vec<_>>(),
+        );
         for (n, (step, hmn)) in humans.iter().enumerate() {
             let shade = (200.0 - 150.0 * n as f64 / (humans.len().max(2) - 1) as f64) as u8;
             let c = RGBColor(shade, shade, shade);
@@ -254,10 +281,9 @@ fn draw(
                         PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3))
                     });
             }
-            let head = project(&hmn[15]);
             chart.draw_series(std::iter::once(Text::new(
                 format!("{:.1} s", *step as f64 * dt),
-                (head.0, head.1 + 0.25),
+                labels[n],
                 ("sans-serif", 13).into_font().color(&c),
             )))?;
         }
@@ -353,4 +379,36 @@ fn draw(
     }
     root.present()?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn time_labels_of_a_still_human_stack_instead_of_overprinting() {
+        // Four heads: three at one place (a human standing still), one far away.
+        let heads = [(1.0, 1.7), (1.02, 1.71), (1.0, 1.7), (3.0, 1.7)];
+        let p = label_positions(&heads);
+        let near =
+            |a: (f64, f64), b: (f64, f64)| (a.0 - b.0).abs() < 1e-9 && (a.1 - b.1).abs() < 1e-9;
+        assert!(near(p[0], (1.0, 1.95)), "{:?}", p[0]);
+        assert!(
+            near(p[3], (3.0, 1.95)),
+            "a label clear of the others stays above its head: {:?}",
+            p[3]
+        );
+        for i in 0..p.len() {
+            for j in 0..i {
+                let (dx, dy) = ((p[i].0 - p[j].0).abs(), (p[i].1 - p[j].1).abs());
+                assert!(
+                    dx >= LABEL_BOX.0 || dy >= LABEL_BOX.1 - 1e-12,
+                    "labels {j} and {i} overlap: {:?} {:?}",
+                    p[j],
+                    p[i]
+                );
+            }
+        }
+        assert!(p[1].1 > p[0].1 && p[2].1 > p[1].1, "{p:?}");
+    }
 }
