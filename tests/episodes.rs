@@ -354,9 +354,15 @@ fn shipped_policy_planner(samples: usize) -> humanflow::Result<PolicyPlanner> {
 
 /// The shipped policy flies on the shipped motion weights' encoders, through the same episode
 /// runner as every planner: act() planned once, a whole control sequence per step.
-#[test]
-fn the_shipped_policy_flies() {
-    let mut planner = shipped_policy_planner(1).unwrap();
+/// One episode of the bundled walk in the bundled room (seed 5, no noise), `max_steps` long,
+/// flown by `planner`: its setup and flight.
+fn one_room_episode(
+    planner: &mut dyn Planner,
+    max_steps: usize,
+) -> (
+    humanflow::control::episodes::EpisodeSetup,
+    humanflow::control::sim::Episode,
+) {
     let clip = clip();
     let rooms = [room()];
     let s = EpisodeSettings {
@@ -368,14 +374,21 @@ fn the_shipped_policy_flies() {
             settings: SceneSettings::default(),
         },
         sim: SimSettings {
-            max_steps: 12,
+            max_steps,
             ..SimSettings::default()
         },
     };
-    let setups = draw_episodes(&[&clip], &s).unwrap();
+    let mut setups = draw_episodes(&[&clip], &s).unwrap();
     let model = MavModel::new(MavParams::default());
-    let eps = fly(&mut planner, &model, &setups, &s.sim, |_, _| {}).unwrap();
-    let ep = &eps[0];
+    let mut eps = fly(planner, &model, &setups, &s.sim, |_, _| {}).unwrap();
+    (setups.remove(0), eps.remove(0))
+}
+
+#[test]
+fn the_shipped_policy_flies() {
+    let mut planner = shipped_policy_planner(1).unwrap();
+    let (_, ep) = one_room_episode(&mut planner, 12);
+    let ep = &ep;
     assert!(ep.planner_failures.is_empty(), "{:?}", ep.planner_failures);
     assert!(ep.path.len() >= 2);
     // It moves towards the goal in its first steps.
@@ -830,33 +843,9 @@ fn a_past_joints_policy_reads_the_joints_instead_of_the_latents() {
 #[test]
 fn an_episode_picture_is_drawn() {
     use humanflow::control::picture::{episode_picture, SIZE};
-    let clip = clip();
-    let rooms = [room()];
-    let s = EpisodeSettings {
-        episodes: 1,
-        seed: 5,
-        noise: 0.0,
-        scenes: Scenes::Around {
-            rooms: &rooms,
-            settings: SceneSettings::default(),
-        },
-        sim: SimSettings {
-            max_steps: 15,
-            ..SimSettings::default()
-        },
-    };
-    let setups = draw_episodes(&[&clip], &s).unwrap();
-    let model = MavModel::new(MavParams::default());
-    let eps = fly(
-        &mut DcPlanner::new(DcBaseline::Static),
-        &model,
-        &setups,
-        &s.sim,
-        |_, _| {},
-    )
-    .unwrap();
-    let img =
-        episode_picture(&setups[0], &eps[0], "DC MPC, static human", model.params.dt).unwrap();
+    let (setup, ep) = one_room_episode(&mut DcPlanner::new(DcBaseline::Static), 15);
+    let dt = MavModel::new(MavParams::default()).params.dt;
+    let img = episode_picture(&setup, &ep, "DC MPC, static human", dt).unwrap();
     assert_eq!(img.dimensions(), SIZE);
     let drawn = img.pixels().filter(|p| p.0 != [255, 255, 255]).count();
     let share = drawn as f64 / (SIZE.0 * SIZE.1) as f64;

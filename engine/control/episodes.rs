@@ -505,16 +505,15 @@ impl PairedTime {
             .zip(planner.1)
             .filter_map(|(r, p)| Some(p.time_to_goal? - r.time_to_goal?))
             .collect();
-        let mean = |v: &mut dyn Iterator<Item = f64>, n: usize| v.sum::<f64>() / n as f64;
-        let ci95 = (d.len() > 1).then(|| {
+        let n = d.len();
+        let ci95 = (n > 1).then(|| {
             let mut rng = crate::reference::Rng::new(0x7061_6972);
-            let n = d.len();
             let mut means: Vec<f64> = (0..PAIRED_RESAMPLES)
                 .map(|_| {
-                    mean(
-                        &mut (0..n).map(|_| d[(rng.next_u64() % n as u64) as usize]),
-                        n,
-                    )
+                    (0..n)
+                        .map(|_| d[(rng.next_u64() % n as u64) as usize])
+                        .sum::<f64>()
+                        / n as f64
                 })
                 .collect();
             means.sort_by(f64::total_cmp);
@@ -523,8 +522,8 @@ impl PairedTime {
         Ok(PairedTime {
             planner: planner.0.into(),
             reference: reference.0.into(),
-            pairs: d.len(),
-            mean_difference: (!d.is_empty()).then(|| mean(&mut d.iter().copied(), d.len())),
+            pairs: n,
+            mean_difference: (n > 0).then(|| d.iter().sum::<f64>() / n as f64),
             median_difference: {
                 let mut sorted = d.clone();
                 sorted.sort_by(f64::total_cmp);

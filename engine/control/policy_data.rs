@@ -29,13 +29,11 @@ use crate::motion::window::{build_observation, Frame, Observation, WINDOW};
 use crate::sampling::ddpm::TrackForecastPlan;
 use crate::scene::esdf::Esdf;
 use crate::scene::synth::{scene_around, RoomScan, SceneSettings};
+use crate::weights::config::PAST_JOINT_FEATURES;
 use crate::Result;
 
 /// Control steps of the expert's plans (and of the policy).
 pub const HORIZON: usize = 20;
-
-/// Values per token of [`PolicyItem::past_joints`]: 22 joints' coordinates and their mask.
-pub const PAST_JOINT_FEATURES: usize = 4 * crate::motion::skeleton::J;
 
 /// One training item: what the policy reads and the expert's controls, in the policy's frame.
 #[derive(Debug, Clone)]
@@ -178,7 +176,7 @@ impl ExpertContext<'_> {
                     past_joints: frame.past_joint_tokens(
                         self.obs,
                         WINDOW - HORIZON,
-                        z_noisy.len() / self.z_scene.len().max(1),
+                        self.encoders.latent_tokens(),
                         PAST_JOINT_FEATURES,
                     )?,
                     z_noisy,

@@ -21,7 +21,7 @@ use crate::models::humanflow::MotionModel;
 use crate::motion::skeleton::J;
 use crate::motion::window::{CanonicalTransform, Observation};
 use crate::scene::occupancy::human_centric_grid;
-use crate::weights::config::SceneConfig;
+use crate::weights::config::{SceneConfig, PAST_JOINT_FEATURES};
 use crate::Result;
 
 /// The policy's frame for one window and one MAV position.
@@ -100,7 +100,7 @@ impl PolicyFrame {
         tokens: usize,
         width: usize,
     ) -> Result<Vec<f32>> {
-        let row = 4 * J;
+        let row = PAST_JOINT_FEATURES;
         let frames = obs.joints.len();
         if width < row || t_obs == 0 || t_obs > frames {
             return Err(crate::Error::Input {
@@ -161,6 +161,7 @@ pub struct PolicyEncoders {
     grid: Tensor,
     z_scene: Tensor,
     scene_cfg: SceneConfig,
+    latent_tokens: usize,
 }
 
 impl PolicyEncoders {
@@ -193,7 +194,13 @@ impl PolicyEncoders {
             grid,
             z_scene,
             scene_cfg: c.scene_encoder.clone(),
+            latent_tokens: c.latent_tokens,
         })
+    }
+
+    /// T', the tokens of z_noisy.
+    pub fn latent_tokens(&self) -> usize {
+        self.latent_tokens
     }
 
     /// z_noisy `[T', d]` of `obs` seen from `frame`.

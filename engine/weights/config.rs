@@ -322,6 +322,10 @@ pub struct PolicyConfig {
     pub conditioning: PolicyConditioning,
 }
 
+/// Values per past-joints token before its zero padding: the 22 joints' coordinates and their
+/// mask ([`PolicyConditioning::PastJoints`]).
+pub const PAST_JOINT_FEATURES: usize = 4 * crate::motion::skeleton::J;
+
 /// What the policy reads as its `latent_tokens` z tokens, beside z_S.
 #[derive(Debug, Clone, Copy, Default, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
@@ -625,7 +629,7 @@ impl Config {
             bound(&mut p, "policy.controls", pc.controls, 1, horizon);
             bound(&mut p, "policy.euler_steps", pc.euler_steps, 1, euler_steps);
             if pc.conditioning == PolicyConditioning::PastJoints {
-                if pc.latent_dim < 4 * 22 {
+                if pc.latent_dim < PAST_JOINT_FEATURES {
                     p.push(format!(
                         "policy.latent_dim {}: past_joints tokens hold 88 values (22 joints × 3 and their mask)",
                         pc.latent_dim

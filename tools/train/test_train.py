@@ -82,27 +82,28 @@ def main():
     batch = train.load_shards(shards)
     x = batch["target"][:4].reshape(4, 48, 66)
     obs = batch["observation"][:4]
-    with torch.no_grad():
-        a = train.denormalise(raw.decoder(raw.encoder(train.normalise(x, norm))), norm)
-        b = folded.decoder(folded.encoder(x))
-        za = raw.noisy_encoder(torch.cat([train.normalise(obs[..., :66], norm), obs[..., 66:]], -1))
-        zb = folded.noisy_encoder(obs)
-    err = max((a - b).abs().max().item(), (za - zb).abs().max().item())
+
+    def fold_error(norm, folded):
+        """Largest difference between the trainer's network with `norm` and the folded one, on
+        D(E(x)) in metres and on E_B(obs); and the trainer's D(E(x))."""
+        with torch.no_grad():
+            a = train.denormalise(raw.decoder(raw.encoder(train.normalise(x, norm))), norm)
+            b = folded.decoder(folded.encoder(x))
+            za = raw.noisy_encoder(torch.cat([train.normalise(obs[..., :66], norm), obs[..., 66:]], -1))
+            zb = folded.noisy_encoder(obs)
+        return max((a - b).abs().max().item(), (za - zb).abs().max().item()), a
+
+    err, _ = fold_error(norm, folded)
     check("exported weights equal the trained network", err < 1e-4, f"max abs difference {err:.2e}")
 
-    # The pelvis-relative normalisation (--relative-norm) folds exactly too, and unfolds back.
+    # The pelvis-relative normalisation (ae_probe.py --relative) folds exactly too, and unfolds back.
     rel = train.norm_stats(batch, relative=True)
     check("the relative normalisation is not the per-axis one",
           (rel["out_std"] - norm["out_std"]).abs().max().item() > 1e-3)
     folded_rel = HumanFlow(cfg)
     folded_rel.load_state_dict(train.folded_state(raw, rel))
     folded_rel.eval()
-    with torch.no_grad():
-        a = train.denormalise(raw.decoder(raw.encoder(train.normalise(x, rel))), rel)
-        b = folded_rel.decoder(folded_rel.encoder(x))
-        za = raw.noisy_encoder(torch.cat([train.normalise(obs[..., :66], rel), obs[..., 66:]], -1))
-        zb = folded_rel.noisy_encoder(obs)
-    err = max((a - b).abs().max().item(), (za - zb).abs().max().item())
+    err, a = fold_error(rel, folded_rel)
     check("relative normalisation folds exactly", err < 1e-4, f"max abs difference {err:.2e}")
     # Unfolded back (as --resume-from-export does), the trainer's network computes the same
     # (compared by what it computes: the folded f32 bias sums metres-sized terms).
