@@ -25,6 +25,10 @@ fn bad_arguments_are_named_errors() {
     for (args, wanted) in [
         (vec!["fly", "--episodes", "0"], "--episodes 0"),
         (
+            vec!["fly", "--draw", "first,x"],
+            "--draw \"first,x\": \"x\" is not an episode index, first, failed, all or none",
+        ),
+        (
             vec!["fly", "--policy-samples", "1,0"],
             "--policy-samples \"1,0\": \"0\" is not a count",
         ),

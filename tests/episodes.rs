@@ -279,6 +279,175 @@ fn collisions_with_the_body_and_the_scene_are_told_apart() {
     assert!(Summary::table(&[sum]).contains("| dc | 1 |"));
 }
 
+/// The reference row: the same episode with the person lifted out of reach keeps the scene,
+/// start and goal, and flies straight where DC-static has to go round the person, sooner.
+#[test]
+fn without_the_human_the_same_episode_is_flown_unobstructed() {
+    use humanflow::control::episodes::{EpisodeSetup, OUT_OF_REACH};
+    let model = MavModel::new(MavParams::default());
+    let s = SimSettings {
+        max_steps: 80,
+        body_buffer: 0.2,
+        ..SimSettings::default()
+    };
+    // A person standing on the line from start to goal, observed with a shift.
+    let human = vec![standing(4.0, 0.1); 30];
+    let observed: Vec<Joints> = human
+        .iter()
+        .map(|f| f.map(|p| [p[0] + 0.05, p[1], p[2]]))
+        .collect();
+    let setup = EpisodeSetup {
+        index: 3,
+        clip: "standing".into(),
+        human_start: 5,
+        human: human.clone(),
+        observed: Some(observed.clone()),
+        scene: None,
+        start: [-1.0, 0.0, 1.2],
+        goal: [9.0, 0.0, 1.2],
+        draws: 1,
+    };
+    let free = setup.without_human();
+    assert_eq!(
+        (free.index, free.human_start, free.start, free.goal),
+        (3, 5, setup.start, setup.goal)
+    );
+    assert_eq!(free.human.len(), human.len());
+    for (lifted, truth) in [
+        (&free.human, &human),
+        (free.observed.as_ref().unwrap(), &observed),
+    ] {
+        for (a, b) in lifted.iter().zip(truth.iter()) {
+            for (p, q) in a.iter().zip(b) {
+                assert_eq!((p[0], p[1]), (q[0], q[1]));
+                assert!((p[2] - OUT_OF_REACH - q[2]).abs() < 1e-9, "{p:?} {q:?}");
+            }
+        }
+    }
+    let fly_one = |setup: &EpisodeSetup| {
+        fly(
+            &mut DcPlanner::new(DcBaseline::Static),
+            &model,
+            std::slice::from_ref(setup),
+            &s,
+            |_, _| {},
+        )
+        .unwrap()
+        .remove(0)
+    };
+    let among = fly_one(&setup);
+    let alone = fly_one(&free);
+    assert_eq!(among.outcome, Outcome::GoalReached, "{:?}", among.collision);
+    assert_eq!(alone.outcome, Outcome::GoalReached, "{:?}", alone.collision);
+    // Among people it goes round (leaves the line by more than the safety distance); alone it
+    // keeps to the line and arrives sooner.
+    let off_line = |ep: &humanflow::control::sim::Episode| {
+        ep.path
+            .iter()
+            .map(|p| p[1].hypot(p[2] - 1.2))
+            .fold(0.0, f64::max)
+    };
+    assert!(off_line(&among) > s.margin, "{}", off_line(&among));
+    assert!(off_line(&alone) < 0.05, "{}", off_line(&alone));
+    let (t_among, t_alone) = (among.time_to_goal.unwrap(), alone.time_to_goal.unwrap());
+    assert!(
+        t_alone < t_among,
+        "{t_alone} s alone, {t_among} s among people"
+    );
+    assert!(alone.min_distance > OUT_OF_REACH - 10.0);
+}
+
+/// `--in-the-way`: the kept episodes are the plain draws of the same index in which the flight
+/// that ignores the person passes within the planners' clearance of them; the skipped ones are
+/// not; a count that cannot be found is an error naming it.
+#[test]
+fn episodes_in_the_way_are_those_the_unobstructed_flight_meets() {
+    use humanflow::control::episodes::{
+        draw_episodes_in_the_way, unobstructed_approach, IN_THE_WAY_DRAWS,
+    };
+    let clip = clip();
+    let rooms = [room()];
+    let model = MavModel::new(MavParams::default());
+    let s = EpisodeSettings {
+        episodes: 3,
+        seed: 5,
+        noise: 0.0,
+        scenes: Scenes::Around {
+            rooms: &rooms,
+            settings: SceneSettings::default(),
+        },
+        sim: SimSettings {
+            max_steps: 60,
+            body_buffer: 0.2,
+            ..SimSettings::default()
+        },
+    };
+    let clearance = s.sim.margin + s.sim.body_buffer;
+    let mut calls = 0;
+    let found = draw_episodes_in_the_way(&[&clip], &s, &model, |drawn, kept| {
+        calls += 1;
+        assert_eq!(drawn, calls);
+        assert!(kept <= drawn);
+    })
+    .unwrap();
+    assert_eq!(found.setups.len(), 3);
+    assert_eq!(calls, found.drawn);
+    let plain = draw_episodes(
+        &[&clip],
+        &EpisodeSettings {
+            episodes: found.drawn,
+            ..s
+        },
+    )
+    .unwrap();
+    let kept: Vec<usize> = found.setups.iter().map(|e| e.index).collect();
+    assert_eq!(*kept.last().unwrap(), found.drawn - 1, "{kept:?}");
+    let mut skipped = 0;
+    for p in &plain {
+        let approach = unobstructed_approach(p, &model, &s.sim).unwrap();
+        match found.setups.iter().find(|e| e.index == p.index) {
+            Some(e) => {
+                assert_eq!(
+                    (e.start, e.goal, e.human_start, &e.clip),
+                    (p.start, p.goal, p.human_start, &p.clip)
+                );
+                assert!(approach < clearance, "episode {}: {approach}", p.index);
+            }
+            None => {
+                assert!(approach >= clearance, "episode {}: {approach}", p.index);
+                skipped += 1;
+            }
+        }
+    }
+    assert_eq!(skipped + 3, found.drawn);
+    eprintln!("{} drawn for 3 in the way", found.drawn);
+    // A person who is never in the way: every draw rejected, and the error says how many.
+    let far = SimSettings {
+        margin: 0.01,
+        body_buffer: 0.0,
+        ..s.sim
+    };
+    let none = EpisodeSettings {
+        episodes: 1,
+        sim: far,
+        scenes: Scenes::None,
+        ..s
+    };
+    match draw_episodes_in_the_way(&[&clip], &none, &model, |_, _| {}) {
+        Err(e) => assert!(
+            e.to_string().contains(&format!(
+                "{IN_THE_WAY_DRAWS} episodes drawn, 0 with the person in the way"
+            )),
+            "{e}"
+        ),
+        Ok(f) => {
+            // Only if the unobstructed flight really passed within 1 cm of the body.
+            let d = unobstructed_approach(&f.setups[0], &model, &far).unwrap();
+            assert!(d < 0.01, "{d}");
+        }
+    }
+}
+
 #[test]
 fn every_planner_flies_the_same_episodes() {
     let clip = clip();

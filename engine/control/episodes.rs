@@ -11,6 +11,7 @@
 
 use super::mav::MavModel;
 use super::mpc::{body_distance, dist, Joints};
+use super::planners::{DcBaseline, DcPlanner};
 use super::sim::{percentile, run_episode, Episode, EpisodeScene, Outcome, Planner, SimSettings};
 use crate::motion::clip::{MotionError, SkeletalClip};
 use crate::motion::protocol::{uniform, GaussianPoseNoise};
@@ -80,10 +81,32 @@ pub struct EpisodeSetup {
     pub draws: u64,
 }
 
+/// How far [`EpisodeSetup::without_human`] lifts the human out of the way, metres: beyond any
+/// flight's reach, so that no distance constraint binds and no collision can happen.
+pub const OUT_OF_REACH: f64 = 1.0e4;
+
 impl EpisodeSetup {
     /// The human at step `k` (standing at the last frame after the clip's end).
     pub fn human_at(&self, k: usize) -> &Joints {
         &self.human[k.min(self.human.len() - 1)]
+    }
+
+    /// The same episode (scene, start, goal, step budget) with the human, as it is and as the
+    /// planner observes it, lifted [`OUT_OF_REACH`] metres up: what a planner flies when nobody
+    /// is in the way. Its time-to-goal is the reference the planners among people are measured
+    /// against (they can at best come to it).
+    pub fn without_human(&self) -> EpisodeSetup {
+        let lift = |frames: &[Joints]| -> Vec<Joints> {
+            frames
+                .iter()
+                .map(|f| f.map(|p| [p[0], p[1], p[2] + OUT_OF_REACH]))
+                .collect()
+        };
+        EpisodeSetup {
+            human: lift(&self.human),
+            observed: self.observed.as_deref().map(lift),
+            ..self.clone()
+        }
     }
 }
 
@@ -211,110 +234,199 @@ pub fn draw_episodes(
     if s.episodes == 0 {
         return Err(episode_error(0, "0 episodes measure nothing".into()));
     }
-    let mut out = Vec::with_capacity(s.episodes);
-    for e in 0..s.episodes {
-        let mut found = None;
-        let mut rejected = std::collections::BTreeMap::<&str, usize>::new();
-        for draw in 0..DRAWS {
-            let u = |c: u64| uniform(s.seed, e as u64, draw, c);
-            let clip = clips[((u(1) * clips.len() as f64) as usize).min(clips.len() - 1)];
-            let joints = clip.joints(None)?;
-            if joints.is_empty() {
-                return Err(MotionError::TooShort {
-                    file: clip.file.clone(),
-                    frames: 0,
-                    needed: 1,
-                });
+    (0..s.episodes).map(|e| draw_episode(clips, s, e)).collect()
+}
+
+/// Draw episode `e` of `s` (see [`draw_episodes`]): the same episode whatever else is drawn.
+fn draw_episode(
+    clips: &[&SkeletalClip],
+    s: &EpisodeSettings,
+    e: usize,
+) -> Result<EpisodeSetup, MotionError> {
+    let mut found = None;
+    let mut rejected = std::collections::BTreeMap::<&str, usize>::new();
+    for draw in 0..DRAWS {
+        let u = |c: u64| uniform(s.seed, e as u64, draw, c);
+        let clip = clips[((u(1) * clips.len() as f64) as usize).min(clips.len() - 1)];
+        let joints = clip.joints(None)?;
+        if joints.is_empty() {
+            return Err(MotionError::TooShort {
+                file: clip.file.clone(),
+                frames: 0,
+                needed: 1,
+            });
+        }
+        let human_start = ((u(2) * joints.len() as f64) as usize).min(joints.len() - 1);
+        let human: Vec<Joints> = joints[human_start..].to_vec();
+        // The frames an episode can meet: to the time-out, standing still after the end.
+        let steps = s.sim.max_steps + 1;
+        let met: Vec<Joints> = (0..steps).map(|k| human[k.min(human.len() - 1)]).collect();
+        let scene = match s.scenes {
+            Scenes::None => None,
+            Scenes::Around { rooms, settings } => {
+                // The floor of box scenes reaches past where a start or goal can lie.
+                let n = met.len() as f64;
+                let c = [0, 1].map(|a| met.iter().map(|f| f[0][a]).sum::<f64>() / n);
+                let reach = met
+                    .iter()
+                    .map(|f| (f[0][0] - c[0]).abs().max((f[0][1] - c[1]).abs()))
+                    .fold(0.0, f64::max);
+                let settings = SceneSettings {
+                    floor_half: settings
+                        .floor_half
+                        .max(reach + START_GOAL_DISTANCE[1] + 1.5),
+                    ..settings
+                };
+                let sc = scene_around(&met, rooms, &settings, u(3).to_bits());
+                let pad = START_GOAL_DISTANCE[1] + 2.0;
+                // The distance field from every surface point (the truth the collision check
+                // and the constraints use); the points a sensor at the scene's sensor pose
+                // sees for the occupancy grids of the models, as the training material.
+                let esdf = esdf_around(&sc.points, &met, pad);
+                let seen = if sc.kind.starts_with("room") {
+                    sc.points.clone()
+                } else {
+                    sc.visible_points(1.0)
+                };
+                Some(EpisodeScene {
+                    kind: sc.kind,
+                    points: seen,
+                    sensor: sc.sensor,
+                    esdf,
+                })
             }
-            let human_start = ((u(2) * joints.len() as f64) as usize).min(joints.len() - 1);
-            let human: Vec<Joints> = joints[human_start..].to_vec();
-            // The frames an episode can meet: to the time-out, standing still after the end.
-            let steps = s.sim.max_steps + 1;
-            let met: Vec<Joints> = (0..steps).map(|k| human[k.min(human.len() - 1)]).collect();
-            let scene = match s.scenes {
-                Scenes::None => None,
-                Scenes::Around { rooms, settings } => {
-                    // The floor of box scenes reaches past where a start or goal can lie.
-                    let n = met.len() as f64;
-                    let c = [0, 1].map(|a| met.iter().map(|f| f[0][a]).sum::<f64>() / n);
-                    let reach = met
-                        .iter()
-                        .map(|f| (f[0][0] - c[0]).abs().max((f[0][1] - c[1]).abs()))
-                        .fold(0.0, f64::max);
-                    let settings = SceneSettings {
-                        floor_half: settings
-                            .floor_half
-                            .max(reach + START_GOAL_DISTANCE[1] + 1.5),
-                        ..settings
-                    };
-                    let sc = scene_around(&met, rooms, &settings, u(3).to_bits());
-                    let pad = START_GOAL_DISTANCE[1] + 2.0;
-                    // The distance field from every surface point (the truth the collision check
-                    // and the constraints use); the points a sensor at the scene's sensor pose
-                    // sees for the occupancy grids of the models, as the training material.
-                    let esdf = esdf_around(&sc.points, &met, pad);
-                    let seen = if sc.kind.starts_with("room") {
-                        sc.points.clone()
-                    } else {
-                        sc.visible_points(1.0)
-                    };
-                    Some(EpisodeScene {
-                        kind: sc.kind,
-                        points: seen,
-                        sensor: sc.sensor,
-                        esdf,
-                    })
-                }
-            };
-            // The path the MAV crosses: the human's first 6 s.
-            let path = &met[..met.len().min(61)];
-            let (start, goal) = match start_goal_across(path, scene.as_ref(), &s.sim, |c| u(10 + c))
-            {
-                Ok(p) => p,
-                Err(why) => {
-                    *rejected.entry(why).or_insert(0) += 1;
-                    continue;
-                }
-            };
-            // Also clear of the human for the rest of the episode at the start (it stays
-            // there at first) — checked on every frame above for the path; the rest here.
-            if met.iter().any(|f| body_distance(start, f) <= s.sim.margin) {
-                *rejected.entry("start met by the human later").or_insert(0) += 1;
+        };
+        // The path the MAV crosses: the human's first 6 s.
+        let path = &met[..met.len().min(61)];
+        let (start, goal) = match start_goal_across(path, scene.as_ref(), &s.sim, |c| u(10 + c)) {
+            Ok(p) => p,
+            Err(why) => {
+                *rejected.entry(why).or_insert(0) += 1;
                 continue;
             }
-            let observed = if s.noise > 0.0 {
-                let mut n = GaussianPoseNoise {
-                    level: s.noise,
-                    seed: s.seed ^ ((e as u64) << 8) ^ draw,
-                    units_per_metre: 1.0 / clip.map().units,
-                };
-                Some(clip.joints(Some(&mut n))?[human_start..].to_vec())
-            } else {
-                None
-            };
-            found = Some(EpisodeSetup {
-                index: e,
-                clip: clip.file.clone(),
-                human_start,
-                human,
-                observed,
-                scene,
-                start,
-                goal,
-                draws: draw + 1,
-            });
-            break;
+        };
+        // Also clear of the human for the rest of the episode at the start (it stays
+        // there at first) — checked on every frame above for the path; the rest here.
+        if met.iter().any(|f| body_distance(start, f) <= s.sim.margin) {
+            *rejected.entry("start met by the human later").or_insert(0) += 1;
+            continue;
         }
-        out.push(found.ok_or_else(|| {
-            episode_error(
-                e,
+        let observed = if s.noise > 0.0 {
+            let mut n = GaussianPoseNoise {
+                level: s.noise,
+                seed: s.seed ^ ((e as u64) << 8) ^ draw,
+                units_per_metre: 1.0 / clip.map().units,
+            };
+            Some(clip.joints(Some(&mut n))?[human_start..].to_vec())
+        } else {
+            None
+        };
+        found = Some(EpisodeSetup {
+            index: e,
+            clip: clip.file.clone(),
+            human_start,
+            human,
+            observed,
+            scene,
+            start,
+            goal,
+            draws: draw + 1,
+        });
+        break;
+    }
+    found.ok_or_else(|| {
+        episode_error(
+            e,
+            format!(
+                "{DRAWS} draws found no start and goal in free space on both sides of the human's path (a start or goal {rejected:?})"
+            ),
+        )
+    })
+}
+
+/// How close the person comes to the flight that ignores them: DC-static flown on
+/// [`EpisodeSetup::without_human`] (the scene only), its positions measured against the
+/// person at each step as the closed loop measures them. Below the clearance the planners keep
+/// (`sim.margin + sim.body_buffer`), the person is in the way: a planner must go round or wait.
+pub fn unobstructed_approach(
+    setup: &EpisodeSetup,
+    model: &MavModel,
+    sim: &SimSettings,
+) -> crate::Result<f64> {
+    let free = setup.without_human();
+    let mut planner = DcPlanner::new(DcBaseline::Static);
+    let ep = run_episode(
+        &mut planner,
+        model,
+        &free.human,
+        free.observed.as_deref(),
+        free.scene.as_ref(),
+        free.start,
+        free.goal,
+        sim,
+    )?;
+    Ok(ep
+        .path
+        .iter()
+        .enumerate()
+        .skip(1)
+        .map(|(k, &p)| body_distance(p, setup.human_at(k)))
+        .fold(f64::INFINITY, f64::min))
+}
+
+/// Episodes in which the person is in the way, and how many were drawn to find them.
+#[derive(Debug, Clone)]
+pub struct InTheWay {
+    /// `settings.episodes` episodes, each keeping the index it was drawn with.
+    pub setups: Vec<EpisodeSetup>,
+    /// Episodes drawn (indices 0..drawn) to find them.
+    pub drawn: usize,
+}
+
+/// At most this many draws per episode asked for before [`draw_episodes_in_the_way`] gives up.
+pub const IN_THE_WAY_DRAWS: usize = 20;
+
+/// Draw episodes as [`draw_episodes`] (index 0, 1, 2, …) and keep those in which the person is
+/// in the way of the flight that ignores them ([`unobstructed_approach`] below the planners'
+/// clearance) until `s.episodes` are kept: episodes that measure how a planner gets past a
+/// person, which in most of the plain draws nobody has to (the person is elsewhere when the
+/// MAV crosses their path). An error after [`IN_THE_WAY_DRAWS`] × `s.episodes` draws.
+pub fn draw_episodes_in_the_way(
+    clips: &[&SkeletalClip],
+    s: &EpisodeSettings,
+    model: &MavModel,
+    mut progress: impl FnMut(usize, usize),
+) -> crate::Result<InTheWay> {
+    if clips.is_empty() {
+        return Err(episode_error(0, "no clip to replay".into()).into());
+    }
+    if s.episodes == 0 {
+        return Err(episode_error(0, "0 episodes measure nothing".into()).into());
+    }
+    let clearance = s.sim.margin + s.sim.body_buffer;
+    let limit = IN_THE_WAY_DRAWS * s.episodes;
+    let mut setups = Vec::with_capacity(s.episodes);
+    let mut drawn = 0;
+    while setups.len() < s.episodes {
+        if drawn == limit {
+            return Err(episode_error(
+                drawn,
                 format!(
-                    "{DRAWS} draws found no start and goal in free space on both sides of the human's path (a start or goal {rejected:?})"
+                    "{drawn} episodes drawn, {} with the person in the way (within {clearance} m of the unobstructed flight); {} asked for",
+                    setups.len(),
+                    s.episodes
                 ),
             )
-        })?);
+            .into());
+        }
+        let setup = draw_episode(clips, s, drawn)?;
+        drawn += 1;
+        if unobstructed_approach(&setup, model, &s.sim)? < clearance {
+            setups.push(setup);
+        }
+        progress(drawn, setups.len());
     }
-    Ok(out)
+    Ok(InTheWay { setups, drawn })
 }
 
 /// Fly `planner` over `setups`; `each` is called after every episode.

@@ -4,20 +4,22 @@
 use super::*;
 
 /// Every planner, in table order.
-const PLANNERS: [&str; 6] = [
+const PLANNERS: [&str; 7] = [
     "dc-static",
     "dc-cv",
     "reachable",
     "dc-forecast",
     "scenario",
     "policy",
+    "no-human",
 ];
 
 /// Arguments of the subcommand.
 #[derive(clap::Args)]
 pub(crate) struct Args {
-    /// Planners, comma-separated (dc-static, dc-cv, reachable, dc-forecast, scenario, policy),
-    /// or `all`; each flies the same episodes.
+    /// Planners, comma-separated (dc-static, dc-cv, reachable, dc-forecast, scenario, policy,
+    /// no-human), or `all`; each flies the same episodes. `no-human` is a reference, not a
+    /// planner among people: the MPC with the scene only, the least time-to-goal.
     #[arg(long, default_value = "dc-static")]
     pub(crate) planner: String,
     /// Episodes.
@@ -72,7 +74,14 @@ pub(crate) struct Args {
     /// (`best of K`; the table counts the steps flown on these fallbacks).
     #[arg(long, default_value = "1")]
     pub(crate) policy_samples: String,
-    /// Episodes to draw: indices, `failed`, `all` or `none`, comma-separated.
+    /// Keep only episodes in which the person is in the way: drawn as usual (index 0, 1, …),
+    /// each kept where the flight that ignores the person (DC-static with the scene only)
+    /// would pass within the planners' clearance (0.5 m + --body-buffer) of them, until
+    /// --episodes are kept. Without it most episodes ask no planner to go round anybody.
+    #[arg(long)]
+    pub(crate) in_the_way: bool,
+    /// Episodes to draw: indices, `first` (the first flown), `failed`, `all` or `none`,
+    /// comma-separated.
     #[arg(long, default_value = "0,failed")]
     pub(crate) draw: String,
     /// Output folder.
@@ -84,35 +93,54 @@ pub(crate) struct Args {
 struct DrawSet {
     all: bool,
     failed: bool,
+    first: bool,
     indices: Vec<usize>,
 }
 
-fn parse_draw(s: &str, episodes: usize) -> CliResult<DrawSet> {
+/// `--draw`'s words and numbers; the numbers are checked against the episodes flown once they
+/// are drawn ([`DrawSet::check`]).
+fn parse_draw(s: &str) -> CliResult<DrawSet> {
     let mut d = DrawSet {
         all: false,
         failed: false,
+        first: false,
         indices: Vec::new(),
     };
     for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
         match part {
             "all" => d.all = true,
             "failed" => d.failed = true,
+            "first" => d.first = true,
             "none" => {}
-            n => {
-                let i: usize = n.parse().map_err(|_| {
-                    format!("--draw {s:?}: {n:?} is not an episode index, failed, all or none")
-                })?;
-                if i >= episodes {
-                    return Err(format!(
-                        "--draw {s:?}: episode {i} is not among the {episodes} episodes"
-                    )
-                    .into());
-                }
-                d.indices.push(i);
-            }
+            n => d.indices.push(n.parse().map_err(|_| {
+                format!("--draw {s:?}: {n:?} is not an episode index, first, failed, all or none")
+            })?),
         }
     }
     Ok(d)
+}
+
+impl DrawSet {
+    /// Every index asked for is an episode flown (`episodes`: their indices, in order).
+    fn check(&self, flag: &str, episodes: &[usize]) -> CliResult {
+        match self.indices.iter().find(|i| !episodes.contains(i)) {
+            Some(i) => Err(format!(
+                "--draw {flag:?}: episode {i} is not among the {} episodes flown ({})",
+                episodes.len(),
+                list_indices(episodes)
+            )
+            .into()),
+            None => Ok(()),
+        }
+    }
+
+    /// Whether episode `index` (failed or not) is to be drawn; `first` is the first flown.
+    fn wants(&self, index: usize, first: usize, failed: bool) -> bool {
+        self.all
+            || self.indices.contains(&index)
+            || (self.first && index == first)
+            || (self.failed && failed)
+    }
 }
 
 /// A policy file's name without its extensions, for its row.
@@ -123,10 +151,30 @@ fn file_label(f: &std::path::Path) -> String {
     name.split('.').next().unwrap_or(&name).to_string()
 }
 
+/// Episode indices for a message: all of them, or the first and last few.
+fn list_indices(indices: &[usize]) -> String {
+    let show = |v: &[usize]| {
+        v.iter()
+            .map(|i| i.to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    if indices.len() <= 12 {
+        show(indices)
+    } else {
+        format!(
+            "{}, …, {}",
+            show(&indices[..6]),
+            show(&indices[indices.len() - 3..])
+        )
+    }
+}
+
 /// Run it.
 pub(crate) fn run(a: Args) -> CliResult {
     use humanflow::control::episodes::{
-        draw_episodes, fly, EpisodeSettings, PairedTime, Scenes, Summary,
+        draw_episodes, draw_episodes_in_the_way, fly, EpisodeSettings, EpisodeSetup, PairedTime,
+        Scenes, Summary,
     };
     use humanflow::control::mav::{MavModel, MavParams};
     use humanflow::control::planners::{DcBaseline, DcPlanner};
@@ -179,7 +227,7 @@ pub(crate) fn run(a: Args) -> CliResult {
             .into());
         }
     }
-    let draw = parse_draw(&a.draw, a.episodes)?;
+    let draw = parse_draw(&a.draw)?;
     let (split, _) = humanflow::motion::split::Split::load(&a.split)?;
     let (clips, left) = load_clips(&a.data, &split.val);
     for l in &left {
@@ -222,8 +270,27 @@ pub(crate) fn run(a: Args) -> CliResult {
         sim,
     };
     let clip_refs: Vec<_> = clips.iter().collect();
-    let setups = draw_episodes(&clip_refs, &settings)?;
     let model = MavModel::new(MavParams::default());
+    let (setups, drawn) = if a.in_the_way {
+        let bar = progress::Progress::new(
+            a.episodes as u64,
+            "episodes with the person in the way (kept of the drawn)",
+        );
+        let found = draw_episodes_in_the_way(&clip_refs, &settings, &model, |_, kept| {
+            bar.set(kept as u64)
+        })?;
+        bar.finish();
+        eprintln!(
+            "{} episodes with the person in the way, of {} drawn",
+            found.setups.len(),
+            found.drawn
+        );
+        (found.setups, found.drawn)
+    } else {
+        (draw_episodes(&clip_refs, &settings)?, a.episodes)
+    };
+    let indices: Vec<usize> = setups.iter().map(|s| s.index).collect();
+    draw.check(&a.draw, &indices)?;
     let needs_motion = planners
         .iter()
         .any(|p| matches!(*p, "dc-forecast" | "scenario" | "policy"));
@@ -265,6 +332,7 @@ pub(crate) fn run(a: Args) -> CliResult {
             "dc-static" => Box::new(DcPlanner::new(DcBaseline::Static)),
             "dc-cv" => Box::new(DcPlanner::new(DcBaseline::ConstantVelocity)),
             "reachable" => Box::new(DcPlanner::new(DcBaseline::Reachable)),
+            "no-human" => Box::new(DcPlanner::new(DcBaseline::Static)),
             "dc-forecast" => Box::new(ForecastPlanner::new(
                 model_method(
                     motion_weights.as_ref().expect("read for model rows"),
@@ -301,7 +369,15 @@ pub(crate) fn run(a: Args) -> CliResult {
             }
         };
         let bar = progress::Progress::new(setups.len() as u64, &format!("{name}: episodes"));
-        let episodes = fly(p.as_mut(), &model, &setups, &sim, |setup, ep| {
+        // The reference row flies the same episodes with nobody in the way.
+        let empty: Vec<EpisodeSetup>;
+        let flies = if *kind == "no-human" {
+            empty = setups.iter().map(EpisodeSetup::without_human).collect();
+            &empty
+        } else {
+            &setups
+        };
+        let episodes = fly(p.as_mut(), &model, flies, &sim, |setup, ep| {
             if let Some(c) = &ep.collision {
                 bar.suspend(|| eprintln!("{name}: episode {} ({}): {c}", setup.index, setup.clip));
             }
@@ -310,6 +386,7 @@ pub(crate) fn run(a: Args) -> CliResult {
         bar.finish();
         let full = match policy_file {
             Some(f) if a.policy.len() > 1 => format!("{} — {}", p.name(), file_label(f)),
+            _ if *kind == "no-human" => format!("{}, nobody in the way (reference)", p.name()),
             _ => p.name(),
         };
         rows.push(Summary::of(&full, &episodes));
@@ -347,6 +424,9 @@ pub(crate) fn run(a: Args) -> CliResult {
     if a.body_buffer > 0.0 {
         stem += &format!("-buffer{}", a.body_buffer);
     }
+    if a.in_the_way {
+        stem += "-in-the-way";
+    }
     if planners.contains(&"scenario") {
         stem += &format!("-s{}", a.samples);
     }
@@ -369,6 +449,8 @@ pub(crate) fn run(a: Args) -> CliResult {
         "paired_time_to_goal": paired,
         "seed": a.seed,
         "episodes": a.episodes,
+        "in_the_way": a.in_the_way,
+        "episodes_drawn": drawn,
         "noise": a.noise,
         "occlusion": a.occlusion,
         "max_steps": a.max_steps,
@@ -407,9 +489,13 @@ pub(crate) fn run(a: Args) -> CliResult {
     println!("wrote {} and {}", json_path.display(), md_path.display());
     let mut drawn = 0;
     for (name, full, episodes) in &flown {
+        // The reference flew with nobody there: a picture of it among the person would lie.
+        if *name == "no-human" {
+            continue;
+        }
         for (setup, ep) in setups.iter().zip(episodes) {
             let failed = ep.outcome != humanflow::control::sim::Outcome::GoalReached;
-            if !(draw.all || draw.indices.contains(&setup.index) || (draw.failed && failed)) {
+            if !draw.wants(setup.index, indices[0], failed) {
                 continue;
             }
             let img =

@@ -10,6 +10,7 @@
 #   NOISE="0 5" OCCLUSION="no yes" (the tables to run)
 #   POLICY_SAMPLES=1 (comma-separated draws per step, one policy row each: 1 is SPEC §4's policy,
 #   K > 1 the best of K with the brake and escape fallbacks, checked on a constant-velocity human)
+#   IN_THE_WAY=no (yes: only episodes in which the person is in the way, `fly --in-the-way`)
 set -euo pipefail
 policy_flags=(); IFS=, read -ra policies <<< "$1"
 for p in "${policies[@]}"; do policy_flags+=(--policy "$p"); done
@@ -20,14 +21,15 @@ episodes=${EPISODES:-50}
 seed=${SEED:-1}
 buffer=${BODY_BUFFER:-0}
 policy_samples=${POLICY_SAMPLES:-1}
+in_the_way=""; [ "${IN_THE_WAY:-no}" = yes ] && in_the_way=--in-the-way
 mkdir -p "$out"
 for noise in ${NOISE:-0 5}; do
   for o in ${OCCLUSION:-no yes}; do
     occ=""; [ "$o" = yes ] && occ=--occlusion
-    # shellcheck disable=SC2086 # $occ is empty or one flag
-    "$bin" fly --planner "$planners" --episodes "$episodes" --seed "$seed" --noise "$noise" $occ \
+    # shellcheck disable=SC2086 # $occ and $in_the_way are empty or one flag
+    "$bin" fly --planner "$planners" --episodes "$episodes" --seed "$seed" --noise "$noise" $occ $in_the_way \
       --body-buffer "$buffer" --policy-samples "$policy_samples" \
       --data "$data" --room "$data/scenes/room_scan1.pcd" --room "$data/scenes/room_scan2.pcd" \
-      "${policy_flags[@]}" --draw 0,failed -o "$out" | tee -a "$out/tables.log"
+      "${policy_flags[@]}" --draw first,failed -o "$out" | tee -a "$out/tables.log"
   done
 done
