@@ -91,10 +91,10 @@ impl EpisodeSetup {
         &self.human[k.min(self.human.len() - 1)]
     }
 
-    /// The same episode (scene, start, goal, step budget) with the human, as it is and as the
+    /// The same episode (clip, scene, start, goal) with the human, as it is and as the
     /// planner observes it, lifted [`OUT_OF_REACH`] metres up: what a planner flies when nobody
-    /// is in the way. Its time-to-goal is the reference the planners among people are measured
-    /// against (they can at best come to it).
+    /// is in the way. DC-static's time-to-goal on it is the reference for the time the planners
+    /// among people lose to them (not a lower bound: the MPC's goal cost is not minimum-time).
     pub fn without_human(&self) -> EpisodeSetup {
         let lift = |frames: &[Joints]| -> Vec<Joints> {
             frames

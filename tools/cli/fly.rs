@@ -19,7 +19,8 @@ const PLANNERS: [&str; 7] = [
 pub(crate) struct Args {
     /// Planners, comma-separated (dc-static, dc-cv, reachable, dc-forecast, scenario, policy,
     /// no-human), or `all`; each flies the same episodes. `no-human` is a reference, not a
-    /// planner among people: the MPC with the scene only, the least time-to-goal.
+    /// planner among people: DC-static on the same episodes with the person lifted out of
+    /// reach (the scene stays), the time-to-goal with nobody in the way.
     #[arg(long, default_value = "dc-static")]
     pub(crate) planner: String,
     /// Episodes.
