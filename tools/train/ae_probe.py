@@ -4,12 +4,15 @@ windows, to tell a model that cannot fit (the subset error stays near the valida
 from one that lacks data (the subset error falls far below it).
 
     python tools/train/ae_probe.py --data TRAIN_SHARDS --val-data VAL_SHARDS \
-        [--subset 256] [--steps 1000] [--lr 1e-3] [--mse-only] [--layers N] [--mlp] [--relative]
+        [--subset 256] [--steps 1000] [--lr 1e-3] [--eps 1e-8] [--mse-only] [--layers N] [--mlp]
+        [--relative] [--centre]
 
 The shards are `humanflow make-train-data` output (only their `target` windows are read). The
 model is the `cpu` preset's E and D (SPEC §2, pre-norm), normalised as `train.py` does; the loss
 is train.py's autoencoder loss (position L2 + λ_vel·velocity + λ_bone·bone length) unless
-`--mse-only`. `--mlp` replaces E and D with a one-hidden-layer MLP each, of the same latent size.
+`--mse-only`. `--centre` feeds E its input centred and scaled per feature (the frames beyond
+the window, which the first convolution pads with zeros in metres, included, so this too would
+fold exactly into a bias). `--mlp` replaces E and D with a one-hidden-layer MLP each, of the same latent size.
 Nothing is written: the errors are printed at the start and every 250 steps, and `main`
 returns them as (step, subset mm, validation mm).
 """
@@ -49,14 +52,19 @@ def main(argv=None):
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--warmup", type=int, default=100, help="steps of linear lr warm-up")
+    ap.add_argument("--eps", type=float, default=1e-8, help="AdamW's epsilon")
     ap.add_argument("--mse-only", action="store_true", help="position L2 only")
     ap.add_argument("--layers", type=int, default=None, help="transformer layers of E and D")
     ap.add_argument("--mlp", action="store_true", help="an MLP E and D instead of SPEC §2's")
     ap.add_argument("--relative", action="store_true",
                     help="normalise in the pelvis-relative representation (pelvis; joints minus pelvis)")
+    ap.add_argument("--centre", action="store_true",
+                    help="E's input centred and scaled per feature (padding as the engine pads)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
+    if a.centre and a.mlp:
+        raise SystemExit("--centre pads E's convolution input; the --mlp encoder has none")
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
 
@@ -80,10 +88,21 @@ def main(argv=None):
         enc = FlatAutoencoderPart(48 * 66, tokens, width)
         dec = FlatAutoencoderPart(tokens * width, 48, 66)
     params = list(enc.parameters()) + list(dec.parameters())
-    opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=1e-2)
+    opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=1e-2, eps=a.eps)
+
+    flat = data["target"].reshape(-1, 66).double()
+    mu, sd_in = flat.mean(0).float(), flat.std(0).clamp(min=1e-3).float()
+    if a.centre:
+        enc.down[0].c1.padding = (0,)
+
+    def enc_in(x):
+        if not a.centre:
+            return T.normalise(x, norm)
+        # One zero frame (in metres, as the engine's zero padding) on each side, then centred.
+        return (torch.nn.functional.pad(x, (0, 0, 1, 1)) - mu) / sd_in
 
     def rec(x):
-        return T.denormalise(dec(enc(T.normalise(x, norm))), norm)
+        return T.denormalise(dec(enc(enc_in(x))), norm)
 
     def error_mm(x):
         with torch.no_grad():
