@@ -37,6 +37,20 @@ fn bad_arguments_are_named_errors() {
             "\"16\" is not a count in 1..=256 (each once)",
         ),
         (
+            vec!["fly", "--policy-fallback", "mpc"],
+            "--policy-fallback \"mpc\": only the best-of-K rows have fallbacks",
+        ),
+        (
+            vec![
+                "fly",
+                "--policy-samples",
+                "16",
+                "--policy-fallback",
+                "escape,brake",
+            ],
+            "--policy-fallback \"escape,brake\": \"brake\" is not escape or mpc (each once)",
+        ),
+        (
             vec![
                 "split",
                 "--data",

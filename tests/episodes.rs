@@ -810,12 +810,12 @@ fn the_shipped_policy_flies_best_of_k() {
     assert!(eps[0].path.len() >= 2);
 }
 
-/// A person standing on the line from the start to the goal: best of 16 on the shipped
-/// weights goes round or over them to the goal, flying a fallback where no draw is clear, and
-/// keeps the safety distance; it does not hover in front of them until the time runs out.
-#[test]
-fn best_of_k_gets_past_a_person_standing_in_the_way() {
-    let mut planner = shipped_policy_planner(16).unwrap();
+/// A person standing still on the line from (0, 0, 1.2) to the goal (6, 0, 1.2), flown by
+/// `planner` for up to 10 s with a 0.2 m body buffer: the episode and its settings. Checks
+/// what every safety layer must give there: no planner failure, the goal reached, and every
+/// flown rollout clear of the safety distance plus the buffer (the human stands still, so the
+/// constant-velocity future the layer checks against is exact).
+fn past_a_standing_person(planner: &mut dyn Planner) -> humanflow::control::sim::Episode {
     let model = MavModel::new(MavParams::default());
     let s = SimSettings {
         max_steps: 100,
@@ -831,7 +831,7 @@ fn best_of_k_gets_past_a_person_standing_in_the_way() {
     }
     let human = vec![pose; 60];
     let ep = run_episode(
-        &mut planner,
+        planner,
         &model,
         &human,
         None,
@@ -853,8 +853,6 @@ fn best_of_k_gets_past_a_person_standing_in_the_way() {
         ep.collision,
         ep.path
     );
-    // Every rollout flown was checked clear of the safety distance plus the buffer (the human
-    // stands still, so the constant-velocity future is exact).
     assert!(
         ep.min_distance >= s.margin + s.body_buffer - 1e-9,
         "{}",
@@ -862,12 +860,45 @@ fn best_of_k_gets_past_a_person_standing_in_the_way() {
     );
     assert!(ep.fallback_steps <= ep.planning_seconds.len());
     eprintln!(
-        "goal after {:?} s, {} of {} steps on a fallback, closest {:.2} m",
+        "{}: goal after {:?} s, {} of {} steps on a fallback, closest {:.2} m",
+        planner.name(),
         ep.time_to_goal,
         ep.fallback_steps,
         ep.planning_seconds.len(),
         ep.min_distance
     );
+    ep
+}
+
+/// A person standing on the line from the start to the goal: best of 16 on the shipped
+/// weights goes round or over them to the goal, flying a fallback where no draw is clear, and
+/// keeps the safety distance; it does not hover in front of them until the time runs out.
+#[test]
+fn best_of_k_gets_past_a_person_standing_in_the_way() {
+    let ep = past_a_standing_person(&mut shipped_policy_planner(16).unwrap());
+    assert!(ep.fallback_steps > 0, "no draw was ever refused");
+}
+
+/// With the DC-CV MPC as its first fallback, best of 16 gets past the same standing person,
+/// as safely, and sooner than with the brake and escapes alone (they fly at most 2.5 m/s).
+#[test]
+fn the_mpc_fallback_gets_past_a_standing_person_sooner() {
+    let mut planner = shipped_policy_planner(16).unwrap().with_mpc_fallback();
+    assert!(
+        planner
+            .name()
+            .contains("best of 16 + DC-CV MPC, brake or escape"),
+        "{}",
+        planner.name()
+    );
+    let with_mpc = past_a_standing_person(&mut planner);
+    let escapes = past_a_standing_person(&mut shipped_policy_planner(16).unwrap());
+    assert!(with_mpc.fallback_steps > 0);
+    let (t_mpc, t_esc) = (
+        with_mpc.time_to_goal.unwrap(),
+        escapes.time_to_goal.unwrap(),
+    );
+    assert!(t_mpc < t_esc, "MPC fallback {t_mpc} s, escapes {t_esc} s");
 }
 
 /// The paired time-to-goal compares the episodes that both planners reached the goal in, and

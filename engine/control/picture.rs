@@ -206,6 +206,13 @@ fn draw(
             0.5 * (lo.1 + hi.1)
         };
         let (x0, x1, y0, y1) = (cx - 0.5 * sx, cx + 0.5 * sx, cy - 0.5 * sy, cy + 0.5 * sy);
+        let marks = [project(&ep.start), project(&ep.goal)];
+        let ((x0, x1, y0, y1), corner) = if panel == 0 {
+            legend_view(&pts, &marks, (x0, x1, y0, y1))
+        } else {
+            ((x0, x1, y0, y1), SeriesLabelPosition::UpperRight)
+        };
+        let (sx, sy) = (x1 - x0, y1 - y0);
         let mut chart = ChartBuilder::on(area)
             .caption(
                 if panel == 0 {
@@ -342,32 +349,6 @@ fn draw(
             ("sans-serif", 14),
         )))?;
         if panel == 0 {
-            // The legend goes to the corner where it hides the fewest points of the path, the
-            // start, the goal and the human (it spans about 2/3 of the width, 1/4 of the
-            // height); the scale bar holds the lower left.
-            let (lw, lh) = (0.6 * sx, 0.25 * sy);
-            // The start and the goal weigh as much as 20 points of the path.
-            let hidden = |left: bool, top: bool| {
-                let (ax, ay) = (
-                    if left { x0 } else { x1 - lw },
-                    if top { y1 - lh } else { y0 },
-                );
-                let inside =
-                    |(a, b): &(f64, f64)| *a >= ax && *a <= ax + lw && *b >= ay && *b <= ay + lh;
-                pts.iter().filter(|p| inside(p)).count()
-                    + 20 * [project(&ep.start), project(&ep.goal)]
-                        .iter()
-                        .filter(|p| inside(p))
-                        .count()
-            };
-            let corner = [
-                (false, true, SeriesLabelPosition::UpperRight),
-                (true, true, SeriesLabelPosition::UpperLeft),
-                (false, false, SeriesLabelPosition::LowerRight),
-            ]
-            .into_iter()
-            .min_by_key(|(l, t, _)| hidden(*l, *t))
-            .map_or(SeriesLabelPosition::UpperRight, |c| c.2);
             chart
                 .configure_series_labels()
                 .position(corner)
@@ -381,9 +362,88 @@ fn draw(
     Ok(())
 }
 
+/// A view `(x0, x1, y0, y1)` of the top-down panel: the legend goes to the corner where it
+/// hides the fewest of `pts` (the path and the human) and of `marks` (the start and the goal,
+/// each weighing as much as 20 points); it spans about 3/5 of the width and 1/4 of the height,
+/// and the scale bar holds the lower left. Where every corner would hide something, the view
+/// grows upwards, at the same scale on both axes, until its top quarter is clear of
+/// everything drawn. Returns the view and the corner.
+fn legend_view(
+    pts: &[(f64, f64)],
+    marks: &[(f64, f64)],
+    view: (f64, f64, f64, f64),
+) -> ((f64, f64, f64, f64), SeriesLabelPosition) {
+    let hidden = |(x0, x1, y0, y1): (f64, f64, f64, f64), left: bool, top: bool| {
+        let (lw, lh) = (0.6 * (x1 - x0), 0.25 * (y1 - y0));
+        let (ax, ay) = (
+            if left { x0 } else { x1 - lw },
+            if top { y1 - lh } else { y0 },
+        );
+        let inside = |(a, b): &&(f64, f64)| *a >= ax && *a <= ax + lw && *b >= ay && *b <= ay + lh;
+        pts.iter().filter(inside).count() + 20 * marks.iter().filter(inside).count()
+    };
+    let corners = [(false, true), (true, true), (false, false)];
+    let best = |v| {
+        corners
+            .iter()
+            .enumerate()
+            .min_by_key(|(_, &(l, t))| hidden(v, l, t))
+            .map_or((0, 0), |(i, &(l, t))| (i, hidden(v, l, t)))
+    };
+    let (x0, x1, y0, y1) = view;
+    let mut v = view;
+    if best(v).1 > 0 {
+        let top = pts.iter().chain(marks).map(|p| p.1).fold(y0, f64::max);
+        let (sx, sy) = (x1 - x0, y1 - y0);
+        let grown = ((top + 0.1 - y0) / 0.75).max(sy);
+        let (cx, gx) = (0.5 * (x0 + x1), sx * grown / sy);
+        v = (cx - 0.5 * gx, cx + 0.5 * gx, y0, y0 + grown);
+    }
+    let corner = match best(v).0 {
+        1 => SeriesLabelPosition::UpperLeft,
+        2 => SeriesLabelPosition::LowerRight,
+        _ => SeriesLabelPosition::UpperRight,
+    };
+    (v, corner)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_legend_takes_a_clear_corner_or_the_view_grows_to_make_one() {
+        let count_hidden = |(x0, x1, y0, y1): (f64, f64, f64, f64),
+                            c: &SeriesLabelPosition,
+                            pts: &[(f64, f64)]| {
+            let (lw, lh) = (0.6 * (x1 - x0), 0.25 * (y1 - y0));
+            let (ax, ay) = match c {
+                SeriesLabelPosition::UpperLeft => (x0, y1 - lh),
+                SeriesLabelPosition::LowerRight => (x1 - lw, y0),
+                _ => (x1 - lw, y1 - lh),
+            };
+            pts.iter()
+                .filter(|(a, b)| *a >= ax && *a <= ax + lw && *b >= ay && *b <= ay + lh)
+                .count()
+        };
+        let view = (0.0, 10.0, 0.0, 10.0);
+        // A clear upper left: taken, the view unchanged.
+        let path = [(9.0, 9.0), (9.0, 1.0), (5.0, 5.0)];
+        let (v, c) = legend_view(&path, &[(9.0, 9.0), (5.0, 5.0)], view);
+        assert_eq!(v, view);
+        assert!(matches!(c, SeriesLabelPosition::UpperLeft));
+        // The start at the upper left, the goal at the upper right, the path down the lower
+        // right: every corner hides something, so the view grows upwards at the same aspect
+        // and the legend hides nothing.
+        let path = [(1.0, 9.0), (9.0, 1.0), (9.0, 5.0)];
+        let marks = [(1.0, 9.0), (9.0, 9.5)];
+        let (v, c) = legend_view(&path, &marks, view);
+        assert!(v.3 > view.3 && v.2 == view.2, "{v:?}");
+        assert!(((v.1 - v.0) / (v.3 - v.2) - 1.0).abs() < 1e-12, "{v:?}");
+        let all: Vec<_> = path.iter().chain(&marks).copied().collect();
+        assert_eq!(count_hidden(v, &c, &all), 0, "{v:?}");
+        assert!(count_hidden(view, &c, &all) > 0);
+    }
 
     #[test]
     fn time_labels_of_a_still_human_stack_instead_of_overprinting() {

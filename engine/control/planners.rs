@@ -144,7 +144,9 @@ impl Planner for ForecastPlanner {
 /// the human (its last observed pose moving on at constant velocity) and of the scene, nearest
 /// the goal. Where no draw is clear, it flies a fallback: a brake to hover
 /// ([`brake_sequence`]) or an escape manoeuvre ([`escape_velocities`]), the clear one nearest
-/// the goal, else the candidate that falls least short of the clearances.
+/// the goal, else the candidate that falls least short of the clearances. The fallbacks are
+/// built and checked only on the steps where no draw is clear;
+/// [`PolicyPlanner::with_mpc_fallback`] adds the DC-CV MPC's plan before them.
 pub struct PolicyPlanner {
     gpu: Gpu,
     encoders: PolicyEncoders,
@@ -156,6 +158,10 @@ pub struct PolicyPlanner {
     /// With [`PolicyConditioning::PastJoints`], the z tokens' count and width.
     past_joints: Option<(usize, usize)>,
     samples: usize,
+    /// With [`PolicyPlanner::with_mpc_fallback`], the DC-CV MPC tried first where no draw is
+    /// clear, and the call it last planned at (its warm start is kept only from one step to
+    /// the next).
+    mpc: Option<(DcPlanner, u64)>,
 }
 
 /// The clearances a safety layer keeps: from the human's body and from the scene, metres.
@@ -351,11 +357,31 @@ impl PolicyPlanner {
             past_joints: (p.config().conditioning == PolicyConditioning::PastJoints)
                 .then(|| (p.config().latent_tokens, p.config().latent_dim)),
             samples,
+            mpc: None,
         })
+    }
+
+    /// The same planner with one more fallback, tried where none of the draws is clear and
+    /// listed before the brake and the escapes: the DC MPC on the constant-velocity human
+    /// ([`DcBaseline::ConstantVelocity`], the human the draws are checked against), with the
+    /// same clearances. Its plan is checked like every other candidate; where its solve
+    /// fails, the other fallbacks remain. A no-op with one draw (no safety layer).
+    pub fn with_mpc_fallback(mut self) -> Self {
+        self.mpc = Some((DcPlanner::new(DcBaseline::ConstantVelocity), 0));
+        self
     }
 }
 
 impl Planner for PolicyPlanner {
+    fn reset(&mut self) {
+        // Only the MPC fallback's warm start: the draws' seeds go on counting across
+        // episodes, as they always have.
+        if let Some((dc, last)) = &mut self.mpc {
+            dc.reset();
+            *last = 0;
+        }
+    }
+
     fn name(&self) -> String {
         let base = if self.human_position {
             "HumanFlow policy (flow matching, told where the human is)"
@@ -365,8 +391,13 @@ impl Planner for PolicyPlanner {
             "HumanFlow policy (flow matching)"
         };
         if self.samples > 1 {
+            let fallbacks = if self.mpc.is_some() {
+                "DC-CV MPC, brake or escape"
+            } else {
+                "brake or escape"
+            };
             format!(
-                "{base}, best of {} + brake or escape, checked on a constant-velocity human",
+                "{base}, best of {} + {fallbacks}, checked on a constant-velocity human",
                 self.samples
             )
         } else {
@@ -418,14 +449,6 @@ impl Planner for PolicyPlanner {
                     .collect()
             })
             .collect();
-        if k > 1 {
-            // The fallbacks a safety layer keeps, where no draw is clear: brake to a hover, or
-            // one of the escape manoeuvres round or over the person.
-            plans.push(brake_sequence(model, &x, s.horizon));
-            for v in escape_velocities([x[0], x[1], x[2]], input.goal) {
-                plans.push(steer_sequence(model, &x, s.horizon, v));
-            }
-        }
         let future = constant_velocity_future(input.observed, s.horizon);
         let chosen = if k == 1 || future.is_empty() {
             0
@@ -435,10 +458,28 @@ impl Planner for PolicyPlanner {
                 scene: s.scene_margin + s.scene_buffer,
             };
             let esdf = input.scene.map(|sc| &sc.esdf);
-            let checks: Vec<SampleCheck> = plans
-                .iter()
-                .map(|p| check_sample(model, &x, p, &future, input.goal, esdf, clear))
-                .collect();
+            let check =
+                |p: &Vec<[f64; 3]>| check_sample(model, &x, p, &future, input.goal, esdf, clear);
+            let mut checks: Vec<SampleCheck> = plans.iter().map(check).collect();
+            if !checks.iter().any(SampleCheck::is_clear) {
+                // The fallbacks a safety layer keeps, where no draw is clear: the DC-CV MPC
+                // (with_mpc_fallback), a brake to a hover, or one of the escape manoeuvres
+                // round or over the person.
+                if let Some((dc, last)) = &mut self.mpc {
+                    if *last + 1 != self.calls {
+                        dc.reset();
+                    }
+                    *last = self.calls;
+                    if let Ok(plan) = dc.plan(input, model, s) {
+                        plans.push(plan.controls);
+                    }
+                }
+                plans.push(brake_sequence(model, &x, s.horizon));
+                for v in escape_velocities([x[0], x[1], x[2]], input.goal) {
+                    plans.push(steer_sequence(model, &x, s.horizon, v));
+                }
+                checks.extend(plans[k..].iter().map(check));
+            }
             select_sample(&checks, k).unwrap_or(0)
         };
         Ok(Plan {

@@ -75,6 +75,11 @@ pub(crate) struct Args {
     /// (`best of K`; the table counts the steps flown on these fallbacks).
     #[arg(long, default_value = "1")]
     pub(crate) policy_samples: String,
+    /// The fallbacks of the best-of-K rows, comma-separated, one row each: `escape` (a brake
+    /// to hover or an escape manoeuvre), `mpc` (the DC MPC on the constant-velocity human
+    /// first, then those).
+    #[arg(long, default_value = "escape")]
+    pub(crate) policy_fallback: String,
     /// Keep only episodes in which the person is in the way: drawn as usual (index 0, 1, …),
     /// each kept where the flight that ignores the person (DC-static with the scene only)
     /// would pass within the planners' clearance (0.5 m + --body-buffer) of them, until
@@ -211,6 +216,27 @@ pub(crate) fn run(a: Args) -> CliResult {
             }
         }
     }
+    let mut policy_fallback: Vec<&str> = Vec::new();
+    for part in a.policy_fallback.split(',').map(str::trim) {
+        match part {
+            "escape" | "mpc" if !policy_fallback.contains(&part) => policy_fallback.push(part),
+            _ => {
+                return Err(format!(
+                    "--policy-fallback {:?}: {part:?} is not escape or mpc (each once)",
+                    a.policy_fallback
+                )
+                .into())
+            }
+        }
+    }
+    if policy_fallback != ["escape"] && !policy_samples.iter().any(|&k| k > 1) {
+        return Err(format!(
+            "--policy-fallback {:?}: only the best-of-K rows have fallbacks; add a count above 1 \
+             to --policy-samples (now {:?})",
+            a.policy_fallback, a.policy_samples
+        )
+        .into());
+    }
     if !(0.0..=1.0).contains(&a.p_room) {
         return Err(format!("--p-room {}: a probability is in 0..=1", a.p_room).into());
     }
@@ -306,7 +332,8 @@ pub(crate) fn run(a: Args) -> CliResult {
         .map(|wf| weights_mean_pose(wf, &a.weights))
         .transpose()?;
     // One row per planner, and per policy file and draw count for `policy`.
-    let mut runs: Vec<(String, &str, Option<&std::path::PathBuf>, usize)> = Vec::new();
+    // (label, planner, policy file, draws, MPC fallback)
+    let mut runs: Vec<(String, &str, Option<&std::path::PathBuf>, usize, bool)> = Vec::new();
     for kind in &planners {
         if *kind == "policy" {
             for (i, f) in a.policy.iter().enumerate() {
@@ -316,19 +343,29 @@ pub(crate) fn run(a: Args) -> CliResult {
                     } else {
                         format!("policy{}", i + 1)
                     };
-                    if k > 1 {
-                        label += &format!("-best{k}");
+                    if k == 1 {
+                        runs.push((label, kind, Some(f), k, false));
+                        continue;
                     }
-                    runs.push((label, kind, Some(f), k));
+                    label += &format!("-best{k}");
+                    for fb in &policy_fallback {
+                        let mpc = *fb == "mpc";
+                        let label = if mpc {
+                            format!("{label}-mpc")
+                        } else {
+                            label.clone()
+                        };
+                        runs.push((label, kind, Some(f), k, mpc));
+                    }
                 }
             }
         } else {
-            runs.push((kind.to_string(), kind, None, 1));
+            runs.push((kind.to_string(), kind, None, 1, false));
         }
     }
     let mut rows = Vec::new();
     let mut flown = Vec::new();
-    for (name, kind, policy_file, draws) in &runs {
+    for (name, kind, policy_file, draws, mpc_fallback) in &runs {
         let mut p: Box<dyn Planner> = match *kind {
             "dc-static" => Box::new(DcPlanner::new(DcBaseline::Static)),
             "dc-cv" => Box::new(DcPlanner::new(DcBaseline::ConstantVelocity)),
@@ -359,14 +396,19 @@ pub(crate) fn run(a: Args) -> CliResult {
                 )?;
                 let policy = humanflow::HumanFlow::load(&gpu, &load_weights(file)?)
                     .map_err(|e| format!("--policy {}: {e}", file.display()))?;
-                Box::new(PolicyPlanner::best_of(
+                let planner = PolicyPlanner::best_of(
                     gpu,
                     &motion,
                     &policy,
                     mean.expect("loaded"),
                     a.seed,
                     *draws,
-                )?)
+                )?;
+                Box::new(if *mpc_fallback {
+                    planner.with_mpc_fallback()
+                } else {
+                    planner
+                })
             }
         };
         let bar = progress::Progress::new(setups.len() as u64, &format!("{name}: episodes"));
@@ -442,6 +484,9 @@ pub(crate) fn run(a: Args) -> CliResult {
             let k: Vec<String> = policy_samples.iter().map(|k| k.to_string()).collect();
             stem += &format!("-k{}", k.join("+"));
         }
+        if policy_fallback != ["escape"] && policy_samples.iter().any(|&k| k > 1) {
+            stem += &format!("-fb{}", policy_fallback.join("+"));
+        }
     }
     let json = serde_json::json!({
         "command": provenance::command(),
@@ -461,6 +506,7 @@ pub(crate) fn run(a: Args) -> CliResult {
         "p_room": a.p_room,
         "samples": a.samples,
         "policy_samples": planners.contains(&"policy").then_some(&policy_samples),
+        "policy_fallback": planners.contains(&"policy").then_some(&policy_fallback),
         "weights": needs_motion.then(|| provenance::weights(&a.weights)),
         "policy": planners.contains(&"policy").then(|| a.policy.iter().map(|f| provenance::weights(f)).collect::<Vec<_>>()),
         "data": a.data.display().to_string(),
