@@ -5,14 +5,16 @@ from one that lacks data (the subset error falls far below it).
 
     python tools/train/ae_probe.py --data TRAIN_SHARDS --val-data VAL_SHARDS \
         [--subset 256] [--steps 1000] [--lr 1e-3] [--eps 1e-8] [--mse-only] [--layers N] [--mlp]
-        [--relative] [--centre]
+        [--relative] [--centre] [--final-norm]
 
 The shards are `humanflow make-train-data` output (only their `target` windows are read). The
 model is the `cpu` preset's E and D (SPEC §2, pre-norm), normalised as `train.py` does; the loss
 is train.py's autoencoder loss (position L2 + λ_vel·velocity + λ_bone·bone length) unless
 `--mse-only`. `--centre` feeds E its input centred and scaled per feature (the frames beyond
 the window, which the first convolution pads with zeros in metres, included, so this too would
-fold exactly into a bias). `--mlp` replaces E and D with a one-hidden-layer MLP each, of the same latent size.
+fold exactly into a bias). `--final-norm` ends E's and D's pre-norm transformers with a LayerNorm
+(PyTorch's `TransformerEncoder(norm=…)`; not in SPEC §2 nor the engine: a probe of whether it
+would be worth an architecture decision). `--mlp` replaces E and D with a one-hidden-layer MLP each, of the same latent size.
 Nothing is written: the errors are printed at the start and every 250 steps, and `main`
 returns them as (step, subset mm, validation mm).
 """
@@ -60,6 +62,8 @@ def main(argv=None):
                     help="normalise in the pelvis-relative representation (pelvis; joints minus pelvis)")
     ap.add_argument("--centre", action="store_true",
                     help="E's input centred and scaled per feature (padding as the engine pads)")
+    ap.add_argument("--final-norm", action="store_true",
+                    help="a LayerNorm after E's and D's last transformer layer (not in the engine)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
@@ -87,6 +91,11 @@ def main(argv=None):
         tokens, width = cfg["motion"]["latent_tokens"], cfg["motion"]["latent_dim"]
         enc = FlatAutoencoderPart(48 * 66, tokens, width)
         dec = FlatAutoencoderPart(tokens * width, 48, 66)
+    if a.final_norm:
+        if a.mlp:
+            raise SystemExit("--final-norm needs the transformer E and D, not --mlp")
+        for part in (enc, dec):
+            part.tf.norm = torch.nn.LayerNorm(cfg["motion"]["latent_dim"])
     params = list(enc.parameters()) + list(dec.parameters())
     opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=1e-2, eps=a.eps)
 

@@ -59,8 +59,8 @@ def main():
           f"{probe[0][1]:.1f} → {probe[-1][1]:.1f} mm")
     probe = ae_probe.main(["--data", shards, "--val-data", shards, "--subset", "8", "--steps", "30",
                            "--warmup", "3", "--batch", "8", "--layers", "1", "--threads", "2", "--centre",
-                           "--eps", "1e-12"])
-    check("the probe with centred inputs runs and its subset error falls", probe[-1][1] < 0.7 * probe[0][1],
+                           "--eps", "1e-12", "--final-norm"])
+    check("the probe with centred inputs and a final LayerNorm runs and its subset error falls", probe[-1][1] < 0.7 * probe[0][1],
           f"{probe[0][1]:.1f} → {probe[-1][1]:.1f} mm")
     run = os.path.join(out, "run")
     common = ["--data", shards, "--run-dir", run, "--preset", "tiny", "--batch", "16", "--log-every", "5",
