@@ -159,9 +159,8 @@ pub struct PolicyPlanner {
     past_joints: Option<(usize, usize)>,
     samples: usize,
     /// With [`PolicyPlanner::with_mpc_fallback`], the DC-CV MPC tried first where no draw is
-    /// clear, and the call it last planned at (its warm start is kept only from one step to
-    /// the next).
-    mpc: Option<(DcPlanner, u64)>,
+    /// clear (its warm start is kept only from one such step to the next).
+    mpc: Option<DcPlanner>,
 }
 
 /// The clearances a safety layer keeps: from the human's body and from the scene, metres.
@@ -367,7 +366,7 @@ impl PolicyPlanner {
     /// same clearances. Its plan is checked like every other candidate; where its solve
     /// fails, the other fallbacks remain. A no-op with one draw (no safety layer).
     pub fn with_mpc_fallback(mut self) -> Self {
-        self.mpc = Some((DcPlanner::new(DcBaseline::ConstantVelocity), 0));
+        self.mpc = Some(DcPlanner::new(DcBaseline::ConstantVelocity));
         self
     }
 }
@@ -376,9 +375,8 @@ impl Planner for PolicyPlanner {
     fn reset(&mut self) {
         // Only the MPC fallback's warm start: the draws' seeds go on counting across
         // episodes, as they always have.
-        if let Some((dc, last)) = &mut self.mpc {
+        if let Some(dc) = &mut self.mpc {
             dc.reset();
-            *last = 0;
         }
     }
 
@@ -450,6 +448,7 @@ impl Planner for PolicyPlanner {
             })
             .collect();
         let future = constant_velocity_future(input.observed, s.horizon);
+        let mut mpc_planned = false;
         let chosen = if k == 1 || future.is_empty() {
             0
         } else {
@@ -465,11 +464,8 @@ impl Planner for PolicyPlanner {
                 // The fallbacks a safety layer keeps, where no draw is clear: the DC-CV MPC
                 // (with_mpc_fallback), a brake to a hover, or one of the escape manoeuvres
                 // round or over the person.
-                if let Some((dc, last)) = &mut self.mpc {
-                    if *last + 1 != self.calls {
-                        dc.reset();
-                    }
-                    *last = self.calls;
+                if let Some(dc) = &mut self.mpc {
+                    mpc_planned = true;
                     if let Ok(plan) = dc.plan(input, model, s) {
                         plans.push(plan.controls);
                     }
@@ -482,6 +478,13 @@ impl Planner for PolicyPlanner {
             }
             select_sample(&checks, k).unwrap_or(0)
         };
+        if !mpc_planned {
+            // The MPC's warm start is its previous step's plan, so it lasts only while it plans
+            // at every step.
+            if let Some(dc) = &mut self.mpc {
+                dc.reset();
+            }
+        }
         Ok(Plan {
             fallback: chosen >= k,
             controls: plans.swap_remove(chosen),

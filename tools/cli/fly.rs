@@ -484,7 +484,8 @@ pub(crate) fn run(a: Args) -> CliResult {
             let k: Vec<String> = policy_samples.iter().map(|k| k.to_string()).collect();
             stem += &format!("-k{}", k.join("+"));
         }
-        if policy_fallback != ["escape"] && policy_samples.iter().any(|&k| k > 1) {
+        // (Checked above: a fallback other than escape comes with a best-of-K row.)
+        if policy_fallback != ["escape"] {
             stem += &format!("-fb{}", policy_fallback.join("+"));
         }
     }

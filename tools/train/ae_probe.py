@@ -14,7 +14,8 @@ is train.py's autoencoder loss (position L2 + λ_vel·velocity + λ_bone·bone l
 the window, which the first convolution pads with zeros in metres, included, so this too would
 fold exactly into a bias). `--final-norm` ends E's and D's pre-norm transformers with a LayerNorm
 (PyTorch's `TransformerEncoder(norm=…)`; not in SPEC §2 nor the engine: a probe of whether it
-would be worth an architecture decision). `--mlp` replaces E and D with a one-hidden-layer MLP each, of the same latent size.
+would be worth an architecture decision). `--mlp` replaces E and D with a one-hidden-layer MLP
+each, of the same latent size.
 Nothing is written: the errors are printed at the start and every 250 steps, and `main`
 returns them as (step, subset mm, validation mm).
 """
@@ -67,8 +68,8 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
-    if a.centre and a.mlp:
-        raise SystemExit("--centre pads E's convolution input; the --mlp encoder has none")
+    if a.mlp and (a.centre or a.final_norm):
+        raise SystemExit("--centre and --final-norm need the convolution and transformer E and D, not --mlp")
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
 
@@ -92,16 +93,14 @@ def main(argv=None):
         enc = FlatAutoencoderPart(48 * 66, tokens, width)
         dec = FlatAutoencoderPart(tokens * width, 48, 66)
     if a.final_norm:
-        if a.mlp:
-            raise SystemExit("--final-norm needs the transformer E and D, not --mlp")
         for part in (enc, dec):
             part.tf.norm = torch.nn.LayerNorm(cfg["motion"]["latent_dim"])
     params = list(enc.parameters()) + list(dec.parameters())
     opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=1e-2, eps=a.eps)
 
-    flat = data["target"].reshape(-1, 66).double()
-    mu, sd_in = flat.mean(0).float(), flat.std(0).clamp(min=1e-3).float()
     if a.centre:
+        flat = data["target"].reshape(-1, 66).double()
+        mu, sd_in = flat.mean(0).float(), flat.std(0).clamp(min=1e-3).float()
         enc.down[0].c1.padding = (0,)
 
     def enc_in(x):
