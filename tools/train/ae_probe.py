@@ -5,7 +5,8 @@ from one that lacks data (the subset error falls far below it).
 
     python tools/train/ae_probe.py --data TRAIN_SHARDS --val-data VAL_SHARDS \
         [--subset 256] [--steps 1000] [--lr 1e-3] [--eps 1e-8] [--mse-only] [--layers N] [--mlp]
-        [--relative] [--centre] [--final-norm]
+        [--relative] [--centre] [--final-norm] [--pose-only [--offset]] [--pose-first N] [--pose-loss]
+        [--zero-init]
 
 The shards are `humanflow make-train-data` output (only their `target` windows are read). The
 model is the `cpu` preset's E and D (SPEC §2, pre-norm), normalised as `train.py` does; the loss
@@ -15,9 +16,22 @@ the window, which the first convolution pads with zeros in metres, included, so 
 fold exactly into a bias). `--final-norm` ends E's and D's pre-norm transformers with a LayerNorm
 (PyTorch's `TransformerEncoder(norm=…)`; not in SPEC §2 nor the engine: a probe of whether it
 would be worth an architecture decision). `--mlp` replaces E and D with a one-hidden-layer MLP
-each, of the same latent size.
-Nothing is written: the errors are printed at the start and every 250 steps, and `main`
-returns them as (step, subset mm, validation mm).
+each, of the same latent size. `--layers 0` leaves the transformers out (convolutions only).
+
+To tell the trajectory from the pose: `--pose-only` moves every frame's pelvis to x = y = 0
+(its height kept) in all the windows, so the autoencoder sees the pose without the trajectory;
+with `--offset`, each window is then moved by one constant random horizontal offset (the
+training windows' pelvis spread per axis), a trajectory with no motion in it. `--pose-loss`
+trains on the pelvis-relative joints only (the pelvis itself is left free). `--pose-first N` is
+a curriculum: the first N steps on the subset's windows without their trajectory, then on the
+windows as they are (the normalisation is the windows' own throughout). `--zero-init`
+zeroes the output projections of every transformer layer's two residual branches, so that E and
+D start as their convolutions alone (an initialisation, no change to the modules).
+Two references are printed first: the error of the true pelvis with the training windows' mean
+pose, and with each window's own time-averaged pose.
+Nothing is written: the errors (mean joint error, and apart: the pelvis's, and the other joints'
+relative to the pelvis) are printed at the start and every 250 steps, and `main` returns them as
+(step, subset mm, validation mm).
 """
 import argparse
 import math
@@ -46,6 +60,32 @@ class FlatAutoencoderPart(torch.nn.Module):
         return self.net(x.reshape(x.shape[0], -1)).reshape(x.shape[0], self.tokens, self.width)
 
 
+def without_trajectory(target, offset_spread=None, seed=0):
+    """Windows `[N, 48·66]` (or `[N, 48, 66]`) with every frame's pelvis moved to x = y = 0, its
+    height kept; with `offset_spread` (`[3]`, metres), then each window moved by one constant
+    offset drawn from N(0, spread²) per axis."""
+    j = target.reshape(-1, 48, 22, 3)
+    pelvis = j[:, :, :1] * torch.tensor([1.0, 1.0, 0.0])
+    j = j - pelvis
+    if offset_spread is not None:
+        g = torch.Generator().manual_seed(seed)
+        j = j + torch.randn(j.shape[0], 1, 1, 3, generator=g) * offset_spread
+    return j.reshape(target.shape)
+
+
+def pose_reference_mm(windows, train=None):
+    """Mean joint error (mm) of two references that know the true pelvis: the mean pelvis-relative
+    pose of `train` (`[N, 48, 22, 3]`) at every frame, or, without it, each window's own
+    pelvis-relative pose averaged over its frames."""
+    j = windows.reshape(-1, 48, 22, 3)
+    rel = j - j[:, :, :1]
+    if train is None:
+        pose = rel.mean(dim=1, keepdim=True)
+    else:
+        pose = (train - train[:, :, :1]).mean(dim=(0, 1))
+    return 1000 * (j[:, :, :1] + pose - j).norm(dim=-1).mean().item()
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", required=True)
@@ -65,29 +105,66 @@ def main(argv=None):
                     help="E's input centred and scaled per feature (padding as the engine pads)")
     ap.add_argument("--final-norm", action="store_true",
                     help="a LayerNorm after E's and D's last transformer layer (not in the engine)")
+    ap.add_argument("--pose-only", action="store_true",
+                    help="every frame's pelvis moved to x = y = 0: the pose without the trajectory")
+    ap.add_argument("--offset", action="store_true",
+                    help="with --pose-only: one constant random horizontal offset per window")
+    ap.add_argument("--pose-first", type=int, default=0, metavar="N",
+                    help="a curriculum: the first N steps on the subset's windows without their trajectory")
+    ap.add_argument("--pose-loss", action="store_true",
+                    help="loss on the pelvis-relative joints only")
+    ap.add_argument("--zero-init", action="store_true",
+                    help="zero the residual branches' output projections of the transformer layers")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
-    if a.mlp and (a.centre or a.final_norm):
-        raise SystemExit("--centre and --final-norm need the convolution and transformer E and D, not --mlp")
+    if a.mlp and (a.centre or a.final_norm or a.zero_init or a.layers is not None):
+        raise SystemExit("--centre, --final-norm, --zero-init and --layers need the convolution and "
+                         "transformer E and D, not --mlp")
+    if a.layers is not None and a.layers < 0:
+        raise SystemExit(f"--layers {a.layers}: give 0 or more transformer layers")
+    if a.layers == 0 and (a.final_norm or a.zero_init):
+        raise SystemExit("--final-norm and --zero-init need transformer layers, not --layers 0")
+    if a.pose_loss and a.mse_only:
+        raise SystemExit("--pose-loss and --mse-only each choose the loss; give one")
+    if a.pose_first and a.pose_only:
+        raise SystemExit("--pose-first trains on the trajectory after N steps; --pose-only never does")
+    if not 0 <= a.pose_first < a.steps:
+        raise SystemExit(f"--pose-first {a.pose_first}: give 0 or more steps, fewer than --steps {a.steps}")
+    if a.offset and not a.pose_only:
+        raise SystemExit("--offset moves the windows of --pose-only; give both")
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
 
     data = T.load_shards(a.data)
-    train = data["target"].reshape(-1, 48, 66)
     val = T.load_shards(a.val_data)["target"].reshape(-1, 48, 66)
+    if a.pose_only:
+        spread = data["target"].reshape(-1, 22, 3)[:, 0].std(0) * torch.tensor([1.0, 1.0, 0.0])
+        data = dict(data, target=without_trajectory(data["target"], spread if a.offset else None, a.seed))
+        val = without_trajectory(val, spread if a.offset else None, a.seed + 1)
+    train = data["target"].reshape(-1, 48, 66)
     if a.subset > len(train):
         raise SystemExit(f"--subset {a.subset}: {a.data} holds only {len(train)} windows")
     g = torch.Generator().manual_seed(a.seed)
     sub = train[torch.randperm(len(train), generator=g)[:a.subset]]
+    sub_pose = without_trajectory(sub) if a.pose_first else sub
     norm = T.norm_stats(data, relative=a.relative)
 
     cfg = T.presets()["cpu"]
     if a.layers is not None:
         for part in ("encoder", "decoder"):
-            cfg["motion"][part]["transformer"]["layers"] = a.layers
+            # PyTorch's TransformerEncoder needs a layer; --layers 0 replaces it below.
+            cfg["motion"][part]["transformer"]["layers"] = max(1, a.layers)
     model = HumanFlow(cfg)
     enc, dec = model.encoder, model.decoder
+    for part in (enc, dec):
+        if a.layers == 0:
+            part.tf = torch.nn.Identity()
+        elif a.zero_init:
+            for layer in part.tf.layers:
+                for lin in (layer.self_attn.out_proj, layer.linear2):
+                    torch.nn.init.zeros_(lin.weight)
+                    torch.nn.init.zeros_(lin.bias)
     if a.mlp:
         tokens, width = cfg["motion"]["latent_tokens"], cfg["motion"]["latent_dim"]
         enc = FlatAutoencoderPart(48 * 66, tokens, width)
@@ -115,27 +192,36 @@ def main(argv=None):
     def error_mm(x):
         with torch.no_grad():
             enc.eval(), dec.eval()
-            e = (rec(x) - x).reshape(-1, 48, 22, 3).norm(dim=-1).mean().item()
+            d = (rec(x) - x).reshape(-1, 48, 22, 3)
             enc.train(), dec.train()
-        return 1000 * e
+        return [1000 * e.item() for e in (d.norm(dim=-1).mean(), d[:, :, 0].norm(dim=-1).mean(),
+                                         (d[:, :, 1:] - d[:, :, :1]).norm(dim=-1).mean())]
 
+    print("references on the validation windows, with the true pelvis: the training windows' mean pose "
+          f"{pose_reference_mm(val, train.reshape(-1, 48, 22, 3)):.1f} mm, each window's own time-averaged "
+          f"pose {pose_reference_mm(val):.1f} mm", flush=True)
     t0 = time.time()
     out = []
 
     def report(step, loss):
-        out.append((step, error_mm(sub), error_mm(val)))
-        print(f"step {step}: loss {loss:.6f}, mean joint error on the {a.subset} windows "
-              f"{out[-1][1]:.1f} mm, on {len(val)} validation windows {out[-1][2]:.1f} mm "
-              f"({time.time() - t0:.0f} s)", flush=True)
+        (s, s_pelvis, s_pose), (v, v_pelvis, v_pose) = error_mm(sub), error_mm(val)
+        out.append((step, s, v))
+        print(f"step {step}: loss {loss:.6f}, mean joint error on the {a.subset} windows {s:.1f} mm "
+              f"(pelvis {s_pelvis:.1f}, pose {s_pose:.1f}), on {len(val)} validation windows {v:.1f} mm "
+              f"(pelvis {v_pelvis:.1f}, pose {v_pose:.1f}) ({time.time() - t0:.0f} s)", flush=True)
 
     report(0, float("nan"))
     for step in range(1, a.steps + 1):
         lr = a.lr * min(1.0, step / max(1, a.warmup)) * 0.5 * (1 + math.cos(math.pi * step / a.steps))
         for group in opt.param_groups:
             group["lr"] = lr
-        x = sub[torch.randint(0, len(sub), (a.batch,), generator=g)]
+        x = (sub_pose if step <= a.pose_first else sub)[torch.randint(0, len(sub), (a.batch,), generator=g)]
         y = rec(x)
-        loss, _ = T.ae_loss(y, x, 0.0, 0.0) if a.mse_only else T.ae_loss(y, x)
+        if a.pose_loss:
+            d = (y - x).reshape(-1, 48, 22, 3)
+            loss = (d[:, :, 1:] - d[:, :, :1]).pow(2).mean()
+        else:
+            loss, _ = T.ae_loss(y, x, 0.0, 0.0) if a.mse_only else T.ae_loss(y, x)
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, 5.0)

@@ -57,11 +57,34 @@ def main():
                            "--warmup", "3", "--batch", "8", "--layers", "1", "--threads", "2"])
     check("the autoencoder probe runs and its subset error falls", probe[-1][1] < 0.7 * probe[0][1],
           f"{probe[0][1]:.1f} → {probe[-1][1]:.1f} mm")
+    first = probe
     probe = ae_probe.main(["--data", shards, "--val-data", shards, "--subset", "8", "--steps", "30",
                            "--warmup", "3", "--batch", "8", "--layers", "1", "--threads", "2", "--centre",
                            "--eps", "1e-12", "--final-norm"])
     check("the probe with centred inputs and a final LayerNorm runs and its subset error falls", probe[-1][1] < 0.7 * probe[0][1],
           f"{probe[0][1]:.1f} → {probe[-1][1]:.1f} mm")
+    probe = ae_probe.main(["--data", shards, "--val-data", shards, "--subset", "8", "--steps", "30",
+                           "--warmup", "3", "--batch", "8", "--layers", "1", "--threads", "2", "--pose-only",
+                           "--zero-init"])
+    # Without the trajectory, the untrained decoder's output (near the windows' mean) is already
+    # within the pose's spread of them.
+    check("the probe on windows without their trajectory runs, and starts far nearer them",
+          len(probe) == 2 and probe[0][2] < 0.3 * first[0][2], f"{probe[0][2]:.1f} against {first[0][2]:.1f} mm")
+    probe = ae_probe.main(["--data", shards, "--val-data", shards, "--subset", "8", "--steps", "20",
+                           "--warmup", "3", "--batch", "8", "--layers", "0", "--threads", "2", "--pose-first", "10",
+                           "--pose-loss"])
+    check("the probe's curriculum without transformer layers, on the pose loss, runs", [r[0] for r in probe] == [0, 20],
+          str(probe))
+    moved = ae_probe.without_trajectory(torch.zeros(3, 48 * 66), torch.tensor([1.0, 2.0, 0.0]), seed=4)
+    moved = moved.reshape(3, 48, 22, 3)
+    check("--offset moves every joint of a window by one horizontal offset",
+          (moved - moved[:, :1, :1]).abs().max() == 0 and moved[..., 2].abs().max() == 0
+          and moved[:, 0, 0, :2].abs().min() > 0, str(moved[:, 0, 0]))
+    pose = ae_probe.without_trajectory(torch.arange(2 * 48 * 66, dtype=torch.float32).reshape(2, 48 * 66))
+    pose = pose.reshape(2, 48, 22, 3)
+    check("without_trajectory puts every frame's pelvis at x = y = 0 and keeps its height and the pose",
+          pose[:, :, 0, :2].abs().max() == 0 and pose[0, 5, 0, 2] == 5 * 66 + 2
+          and pose[1, 7, 4, 1] == (48 + 7) * 66 + 13 - ((48 + 7) * 66 + 1), str(pose[1, 7, 4]))
     run = os.path.join(out, "run")
     common = ["--data", shards, "--run-dir", run, "--preset", "tiny", "--batch", "16", "--log-every", "5",
               "--threads", "2", "--lr", "2e-3", "--warmup", "5", "--mean-pose", split_path]
