@@ -6,7 +6,7 @@ from one that lacks data (the subset error falls far below it).
     python tools/train/ae_probe.py --data TRAIN_SHARDS --val-data VAL_SHARDS \
         [--subset 256] [--steps 1000] [--lr 1e-3] [--eps 1e-8] [--mse-only] [--layers N] [--mlp]
         [--relative] [--centre] [--final-norm] [--pose-only [--offset]] [--pose-first N] [--pose-loss]
-        [--zero-init]
+        [--zero-init] [--split-trajectory W]
 
 The shards are `humanflow make-train-data` output (only their `target` windows are read). The
 model is the `cpu` preset's E and D (SPEC §2, pre-norm), normalised as `train.py` does; the loss
@@ -27,6 +27,11 @@ a curriculum: the first N steps on the subset's windows without their trajectory
 windows as they are (the normalisation is the windows' own throughout). `--zero-init`
 zeroes the output projections of every transformer layer's two residual branches, so that E and
 D start as their convolutions alone (an initialisation, no change to the modules).
+`--split-trajectory W` probes an architecture with two paths (not in SPEC §2 nor the engine): E
+and D on the windows without their trajectory, and a convolution-only encoder and decoder of
+width W (SPEC's conv blocks, no transformer) on the pelvis's horizontal path, each trained on
+its own loss (the autoencoder loss on the pose windows; position and velocity L2 on the path);
+the errors are those of the two recombined.
 Two references are printed first: the error of the true pelvis with the training windows' mean
 pose, and with each window's own time-averaged pose.
 Nothing is written: the errors (mean joint error, and apart: the pelvis's, and the other joints'
@@ -43,7 +48,7 @@ import torch
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 sys.path.insert(0, os.path.dirname(__file__))
-from humanflow_ref.model import HumanFlow  # noqa: E402
+from humanflow_ref.model import HumanFlow, MotionDecoder, MotionEncoder  # noqa: E402
 import train as T  # noqa: E402
 
 
@@ -115,6 +120,8 @@ def main(argv=None):
                     help="loss on the pelvis-relative joints only")
     ap.add_argument("--zero-init", action="store_true",
                     help="zero the residual branches' output projections of the transformer layers")
+    ap.add_argument("--split-trajectory", type=int, default=0, metavar="W",
+                    help="two paths: E and D on the pose, a convolution-only path of width W on the pelvis's path")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
@@ -131,6 +138,13 @@ def main(argv=None):
         raise SystemExit("--pose-first trains on the trajectory after N steps; --pose-only never does")
     if not 0 <= a.pose_first < a.steps:
         raise SystemExit(f"--pose-first {a.pose_first}: give 0 or more steps, fewer than --steps {a.steps}")
+    if a.split_trajectory < 0:
+        raise SystemExit(f"--split-trajectory {a.split_trajectory}: give the path's width, 1 or more")
+    if a.split_trajectory and (a.mlp or a.pose_only or a.pose_first or a.pose_loss or a.mse_only
+                               or a.relative or a.centre):
+        raise SystemExit("--split-trajectory trains its own two losses on the windows' own normalisation; "
+                         "it takes none of --mlp, --pose-only, --pose-first, --pose-loss, --mse-only, "
+                         "--relative, --centre")
     if a.offset and not a.pose_only:
         raise SystemExit("--offset moves the windows of --pose-only; give both")
     torch.set_num_threads(a.threads)
@@ -149,6 +163,9 @@ def main(argv=None):
     sub = train[torch.randperm(len(train), generator=g)[:a.subset]]
     sub_pose = without_trajectory(sub) if a.pose_first else sub
     norm = T.norm_stats(data, relative=a.relative)
+    if a.split_trajectory:
+        # E and D see the windows without their trajectory, in those windows' own units.
+        norm = T.norm_stats(dict(data, target=without_trajectory(data["target"])))
 
     cfg = T.presets()["cpu"]
     if a.layers is not None:
@@ -173,6 +190,18 @@ def main(argv=None):
         for part in (enc, dec):
             part.tf.norm = torch.nn.LayerNorm(cfg["motion"]["latent_dim"])
     params = list(enc.parameters()) + list(dec.parameters())
+    if a.split_trajectory:
+        w = a.split_trajectory
+        enc_t = MotionEncoder({"in_features": 2, "down_blocks": cfg["motion"]["encoder"]["down_blocks"],
+                               "transformer": cfg["motion"]["encoder"]["transformer"]}, w)
+        dec_t = MotionDecoder({"out_features": 2, "up_blocks": cfg["motion"]["decoder"]["up_blocks"],
+                               "transformer": cfg["motion"]["decoder"]["transformer"]}, w)
+        enc_t.tf, dec_t.tf = torch.nn.Identity(), torch.nn.Identity()
+        path = train.reshape(-1, 48, 22, 3)[:, :, 0, :2].reshape(-1, 2).double()
+        path_in = path.pow(2).mean(0).sqrt().float()
+        path_mean, path_std = path.mean(0).float(), path.std(0).clamp(min=1e-3).float()
+        params_t = list(enc_t.parameters()) + list(dec_t.parameters())
+        params = params + params_t
     opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=1e-2, eps=a.eps)
 
     if a.centre:
@@ -186,7 +215,18 @@ def main(argv=None):
         # One zero frame (in metres, as the engine's zero padding) on each side, then centred.
         return (torch.nn.functional.pad(x, (0, 0, 1, 1)) - mu) / sd_in
 
+    def split_parts(x):
+        """--split-trajectory: (the pose path's output and target, the path's output and target)."""
+        pose = without_trajectory(x)
+        path = x.reshape(-1, 48, 22, 3)[:, :, 0, :2]
+        return (T.denormalise(dec(enc(enc_in(pose))), norm), pose,
+                dec_t(enc_t(path / path_in)) * path_std + path_mean, path)
+
     def rec(x):
+        if a.split_trajectory:
+            pose, _, path, _ = split_parts(x)
+            moved = torch.nn.functional.pad(path, (0, 1))[:, :, None]
+            return (pose.reshape(-1, 48, 22, 3) + moved).reshape(x.shape)
         return T.denormalise(dec(enc(enc_in(x))), norm)
 
     def error_mm(x):
@@ -216,15 +256,24 @@ def main(argv=None):
         for group in opt.param_groups:
             group["lr"] = lr
         x = (sub_pose if step <= a.pose_first else sub)[torch.randint(0, len(sub), (a.batch,), generator=g)]
-        y = rec(x)
-        if a.pose_loss:
+        if a.split_trajectory:
+            y_pose, pose, y_path, path = split_parts(x)
+            loss = T.ae_loss(y_pose, pose)[0] + T.F.mse_loss(y_path, path) + T.vel_loss(y_path, path)
+        elif a.pose_loss:
+            y = rec(x)
             d = (y - x).reshape(-1, 48, 22, 3)
             loss = (d[:, :, 1:] - d[:, :, :1]).pow(2).mean()
         else:
+            y = rec(x)
             loss, _ = T.ae_loss(y, x, 0.0, 0.0) if a.mse_only else T.ae_loss(y, x)
         opt.zero_grad()
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(params, 5.0)
+        if a.split_trajectory:
+            # Each path clipped on its own, so that one path's gradients do not scale the other's.
+            torch.nn.utils.clip_grad_norm_(params[:len(params) - len(params_t)], 5.0)
+            torch.nn.utils.clip_grad_norm_(params_t, 5.0)
+        else:
+            torch.nn.utils.clip_grad_norm_(params, 5.0)
         opt.step()
         if step % 250 == 0 or step == a.steps:
             report(step, loss.item())

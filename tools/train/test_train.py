@@ -75,6 +75,11 @@ def main():
                            "--pose-loss"])
     check("the probe's curriculum without transformer layers, on the pose loss, runs", [r[0] for r in probe] == [0, 20],
           str(probe))
+    probe = ae_probe.main(["--data", shards, "--val-data", shards, "--subset", "8", "--steps", "30",
+                           "--warmup", "3", "--batch", "8", "--layers", "1", "--threads", "2",
+                           "--split-trajectory", "32", "--lr", "1e-2"])
+    check("the two-path probe (--split-trajectory) runs and its subset error falls", probe[-1][1] < 0.7 * probe[0][1],
+          f"{probe[0][1]:.1f} → {probe[-1][1]:.1f} mm")
     moved = ae_probe.without_trajectory(torch.zeros(3, 48 * 66), torch.tensor([1.0, 2.0, 0.0]), seed=4)
     moved = moved.reshape(3, 48, 22, 3)
     check("--offset moves every joint of a window by one horizontal offset",
