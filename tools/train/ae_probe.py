@@ -35,7 +35,7 @@ the errors are those of the two recombined.
 Two references are printed first: the error of the true pelvis with the training windows' mean
 pose, and with each window's own time-averaged pose.
 Nothing is written: the errors (mean joint error, and apart: the pelvis's, and the other joints'
-relative to the pelvis) are printed at the start and every 250 steps, and `main` returns them as
+relative to the pelvis; and SPEC §6's acceleration error) are printed at the start and every 250 steps, and `main` returns them as
 (step, subset mm, validation mm).
 """
 import argparse
@@ -136,7 +136,7 @@ def main(argv=None):
         raise SystemExit("--pose-loss and --mse-only each choose the loss; give one")
     if a.pose_first and a.pose_only:
         raise SystemExit("--pose-first trains on the trajectory after N steps; --pose-only never does")
-    if not 0 <= a.pose_first < a.steps:
+    if a.pose_first < 0 or (a.pose_first and a.pose_first >= a.steps):
         raise SystemExit(f"--pose-first {a.pose_first}: give 0 or more steps, fewer than --steps {a.steps}")
     if a.split_trajectory < 0:
         raise SystemExit(f"--split-trajectory {a.split_trajectory}: give the path's width, 1 or more")
@@ -234,8 +234,10 @@ def main(argv=None):
             enc.eval(), dec.eval()
             d = (rec(x) - x).reshape(-1, 48, 22, 3)
             enc.train(), dec.train()
-        return [1000 * e.item() for e in (d.norm(dim=-1).mean(), d[:, :, 0].norm(dim=-1).mean(),
-                                         (d[:, :, 1:] - d[:, :, :1]).norm(dim=-1).mean())]
+        mm = [1000 * e.item() for e in (d.norm(dim=-1).mean(), d[:, :, 0].norm(dim=-1).mean(),
+                                       (d[:, :, 1:] - d[:, :, :1]).norm(dim=-1).mean())]
+        # SPEC §6's acceleration error (m/s²): the norm of the difference of second differences × fps².
+        return mm + [(d[:, 2:] - 2 * d[:, 1:-1] + d[:, :-2]).norm(dim=-1).mean().item() * 10.0 ** 2]
 
     print("references on the validation windows, with the true pelvis: the training windows' mean pose "
           f"{pose_reference_mm(val, train.reshape(-1, 48, 22, 3)):.1f} mm, each window's own time-averaged "
@@ -244,11 +246,12 @@ def main(argv=None):
     out = []
 
     def report(step, loss):
-        (s, s_pelvis, s_pose), (v, v_pelvis, v_pose) = error_mm(sub), error_mm(val)
+        (s, s_pelvis, s_pose, s_acc), (v, v_pelvis, v_pose, v_acc) = error_mm(sub), error_mm(val)
         out.append((step, s, v))
         print(f"step {step}: loss {loss:.6f}, mean joint error on the {a.subset} windows {s:.1f} mm "
-              f"(pelvis {s_pelvis:.1f}, pose {s_pose:.1f}), on {len(val)} validation windows {v:.1f} mm "
-              f"(pelvis {v_pelvis:.1f}, pose {v_pose:.1f}) ({time.time() - t0:.0f} s)", flush=True)
+              f"(pelvis {s_pelvis:.1f}, pose {s_pose:.1f}; accel {s_acc:.2f} m/s²), on {len(val)} validation "
+              f"windows {v:.1f} mm (pelvis {v_pelvis:.1f}, pose {v_pose:.1f}; accel {v_acc:.2f} m/s²) "
+              f"({time.time() - t0:.0f} s)", flush=True)
 
     report(0, float("nan"))
     for step in range(1, a.steps + 1):
