@@ -190,6 +190,9 @@ def main(argv=None):
         for part in (enc, dec):
             part.tf.norm = torch.nn.LayerNorm(cfg["motion"]["latent_dim"])
     params = list(enc.parameters()) + list(dec.parameters())
+    # Gradients are clipped per group: with --split-trajectory each path on its own, so that one
+    # path's gradients do not scale the other's.
+    clip_groups = [params]
     if a.split_trajectory:
         w = a.split_trajectory
         enc_t = MotionEncoder({"in_features": 2, "down_blocks": cfg["motion"]["encoder"]["down_blocks"],
@@ -201,6 +204,7 @@ def main(argv=None):
         path_in = path.pow(2).mean(0).sqrt().float()
         path_mean, path_std = path.mean(0).float(), path.std(0).clamp(min=1e-3).float()
         params_t = list(enc_t.parameters()) + list(dec_t.parameters())
+        clip_groups.append(params_t)
         params = params + params_t
     opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=1e-2, eps=a.eps)
 
@@ -261,6 +265,7 @@ def main(argv=None):
         x = (sub_pose if step <= a.pose_first else sub)[torch.randint(0, len(sub), (a.batch,), generator=g)]
         if a.split_trajectory:
             y_pose, pose, y_path, path = split_parts(x)
+            # ae_loss reads joints (its bone term); the path is 2 features: position and velocity L2.
             loss = T.ae_loss(y_pose, pose)[0] + T.F.mse_loss(y_path, path) + T.vel_loss(y_path, path)
         elif a.pose_loss:
             y = rec(x)
@@ -271,12 +276,8 @@ def main(argv=None):
             loss, _ = T.ae_loss(y, x, 0.0, 0.0) if a.mse_only else T.ae_loss(y, x)
         opt.zero_grad()
         loss.backward()
-        if a.split_trajectory:
-            # Each path clipped on its own, so that one path's gradients do not scale the other's.
-            torch.nn.utils.clip_grad_norm_(params[:len(params) - len(params_t)], 5.0)
-            torch.nn.utils.clip_grad_norm_(params_t, 5.0)
-        else:
-            torch.nn.utils.clip_grad_norm_(params, 5.0)
+        for group in clip_groups:
+            torch.nn.utils.clip_grad_norm_(group, 5.0)
         opt.step()
         if step % 250 == 0 or step == a.steps:
             report(step, loss.item())
