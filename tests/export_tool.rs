@@ -64,6 +64,14 @@ fn exporter_and_engine_refuse_the_same_configs_with_the_same_words() {
             c["policy"]["conditioning"] = "past_joints".into();
             c["policy"]["human_position"] = true.into();
         },
+        // The trajectory path: a width that leaves the pose none, one the transformers'
+        // d_model does not match, one out of bounds.
+        |c| c["motion"]["path"] = serde_json::json!({"latent_dim": 64}),
+        |c| {
+            c["motion"]["path"] = serde_json::json!({"latent_dim": 24});
+            c["motion"]["latent_dim"] = 80.into();
+        },
+        |c| c["motion"]["path"] = serde_json::json!({"latent_dim": 1_000_000}),
     ];
     let configs: Vec<serde_json::Value> = edits
         .iter()
@@ -130,7 +138,14 @@ fn schema_paths(s: &serde_json::Value, at: &str, out: &mut Vec<String>, objects:
                 format!("{at}.{k}")
             };
             // The optional keys (this project's extensions) are absent from SPEC configs.
-            if p != "policy.human_position" && p != "policy.conditioning" {
+            if ![
+                "policy.human_position",
+                "policy.conditioning",
+                "motion.path",
+            ]
+            .iter()
+            .any(|o| p == *o || p.starts_with(&format!("{o}.")))
+            {
                 out.push(p.clone());
             }
             schema_paths(x, &p, out, objects);
@@ -181,6 +196,13 @@ fn the_published_config_schema_matches_the_engine_and_the_exporter() {
     let mut c = rust_cfg.clone();
     c["policy"]["human_position"] = true.into();
     assert!(parse(&c).unwrap().policy.unwrap().human_position);
+    let mut c = rust_cfg.clone();
+    c["motion"]["path"] = serde_json::json!({"latent_dim": 8});
+    assert_eq!(parse(&c).unwrap().motion.unwrap().path_dim(), 8);
+    let mut c = rust_cfg.clone();
+    c["motion"]["path"] = serde_json::json!({"latent_dim": 8, "width": 8});
+    let e = parse(&c).unwrap_err().to_string();
+    assert!(e.contains("unknown field `width`"), "{e}");
     let mut c = rust_cfg.clone();
     c["policy"]["conditioning"] = "past_joints".into();
     assert_eq!(
@@ -240,6 +262,7 @@ fn engine_and_reference_tensor_lists_agree() {
     for f in [
         "tests/fixtures/small/model.safetensors",
         "tests/fixtures/paper/model.safetensors.gz",
+        "tests/fixtures/path/model.safetensors",
         "weights/humanflow-default.safetensors.gz",
         "weights/humanflow-policy.safetensors.gz",
         "weights/humanflow-policy-human-position.safetensors.gz",

@@ -502,6 +502,66 @@ fn elementwise_add_scale_broadcast() {
 }
 
 #[test]
+fn elementwise_concat_and_slice_columns() {
+    // Copies: exact (tolerance 0). Widths that are not multiples of 4 or 64.
+    let mut r = rng("concat slice");
+    for (rows, ca, cb) in [(12, 128, 128), (7, 5, 3), (37, 1, 66)] {
+        let a = r.vec(rows * ca, -1.0, 1.0);
+        let b = r.vec(rows * cb, -1.0, 1.0);
+        let w = ca + cb;
+        let (at, bt, yt) = (
+            upload("a", &[rows, ca], &a),
+            upload("b", &[rows, cb], &b),
+            output("y", &[rows, w]),
+        );
+        let mut p = Program::new();
+        elementwise::record_concat(gpu(), &mut p, "concat", &at, &bt, &yt, rows, ca, cb).unwrap();
+        let want: Vec<f64> = (0..rows * w)
+            .map(|i| {
+                let (row, c) = (i / w, i % w);
+                if c < ca {
+                    a[row * ca + c] as f64
+                } else {
+                    b[row * cb + c - ca] as f64
+                }
+            })
+            .collect();
+        check(&format!("concat {rows}×({ca}+{cb})"), &p, &yt, &want, 0.0);
+        // Both halves back out of the concatenation, and a block in the middle.
+        let y = yt.read_f32(gpu()).unwrap();
+        let yc = upload("yc", &[rows, w], &y);
+        for (offset, width) in [(0, ca), (ca, cb), (w / 3, w - w / 3 - 1)] {
+            if width == 0 {
+                continue;
+            }
+            let st = output("s", &[rows, width]);
+            let mut p = Program::new();
+            elementwise::record_slice(gpu(), &mut p, "slice", &yc, &st, rows, w, offset, width)
+                .unwrap();
+            let want: Vec<f64> = (0..rows * width)
+                .map(|i| y[(i / width) * w + offset + i % width] as f64)
+                .collect();
+            check(
+                &format!("slice {rows}×{w} [{offset}..{}]", offset + width),
+                &p,
+                &st,
+                &want,
+                0.0,
+            );
+        }
+    }
+    // A slice past the last column, or of nothing, is a typed error naming the columns.
+    let a = upload("a", &[2, 4], &[0.0; 8]);
+    let y = output("y", &[2, 3]);
+    let e =
+        elementwise::record_slice(gpu(), &mut Program::new(), "s", &a, &y, 2, 4, 2, 3).unwrap_err();
+    assert!(e.to_string().contains("columns 2..5 of 4"), "{e}");
+    let e = elementwise::record_concat(gpu(), &mut Program::new(), "c", &a, &a, &y, 2, 4, 0)
+        .unwrap_err();
+    assert!(e.to_string().contains("4 and 0 columns"), "{e}");
+}
+
+#[test]
 fn positional_encoding() {
     // Values are in [−1, 1]; the f32 angle of position ≤ 48 costs a few 1e-6 absolute.
     for (b, t, d) in [(10, 12, 128), (1, 13, 250), (2, 48, 256), (1, 3, 7)] {

@@ -1,7 +1,8 @@
 //! Parity with the PyTorch reference on the committed fixtures (tests/fixtures, made by
 //! `python tools/make_fixtures.py`): every golden group — E, E_B, D, E_S, one denoiser step, a
 //! whole sampling run with injected noise, and the policy's act() — at the paper's sizes and at
-//! a smaller configuration of other sizes, within 1e-4 relative (max |engine − reference| /
+//! a smaller configuration of other sizes, and that one with the trajectory path (`path`:
+//! E, E_B and D each with their path module), within 1e-4 relative (max |engine − reference| /
 //! max |reference|). Plus the seeded paths the golden files cannot cover.
 
 mod common;
@@ -67,6 +68,14 @@ fn small_config_matches_the_reference() {
 #[test]
 fn paper_config_matches_the_reference() {
     parity("paper");
+}
+
+#[test]
+fn trajectory_path_config_matches_the_reference() {
+    let w = Weights::load(fixture("path", "model.safetensors")).unwrap();
+    let m = w.config().motion.as_ref().unwrap();
+    assert_eq!((m.path_dim(), m.pose_dim()), (24, 64));
+    parity("path");
 }
 
 #[test]

@@ -50,9 +50,9 @@ class TrackForecast(nn.Module):
         self.model, self.samples = model, samples
 
     def forward(self, observation, grid, noise):
-        z = self.model.noisy_encoder(observation).expand(self.samples, -1, -1)
+        z = self.model.encode_noisy(observation).expand(self.samples, -1, -1)
         zs = self.model.scene_encoder(grid).expand(self.samples, -1)
-        return self.model.decoder(sample_latent(self.model, z, zs, noise))
+        return self.model.decode(sample_latent(self.model, z, zs, noise))
 
 
 class Act(nn.Module):

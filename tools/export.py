@@ -30,7 +30,7 @@ from humanflow_ref import HumanFlow, expected_tensors, policy_act, sample_latent
 from humanflow_ref import infer, validate  # noqa: E402
 from humanflow_ref.config import FORMAT_VERSION, default_config  # noqa: E402
 
-ROOTS = {"encoder", "noisy_encoder", "decoder", "scene_encoder", "denoiser", "schedule",
+ROOTS = {"encoder", "noisy_encoder", "decoder", "path_encoder", "noisy_path_encoder", "path_decoder", "scene_encoder", "denoiser", "schedule",
          "mean_pose", "policy", "policy_norm"}
 
 
@@ -209,11 +209,11 @@ def golden(model, config, seed=0, batch=2, samples=4):
         m = config["motion"]
         T, d, tok = m["window"], m["latent_dim"], m["latent_tokens"]
         x = randn(batch, T, m["encoder"]["in_features"])
-        out["encoder.input"], out["encoder.output"] = x, model.encoder(x)
+        out["encoder.input"], out["encoder.output"] = x, model.encode(x)
         x = randn(batch, T, m["noisy_encoder"]["in_features"])
-        out["noisy_encoder.input"], out["noisy_encoder.output"] = x, model.noisy_encoder(x)
+        out["noisy_encoder.input"], out["noisy_encoder.output"] = x, model.encode_noisy(x)
         z = randn(batch, tok, d)
-        out["decoder.input"], out["decoder.output"] = z, model.decoder(z)
+        out["decoder.input"], out["decoder.output"] = z, model.decode(z)
         gx, gy, gz = m["scene_encoder"]["grid"]
         grid = torch.randint(-1, 2, (batch, 1, gx, gy, gz), generator=g).to(torch.float32)
         out["scene_encoder.input"], out["scene_encoder.output"] = grid, model.scene_encoder(grid)
@@ -227,7 +227,7 @@ def golden(model, config, seed=0, batch=2, samples=4):
         noise = randn(steps, samples, tok, d)
         latent = sample_latent(model, zn, zs, noise)
         out.update({"sample.z_noisy": zn, "sample.z_scene": zs, "sample.noise": noise,
-                    "sample.latent": latent, "sample.motion": model.decoder(latent)})
+                    "sample.latent": latent, "sample.motion": model.decode(latent)})
     if "policy" in config:
         p = config["policy"]
         zn, zs = randn(batch, p["latent_tokens"], p["latent_dim"]), randn(batch, p["latent_dim"])

@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Write the test fixtures: checkpoints of the reference model at the paper's sizes and at a
-smaller configuration, with seeded weights, then their engine files and golden files.
+smaller configuration (and that one with the trajectory path, `path`), with seeded weights, then
+their engine files and golden files.
 
-    python tools/make_fixtures.py OUT_DIR [--only small|paper] [--no-export]
+    python tools/make_fixtures.py OUT_DIR [--only small|paper|path] [--no-export]
 
 Weights are drawn uniformly within ±1/√fan_in (LayerNorm gains near 1) and rounded to multiples
 of 1/64 of a power of two, so the committed files compress well (the paper-size engine file is
@@ -20,7 +21,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import torch  # noqa: E402
 
 import export  # noqa: E402
-from humanflow_ref import HumanFlow, default_config, small_config  # noqa: E402
+from humanflow_ref import HumanFlow, default_config, small_config, with_path  # noqa: E402
 
 
 def seeded_state(cfg, seed):
@@ -51,10 +52,11 @@ def seeded_state(cfg, seed):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("out")
-    ap.add_argument("--only", choices=["small", "paper"])
+    ap.add_argument("--only", choices=["small", "paper", "path"])
     ap.add_argument("--no-export", action="store_true", help="write the checkpoints only")
     args = ap.parse_args()
-    for name, cfg, seed in (("small", small_config(), 11), ("paper", default_config(), 12)):
+    for name, cfg, seed in (("small", small_config(), 11), ("paper", default_config(), 12),
+                            ("path", with_path(small_config(), 24), 13)):
         if args.only and args.only != name:
             continue
         d = os.path.join(args.out, name)
@@ -67,6 +69,9 @@ def main():
             rc = export.main([ckpt, "-o", model, "--golden", os.path.join(d, "golden.safetensors"), "--seed", str(seed)])
             if rc:
                 sys.exit(rc)
+            if name == "path":
+                # The engine file and its golden are what the tests read.
+                os.remove(ckpt)
             if name == "paper":
                 # 52 MB raw; gzip keeps the repository lean and the engine reads .gz directly.
                 import gzip

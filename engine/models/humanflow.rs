@@ -29,16 +29,35 @@ impl MotionModel {
             file: w.file().into(),
             problems: vec!["the file holds no motion model (config has no `motion`)".into()],
         })?;
-        let d = cfg.latent_dim;
+        let d = cfg.pose_dim();
+        let (pe, pn, pd) = (
+            Scope::new(w, "path_encoder"),
+            Scope::new(w, "noisy_path_encoder"),
+            Scope::new(w, "path_decoder"),
+        );
+        let path = |scope| cfg.path.as_ref().map(|p| (scope, p.latent_dim));
         Ok(MotionModel {
-            encoder: MotionEncoder::load(gpu, &Scope::new(w, "encoder"), &cfg.encoder, d)?,
+            encoder: MotionEncoder::load(
+                gpu,
+                &Scope::new(w, "encoder"),
+                path(&pe),
+                &cfg.encoder,
+                d,
+            )?,
             noisy_encoder: MotionEncoder::load(
                 gpu,
                 &Scope::new(w, "noisy_encoder"),
+                path(&pn),
                 &cfg.noisy_encoder,
                 d,
             )?,
-            decoder: MotionDecoder::load(gpu, &Scope::new(w, "decoder"), &cfg.decoder, d)?,
+            decoder: MotionDecoder::load(
+                gpu,
+                &Scope::new(w, "decoder"),
+                path(&pd),
+                &cfg.decoder,
+                d,
+            )?,
             scene_encoder: SceneEncoder::load(
                 gpu,
                 &Scope::new(w, "scene_encoder"),
@@ -82,7 +101,7 @@ impl MotionModel {
         std::array::from_fn(|j| [m[3 * j] as f64, m[3 * j + 1] as f64, m[3 * j + 2] as f64])
     }
 
-    /// E.
+    /// E (with the path encoder where the file has a trajectory path).
     pub fn encoder(&self) -> &MotionEncoder {
         &self.encoder
     }

@@ -1,4 +1,5 @@
-//! Elementwise add, scale and broadcast add (`shaders/elementwise.wgsl`).
+//! Elementwise add, scale and broadcast add, and copies of column blocks
+//! (`shaders/elementwise.wgsl`).
 
 use super::{expect_distinct, expect_numel, grid_1d, groups_of_64};
 use crate::error::{Error, Result};
@@ -109,5 +110,81 @@ pub fn record_repeat(
         key,
         &[Binding::Tensor(a), Binding::Unused, Binding::Tensor(y)],
         grid_1d(groups_of_64(n * copies)),
+    )
+}
+
+/// Record `y = [a ‖ b]` by rows: `a` `[rows, ca]` and `b` `[rows, cb]` side by side in `y`
+/// `[rows, ca + cb]` (two latents' features concatenated per token).
+#[allow(clippy::too_many_arguments)]
+pub fn record_concat(
+    gpu: &Gpu,
+    program: &mut Program,
+    label: &str,
+    a: &Tensor,
+    b: &Tensor,
+    y: &Tensor,
+    rows: usize,
+    ca: usize,
+    cb: usize,
+) -> Result<()> {
+    if ca == 0 || cb == 0 {
+        return Err(Error::shape(
+            label,
+            format!("concatenates {ca} and {cb} columns; both must be ≥ 1"),
+        ));
+    }
+    expect_numel(label, "a", a, rows * ca)?;
+    expect_numel(label, "b", b, rows * cb)?;
+    expect_numel(label, "output", y, rows * (ca + cb))?;
+    expect_distinct(label, y, &[a, b])?;
+    let n = rows * (ca + cb);
+    let key = PipelineKey::new("elementwise", "concat")
+        .with("N", n as u32)
+        .with("C", ca as u32)
+        .with("C2", cb as u32);
+    program.dispatch(
+        gpu,
+        label,
+        key,
+        &[Binding::Tensor(a), Binding::Tensor(b), Binding::Tensor(y)],
+        grid_1d(groups_of_64(n)),
+    )
+}
+
+/// Record `y[r, c] = a[r, offset + c]` for `a` `[rows, cols]` and `y` `[rows, width]`: a block
+/// of columns (one latent's features of a concatenation).
+#[allow(clippy::too_many_arguments)]
+pub fn record_slice(
+    gpu: &Gpu,
+    program: &mut Program,
+    label: &str,
+    a: &Tensor,
+    y: &Tensor,
+    rows: usize,
+    cols: usize,
+    offset: usize,
+    width: usize,
+) -> Result<()> {
+    if width == 0 || offset + width > cols {
+        return Err(Error::shape(
+            label,
+            format!("columns {offset}..{} of {cols}", offset + width),
+        ));
+    }
+    expect_numel(label, "a", a, rows * cols)?;
+    expect_numel(label, "output", y, rows * width)?;
+    expect_distinct(label, y, &[a])?;
+    let n = rows * width;
+    let key = PipelineKey::new("elementwise", "slice")
+        .with("N", n as u32)
+        .with("C", cols as u32)
+        .with("C2", width as u32)
+        .with("OFF", offset as u32);
+    program.dispatch(
+        gpu,
+        label,
+        key,
+        &[Binding::Tensor(a), Binding::Unused, Binding::Tensor(y)],
+        grid_1d(groups_of_64(n)),
     )
 }

@@ -180,6 +180,19 @@ pub struct DecoderConfig {
     pub transformer: TransformerConfig,
 }
 
+/// The trajectory path (this project's decision; absent: SPEC §2's single path). The latent's
+/// last `latent_dim` features come from `path_encoder` (`noisy_path_encoder` for E_B): E's
+/// (E_B's) convolution blocks at this width on the same input, + positional encoding, no
+/// transformer; D's output gains `path_decoder`'s of them: + positional encoding, D's up blocks
+/// at this width and its k1 projection, no transformer. E, E_B and D keep the first
+/// `motion.latent_dim − latent_dim` features.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PathConfig {
+    /// The path's latent features per token.
+    pub latent_dim: usize,
+}
+
 /// Values of the three occupancy states in the scene grid.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -272,10 +285,13 @@ pub struct MotionConfig {
     pub joints: usize,
     /// Frames per window T.
     pub window: usize,
-    /// Latent width d.
+    /// Latent width d (with a [`PathConfig`], the pose's features and the path's).
     pub latent_dim: usize,
     /// Latent tokens T'.
     pub latent_tokens: usize,
+    /// The trajectory path (absent: none).
+    #[serde(default)]
+    pub path: Option<PathConfig>,
     /// E.
     pub encoder: EncoderConfig,
     /// E_B.
@@ -288,6 +304,31 @@ pub struct MotionConfig {
     pub denoiser: DenoiserConfig,
     /// Schedule and sampler.
     pub diffusion: DiffusionConfig,
+}
+
+impl MotionConfig {
+    /// The path's latent features per token (0 without a path).
+    pub fn path_dim(&self) -> usize {
+        self.path.as_ref().map_or(0, |p| p.latent_dim)
+    }
+
+    /// The width of E's, E_B's and D's transformers: the latent less the path's features.
+    pub fn pose_dim(&self) -> usize {
+        self.latent_dim.saturating_sub(self.path_dim())
+    }
+
+    /// What [`Self::pose_dim`] is called in messages.
+    fn pose_width_name(&self) -> String {
+        match &self.path {
+            None => format!("latent_dim {}", self.latent_dim),
+            Some(p) => format!(
+                "latent_dim {} less path.latent_dim {}, {}",
+                self.latent_dim,
+                p.latent_dim,
+                self.pose_dim()
+            ),
+        }
+    }
 }
 
 /// The policy.
@@ -495,6 +536,9 @@ impl Config {
             bound(&mut p, "motion.window", m.window, 1, window);
             bound(&mut p, "motion.latent_dim", m.latent_dim, 1, width);
             bound(&mut p, "motion.latent_tokens", m.latent_tokens, 1, window);
+            if let Some(path) = &m.path {
+                bound(&mut p, "motion.path.latent_dim", path.latent_dim, 1, width);
+            }
             for (name, e) in [
                 ("motion.encoder", &m.encoder),
                 ("motion.noisy_encoder", &m.noisy_encoder),
@@ -692,15 +736,24 @@ impl Config {
                     m.joints
                 ));
             }
+            if let Some(path) = &m.path {
+                if path.latent_dim >= m.latent_dim {
+                    p.push(format!(
+                        "motion.path.latent_dim {} leaves no pose features of latent_dim {}",
+                        path.latent_dim, m.latent_dim
+                    ));
+                }
+            }
+            let (width, pose) = (m.pose_width_name(), m.pose_dim());
             for (name, e) in [
                 ("motion.encoder", &m.encoder),
                 ("motion.noisy_encoder", &m.noisy_encoder),
             ] {
                 check_transformer(&mut p, &format!("{name}.transformer"), &e.transformer);
-                if e.transformer.d_model != m.latent_dim {
+                if e.transformer.d_model != pose {
                     p.push(format!(
-                        "{name}: d_model {} differs from latent_dim {}",
-                        e.transformer.d_model, m.latent_dim
+                        "{name}: d_model {} differs from {width}",
+                        e.transformer.d_model
                     ));
                 }
                 if m.window >> e.down_blocks != m.latent_tokens
@@ -716,10 +769,10 @@ impl Config {
                 }
             }
             check_transformer(&mut p, "motion.decoder.transformer", &m.decoder.transformer);
-            if m.decoder.transformer.d_model != m.latent_dim {
+            if m.decoder.transformer.d_model != pose {
                 p.push(format!(
-                    "motion.decoder: d_model {} differs from latent_dim {}",
-                    m.decoder.transformer.d_model, m.latent_dim
+                    "motion.decoder: d_model {} differs from {width}",
+                    m.decoder.transformer.d_model
                 ));
             }
             if m.latent_tokens << m.decoder.up_blocks != m.window {
@@ -837,7 +890,7 @@ impl Config {
             put(format!("{name}.bias"), vec![o]);
         }
         if let Some(m) = &self.motion {
-            let d = m.latent_dim;
+            let d = m.pose_dim();
             for (part, e) in [("encoder", &m.encoder), ("noisy_encoder", &m.noisy_encoder)] {
                 let mut i = e.in_features;
                 for b in 0..e.down_blocks {
@@ -861,6 +914,26 @@ impl Config {
                 conv1d(&mut put, &format!("decoder.up.{b}.c2"), d, d, 1);
             }
             conv1d(&mut put, "decoder.proj", d, m.decoder.out_features, 1);
+            if let Some(path) = &m.path {
+                let w = path.latent_dim;
+                for (part, e) in [
+                    ("path_encoder", &m.encoder),
+                    ("noisy_path_encoder", &m.noisy_encoder),
+                ] {
+                    let mut i = e.in_features;
+                    for b in 0..e.down_blocks {
+                        conv1d(&mut put, &format!("{part}.down.{b}.c1"), i, w, 3);
+                        conv1d(&mut put, &format!("{part}.down.{b}.c2"), w, w, 1);
+                        i = w;
+                    }
+                }
+                for b in 0..m.decoder.up_blocks {
+                    conv1d(&mut put, &format!("path_decoder.up.{b}.c1"), w, w, 3);
+                    conv1d(&mut put, &format!("path_decoder.up.{b}.c2"), w, w, 1);
+                }
+                conv1d(&mut put, "path_decoder.proj", w, m.decoder.out_features, 1);
+            }
+            let d = m.latent_dim;
             let s = &m.scene_encoder;
             let mut i = 1;
             for (n, &c) in s.channels.iter().enumerate() {

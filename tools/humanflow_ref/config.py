@@ -105,6 +105,20 @@ def small_config():
     return cfg
 
 
+def with_path(cfg, width):
+    """`cfg` with the trajectory path (README *Two paths*): `width` latent features beside
+    the pose's, so `motion.latent_dim` (what the denoiser, E_S's z_S and the policy see) grows
+    by `width`; E's, E_B's and D's transformers keep their width."""
+    cfg = copy.deepcopy(cfg)
+    m = cfg["motion"]
+    m["path"] = {"latent_dim": width}
+    m["latent_dim"] += width
+    m["scene_encoder"]["out_features"] = m["latent_dim"]
+    if "policy" in cfg:
+        cfg["policy"]["latent_dim"] = m["latent_dim"]
+    return cfg
+
+
 def policy_state_features(p):
     """goal 3, velocity 3, pitch, roll (SPEC §4), and with this project's `human_position`
     extension the vector from the MAV to the human (3)."""

@@ -67,6 +67,14 @@ def infer_config(state, base, given=None):
     if has_motion:
         m = cfg["motion"]
         d = _shape(state, "encoder.down.0.c1.weight")[0]
+        if "path_encoder.down.0.c1.weight" in state:
+            # The trajectory path (README *Two paths*): its features follow E's in the latent.
+            w = _shape(state, "path_encoder.down.0.c1.weight")[0]
+            m["path"] = m.get("path") or {}
+            _set(m["path"], "latent_dim", w, "motion.path", given)
+            d += w
+        else:
+            m.pop("path", None)
         _set(m, "latent_dim", d, "motion", given)
         for part in ("encoder", "noisy_encoder"):
             e = m[part]

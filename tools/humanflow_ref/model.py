@@ -56,7 +56,8 @@ class MotionEncoder(nn.Module):
             blocks.append(ConvBlock(c, latent_dim, stride=2))
             c = latent_dim
         self.down = nn.ModuleList(blocks)
-        self.tf = transformer(cfg_part["transformer"])
+        # The trajectory path's encoder has no transformer (config `motion.path`).
+        self.tf = transformer(cfg_part["transformer"]) if "transformer" in cfg_part else nn.Identity()
 
     def forward(self, h):  # [B, T, F_in] → [B, T/4, d]
         x = h.transpose(1, 2)
@@ -85,7 +86,7 @@ class MotionDecoder(nn.Module):
 
     def __init__(self, cfg_part, latent_dim):
         super().__init__()
-        self.tf = transformer(cfg_part["transformer"])
+        self.tf = transformer(cfg_part["transformer"]) if "transformer" in cfg_part else nn.Identity()
         self.up = nn.ModuleList([UpBlock(latent_dim) for _ in range(cfg_part["up_blocks"])])
         self.proj = nn.Conv1d(latent_dim, cfg_part["out_features"], 1)
 
@@ -199,19 +200,44 @@ class PolicyNorm(nn.Module):
         self.register_buffer("y_std", torch.ones(y))
 
 
+def path_width(m):
+    """Width of the trajectory path's latent features (0 without `motion.path`)."""
+    return m["path"]["latent_dim"] if m.get("path") else 0
+
+
+def path_parts(m):
+    """The path modules' configs: E's, E_B's and D's convolution blocks, no transformer."""
+    return ({"in_features": m["encoder"]["in_features"], "down_blocks": m["encoder"]["down_blocks"]},
+            {"in_features": m["noisy_encoder"]["in_features"], "down_blocks": m["noisy_encoder"]["down_blocks"]},
+            {"out_features": m["decoder"]["out_features"], "up_blocks": m["decoder"]["up_blocks"]})
+
+
 class HumanFlow(nn.Module):
     """Everything a checkpoint may hold, with SPEC §8's module names. Parts absent from the
-    config (`motion`, `policy`) are absent here too."""
+    config (`motion`, `policy`) are absent here too.
+
+    With `motion.path` (this project's decision, see README *Two paths*), the latent is two
+    groups of features: the first `latent_dim − path.latent_dim` from E (or E_B, D: the
+    transformer stacks), the last `path.latent_dim` from `path_encoder` (or
+    `noisy_path_encoder`, `path_decoder`): the same convolution blocks, no transformer, on the
+    same input. [`encode`], [`encode_noisy`] concatenate the two; [`decode`] sums D of the
+    first group and the path decoder of the second. Without it they are E, E_B and D."""
 
     def __init__(self, cfg):
         super().__init__()
         self.cfg = cfg
         if "motion" in cfg:
             m = cfg["motion"]
-            d = m["latent_dim"]
+            w = path_width(m)
+            d = m["latent_dim"] - w
             self.encoder = MotionEncoder(m["encoder"], d)
             self.noisy_encoder = MotionEncoder(m["noisy_encoder"], d)
             self.decoder = MotionDecoder(m["decoder"], d)
+            if w:
+                pe, pn, pd = path_parts(m)
+                self.path_encoder = MotionEncoder(pe, w)
+                self.noisy_path_encoder = MotionEncoder(pn, w)
+                self.path_decoder = MotionDecoder(pd, w)
             self.scene_encoder = SceneEncoder(m["scene_encoder"])
             self.denoiser = Denoiser(m)
             self.schedule = Schedule(m["diffusion"])
@@ -221,8 +247,28 @@ class HumanFlow(nn.Module):
             self.policy = Policy(p)
             self.policy_norm = PolicyNorm(p["controls"] * p["horizon"])
 
+    def has_path(self):
+        return hasattr(self, "path_encoder")
 
-__all__ = ["HumanFlow", "MotionEncoder", "MotionDecoder", "SceneEncoder", "Denoiser", "Policy",
+    def encode(self, x):
+        """z = E(x) (‖ the path encoder's), `[B, T, F]` → `[B, T', latent_dim]`."""
+        z = self.encoder(x)
+        return torch.cat([z, self.path_encoder(x)], dim=-1) if self.has_path() else z
+
+    def encode_noisy(self, obs):
+        """z_noisy = E_B(observation) (‖ the noisy path encoder's)."""
+        z = self.noisy_encoder(obs)
+        return torch.cat([z, self.noisy_path_encoder(obs)], dim=-1) if self.has_path() else z
+
+    def decode(self, z):
+        """D(z) (+ the path decoder's output), `[B, T', latent_dim]` → `[B, T, F]`."""
+        if not self.has_path():
+            return self.decoder(z)
+        d = self.decoder.proj.in_channels
+        return self.decoder(z[..., :d]) + self.path_decoder(z[..., d:])
+
+
+__all__ = ["HumanFlow", "path_width", "path_parts", "MotionEncoder", "MotionDecoder", "SceneEncoder", "Denoiser", "Policy",
            "sinusoidal_encoding"]
 
 

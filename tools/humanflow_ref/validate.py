@@ -62,6 +62,8 @@ def _out_of_bounds(c, L):
         _bound(p, "motion.window", m["window"], 1, L["window"])
         _bound(p, "motion.latent_dim", m["latent_dim"], 1, L["width"])
         _bound(p, "motion.latent_tokens", m["latent_tokens"], 1, L["window"])
+        if m.get("path") is not None:
+            _bound(p, "motion.path.latent_dim", m["path"]["latent_dim"], 1, L["width"])
         for name in ("encoder", "noisy_encoder"):
             e = m[name]
             _bound(p, f"motion.{name}.in_features", e["in_features"], 1, L["width"])
@@ -130,6 +132,19 @@ def _check_transformer(p, at, t, L):
         p.append(f"{at}: layers and ff must be ≥ 1")
 
 
+def _pose_width(p, m):
+    """(what the transformers' width is called, that width): latent_dim, or with `motion.path`
+    latent_dim less the path's features (a problem when that leaves none)."""
+    path = m.get("path")
+    if path is None:
+        return f"latent_dim {m['latent_dim']}", m["latent_dim"]
+    w = path["latent_dim"]
+    if w >= m["latent_dim"]:
+        p.append(f"motion.path.latent_dim {w} leaves no pose features of latent_dim {m['latent_dim']}")
+    pose = m["latent_dim"] - w
+    return f"latent_dim {m['latent_dim']} less path.latent_dim {w}, {pose}", pose
+
+
 def problems(c):
     """Every problem the engine would report for config dict `c` (same order, same words)."""
     L = limits()
@@ -145,19 +160,19 @@ def problems(c):
     if m is not None:
         if len(c["joint_order"]) != m["joints"]:
             p.append(f"joint_order names {len(c['joint_order'])} joints, motion.joints is {m['joints']}")
+        width, pose = _pose_width(p, m)
         for name in ("motion.encoder", "motion.noisy_encoder"):
             e = m[name.split(".")[1]]
             _check_transformer(p, f"{name}.transformer", e["transformer"], L)
-            if e["transformer"]["d_model"] != m["latent_dim"]:
-                p.append(f"{name}: d_model {e['transformer']['d_model']} differs from latent_dim {m['latent_dim']}")
+            if e["transformer"]["d_model"] != pose:
+                p.append(f"{name}: d_model {e['transformer']['d_model']} differs from {width}")
             k = e["down_blocks"]
             if m["window"] >> k != m["latent_tokens"] or m["window"] % (1 << k) != 0:
                 p.append(f"{name}: {k} down blocks take {m['window']} frames to "
                          f"{rust_float(m['window'] / (1 << k))}, not latent_tokens {m['latent_tokens']}")
         _check_transformer(p, "motion.decoder.transformer", m["decoder"]["transformer"], L)
-        if m["decoder"]["transformer"]["d_model"] != m["latent_dim"]:
-            p.append(f"motion.decoder: d_model {m['decoder']['transformer']['d_model']} differs from "
-                     f"latent_dim {m['latent_dim']}")
+        if m["decoder"]["transformer"]["d_model"] != pose:
+            p.append(f"motion.decoder: d_model {m['decoder']['transformer']['d_model']} differs from {width}")
         up = m["decoder"]["up_blocks"]
         if m["latent_tokens"] << up != m["window"]:
             p.append(f"motion.decoder: {up} up blocks take {m['latent_tokens']} tokens to "
@@ -194,7 +209,9 @@ def problems(c):
 
 # Keys the engine reads that SPEC's configs do not have (so not in the default config): this
 # project's extensions, off when absent.
-OPTIONAL_KEYS = {"policy.human_position", "policy.conditioning"}
+OPTIONAL_KEYS = {"policy.human_position", "policy.conditioning", "motion.path"}
+# The keys inside an optional section.
+OPTIONAL_SECTIONS = {"motion.path": {"latent_dim": 0}}
 
 
 def unknown_keys(c, reference):
@@ -208,6 +225,8 @@ def unknown_keys(c, reference):
                 if k not in b:
                     if f"{at}{k}" not in OPTIONAL_KEYS:
                         out.append(f"{at}{k}")
+                    elif f"{at}{k}" in OPTIONAL_SECTIONS:
+                        walk(v, OPTIONAL_SECTIONS[f"{at}{k}"], f"{at}{k}.")
                 else:
                     walk(v, b[k], f"{at}{k}.")
     walk(c, reference, "")

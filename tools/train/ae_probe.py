@@ -6,7 +6,7 @@ from one that lacks data (the subset error falls far below it).
     python tools/train/ae_probe.py --data TRAIN_SHARDS --val-data VAL_SHARDS \
         [--subset 256] [--steps 1000] [--lr 1e-3] [--eps 1e-8] [--mse-only] [--layers N] [--mlp]
         [--relative] [--centre] [--final-norm] [--pose-only [--offset]] [--pose-first N] [--pose-loss]
-        [--zero-init] [--split-trajectory W]
+        [--zero-init] [--split-trajectory W] [--lambda-acc L]
 
 The shards are `humanflow make-train-data` output (only their `target` windows are read). The
 model is the `cpu` preset's E and D (SPEC §2, pre-norm), normalised as `train.py` does; the loss
@@ -32,6 +32,8 @@ and D on the windows without their trajectory, and a convolution-only encoder an
 width W (SPEC's conv blocks, no transformer) on the pelvis's horizontal path, each trained on
 its own loss (the autoencoder loss on the pose windows; position and velocity L2 on the path);
 the errors are those of the two recombined.
+`--lambda-acc L` adds L times an acceleration (second-difference) L2 to the loss (to each
+path's with `--split-trajectory`).
 Two references are printed first: the error of the true pelvis with the training windows' mean
 pose, and with each window's own time-averaged pose.
 Nothing is written: the errors (mean joint error, and apart: the pelvis's, and the other joints'
@@ -122,6 +124,8 @@ def main(argv=None):
                     help="zero the residual branches' output projections of the transformer layers")
     ap.add_argument("--split-trajectory", type=int, default=0, metavar="W",
                     help="two paths: E and D on the pose, a convolution-only path of width W on the pelvis's path")
+    ap.add_argument("--lambda-acc", type=float, default=0.0,
+                    help="weight of an acceleration (second-difference) L2 beside the autoencoder loss")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
@@ -266,14 +270,15 @@ def main(argv=None):
         if a.split_trajectory:
             y_pose, pose, y_path, path = split_parts(x)
             # ae_loss reads joints (its bone term); the path is 2 features: position and velocity L2.
-            loss = T.ae_loss(y_pose, pose)[0] + T.F.mse_loss(y_path, path) + T.vel_loss(y_path, path)
+            loss = (T.ae_loss(y_pose, pose, lambda_acc=a.lambda_acc)[0] + T.F.mse_loss(y_path, path)
+                    + T.vel_loss(y_path, path) + a.lambda_acc * T.acc_loss(y_path, path))
         elif a.pose_loss:
             y = rec(x)
             d = (y - x).reshape(-1, 48, 22, 3)
             loss = (d[:, :, 1:] - d[:, :, :1]).pow(2).mean()
         else:
             y = rec(x)
-            loss, _ = T.ae_loss(y, x, 0.0, 0.0) if a.mse_only else T.ae_loss(y, x)
+            loss, _ = T.ae_loss(y, x, 0.0, 0.0) if a.mse_only else T.ae_loss(y, x, lambda_acc=a.lambda_acc)
         opt.zero_grad()
         loss.backward()
         for group in clip_groups:

@@ -177,19 +177,85 @@ def main():
              if k.startswith(("noisy_encoder.", "scene_encoder.", "denoiser.")))
     check("--init-diffusion-from starts from the given run's diffusion stage", d3 < 1e-6, f"max abs difference {d3:.2e}")
 
-    golden = os.path.join(out, "tiny_golden.safetensors")
-    sys.path.insert(0, os.path.dirname(HERE))
-    import export as exporter
-    rc = exporter.main([os.path.join(run, "model.pt"), "-o", os.path.join(out, "tiny2.safetensors"),
-                        "--golden", golden])
-    check("export with a golden file", rc == 0)
-    v = subprocess.run([binary, "verify", engine_file, golden], capture_output=True, text=True)
-    print(v.stdout, v.stderr)
-    check("humanflow verify passes on the trained export", v.returncode == 0)
-    check("the export carries a training record", "no training record" not in v.stderr, v.stderr.strip()[:200])
+    _, stderr = export_and_verify(binary, run, engine_file, os.path.join(out, "tiny"), "motion model")
+    check("the export carries a training record", "no training record" not in stderr, stderr.strip()[:200])
+    path_part(binary, shards, out, split_path)
     policy_part(binary, data, out, engine_file, split_path)
     print(f"{passed} passed, {failed} failed")
     return 1 if failed else 0
+
+
+def path_part(binary, shards, out, split_path):
+    """The trajectory path (`--path W`): both stages train, the pose's and the path's losses
+    fall, the export folds exactly (both normalisations, into both paths' modules) and unfolds
+    back, and the engine verifies it."""
+    run = os.path.join(out, "run-path")
+    engine_file = os.path.join(out, "tiny-path.safetensors")
+    common = ["--data", shards, "--run-dir", run, "--preset", "tiny", "--batch", "16", "--log-every", "5",
+              "--threads", "2", "--lr", "2e-3", "--warmup", "5", "--mean-pose", split_path]
+    # The path's loss (m²) starts near 1: a higher learning rate shows its fall within 60 steps.
+    fast = [x if x != "2e-3" else "1e-2" for x in common]
+    train.main(["--stage", "ae", "--steps", "60", "--path", "16", "--lambda-acc", "10"] + fast)
+    rows = [json.loads(x) for x in open(os.path.join(run, "log.jsonl")) if x.strip()]
+    ae = [r for r in rows if r["stage"] == "ae"]
+    check("with a path, the pose's and the path's losses both fall",
+          ae[-1]["loss_pos"] < 0.7 * ae[0]["loss_pos"] and ae[-1]["loss_path_pos"] < 0.7 * ae[0]["loss_path_pos"],
+          f"pose {ae[0]['loss_pos']:.4f} → {ae[-1]['loss_pos']:.4f}, path {ae[0]['loss_path_pos']:.4f} → "
+          f"{ae[-1]['loss_path_pos']:.4f}")
+    try:
+        train.main(["--stage", "ae", "--steps", "65", "--path", "8"] + common)
+        refused = ""
+    except SystemExit as e:
+        refused = str(e)
+    check("a run's path width is fixed at its first start", "--path 8" in refused and "16" in refused,
+          refused[:160])
+    train.main(["--stage", "diffusion", "--steps", "20", "--train-decoder", "--export", engine_file] + common)
+    ck = torch.load(os.path.join(run, "diffusion.pt"), weights_only=True)
+    cfg, norm = ck["config"], ck["norm"]
+    check("the run's config has the path", cfg["motion"].get("path") == {"latent_dim": 16}
+          and cfg["motion"]["latent_dim"] == 80, str(cfg["motion"].get("path")))
+    raw = HumanFlow(cfg)
+    raw.load_state_dict(ck["model"])
+    folded = HumanFlow(cfg)
+    folded.load_state_dict(torch.load(os.path.join(run, "model.pt"), weights_only=True)["state_dict"])
+    unfolded = HumanFlow(cfg)
+    n2 = {k: v for k, v in norm.items() if k != "latent_var"}
+    unfolded.load_state_dict(train.unfolded_state(train.folded_state(raw, n2), n2))
+    for m in (raw, folded, unfolded):
+        m.eval()
+    batch = train.load_shards(shards)
+    x = batch["target"][:4].reshape(4, 48, 66)
+    obs = batch["observation"][:4]
+    with torch.no_grad():
+        a = train.decode(raw, train.encode(raw, x, norm), norm)
+        b = folded.decode(folded.encode(x))
+        za, zb = train.encode_noisy(raw, obs, norm), folded.encode_noisy(obs)
+        c = train.decode(unfolded, train.encode(unfolded, x, norm), norm)
+        zc = train.encode_noisy(unfolded, obs, norm)
+    err = max((a - b).abs().max().item(), (za - zb).abs().max().item())
+    check("with a path, exported weights equal the trained network", err < 1e-4, f"max abs difference {err:.2e}")
+    err = max((a - c).abs().max().item(), (za - zc).abs().max().item())
+    check("with a path, the folding unfolds back", err < 1e-4, f"max abs difference {err:.2e}")
+    pose = x @ train.pose_matrix().float().T
+    check("pose_matrix takes out the pelvis's x, y from every joint and keeps heights",
+          pose.reshape(4, 48, 22, 3)[:, :, 0, :2].abs().max() == 0
+          and bool(torch.equal(pose[..., 2::3], x[..., 2::3])))
+    export_and_verify(binary, run, engine_file, os.path.join(out, "tiny_path"), "path model")
+
+
+def export_and_verify(binary, run, engine_file, stem, what):
+    """Export `run`'s model.pt with a golden file (STEM_golden.safetensors) and check that
+    `humanflow verify` passes on `engine_file` (the trainer's own export of the same weights)
+    against it; returns the golden file and verify's stderr."""
+    sys.path.insert(0, os.path.dirname(HERE))
+    import export as exporter
+    golden = stem + "_golden.safetensors"
+    rc = exporter.main([os.path.join(run, "model.pt"), "-o", stem + "-export.safetensors", "--golden", golden])
+    check(f"{what} export with a golden file", rc == 0)
+    v = subprocess.run([binary, "verify", engine_file, golden], capture_output=True, text=True)
+    print(v.stdout, v.stderr)
+    check(f"humanflow verify passes on the trained {what}", v.returncode == 0)
+    return golden, v.stderr
 
 
 def policy_part(binary, data, out, motion_file, split_path):
@@ -218,15 +284,7 @@ def policy_part(binary, data, out, motion_file, split_path):
     train_policy.main(["--steps", "210", "--export", pfile] + common)
     ck = torch.load(os.path.join(prun, "policy.pt"), weights_only=False)
     check("a policy restart resumes from the checkpoint", ck["step"] == 210, f"step {ck['step']}")
-    sys.path.insert(0, os.path.dirname(HERE))
-    import export as exporter
-    golden = os.path.join(out, "tiny_policy_golden.safetensors")
-    rc = exporter.main([os.path.join(prun, "model.pt"), "-o", os.path.join(out, "tiny-policy2.safetensors"),
-                        "--golden", golden])
-    check("policy export with a golden file", rc == 0)
-    v = subprocess.run([binary, "verify", pfile, golden], capture_output=True, text=True)
-    print(v.stdout, v.stderr)
-    check("humanflow verify passes on the trained policy", v.returncode == 0)
+    export_and_verify(binary, prun, pfile, os.path.join(out, "tiny_policy"), "policy")
 
     # The past-joints ablation: the shards hold the tokens; they pad to the latent width as the
     # engine pads them, and the tiny model's 64-wide z_S is too narrow for them (refused).
@@ -254,15 +312,9 @@ def policy_part(binary, data, out, motion_file, split_path):
     train_policy.main(["--steps", "40", "--export", hfile] + hcommon)
     hcfg = json.load(open(os.path.join(hrun, "config.json")))
     check("--human-position sets the policy config", hcfg["policy"].get("human_position") is True, str(hcfg["policy"]))
-    hgolden = os.path.join(out, "tiny_policy_human_golden.safetensors")
-    rc = exporter.main([os.path.join(hrun, "model.pt"), "-o", os.path.join(out, "tiny-policy-human2.safetensors"),
-                        "--golden", hgolden])
-    check("human_position policy export with a golden file", rc == 0)
+    hgolden, _ = export_and_verify(binary, hrun, hfile, os.path.join(out, "tiny_policy_human"), "human_position policy")
     with safe_open(hgolden, "np") as g:
         check("the golden file holds policy.to_human", "policy.to_human" in g.keys(), str(list(g.keys())))
-    v = subprocess.run([binary, "verify", hfile, hgolden], capture_output=True, text=True)
-    print(v.stdout, v.stderr)
-    check("humanflow verify passes on the human_position policy", v.returncode == 0)
 
 
 if __name__ == "__main__":

@@ -7,9 +7,15 @@
 Stage `ae`: the motion autoencoder E, D (L2 + λ_vel·velocity + λ_bone·bone length). Stage
 `diffusion`: E_B, E_S and the denoiser with E and D frozen (x0-prediction DDPM over the training
 steps; loss = latent L2 + decoded position L2 + λ_vel·velocity + λ_foot·foot contact +
-λ_bone·bone length). AdamW; augmentation strength follows the paper's cosine schedule: a batch
-draws samples whose strength u (written by make-train-data) is at most
-max(floor, ½(1 − cos(π·step/ramp))).
+λ_bone·bone length). `--lambda-acc` adds an acceleration L2 to both (not in the paper).
+AdamW; augmentation strength follows the paper's cosine schedule: a batch draws samples whose
+strength u (written by make-train-data) is at most max(floor, ½(1 − cos(π·step/ramp))).
+
+`--path W` gives a new run the trajectory path (README, *Two paths*): E, E_B and D work on the
+pose without the trajectory (every joint's x, y less the pelvis's), and path modules of width W
+(their convolution blocks, no transformer) on the pelvis's x, y; the latent holds both. The
+autoencoder stage trains the two on their own losses (the autoencoder loss on the pose;
+position and velocity L2 on the path), each with its own gradient clip.
 
 A run folder holds `config.json` (the model config, fixed at the first start), `STAGE.pt`
 (model, optimizer, step: written every --ckpt-minutes and at the end; a restart resumes from
@@ -35,11 +41,13 @@ import torch.nn.functional as F  # noqa: E402
 from safetensors.numpy import load_file  # noqa: E402
 
 from humanflow_ref import HumanFlow  # noqa: E402
-from humanflow_ref.config import default_config, small_config  # noqa: E402
+from humanflow_ref.config import default_config, small_config, with_path  # noqa: E402
 
 PARENTS = [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19]
 FEET = [7, 8, 10, 11]  # ankles, toes
 STAGES = {"ae": ("encoder", "decoder"), "diffusion": ("noisy_encoder", "scene_encoder", "denoiser")}
+# With `motion.path`, each stage also trains the path's modules of the same role.
+PATH_STAGES = {"ae": ("path_encoder", "path_decoder"), "diffusion": ("noisy_path_encoder",)}
 # Decoded-motion terms of the diffusion stage are computed in decimetres, so that they weigh
 # about as much as the latent term (which is divided by the latent variance).
 DECODED_SCALE = 10.0
@@ -128,16 +136,29 @@ def vel_loss(pred, gt):
     return F.mse_loss(pred[:, 1:] - pred[:, :-1], gt[:, 1:] - gt[:, :-1])
 
 
-def ae_loss(rec, tgt, lambda_vel=1.0, lambda_bone=0.1):
-    """The autoencoder stage's loss: position L2 + λ_vel·velocity + λ_bone·bone length (a term
-    whose λ is 0 is left out of the total). Returns the total and every term as floats."""
+def acc_loss(pred, gt):
+    """L2 of the second differences (per frame², in the windows' units)."""
+    def a(x):
+        return x[:, 2:] - 2 * x[:, 1:-1] + x[:, :-2]
+    return F.mse_loss(a(pred), a(gt))
+
+
+def ae_loss(rec, tgt, lambda_vel=1.0, lambda_bone=0.1, lambda_acc=0.0):
+    """The autoencoder stage's loss: position L2 + λ_vel·velocity + λ_bone·bone length
+    (+ λ_acc·acceleration, not in the paper; off by default) (a term whose λ is 0 is left out
+    of the total). Returns the total and every term as floats."""
     lp, lv, lb = F.mse_loss(rec, tgt), vel_loss(rec, tgt), bone_loss(rec, tgt)
     total = lp
     if lambda_vel:
         total = total + lambda_vel * lv
     if lambda_bone:
         total = total + lambda_bone * lb
-    return total, {"loss": total.item(), "loss_pos": lp.item(), "loss_vel": lv.item(), "loss_bone": lb.item()}
+    terms = {"loss_pos": lp.item(), "loss_vel": lv.item(), "loss_bone": lb.item()}
+    if lambda_acc:
+        la = acc_loss(rec, tgt)
+        total = total + lambda_acc * la
+        terms["loss_acc"] = la.item()
+    return total, {"loss": total.item(), **terms}
 
 
 def foot_loss(pred, gt, fps=10.0, thresh=0.1):
@@ -159,28 +180,74 @@ def relative_matrix(sign=-1.0):
     return a
 
 
-def norm_stats(data, relative=False):
+def pose_matrix():
+    """The 66 × 66 matrix that takes one frame's joints to the pose without the trajectory:
+    every joint's x and y less the pelvis's (the pelvis's own x, y become 0; heights kept)."""
+    a = torch.eye(66, dtype=torch.float64)
+    for j in range(22):
+        for c in range(2):
+            a[3 * j + c, c] -= 1.0
+    return a
+
+
+def path_matrices():
+    """(A, B) of the trajectory path: A keeps one frame's pelvis x, y (features 0, 1, the
+    others 0); B adds features 0, 1 to every joint's x, y."""
+    a = torch.zeros(66, 66, dtype=torch.float64)
+    a[0, 0] = a[1, 1] = 1.0
+    b = torch.zeros(66, 66, dtype=torch.float64)
+    for j in range(22):
+        for c in range(2):
+            b[3 * j + c, c] = 1.0
+    return a, b
+
+
+def _stats(r, per_axis):
+    """Input scale (RMS per axis over joints, or per feature) and output mean/std per feature."""
+    if per_axis:
+        s_in = r.reshape(-1, 22, 3).pow(2).mean(dim=0).mean(dim=0).sqrt().repeat(22)
+    else:
+        s_in = r.pow(2).mean(dim=0).sqrt()
+    return s_in.clamp(min=1e-3).float(), r.mean(0).float(), r.std(0).clamp(min=1e-3).float()
+
+
+def norm_stats(data, relative=False, path=False):
     """The trainer's normalisation of one frame's 66 joint features ([`normalise`],
     [`denormalise`]). Per axis (the default): E's and E_B's inputs scaled by their RMS per axis
     (about 0, so that zero padding of the first convolution stays exact when folded), D's
     outputs by the mean/std of every feature. `relative`: the same per feature, in the
     pelvis-relative representation ([`relative_matrix`]), so that the pose within the body gets
-    its own scale beside the trajectory. Both fold exactly into the first and last convolutions
-    ([`folded_state`]), so the engine file holds plain SPEC §2 modules either way."""
+    its own scale beside the trajectory. `path` (a model with `motion.path`): E, E_B and D in
+    the pose without the trajectory ([`pose_matrix`], per axis), and the path modules on the
+    pelvis's x, y ([`path_matrices`]; `path_*` entries). All fold exactly into the first and
+    last convolutions ([`folded_state`]), so the engine file holds plain modules either way."""
     x = data["target"].reshape(-1, 66).double()
+    if path:
+        s_in, mean, std = _stats(x @ pose_matrix().T, per_axis=True)
+        xy = x[:, :2]
+        one, zero = torch.ones(64), torch.zeros(64)
+        return {"in_scale": s_in, "out_mean": mean, "out_std": std, "relative": torch.tensor([0.0]),
+                "path": torch.tensor([1.0]),
+                "path_in_scale": torch.cat([xy.pow(2).mean(0).sqrt().clamp(min=1e-3).float(), one]),
+                "path_out_mean": torch.cat([xy.mean(0).float(), zero]),
+                "path_out_std": torch.cat([xy.std(0).clamp(min=1e-3).float(), one])}
     if relative:
-        r = x @ relative_matrix(-1.0).T
-        s_in = r.pow(2).mean(dim=0).sqrt()
+        s_in, mean, std = _stats(x @ relative_matrix(-1.0).T, per_axis=False)
     else:
-        r = x
-        s_in = x.reshape(-1, 22, 3).pow(2).mean(dim=0).mean(dim=0).sqrt().repeat(22)
-    return {"in_scale": s_in.clamp(min=1e-3).float(), "out_mean": r.mean(0).float(),
-            "out_std": r.std(0).clamp(min=1e-3).float(), "relative": torch.tensor([float(relative)])}
+        s_in, mean, std = _stats(x, per_axis=True)
+    return {"in_scale": s_in, "out_mean": mean, "out_std": std, "relative": torch.tensor([float(relative)])}
+
+
+def has_path(norm):
+    return "path" in norm and float(norm["path"].reshape(-1)[0]) > 0
 
 
 def norm_matrices(norm):
     """(A, B): the map of one frame's joints into the normalisation's representation and back
-    (identities unless `relative`; records written before it had none)."""
+    (identities unless `relative`; records written before it had none). With a path, A is
+    [`pose_matrix`] and B the identity: D's output is the pose, the path decoder's is added."""
+    if has_path(norm):
+        return pose_matrix().float(), torch.eye(66)
     if "relative" in norm and float(norm["relative"].reshape(-1)[0]) > 0:
         return relative_matrix(-1.0).float(), relative_matrix(1.0).float()
     eye = torch.eye(66)
@@ -199,37 +266,96 @@ def denormalise(y, norm):
     return (y * norm["out_std"].to(y) + norm["out_mean"].to(y)) @ b.to(y).T
 
 
+def normalise_path(x, norm):
+    """The path encoders' input (the joint part): the pelvis's x, y scaled, the rest 0."""
+    a, _ = path_matrices()
+    return (x @ a.to(x).T) / norm["path_in_scale"].to(x)
+
+
+def path_xy(y, norm):
+    """The path decoder's output in metres: the pelvis's x, y `[..., 2]`."""
+    return (y * norm["path_out_std"].to(y) + norm["path_out_mean"].to(y))[..., :2]
+
+
+def place_path(xy):
+    """`[..., 2]` → `[..., 66]`: the path added to every joint's x, y (B of [`path_matrices`])."""
+    return torch.nn.functional.pad(xy, (0, 1)).repeat(*([1] * (xy.dim() - 1)), 22)
+
+
+def with_mask(joints_in, obs):
+    return torch.cat([joints_in, obs[..., 66:]], dim=-1)
+
+
+def encode(model, x, norm):
+    """z = E(x) in the trainer's units (the engine's `encode` on the folded weights)."""
+    z = model.encoder(normalise(x, norm))
+    if has_path(norm):
+        z = torch.cat([z, model.path_encoder(normalise_path(x, norm))], dim=-1)
+    return z
+
+
+def encode_noisy(model, obs, norm, enc=None, path_enc=None):
+    """z_noisy = E_B(observation) in the trainer's units; `enc`, `path_enc` replace the model's
+    (DDP wrappers)."""
+    enc = enc or model.noisy_encoder
+    z = enc(with_mask(normalise(obs[..., :66], norm), obs))
+    if has_path(norm):
+        path_enc = path_enc or model.noisy_path_encoder
+        z = torch.cat([z, path_enc(with_mask(normalise_path(obs[..., :66], norm), obs))], dim=-1)
+    return z
+
+
+def decode(model, z, norm, dec=None, path_dec=None):
+    """D(z) in metres `[..., 66]` (the engine's `decode` on the folded weights)."""
+    dec = dec or model.decoder
+    if not has_path(norm):
+        return denormalise(dec(z), norm)
+    d = model.decoder.proj.in_channels
+    path_dec = path_dec or model.path_decoder
+    return denormalise(dec(z[..., :d]), norm) + place_path(path_xy(path_dec(z[..., d:]), norm))
+
+
 def folded_state(model, norm):
     """The state dict with the normalisation folded into E's and E_B's first convolution and
-    D's last one: the engine file holds plain SPEC §2 modules. Exact: both maps are linear in
-    the joint channels (no offset on the inputs, so zero padding stays zero). Computed in f64."""
+    D's last one (and the path modules' with a path): the engine file holds plain modules.
+    Exact: every map is linear in the joint channels (no offset on the inputs, so zero padding
+    stays zero). Computed in f64."""
     return _fold(model.state_dict(), norm, forward=True)
 
 
 def unfolded_state(sd, norm):
-    """[`folded_state`] undone: the trainer's modules from an engine file's tensors."""
+    """[`folded_state`] undone: the trainer's modules from an engine file's tensors (through
+    the maps' pseudo-inverses: the trainer's weights on input features its maps zero, and its
+    outputs they drop, come back as 0, which changes nothing the modules compute)."""
     return _fold(sd, norm, forward=False)
 
 
 def _fold(state, norm, forward):
     sd = {k: v.clone() for k, v in state.items()}
     a, b = (m.double() for m in norm_matrices(norm))
-    s_in, mean, std = (norm[k].double() for k in ("in_scale", "out_mean", "out_std"))
-    for part in ("encoder", "noisy_encoder"):
-        key = f"{part}.down.0.c1.weight"
-        w = sd[key][:, :66, :].double()
+    groups = [(("encoder", "noisy_encoder"), "decoder", a, b,
+               *(norm[k].double() for k in ("in_scale", "out_mean", "out_std")))]
+    if has_path(norm):
+        pa, pb = path_matrices()
+        groups.append((("path_encoder", "noisy_path_encoder"), "path_decoder", pa, pb,
+                       *(norm[k].double() for k in ("path_in_scale", "path_out_mean", "path_out_std"))))
+    for encoders, decoder, a, b, s_in, mean, std in groups:
+        a_inv, b_inv = torch.linalg.pinv(a), torch.linalg.pinv(b)
+        for part in encoders:
+            key = f"{part}.down.0.c1.weight"
+            w = sd[key][:, :66, :].double()
+            if forward:
+                w = torch.einsum("ock,ci->oik", w / s_in[None, :, None], a)
+            else:
+                w = torch.einsum("oik,ic->ock", w, a_inv) * s_in[None, :, None]
+            sd[key][:, :66, :] = w.to(sd[key].dtype)
+        wk, bk = f"{decoder}.proj.weight", f"{decoder}.proj.bias"
+        w, bias = sd[wk].double(), sd[bk].double()
         if forward:
-            w = torch.einsum("ock,ci->oik", w / s_in[None, :, None], a)
+            w, bias = torch.einsum("ic,cdk->idk", b, w * std[:, None, None]), b @ (bias * std + mean)
         else:
-            w = torch.einsum("oik,ic->ock", w, b) * s_in[None, :, None]
-        sd[key][:, :66, :] = w.to(sd[key].dtype)
-    w, bias = sd["decoder.proj.weight"].double(), sd["decoder.proj.bias"].double()
-    if forward:
-        w, bias = torch.einsum("ic,cdk->idk", b, w * std[:, None, None]), b @ (bias * std + mean)
-    else:
-        w, bias = torch.einsum("ci,idk->cdk", a, w) / std[:, None, None], (a @ bias - mean) / std
-    sd["decoder.proj.weight"] = w.to(sd["decoder.proj.weight"].dtype)
-    sd["decoder.proj.bias"] = bias.to(sd["decoder.proj.bias"].dtype)
+            w, bias = torch.einsum("ci,idk->cdk", b_inv, w) / std[:, None, None], (b_inv @ bias - mean) / std
+        sd[wk], sd[bk] = w.to(sd[wk].dtype), bias.to(sd[bk].dtype)
     return sd
 
 
@@ -311,6 +437,11 @@ def main(argv=None):
     ap.add_argument("--lambda-vel", type=float, default=1.0)
     ap.add_argument("--lambda-foot", type=float, default=0.1)
     ap.add_argument("--lambda-bone", type=float, default=0.1)
+    ap.add_argument("--lambda-acc", type=float, default=0.0,
+                    help="weight of an acceleration (second-difference) L2 beside the velocity term, on the "
+                         "autoencoder's output and the diffusion stage's decoded motion (not in the paper)")
+    ap.add_argument("--path", type=int, default=0, metavar="W",
+                    help="a new run's model gets the trajectory path of W latent features (README, Two paths)")
     ap.add_argument("--lambda-pos", type=float, default=1.0, help="decoded position L2 (diffusion stage)")
     ap.add_argument("--clip", type=float, default=5.0, help="gradient-norm clipping")
     ap.add_argument("--lambda-align", type=float, default=1.0,
@@ -359,6 +490,8 @@ def main(argv=None):
     else:
         cfg = presets()[a.preset]
         cfg.pop("policy", None)
+        if a.path:
+            cfg = with_path(cfg, a.path)
         if rank == 0:
             json.dump(cfg, open(cfg_path, "w"), indent=1)
     if a.beta_end is not None and cfg["motion"]["diffusion"]["beta_end"] != a.beta_end:
@@ -383,24 +516,33 @@ def main(argv=None):
             if not os.path.exists(ae):
                 raise SystemExit(f"{ae}: train the autoencoder first (--stage ae)")
             model.load_state_dict(torch.load(ae, map_location="cpu", weights_only=True)["model"])
-    names = list(STAGES[a.stage]) + (["decoder"] if a.stage == "diffusion" and a.train_decoder else [])
+    have = (cfg["motion"].get("path") or {}).get("latent_dim", 0)
+    if a.path and a.path != have:
+        raise SystemExit(f"--path {a.path}: {cfg_path} (fixed at the run's first start) has "
+                         + (f"a path of {have} features" if have else "no trajectory path"))
+    path = bool(cfg["motion"].get("path"))
+    names = list(STAGES[a.stage]) + (list(PATH_STAGES[a.stage]) if path else [])
+    if a.stage == "diffusion" and a.train_decoder:
+        names += ["decoder"] + (["path_decoder"] if path else [])
     if a.stage == "diffusion" and not os.path.exists(ckpt_path):
-        # E_B starts as E: the same weights on the joint channels, zero on the mask channels.
-        src, dst = model.encoder.state_dict(), model.noisy_encoder.state_dict()
-        for k, v in src.items():
-            if dst[k].shape == v.shape:
-                dst[k] = v.clone()
-            else:
-                w = torch.zeros_like(dst[k])
-                w[:, :v.shape[1]] = v
-                dst[k] = w
-        model.noisy_encoder.load_state_dict(dst)
+        # E_B starts as E: the same weights on the joint channels, zero on the mask channels
+        # (and the noisy path encoder as the path encoder).
+        for clean, noisy in [("encoder", "noisy_encoder")] + ([("path_encoder", "noisy_path_encoder")] if path else []):
+            src, dst = getattr(model, clean).state_dict(), getattr(model, noisy).state_dict()
+            for k, v in src.items():
+                if dst[k].shape == v.shape:
+                    dst[k] = v.clone()
+                else:
+                    w = torch.zeros_like(dst[k])
+                    w[:, :v.shape[1]] = v
+                    dst[k] = w
+            getattr(model, noisy).load_state_dict(dst)
         if a.init_diffusion_from:
             src = torch.load(a.init_diffusion_from, map_location="cpu", weights_only=True)
             if src.get("config", cfg)["motion"] != cfg["motion"]:
                 raise SystemExit(f"{a.init_diffusion_from}: its motion config differs from {cfg_path}")
             sd = src["model"]
-            for part in STAGES["diffusion"]:
+            for part in list(STAGES["diffusion"]) + (list(PATH_STAGES["diffusion"]) if path else []):
                 getattr(model, part).load_state_dict(
                     {k[len(part) + 1:]: v for k, v in sd.items() if k.startswith(part + ".")})
             if rank == 0:
@@ -412,6 +554,12 @@ def main(argv=None):
     for p in params:
         p.requires_grad_(True)
     opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=a.weight_decay)
+    # Gradients are clipped per group: in the autoencoder stage with a path, the pose's modules
+    # and the path's apart, so that neither scales the other's step.
+    clip_groups = [params]
+    if a.stage == "ae" and path:
+        clip_groups = [[p for n in group for p in getattr(model, n).parameters()]
+                       for group in (STAGES["ae"], PATH_STAGES["ae"])]
     if os.path.exists(ckpt_path):
         ck = torch.load(ckpt_path, map_location="cpu", weights_only=True)
         model.load_state_dict(ck["model"])
@@ -435,16 +583,18 @@ def main(argv=None):
 
     data = load_shards(a.data, a.max_shards)
     norm = None
-    for path in (ckpt_path, os.path.join(a.run, "ae.pt")):
-        if os.path.exists(path):
-            norm = torch.load(path, map_location="cpu", weights_only=True).get("norm")
+    for ck_file in (ckpt_path, os.path.join(a.run, "ae.pt")):
+        if os.path.exists(ck_file):
+            norm = torch.load(ck_file, map_location="cpu", weights_only=True).get("norm")
             break
     if norm is None:
-        norm = norm_stats(data)
+        norm = norm_stats(data, path=path)
+    if has_path(norm) != path:
+        raise SystemExit(f"{a.run}: the checkpoint's normalisation and config.json disagree on the trajectory path")
     if a.stage == "diffusion" and "latent_var" not in norm:
         with torch.no_grad():
             model.encoder.eval()
-            z = model.encoder(normalise(data["target"][:512].reshape(-1, 48, 66).to(dev), norm))
+            z = encode(model, data["target"][:512].reshape(-1, 48, 66).to(dev), norm)
             norm["latent_var"] = z.var().reshape(1).cpu()
     z_var = norm["latent_var"].to(dev) if "latent_var" in norm else None
     val = load_shards(a.val_data, a.max_shards) if a.val_data else None
@@ -461,13 +611,30 @@ def main(argv=None):
         tgt = b["target"].to(dev).reshape(-1, 48, 66)
         if a.stage == "ae":
             z = parts["encoder"](normalise(tgt, norm))
-            rec = denormalise(parts["decoder"](z), norm)
-            return ae_loss(rec, tgt, a.lambda_vel, a.lambda_bone)
+            if not path:
+                rec = denormalise(parts["decoder"](z), norm)
+                return ae_loss(rec, tgt, a.lambda_vel, a.lambda_bone, a.lambda_acc)
+            # Two paths, each on its own loss (their gradients are clipped apart below): the
+            # autoencoder loss on the pose without the trajectory, position and velocity L2
+            # (+ acceleration) on the pelvis's x, y.
+            pose = tgt @ pose_matrix().to(tgt).T
+            total, info = ae_loss(denormalise(parts["decoder"](z), norm), pose, a.lambda_vel, a.lambda_bone,
+                                  a.lambda_acc)
+            xy = path_xy(parts["path_decoder"](parts["path_encoder"](normalise_path(tgt, norm))), norm)
+            xy_true = tgt.reshape(-1, 48, 22, 3)[:, :, 0, :2]
+            lpp, lpv = F.mse_loss(xy, xy_true), vel_loss(xy, xy_true)
+            total = total + lpp + a.lambda_vel * lpv
+            if a.lambda_acc:
+                total = total + a.lambda_acc * acc_loss(xy, xy_true)
+            info.update(loss=total.item(), loss_path_pos=lpp.item(), loss_path_vel=lpv.item())
+            return total, info
         with torch.no_grad():
             model.encoder.eval()
-            z0 = model.encoder(normalise(tgt, norm))
+            if path:
+                model.path_encoder.eval()
+            z0 = encode(model, tgt, norm)
         obs = b["observation"].to(dev)
-        zn = parts["noisy_encoder"](torch.cat([normalise(obs[..., :66], norm), obs[..., 66:]], dim=-1))
+        zn = encode_noisy(model, obs, norm, parts["noisy_encoder"], parts.get("noisy_path_encoder"))
         grids = grid_values(b["grid"].to(dev), cfg)
         k = min(a.scene_batch, len(grids)) if train else len(grids)
         if k < len(grids):
@@ -493,9 +660,12 @@ def main(argv=None):
             t = torch.where(sel, torch.full_like(t, t0), t)
         x0 = parts["denoiser"](x_t, zn, t, zs)
         dec = parts.get("decoder", model.decoder)
+        path_dec = parts.get("path_decoder", getattr(model, "path_decoder", None))
         if "decoder" not in parts:
             dec.eval()
-        rec = denormalise(dec(x0), norm)
+            if path_dec is not None:
+                path_dec.eval()
+        rec = decode(model, x0, norm, dec, path_dec)
         ll = F.mse_loss(x0, z0) / z_var
         # z_noisy should be an estimate of z0, since the sampler starts from it.
         la = F.mse_loss(zn, z0) / z_var
@@ -504,8 +674,13 @@ def main(argv=None):
         lv, lf, lb = vel_loss(rec_d, tgt_d), foot_loss(rec_d, tgt_d, thresh=0.1 * DECODED_SCALE), bone_loss(rec_d, tgt_d)
         total = (ll + a.lambda_align * la + a.lambda_pos * lp + a.lambda_vel * lv + a.lambda_foot * lf
                  + a.lambda_bone * lb)
-        return total, {"loss": total.item(), "loss_latent": ll.item(), "loss_align": la.item(), "loss_pos": lp.item(),
-                       "loss_vel": lv.item(), "loss_foot": lf.item(), "loss_bone": lb.item()}
+        info = {"loss_latent": ll.item(), "loss_align": la.item(), "loss_pos": lp.item(),
+                "loss_vel": lv.item(), "loss_foot": lf.item(), "loss_bone": lb.item()}
+        if a.lambda_acc:
+            lacc = acc_loss(rec_d, tgt_d)
+            total = total + a.lambda_acc * lacc
+            info["loss_acc"] = lacc.item()
+        return total, {"loss": total.item(), **info}
 
     def validate():
         if val is None:
@@ -524,11 +699,11 @@ def main(argv=None):
                     # The whole sampler, as the engine runs it: mean joint error in mm.
                     from humanflow_ref import sample_latent
                     obs = b["observation"].to(dev)
-                    zn = model.noisy_encoder(torch.cat([normalise(obs[..., :66], norm), obs[..., 66:]], dim=-1))
+                    zn = encode_noisy(model, obs, norm)
                     zs = model.scene_encoder(grid_values(b["grid"].to(dev), cfg))
                     steps = len(cfg["motion"]["diffusion"]["inference_timesteps"])
                     noise = torch.randn((steps + 1,) + tuple(zn.shape), generator=g).to(dev)
-                    rec = denormalise(model.decoder(sample_latent(model, zn, zs, noise)), norm)
+                    rec = decode(model, sample_latent(model, zn, zs, noise), norm)
                     tgt = b["target"].to(dev).reshape(rec.shape)
                     sampled.append(1000 * (rec - tgt).reshape(-1, 48, 22, 3).norm(dim=-1).mean().item())
         for mod in parts.values():
@@ -583,7 +758,8 @@ def main(argv=None):
                 if p.grad is not None:
                     torch.distributed.all_reduce(p.grad)
                     p.grad /= world
-        torch.nn.utils.clip_grad_norm_(params, a.clip)
+        for group in clip_groups:
+            torch.nn.utils.clip_grad_norm_(group, a.clip)
         opt.step()
         step += 1
         elapsed = e0 + time.time() - t_start
