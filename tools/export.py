@@ -30,8 +30,8 @@ from humanflow_ref import HumanFlow, expected_tensors, policy_act, sample_latent
 from humanflow_ref import infer, validate  # noqa: E402
 from humanflow_ref.config import FORMAT_VERSION, default_config  # noqa: E402
 
-ROOTS = {"encoder", "noisy_encoder", "decoder", "path_encoder", "noisy_path_encoder", "path_decoder", "scene_encoder", "denoiser", "schedule",
-         "mean_pose", "policy", "policy_norm"}
+ROOTS = {"encoder", "noisy_encoder", "decoder", "path_encoder", "noisy_path_encoder", "path_decoder",
+         "scene_encoder", "denoiser", "schedule", "mean_pose", "policy", "policy_norm"}
 
 
 class ExportError(Exception):

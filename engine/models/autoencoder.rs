@@ -73,25 +73,25 @@ impl MotionEncoder {
         cfg: &EncoderConfig,
         latent_dim: usize,
     ) -> Result<Self> {
-        let path = match path {
-            None => None,
-            Some((ps, width)) => Some(Box::new(MotionEncoder {
-                name: ps.name(""),
+        let own = |s: &Scope, width: usize, layers: Vec<EncoderLayer>| -> Result<MotionEncoder> {
+            Ok(MotionEncoder {
+                name: s.name(""),
                 in_features: cfg.in_features,
                 latent_dim: width,
-                blocks: down_blocks(gpu, ps, cfg.in_features, cfg.down_blocks, width)?,
-                layers: Vec::new(),
+                blocks: down_blocks(gpu, s, cfg.in_features, cfg.down_blocks, width)?,
+                layers,
                 path: None,
-            })),
+            })
         };
-        Ok(MotionEncoder {
-            name: scope.name(""),
-            in_features: cfg.in_features,
+        let mut e = own(
+            scope,
             latent_dim,
-            blocks: down_blocks(gpu, scope, cfg.in_features, cfg.down_blocks, latent_dim)?,
-            layers: scope.transformer(gpu, "tf.layers", &cfg.transformer)?,
-            path,
-        })
+            scope.transformer(gpu, "tf.layers", &cfg.transformer)?,
+        )?;
+        if let Some((ps, width)) = path {
+            e.path = Some(Box::new(own(ps, width, Vec::new())?));
+        }
+        Ok(e)
     }
 
     /// Input features per frame.

@@ -889,15 +889,26 @@ impl Config {
             put(format!("{name}.weight"), vec![o, i, k]);
             put(format!("{name}.bias"), vec![o]);
         }
+        // An encoder's down blocks, or a decoder's up blocks and projection, at width `w`.
+        fn down(put: &mut dyn FnMut(String, Vec<usize>), part: &str, e: &EncoderConfig, w: usize) {
+            let mut i = e.in_features;
+            for b in 0..e.down_blocks {
+                conv1d(put, &format!("{part}.down.{b}.c1"), i, w, 3);
+                conv1d(put, &format!("{part}.down.{b}.c2"), w, w, 1);
+                i = w;
+            }
+        }
+        fn up(put: &mut dyn FnMut(String, Vec<usize>), part: &str, d: &DecoderConfig, w: usize) {
+            for b in 0..d.up_blocks {
+                conv1d(put, &format!("{part}.up.{b}.c1"), w, w, 3);
+                conv1d(put, &format!("{part}.up.{b}.c2"), w, w, 1);
+            }
+            conv1d(put, &format!("{part}.proj"), w, d.out_features, 1);
+        }
         if let Some(m) = &self.motion {
             let d = m.pose_dim();
             for (part, e) in [("encoder", &m.encoder), ("noisy_encoder", &m.noisy_encoder)] {
-                let mut i = e.in_features;
-                for b in 0..e.down_blocks {
-                    conv1d(&mut put, &format!("{part}.down.{b}.c1"), i, d, 3);
-                    conv1d(&mut put, &format!("{part}.down.{b}.c2"), d, d, 1);
-                    i = d;
-                }
+                down(&mut put, part, e, d);
                 for l in 0..e.transformer.layers {
                     layer(&mut put, &format!("{part}.tf.layers.{l}."), &e.transformer);
                 }
@@ -909,29 +920,12 @@ impl Config {
                     &m.decoder.transformer,
                 );
             }
-            for b in 0..m.decoder.up_blocks {
-                conv1d(&mut put, &format!("decoder.up.{b}.c1"), d, d, 3);
-                conv1d(&mut put, &format!("decoder.up.{b}.c2"), d, d, 1);
-            }
-            conv1d(&mut put, "decoder.proj", d, m.decoder.out_features, 1);
+            up(&mut put, "decoder", &m.decoder, d);
             if let Some(path) = &m.path {
                 let w = path.latent_dim;
-                for (part, e) in [
-                    ("path_encoder", &m.encoder),
-                    ("noisy_path_encoder", &m.noisy_encoder),
-                ] {
-                    let mut i = e.in_features;
-                    for b in 0..e.down_blocks {
-                        conv1d(&mut put, &format!("{part}.down.{b}.c1"), i, w, 3);
-                        conv1d(&mut put, &format!("{part}.down.{b}.c2"), w, w, 1);
-                        i = w;
-                    }
-                }
-                for b in 0..m.decoder.up_blocks {
-                    conv1d(&mut put, &format!("path_decoder.up.{b}.c1"), w, w, 3);
-                    conv1d(&mut put, &format!("path_decoder.up.{b}.c2"), w, w, 1);
-                }
-                conv1d(&mut put, "path_decoder.proj", w, m.decoder.out_features, 1);
+                down(&mut put, "path_encoder", &m.encoder, w);
+                down(&mut put, "noisy_path_encoder", &m.noisy_encoder, w);
+                up(&mut put, "path_decoder", &m.decoder, w);
             }
             let d = m.latent_dim;
             let s = &m.scene_encoder;

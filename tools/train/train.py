@@ -41,6 +41,7 @@ import torch.nn.functional as F  # noqa: E402
 from safetensors.numpy import load_file  # noqa: E402
 
 from humanflow_ref import HumanFlow  # noqa: E402
+from humanflow_ref.model import path_width  # noqa: E402
 from humanflow_ref.config import default_config, small_config, with_path  # noqa: E402
 
 PARENTS = [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19]
@@ -48,6 +49,11 @@ FEET = [7, 8, 10, 11]  # ankles, toes
 STAGES = {"ae": ("encoder", "decoder"), "diffusion": ("noisy_encoder", "scene_encoder", "denoiser")}
 # With `motion.path`, each stage also trains the path's modules of the same role.
 PATH_STAGES = {"ae": ("path_encoder", "path_decoder"), "diffusion": ("noisy_path_encoder",)}
+
+
+def stage_modules(stage, path):
+    """The modules a stage trains (with a path, the path's too)."""
+    return list(STAGES[stage]) + (list(PATH_STAGES[stage]) if path else [])
 # Decoded-motion terms of the diffusion stage are computed in decimetres, so that they weigh
 # about as much as the latent term (which is divided by the latent variance).
 DECODED_SCALE = 10.0
@@ -277,9 +283,11 @@ def path_xy(y, norm):
     return (y * norm["path_out_std"].to(y) + norm["path_out_mean"].to(y))[..., :2]
 
 
-def place_path(xy):
-    """`[..., 2]` → `[..., 66]`: the path added to every joint's x, y (B of [`path_matrices`])."""
-    return torch.nn.functional.pad(xy, (0, 1)).repeat(*([1] * (xy.dim() - 1)), 22)
+def denormalise_path(y, norm):
+    """The path decoder's output in metres as it adds to D's: the pelvis's x, y on every joint
+    (B of [`path_matrices`]) `[..., 66]`."""
+    _, b = path_matrices()
+    return (y * norm["path_out_std"].to(y) + norm["path_out_mean"].to(y)) @ b.to(y).T
 
 
 def with_mask(joints_in, obs):
@@ -312,7 +320,7 @@ def decode(model, z, norm, dec=None, path_dec=None):
         return denormalise(dec(z), norm)
     d = model.decoder.proj.in_channels
     path_dec = path_dec or model.path_decoder
-    return denormalise(dec(z[..., :d]), norm) + place_path(path_xy(path_dec(z[..., d:]), norm))
+    return denormalise(dec(z[..., :d]), norm) + denormalise_path(path_dec(z[..., d:]), norm)
 
 
 def folded_state(model, norm):
@@ -516,12 +524,12 @@ def main(argv=None):
             if not os.path.exists(ae):
                 raise SystemExit(f"{ae}: train the autoencoder first (--stage ae)")
             model.load_state_dict(torch.load(ae, map_location="cpu", weights_only=True)["model"])
-    have = (cfg["motion"].get("path") or {}).get("latent_dim", 0)
+    have = path_width(cfg["motion"])
     if a.path and a.path != have:
         raise SystemExit(f"--path {a.path}: {cfg_path} (fixed at the run's first start) has "
                          + (f"a path of {have} features" if have else "no trajectory path"))
-    path = bool(cfg["motion"].get("path"))
-    names = list(STAGES[a.stage]) + (list(PATH_STAGES[a.stage]) if path else [])
+    path = have > 0
+    names = stage_modules(a.stage, path)
     if a.stage == "diffusion" and a.train_decoder:
         names += ["decoder"] + (["path_decoder"] if path else [])
     if a.stage == "diffusion" and not os.path.exists(ckpt_path):
@@ -542,7 +550,7 @@ def main(argv=None):
             if src.get("config", cfg)["motion"] != cfg["motion"]:
                 raise SystemExit(f"{a.init_diffusion_from}: its motion config differs from {cfg_path}")
             sd = src["model"]
-            for part in list(STAGES["diffusion"]) + (list(PATH_STAGES["diffusion"]) if path else []):
+            for part in stage_modules("diffusion", path):
                 getattr(model, part).load_state_dict(
                     {k[len(part) + 1:]: v for k, v in sd.items() if k.startswith(part + ".")})
             if rank == 0:
