@@ -3,7 +3,7 @@
 //! and one readback, with per-stage times (E_B, E_S, denoiser steps, sampler updates and noise,
 //! D) from timestamp queries and the FMA-probe figure of the same run.
 //!
-//! `cargo bench --bench end_to_end [-- --runs N] [-- WEIGHTS]`
+//! `cargo bench --bench end_to_end [-- --runs N] [-- WEIGHTS.safetensors[.gz]]`
 //!
 //! Last, the first result from a fresh process: the bench runs itself again as a child that
 //! opens the adapter, reads the file, plans and runs track+forecast with 10 samples once, first
@@ -236,7 +236,7 @@ fn main() {
         .unwrap_or(5);
     let path = args
         .iter()
-        .find(|a| a.ends_with(".safetensors"))
+        .find(|a| a.ends_with(".safetensors") || a.ends_with(".safetensors.gz"))
         .cloned()
         .unwrap_or_else(|| {
             concat!(

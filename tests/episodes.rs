@@ -499,7 +499,8 @@ fn every_planner_flies_the_same_episodes() {
     );
 }
 
-const SHIPPED_MOTION: &str = "weights/humanflow-default.safetensors.gz";
+/// The motion model the shipped policy was trained on (whose latents it reads).
+const SHIPPED_MOTION: &str = "weights/humanflow-policy-motion.safetensors.gz";
 const SHIPPED_POLICY: &str = "weights/humanflow-policy.safetensors.gz";
 
 /// A shipped weights file loaded on `gpu`.
@@ -566,6 +567,27 @@ fn the_shipped_policy_flies() {
             .sqrt()
     };
     assert!(d(*ep.path.last().unwrap()) < d(ep.start), "{:?}", ep.path);
+}
+
+#[test]
+fn a_policy_on_another_motion_models_latents_is_refused_by_name() {
+    // The path fixture's E_B and E_S write 88-wide latents; the shipped policy reads 128.
+    let gpu = humanflow::gpu::Gpu::new().unwrap();
+    let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/path");
+    let motion = humanflow::HumanFlow::load(
+        &gpu,
+        &humanflow::weights::Weights::load(fixture.join("model.safetensors")).unwrap(),
+    )
+    .unwrap();
+    let policy = shipped(&gpu, SHIPPED_POLICY);
+    let mean = motion.motion().unwrap().mean_frame();
+    let err = match PolicyPlanner::best_of(gpu, &motion, &policy, mean, 1, 1) {
+        Ok(_) => panic!("a policy of 128-wide latents was planned on an 88-wide motion model"),
+        Err(e) => e.to_string(),
+    };
+    assert!(err.contains("z_noisy of 12 tokens × 128"), "{err}");
+    assert!(err.contains("E_B writes 12 × 88"), "{err}");
+    assert!(err.contains("z_S of 128 features"), "{err}");
 }
 
 #[test]

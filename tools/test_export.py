@@ -164,6 +164,19 @@ def main(out):
     json.dump(bad, open(cpath, "w"))
     r = run_export(fpath, "-o", os.path.join(out, "unknown.safetensors"), "--config", cpath)
     check(r.returncode == 2 and "unknown config key 'motion.shiny'" in r.stderr, f"an unknown --config key is refused ({r.stderr.strip()[-200:]})")
+    # An optional section (motion.path) is a known --config key: the path fixture's engine file
+    # read as a bare state dict (its metadata unread), its own config laid over the shapes.
+    src = os.path.join(FIXTURES, "path", "model.safetensors")
+    want = json.loads(safe_open(src, "pt").metadata()["config"])
+    json.dump(want, open(cpath, "w"))
+    target = os.path.join(out, "path.safetensors")
+    r = run_export(src, "-o", target, "--config", cpath)
+    check(r.returncode == 0, f"a --config with motion.path is accepted ({r.stderr.strip()[-300:]})")
+    if r.returncode == 0:
+        got = json.loads(safe_open(target, "pt").metadata()["config"])
+        dg, dw = got["motion"].pop("diffusion"), want["motion"].pop("diffusion")
+        check(got == want and all(abs(dg[k] - dw[k]) <= 1e-6 for k in ("beta_start", "beta_end")),
+              "the path fixture's config comes back through --config")
 
     ppath = os.path.join(out, "paper.pt")
     torch.save({"state_dict": make_fixtures.seeded_state(default_config(), 12), "config": default_config()}, ppath)

@@ -342,6 +342,7 @@ impl PolicyPlanner {
         }
         let m = motion.motion()?;
         let p = policy.policy()?;
+        check_policy_motion(p.config(), m.config())?;
         let encoders = PolicyEncoders::new(&gpu, m)?;
         let act = ActPlan::new(&gpu, p, samples, true)?;
         gpu.check_errors("planning the policy planner")?;
@@ -369,6 +370,43 @@ impl PolicyPlanner {
         self.mpc = Some(DcPlanner::new(DcBaseline::ConstantVelocity));
         self
     }
+}
+
+/// Whether a policy can read the latents of a motion model: z_noisy's tokens and width (E_B's
+/// output; not with the past-joints ablation, whose tokens are the joints themselves) and z_S's
+/// width (E_S's output). A policy is trained on one motion model's latents, so another model's,
+/// even of the same shape, is out of its distribution; a shape that differs is refused here,
+/// naming both shapes, rather than failing inside act().
+pub fn check_policy_motion(
+    p: &crate::weights::config::PolicyConfig,
+    m: &crate::weights::config::MotionConfig,
+) -> Result<()> {
+    let mut problems = Vec::new();
+    if p.conditioning == PolicyConditioning::Latent
+        && (p.latent_tokens, p.latent_dim) != (m.latent_tokens, m.latent_dim)
+    {
+        problems.push(format!(
+            "the policy reads z_noisy of {} tokens × {} and the motion model's E_B writes {} × {}",
+            p.latent_tokens, p.latent_dim, m.latent_tokens, m.latent_dim
+        ));
+    }
+    if p.latent_dim != m.scene_encoder.out_features {
+        problems.push(format!(
+            "the policy reads z_S of {} features and the motion model's E_S writes {}",
+            p.latent_dim, m.scene_encoder.out_features
+        ));
+    }
+    if problems.is_empty() {
+        return Ok(());
+    }
+    Err(crate::Error::Input {
+        call: "PolicyPlanner::best_of".into(),
+        problem: format!(
+            "{}: the policy was trained on another motion model's latents (pass the motion \
+             weights it was trained with, or train a policy on these with make-policy-data)",
+            problems.join("; ")
+        ),
+    })
 }
 
 impl Planner for PolicyPlanner {

@@ -58,8 +58,9 @@ pub(crate) struct Args {
     /// Probability that an episode's scene is a placed room scan (else walls and boxes).
     #[arg(long, default_value_t = 0.5)]
     pub(crate) p_room: f64,
-    /// Motion-model weights (dc-forecast, scenario, and the policy's encoders).
-    #[arg(long, default_value = DEFAULT_WEIGHTS)]
+    /// Motion-model weights (dc-forecast, scenario, and the policy's encoders); by default the
+    /// motion model the shipped policy was trained on, whose latents it reads.
+    #[arg(long, default_value = POLICY_MOTION_WEIGHTS)]
     pub(crate) weights: std::path::PathBuf,
     /// Policy weights (the policy planner); repeat the flag to fly several policies, each its
     /// own row (`policy`, `policy2`, … in file names), on the same episodes.

@@ -23,8 +23,11 @@ pub type CliResult<T = ()> = Result<T, CliError>;
 
 /// The shipped default weights.
 pub const DEFAULT_WEIGHTS: &str = "weights/humanflow-default.safetensors.gz";
-/// The shipped policy weights (the flow-matching MAV policy on the default motion weights).
+/// The shipped policy weights (the flow-matching MAV policy).
 pub const DEFAULT_POLICY: &str = "weights/humanflow-policy.safetensors.gz";
+/// The motion model whose latents the shipped policy was trained on (an earlier default; the
+/// policy reads its E_B and E_S), which `fly` runs by default.
+pub const POLICY_MOTION_WEIGHTS: &str = "weights/humanflow-policy-motion.safetensors.gz";
 
 /// Load a weights file; say on stderr when it carries no training record (test fixtures with
 /// random weights), so that nobody reads its numbers as a model's.
@@ -32,8 +35,9 @@ pub fn load_weights(path: &std::path::Path) -> CliResult<humanflow::weights::Wei
     // The default path is relative to the repository; from elsewhere, look beside the crate.
     let fallback = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
     let path = if !path.exists()
-        && (path == std::path::Path::new(DEFAULT_WEIGHTS)
-            || path == std::path::Path::new(DEFAULT_POLICY))
+        && [DEFAULT_WEIGHTS, DEFAULT_POLICY, POLICY_MOTION_WEIGHTS]
+            .iter()
+            .any(|d| path == std::path::Path::new(d))
         && fallback.exists()
     {
         fallback.as_path()

@@ -163,13 +163,16 @@ def _transformer(state, t, fmt, at, given):
 def merge(base, overrides, reference, at=""):
     """`base` with `overrides` laid over it (nested); a key the reference config does not have
     is an error naming it."""
+    from .validate import OPTIONAL_KEYS, OPTIONAL_SECTIONS
     out = copy.deepcopy(base)
     for k, v in overrides.items():
         path = f"{at}.{k}" if at else k
-        if k not in reference:
+        # An optional key (one SPEC's defaults leave out, e.g. motion.path) is known too.
+        if k not in reference and path not in OPTIONAL_KEYS:
             raise ValueError(f"unknown config key {path!r} (see weights/config.schema.json)")
-        if isinstance(v, dict) and isinstance(reference[k], dict):
-            out[k] = merge(out.get(k, {}), v, reference[k], path)
+        ref = reference[k] if k in reference else OPTIONAL_SECTIONS.get(path)
+        if isinstance(v, dict) and isinstance(ref, dict):
+            out[k] = merge(out.get(k, {}), v, ref, path)
         else:
             out[k] = copy.deepcopy(v)
     return out
