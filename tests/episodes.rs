@@ -503,7 +503,7 @@ fn every_planner_flies_the_same_episodes() {
 const SHIPPED_MOTION: &str = "weights/humanflow-policy-motion.safetensors.gz";
 const SHIPPED_POLICY: &str = "weights/humanflow-policy.safetensors.gz";
 
-/// A shipped weights file loaded on `gpu`.
+/// A weights file of the repository (shipped or a fixture) loaded on `gpu`.
 fn shipped(gpu: &humanflow::gpu::Gpu, file: &str) -> humanflow::HumanFlow {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     humanflow::HumanFlow::load(
@@ -573,12 +573,7 @@ fn the_shipped_policy_flies() {
 fn a_policy_on_another_motion_models_latents_is_refused_by_name() {
     // The path fixture's E_B and E_S write 88-wide latents; the shipped policy reads 128.
     let gpu = humanflow::gpu::Gpu::new().unwrap();
-    let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/path");
-    let motion = humanflow::HumanFlow::load(
-        &gpu,
-        &humanflow::weights::Weights::load(fixture.join("model.safetensors")).unwrap(),
-    )
-    .unwrap();
+    let motion = shipped(&gpu, "tests/fixtures/path/model.safetensors");
     let policy = shipped(&gpu, SHIPPED_POLICY);
     let mean = motion.motion().unwrap().mean_frame();
     let err = match PolicyPlanner::best_of(gpu, &motion, &policy, mean, 1, 1) {

@@ -14,6 +14,7 @@ import copy
 import math
 
 from .config import policy_state_features
+from .validate import OPTIONAL_KEYS, OPTIONAL_SECTIONS
 
 
 def _count(state, fmt):
@@ -163,7 +164,6 @@ def _transformer(state, t, fmt, at, given):
 def merge(base, overrides, reference, at=""):
     """`base` with `overrides` laid over it (nested); a key the reference config does not have
     is an error naming it."""
-    from .validate import OPTIONAL_KEYS, OPTIONAL_SECTIONS
     out = copy.deepcopy(base)
     for k, v in overrides.items():
         path = f"{at}.{k}" if at else k
