@@ -60,6 +60,15 @@ fn exporter_and_engine_refuse_the_same_configs_with_the_same_words() {
         |c| c["policy"]["latent_dim"] = 32.into(),
         |c| c["policy"]["hidden"] = serde_json::json!([]),
         |c| c["policy"]["conditioning"] = "past_joints".into(),
+        // The policy against its motion model: z_noisy's tokens, z_S's width, and a past-joints
+        // policy (its tokens are joints, so only z_S is compared).
+        |c| c["policy"]["latent_tokens"] = 5.into(),
+        |c| c["motion"]["scene_encoder"]["out_features"] = 48.into(),
+        |c| {
+            c["policy"]["conditioning"] = "past_joints".into();
+            c["policy"]["latent_dim"] = 96.into();
+            c["policy"]["latent_tokens"] = 5.into();
+        },
         |c| {
             c["policy"]["conditioning"] = "past_joints".into();
             c["policy"]["human_position"] = true.into();

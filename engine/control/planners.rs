@@ -372,30 +372,16 @@ impl PolicyPlanner {
     }
 }
 
-/// Whether a policy can read the latents of a motion model: z_noisy's tokens and width (E_B's
-/// output; not with the past-joints ablation, whose tokens are the joints themselves) and z_S's
-/// width (E_S's output). A policy is trained on one motion model's latents, so another model's,
-/// even of the same shape, is out of its distribution; a shape that differs is refused here,
-/// naming both shapes, rather than failing inside act().
+/// Whether a policy can read the latents of a motion model
+/// ([`crate::weights::config::PolicyConfig::motion_problems`]). A policy is trained on one
+/// motion model's latents, so another model's, even of the same shape, is out of its
+/// distribution; a shape that differs is refused here, naming both shapes, rather than failing
+/// inside act().
 pub fn check_policy_motion(
     p: &crate::weights::config::PolicyConfig,
     m: &crate::weights::config::MotionConfig,
 ) -> Result<()> {
-    let mut problems = Vec::new();
-    if p.conditioning == PolicyConditioning::Latent
-        && (p.latent_tokens, p.latent_dim) != (m.latent_tokens, m.latent_dim)
-    {
-        problems.push(format!(
-            "the policy reads z_noisy of {} tokens × {} and the motion model's E_B writes {} × {}",
-            p.latent_tokens, p.latent_dim, m.latent_tokens, m.latent_dim
-        ));
-    }
-    if p.latent_dim != m.scene_encoder.out_features {
-        problems.push(format!(
-            "the policy reads z_S of {} features and the motion model's E_S writes {}",
-            p.latent_dim, m.scene_encoder.out_features
-        ));
-    }
+    let problems = p.motion_problems(m);
     if problems.is_empty() {
         return Ok(());
     }

@@ -412,6 +412,31 @@ impl PolicyConfig {
             + self.y_len()
             + 1
     }
+
+    /// Why this policy cannot read the latents of motion model `m`, one sentence a problem
+    /// (empty: it can): z_noisy's tokens and width against E_B's output (not with the
+    /// past-joints ablation, whose tokens are the joints themselves), and z_S's width against
+    /// E_S's output. The one check for a policy and a motion model, in one file
+    /// ([`Config::problems`]) or two ([`crate::control::planners::check_policy_motion`]);
+    /// `tools/humanflow_ref/validate.py` words it the same.
+    pub fn motion_problems(&self, m: &MotionConfig) -> Vec<String> {
+        let mut p = Vec::new();
+        if self.conditioning == PolicyConditioning::Latent
+            && (self.latent_tokens, self.latent_dim) != (m.latent_tokens, m.latent_dim)
+        {
+            p.push(format!(
+                "the policy reads z_noisy of {} tokens × {} and the motion model's E_B writes {} × {}",
+                self.latent_tokens, self.latent_dim, m.latent_tokens, m.latent_dim
+            ));
+        }
+        if self.latent_dim != m.scene_encoder.out_features {
+            p.push(format!(
+                "the policy reads z_S of {} features and the motion model's E_S writes {}",
+                self.latent_dim, m.scene_encoder.out_features
+            ));
+        }
+        p
+    }
 }
 
 fn check_transformer(problems: &mut Vec<String>, at: &str, t: &TransformerConfig) {
@@ -841,12 +866,7 @@ impl Config {
                 p.push("policy: token_mlp, hidden, euler_steps and horizon × controls must be non-empty".into());
             }
             if let Some(m) = &self.motion {
-                if pc.latent_dim != m.latent_dim || pc.latent_tokens != m.latent_tokens {
-                    p.push(format!(
-                        "policy reads {}×{} latents, the motion model makes {}×{}",
-                        pc.latent_tokens, pc.latent_dim, m.latent_tokens, m.latent_dim
-                    ));
-                }
+                p.extend(pc.motion_problems(m));
             }
         }
         p

@@ -201,9 +201,23 @@ def problems(c):
     if pc is not None:
         if not pc["token_mlp"] or not pc["hidden"] or pc["euler_steps"] == 0 or pc["controls"] * pc["horizon"] == 0:
             p.append("policy: token_mlp, hidden, euler_steps and horizon × controls must be non-empty")
-        if m is not None and (pc["latent_dim"] != m["latent_dim"] or pc["latent_tokens"] != m["latent_tokens"]):
-            p.append(f"policy reads {pc['latent_tokens']}×{pc['latent_dim']} latents, the motion model makes "
-                     f"{m['latent_tokens']}×{m['latent_dim']}")
+        if m is not None:
+            p.extend(policy_motion_problems(pc, m))
+    return p
+
+
+def policy_motion_problems(pc, m):
+    """Why policy config `pc` cannot read the latents of motion config `m` (the engine's
+    PolicyConfig::motion_problems, worded the same): z_noisy's tokens and width against E_B's
+    output (not for the past-joints ablation, whose tokens are joints), z_S's width against E_S's."""
+    p = []
+    if pc.get("conditioning", "latent") == "latent" and \
+            (pc["latent_tokens"], pc["latent_dim"]) != (m["latent_tokens"], m["latent_dim"]):
+        p.append(f"the policy reads z_noisy of {pc['latent_tokens']} tokens × {pc['latent_dim']} and the motion "
+                 f"model's E_B writes {m['latent_tokens']} × {m['latent_dim']}")
+    if pc["latent_dim"] != m["scene_encoder"]["out_features"]:
+        p.append(f"the policy reads z_S of {pc['latent_dim']} features and the motion model's E_S writes "
+                 f"{m['scene_encoder']['out_features']}")
     return p
 
 
