@@ -499,8 +499,8 @@ fn every_planner_flies_the_same_episodes() {
     );
 }
 
-/// The motion model the shipped policy was trained on (whose latents it reads).
-const SHIPPED_MOTION: &str = "weights/humanflow-policy-motion.safetensors.gz";
+/// The shipped motion model, whose latents the shipped policy was trained on.
+const SHIPPED_MOTION: &str = "weights/humanflow-default.safetensors.gz";
 const SHIPPED_POLICY: &str = "weights/humanflow-policy.safetensors.gz";
 
 /// A weights file of the repository (shipped or a fixture) loaded on `gpu`.
@@ -571,18 +571,18 @@ fn the_shipped_policy_flies() {
 
 #[test]
 fn a_policy_on_another_motion_models_latents_is_refused_by_name() {
-    // The path fixture's E_B and E_S write 88-wide latents; the shipped policy reads 128.
+    // The path fixture's E_B and E_S write 88-wide latents; the shipped policy reads 256.
     let gpu = humanflow::gpu::Gpu::new().unwrap();
     let motion = shipped(&gpu, "tests/fixtures/path/model.safetensors");
     let policy = shipped(&gpu, SHIPPED_POLICY);
     let mean = motion.motion().unwrap().mean_frame();
     let err = match PolicyPlanner::best_of(gpu, &motion, &policy, mean, 1, 1) {
-        Ok(_) => panic!("a policy of 128-wide latents was planned on an 88-wide motion model"),
+        Ok(_) => panic!("a policy of 256-wide latents was planned on an 88-wide motion model"),
         Err(e) => e.to_string(),
     };
-    assert!(err.contains("z_noisy of 12 tokens × 128"), "{err}");
+    assert!(err.contains("z_noisy of 12 tokens × 256"), "{err}");
     assert!(err.contains("E_B writes 12 × 88"), "{err}");
-    assert!(err.contains("z_S of 128 features"), "{err}");
+    assert!(err.contains("z_S of 256 features"), "{err}");
 }
 
 #[test]

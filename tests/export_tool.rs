@@ -273,7 +273,6 @@ fn engine_and_reference_tensor_lists_agree() {
         "tests/fixtures/paper/model.safetensors.gz",
         "tests/fixtures/path/model.safetensors",
         "weights/humanflow-default.safetensors.gz",
-        "weights/humanflow-policy-motion.safetensors.gz",
         "weights/humanflow-policy.safetensors.gz",
         "weights/humanflow-policy-human-position.safetensors.gz",
     ] {

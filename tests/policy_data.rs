@@ -79,6 +79,29 @@ fn policy_data_is_written_in_chunks_and_resumes() {
         text.contains("0 items written") && text.contains("windows already done: 3"),
         "{text}"
     );
+    // The manifest names the motion weights by file and by content (the same here: the
+    // fixture is not compressed); a manifest from before the content digest still resumes.
+    let manifest_path = out.join("run-0of1.json");
+    let mut manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&manifest_path).unwrap()).unwrap();
+    let content = manifest["weights_content_sha256"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    assert_eq!(content.len(), 64);
+    assert_eq!(Some(content.as_str()), manifest["weights_sha256"].as_str());
+    manifest
+        .as_object_mut()
+        .unwrap()
+        .remove("weights_content_sha256");
+    std::fs::write(&manifest_path, manifest.to_string()).unwrap();
+    let older = run("0");
+    let text = String::from_utf8_lossy(&older.stdout);
+    assert!(
+        older.status.success() && text.contains("0 items written"),
+        "{text}\n{}",
+        String::from_utf8_lossy(&older.stderr)
+    );
     // Another run's parameters into the same folder are refused, not mixed in.
     let other = run("9");
     assert!(!other.status.success());

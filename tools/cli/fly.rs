@@ -58,9 +58,9 @@ pub(crate) struct Args {
     /// Probability that an episode's scene is a placed room scan (else walls and boxes).
     #[arg(long, default_value_t = 0.5)]
     pub(crate) p_room: f64,
-    /// Motion-model weights (dc-forecast, scenario, and the policy's encoders); by default the
-    /// motion model the shipped policy was trained on, whose latents it reads.
-    #[arg(long, default_value = POLICY_MOTION_WEIGHTS)]
+    /// Motion-model weights (dc-forecast, scenario, and the policy's encoders, whose latents
+    /// the policy must have been trained on).
+    #[arg(long, default_value = DEFAULT_WEIGHTS)]
     pub(crate) weights: std::path::PathBuf,
     /// Policy weights (the policy planner); repeat the flag to fly several policies, each its
     /// own row (`policy`, `policy2`, … in file names), on the same episodes.
@@ -395,7 +395,9 @@ pub(crate) fn run(a: Args) -> CliResult {
                     &gpu,
                     motion_weights.as_ref().expect("read for policy rows"),
                 )?;
-                let policy = humanflow::HumanFlow::load(&gpu, &load_weights(file)?)
+                let policy_weights = load_weights(file)?;
+                provenance::check_policy_motion_record(&policy_weights, file, &a.weights)?;
+                let policy = humanflow::HumanFlow::load(&gpu, &policy_weights)
                     .map_err(|e| format!("--policy {}: {e}", file.display()))?;
                 let planner = PolicyPlanner::best_of(
                     gpu,

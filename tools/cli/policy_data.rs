@@ -94,6 +94,7 @@ pub(crate) fn run(a: Args) -> CliResult {
     let manifest = serde_json::json!({
         "format": "humanflow-policy-data-run",
         "weights_sha256": provenance::sha256_file(&a.weights),
+        "weights_content_sha256": provenance::sha256_content(&a.weights),
         "split_sha256": provenance::sha256_file(&a.split),
         "items": a.items,
         "states": a.states,
@@ -124,7 +125,13 @@ pub(crate) fn run(a: Args) -> CliResult {
             || [(&old, &manifest), (&manifest, &old)].iter().any(|(x, y)| {
                 x.as_object().is_none_or(|o| {
                     o.iter()
-                        .filter(|(k, _)| *k != "command")
+                        // The content digest is newer than some runs: compared where both
+                        // manifests have it.
+                        .filter(|(k, _)| {
+                            *k != "command"
+                                && !(*k == "weights_content_sha256"
+                                    && old.get("weights_content_sha256").is_none())
+                        })
                         .any(|(k, v)| y.get(k) != Some(v))
                 })
             })
@@ -230,7 +237,10 @@ fn dagger(
     let mean = m.mean_frame();
     let flight_gpu = Gpu::new()?;
     let motion = humanflow::HumanFlow::load(&flight_gpu, motion_weights)?;
-    let policy = humanflow::HumanFlow::load(&flight_gpu, &load_weights(policy_file)?)
+    let policy_weights = load_weights(policy_file)?;
+    provenance::check_policy_motion_record(&policy_weights, policy_file, &a.weights)
+        .map_err(|e| format!("--dagger: {e}"))?;
+    let policy = humanflow::HumanFlow::load(&flight_gpu, &policy_weights)
         .map_err(|e| format!("--dagger {}: {e}", policy_file.display()))?;
     let mut planner = PolicyPlanner::new(flight_gpu, &motion, &policy, mean, a.seed)?;
     let flight = SimSettings::default();

@@ -10,6 +10,7 @@ training-time network (normalisation folded into the first and last convolutions
 `humanflow verify` passes on the export. Prints 'N passed, M failed'.
 """
 
+import hashlib
 import json
 import shutil
 import os
@@ -285,6 +286,38 @@ def policy_part(binary, data, out, motion_file, split_path):
     ck = torch.load(os.path.join(prun, "policy.pt"), weights_only=False)
     check("a policy restart resumes from the checkpoint", ck["step"] == 210, f"step {ck['step']}")
     export_and_verify(binary, prun, pfile, os.path.join(out, "tiny_policy"), "policy")
+
+    # The export names the motion model its data came from (the manifests' digests), a rerun at
+    # the last step writes the export again, and the engine refuses to fly the policy on other
+    # motion weights; data of two motion models is refused at training.
+    with safe_open(pfile, "np") as g:
+        rec = json.loads(g.metadata()["training"])["data"].get("motion_weights") or {}
+    with open(motion_file, "rb") as f:
+        motion_digest = hashlib.sha256(f.read()).hexdigest()
+    check("the policy's record names its motion weights", rec.get("content_sha256") == motion_digest
+          and rec.get("sha256") == motion_digest, f"{rec} against {motion_digest}")
+    os.remove(pfile)
+    train_policy.main(["--steps", "210", "--export", pfile] + common)
+    check("a run resumed at its last step exports again", os.path.exists(pfile))
+    other = subprocess.run([binary, "fly", "--planner", "policy", "--episodes", "1", "--data", data,
+                            "--split", split_path, "--weights", os.path.join(ROOT, "tests/fixtures/small/model.safetensors"),
+                            "--policy", pfile, "-o", os.path.join(out, "fly-other")], capture_output=True, text=True)
+    check("fly refuses a policy on other motion weights, naming both",
+          other.returncode != 0 and "was trained on the latents of the motion weights" in other.stderr
+          and motion_digest[:12] in other.stderr, other.stderr[-400:])
+    mixed = os.path.join(out, "policy-data-other")
+    shutil.copytree(pdata, mixed)
+    for f in os.listdir(mixed):
+        if f.startswith("run-") and f.endswith(".json"):
+            m = json.load(open(os.path.join(mixed, f)))
+            m["weights_content_sha256"] = "0" * 64
+            json.dump(m, open(os.path.join(mixed, f), "w"))
+    try:
+        train_policy.main(["--steps", "5", "--data", pdata, mixed, "--run-dir", prun + "-mixed", "--preset", "tiny"])
+        refused = ""
+    except SystemExit as e:
+        refused = str(e)
+    check("data of two motion models is refused", "different motion weights" in refused, refused[:160])
 
     # The past-joints ablation: the shards hold the tokens; they pad to the latent width as the
     # engine pads them, and the tiny model's 64-wide z_S is too narrow for them (refused).

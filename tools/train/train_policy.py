@@ -109,6 +109,44 @@ def load_shards(folders, human_position=False, past_joints=False):
     return out, files, meta
 
 
+def motion_weights_of(folders):
+    """The motion model the folders' data came from: the digests (`content_sha256` of the
+    decompressed file where the run recorded it, and `sha256` of the file) that the
+    `run-*.json` manifests of make-policy-data give. Data of two motion models is refused: the
+    latents of models of the same shapes still differ, so mixing them would train on both.
+    None where no folder has a manifest (said on stdout); the policy's record then names none
+    and `humanflow fly` says it cannot check it."""
+    seen = []  # (folder/manifest, content digest or None, file digest or None)
+    for folder in folders:
+        names = sorted(f for f in os.listdir(folder) if f.startswith("run-") and f.endswith(".json"))
+        if not names:
+            print(f"note: {folder} has no run-*.json manifest, so the motion weights of its data are not known",
+                  flush=True)
+        for f in names:
+            path = os.path.join(folder, f)
+            try:
+                m = json.load(open(path))
+            except (OSError, ValueError) as e:
+                raise SystemExit(f"{path}: not a readable make-policy-data manifest ({e})")
+            if m.get("format") != "humanflow-policy-data-run":
+                continue
+            seen.append((path, m.get("weights_content_sha256"), m.get("weights_sha256")))
+    if not seen:
+        return None
+    first = seen[0]
+    for other in seen[1:]:
+        if first[1] and other[1]:
+            same = first[1] == other[1]
+        else:
+            same = first[2] is not None and first[2] == other[2]
+        if not same:
+            raise SystemExit(f"{first[0]} and {other[0]} come from different motion weights "
+                             f"(SHA-256 {first[1] or first[2]} and {other[1] or other[2]}): their latents differ, "
+                             "so one policy cannot be trained on both; make the data again on one motion model")
+    content = next((c for _, c, _ in seen if c), None)
+    return {"content_sha256": content, "sha256": first[2]}
+
+
 def pad_past_joints(past, width):
     """The past-joints ablation's tokens `[n, T', 88]` zero-padded to the policy's token width,
     as the engine pads them (PolicyFrame::past_joint_tokens)."""
@@ -177,6 +215,7 @@ def main(argv=None):
     if a.human_position and a.past_joints:
         raise SystemExit("--human-position and --past-joints exclude each other (past joints already say where the human is)")
     data, files, meta = load_shards(a.data, a.human_position, a.past_joints)
+    motion_weights = motion_weights_of(a.data)
     if a.human_position:
         data["z_noisy"] = data.pop("z_canonical")
         data["state"] = torch.cat([data["state"], data.pop("to_human")], dim=1)
@@ -278,12 +317,12 @@ def main(argv=None):
                            "stages": {"policy": {"steps": step, "minutes": round(elapsed / 60, 1), "args": vars(a)}},
                            "data": {"folders": [os.path.abspath(d) for d in a.data], "shards": len(files), "items": int(n_items),
                                     "train_items": int(len(train_idx)), "val_items": int(len(val_idx)),
-                                    "scenarios": int(n_s)}})
+                                    "scenarios": int(n_s), "motion_weights": motion_weights}})
 
     log_path = os.path.join(a.run, "log.jsonl")
     log = open(log_path, "a")
     model.train()
-    t_start, t_ckpt = time.time(), time.time()
+    t_start, t_ckpt, saved = time.time(), time.time(), None
     e0 = elapsed
     acc, nacc = 0.0, 0
     while step < a.steps:
@@ -311,12 +350,14 @@ def main(argv=None):
         stop = a.max_minutes is not None and time.time() - t_start > 60 * a.max_minutes
         if time.time() - t_ckpt > 60 * a.ckpt_minutes or step == a.steps or stop:
             save()
-            t_ckpt = time.time()
+            t_ckpt, saved = time.time(), step
             if a.export:
                 export(a.run, a.export, record())
         if stop:
             break
-    if t_ckpt < time.time() - 1.0 or step == 0:
+    # A run resumed at its last step trains nothing: it still writes the checkpoint and the
+    # export (with the record of the data as it is now).
+    if saved != step:
         save()
         if a.export:
             export(a.run, a.export, record())
