@@ -332,6 +332,10 @@ pub(crate) fn run(a: Args) -> CliResult {
         .as_ref()
         .map(|wf| weights_mean_pose(wf, &a.weights))
         .transpose()?;
+    // Its digests, read once, for checking every policy row against.
+    let motion_digests = planners
+        .contains(&"policy")
+        .then(|| provenance::MotionDigests::of(&a.weights));
     // One row per planner, and per policy file and draw count for `policy`.
     // (label, planner, policy file, draws, MPC fallback)
     let mut runs: Vec<(String, &str, Option<&std::path::PathBuf>, usize, bool)> = Vec::new();
@@ -396,7 +400,11 @@ pub(crate) fn run(a: Args) -> CliResult {
                     motion_weights.as_ref().expect("read for policy rows"),
                 )?;
                 let policy_weights = load_weights(file)?;
-                provenance::check_policy_motion_record(&policy_weights, file, &a.weights)?;
+                provenance::check_policy_motion_record(
+                    &policy_weights,
+                    file,
+                    motion_digests.as_ref().expect("digested for policy rows"),
+                )?;
                 let policy = humanflow::HumanFlow::load(&gpu, &policy_weights)
                     .map_err(|e| format!("--policy {}: {e}", file.display()))?;
                 let planner = PolicyPlanner::best_of(

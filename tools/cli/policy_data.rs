@@ -238,7 +238,8 @@ fn dagger(
     let flight_gpu = Gpu::new()?;
     let motion = humanflow::HumanFlow::load(&flight_gpu, motion_weights)?;
     let policy_weights = load_weights(policy_file)?;
-    provenance::check_policy_motion_record(&policy_weights, policy_file, &a.weights)
+    let motion_digests = provenance::MotionDigests::of(&a.weights);
+    provenance::check_policy_motion_record(&policy_weights, policy_file, &motion_digests)
         .map_err(|e| format!("--dagger: {e}"))?;
     let policy = humanflow::HumanFlow::load(&flight_gpu, &policy_weights)
         .map_err(|e| format!("--dagger {}: {e}", policy_file.display()))?;

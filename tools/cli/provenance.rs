@@ -21,11 +21,30 @@ pub fn sha256_content(path: &Path) -> Option<String> {
         .map(|b| hex(&Sha256::digest(&b)))
 }
 
+/// A motion-weights file's digests (of the file and of its content), read once per command, to
+/// check policies against with [`check_policy_motion_record`].
+pub struct MotionDigests<'a> {
+    path: &'a Path,
+    file: Option<String>,
+    content: Option<String>,
+}
+
+impl<'a> MotionDigests<'a> {
+    /// Read `path` and digest it.
+    pub fn of(path: &'a Path) -> Self {
+        MotionDigests {
+            path,
+            file: sha256_file(path),
+            content: sha256_content(path),
+        }
+    }
+}
+
 /// The motion model a policy file says it was trained on: the digests its training record
 /// gives under `data.motion_weights` (written by `tools/train/train_policy.py` from the
 /// manifests of `make-policy-data`), content first. `None` where the record has none (no
 /// record, another trainer, or data from before the manifests named it).
-pub fn policy_motion_digests(
+fn policy_motion_digests(
     policy: &humanflow::weights::Weights,
 ) -> Option<(Option<String>, Option<String>)> {
     let training: serde_json::Value = serde_json::from_str(policy.training()?).ok()?;
@@ -35,29 +54,28 @@ pub fn policy_motion_digests(
     (content.is_some() || file.is_some()).then_some((content, file))
 }
 
-/// Refuse to fly `policy` (read from `policy_path`) on the motion model at `motion_path` when
-/// the policy's training record names another one: the latents of two motion models of the same
+/// Refuse to fly `policy` (read from `policy_path`) on the motion model `motion` when the
+/// policy's training record names another one: the latents of two motion models of the same
 /// shapes differ, and the shape check (`PolicyConfig::motion_problems`) cannot see it. Where the
 /// record names none, say so on stderr and go on.
 pub fn check_policy_motion_record(
     policy: &humanflow::weights::Weights,
     policy_path: &Path,
-    motion_path: &Path,
+    motion: &MotionDigests,
 ) -> Result<(), String> {
     let Some((content, file)) = policy_motion_digests(policy) else {
         eprintln!(
             "note: {} does not say which motion weights its training data came from, so it is not \
              checked against {} beyond the latents' shapes",
             policy_path.display(),
-            motion_path.display()
+            motion.path.display()
         );
         return Ok(());
     };
-    let (have_content, have_file) = (sha256_content(motion_path), sha256_file(motion_path));
-    if file.is_some() && file == have_file {
+    if file.is_some() && file == motion.file {
         return Ok(());
     }
-    match (&content, &have_content) {
+    match (&content, &motion.content) {
         (Some(a), Some(b)) if a == b => return Ok(()),
         (Some(_), Some(_)) => {}
         _ => {
@@ -68,7 +86,7 @@ pub fn check_policy_motion_record(
                  is another file; its content cannot be compared (the record has no content digest)",
                 policy_path.display(),
                 file.as_deref().unwrap_or("?"),
-                motion_path.display()
+                motion.path.display()
             );
             return Ok(());
         }
@@ -84,9 +102,9 @@ pub fn check_policy_motion_record(
         policy_path.display(),
         short(&content),
         short(&file),
-        motion_path.display(),
-        short(&have_content),
-        short(&have_file),
+        motion.path.display(),
+        short(&motion.content),
+        short(&motion.file),
     ))
 }
 
