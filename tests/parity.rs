@@ -2,7 +2,8 @@
 //! `python tools/make_fixtures.py`): every golden group — E, E_B, D, E_S, one denoiser step, a
 //! whole sampling run with injected noise, and the policy's act() — at the paper's sizes and at
 //! a smaller configuration of other sizes, and that one with the trajectory path (`path`:
-//! E, E_B and D each with their path module), within 1e-4 relative (max |engine − reference| /
+//! E, E_B and D each with their path module) and that one with one down block (`tokens`: twice
+//! the latent tokens), within 1e-4 relative (max |engine − reference| /
 //! max |reference|). Plus the seeded paths the golden files cannot cover.
 
 mod common;
@@ -76,6 +77,24 @@ fn trajectory_path_config_matches_the_reference() {
     let m = w.config().motion.as_ref().unwrap();
     assert_eq!((m.path_dim(), m.pose_dim()), (24, 64));
     parity("path");
+}
+
+#[test]
+fn one_down_block_config_matches_the_reference() {
+    // `tokens`: the `path` configuration with one stride-2 block in E and E_B and one up block
+    // in D, so twice the latent tokens (README, Latent tokens).
+    let w = Weights::load(fixture("tokens", "model.safetensors")).unwrap();
+    let m = w.config().motion.as_ref().unwrap();
+    assert_eq!(
+        (
+            m.encoder.down_blocks,
+            m.decoder.up_blocks,
+            m.latent_tokens * 2,
+            m.window
+        ),
+        (1, 1, m.window, m.window)
+    );
+    parity("tokens");
 }
 
 #[test]

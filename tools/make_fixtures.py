@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """Write the test fixtures: checkpoints of the reference model at the paper's sizes and at a
-smaller configuration (and that one with the trajectory path, `path`), with seeded weights, then
-their engine files and golden files.
+smaller configuration (and that one with the trajectory path, `path`, and that one again with one
+down block instead of two, `tokens`: twice the latent tokens), with seeded weights, then their
+engine files and golden files.
 
-    python tools/make_fixtures.py OUT_DIR [--only small|paper|path] [--no-export]
+    python tools/make_fixtures.py OUT_DIR [--only small|paper|path|tokens] [--no-export]
 
 Weights are drawn uniformly within ±1/√fan_in (LayerNorm gains near 1) and rounded to multiples
 of 1/64 of a power of two, so the committed files compress well (the paper-size engine file is
@@ -22,6 +23,7 @@ import torch  # noqa: E402
 
 import export  # noqa: E402
 from humanflow_ref import HumanFlow, default_config, small_config, with_path  # noqa: E402
+from humanflow_ref.config import with_down_blocks  # noqa: E402
 
 
 def seeded_state(cfg, seed):
@@ -52,11 +54,12 @@ def seeded_state(cfg, seed):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("out")
-    ap.add_argument("--only", choices=["small", "paper", "path"])
+    ap.add_argument("--only", choices=["small", "paper", "path", "tokens"])
     ap.add_argument("--no-export", action="store_true", help="write the checkpoints only")
     args = ap.parse_args()
     for name, cfg, seed in (("small", small_config(), 11), ("paper", default_config(), 12),
-                            ("path", with_path(small_config(), 24), 13)):
+                            ("path", with_path(small_config(), 24), 13),
+                            ("tokens", with_down_blocks(with_path(small_config(), 24), 1), 14)):
         if args.only and args.only != name:
             continue
         d = os.path.join(args.out, name)
@@ -69,7 +72,7 @@ def main():
             rc = export.main([ckpt, "-o", model, "--golden", os.path.join(d, "golden.safetensors"), "--seed", str(seed)])
             if rc:
                 sys.exit(rc)
-            if name == "path":
+            if name in ("path", "tokens"):
                 # The engine file and its golden are what the tests read.
                 os.remove(ckpt)
             if name == "paper":

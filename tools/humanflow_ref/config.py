@@ -119,6 +119,23 @@ def with_path(cfg, width):
     return cfg
 
 
+def with_down_blocks(cfg, k):
+    """`cfg` with `k` stride-2 blocks in E and E_B and `k` up blocks in D (and in the path
+    modules, which follow them): `window / 2^k` latent tokens. SPEC §2 has k = 2 (12 tokens);
+    the policy's z_noisy tokens follow."""
+    cfg = copy.deepcopy(cfg)
+    m = cfg["motion"]
+    if k < 0 or m["window"] % (1 << k):
+        raise ValueError(f"{k} down blocks: the window of {m['window']} frames is not a multiple of 2^{k}")
+    for part in ("encoder", "noisy_encoder"):
+        m[part]["down_blocks"] = k
+    m["decoder"]["up_blocks"] = k
+    m["latent_tokens"] = m["window"] >> k
+    if "policy" in cfg:
+        cfg["policy"]["latent_tokens"] = m["latent_tokens"]
+    return cfg
+
+
 def policy_state_features(p):
     """goal 3, velocity 3, pitch, roll (SPEC §4), and with this project's `human_position`
     extension the vector from the MAV to the human (3)."""

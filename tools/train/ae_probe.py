@@ -52,6 +52,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 sys.path.insert(0, os.path.dirname(__file__))
 from humanflow_ref.model import HumanFlow, MotionDecoder, MotionEncoder  # noqa: E402
 import train as T  # noqa: E402
+from humanflow_ref.config import with_down_blocks  # noqa: E402
 
 
 class FlatAutoencoderPart(torch.nn.Module):
@@ -126,6 +127,8 @@ def main(argv=None):
                     help="two paths: E and D on the pose, a convolution-only path of width W on the pelvis's path")
     ap.add_argument("--lambda-acc", type=float, default=0.0,
                     help="weight of an acceleration (second-difference) L2 beside the autoencoder loss")
+    ap.add_argument("--down-blocks", type=int, default=None, metavar="K",
+                    help="E's stride-2 blocks and D's up blocks: 48 / 2^K latent tokens (SPEC: 2)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
@@ -172,6 +175,8 @@ def main(argv=None):
         norm = T.norm_stats(dict(data, target=without_trajectory(data["target"])))
 
     cfg = T.presets()["cpu"]
+    if a.down_blocks is not None:
+        cfg = with_down_blocks(cfg, a.down_blocks)
     if a.layers is not None:
         for part in ("encoder", "decoder"):
             # PyTorch's TransformerEncoder needs a layer; --layers 0 replaces it below.

@@ -181,6 +181,7 @@ def main():
     _, stderr = export_and_verify(binary, run, engine_file, os.path.join(out, "tiny"), "motion model")
     check("the export carries a training record", "no training record" not in stderr, stderr.strip()[:200])
     path_part(binary, shards, out, split_path)
+    tokens_part(binary, shards, out, split_path)
     policy_part(binary, data, out, engine_file, split_path)
     print(f"{passed} passed, {failed} failed")
     return 1 if failed else 0
@@ -242,6 +243,35 @@ def path_part(binary, shards, out, split_path):
           pose.reshape(4, 48, 22, 3)[:, :, 0, :2].abs().max() == 0
           and bool(torch.equal(pose[..., 2::3], x[..., 2::3])))
     export_and_verify(binary, run, engine_file, os.path.join(out, "tiny_path"), "path model")
+
+
+def tokens_part(binary, shards, out, split_path):
+    """`--down-blocks 1` (twice the latent tokens, README *Latent tokens*), with a path: both
+    stages train on the new token count, the run keeps it, and the engine verifies the export."""
+    run = os.path.join(out, "run-tokens")
+    engine_file = os.path.join(out, "tiny-tokens.safetensors")
+    common = ["--data", shards, "--run-dir", run, "--preset", "tiny", "--batch", "16", "--log-every", "5",
+              "--threads", "2", "--lr", "2e-3", "--warmup", "5", "--mean-pose", split_path, "--path", "16"]
+    train.main(["--stage", "ae", "--steps", "20", "--down-blocks", "1"] + common)
+    cfg = json.load(open(os.path.join(run, "config.json")))
+    m = cfg["motion"]
+    check("--down-blocks 1 gives E, E_B and D one block each and 24 latent tokens",
+          (m["encoder"]["down_blocks"], m["noisy_encoder"]["down_blocks"], m["decoder"]["up_blocks"],
+           m["latent_tokens"]) == (1, 1, 1, m["window"] // 2), json.dumps(m["encoder"])[:120])
+    try:
+        train.main(["--stage", "ae", "--steps", "25", "--down-blocks", "2"] + common)
+        refused = ""
+    except SystemExit as e:
+        refused = str(e)
+    check("a run's down blocks are fixed at its first start", "--down-blocks 2" in refused and "24 latent" in refused,
+          refused[:160])
+    train.main(["--stage", "diffusion", "--steps", "10", "--train-decoder", "--export", engine_file] + common)
+    from safetensors import safe_open
+    with safe_open(engine_file, "np") as f:
+        exported = json.loads(f.metadata()["config"])["motion"]
+    check("the engine file has the run's 24 tokens", (exported["latent_tokens"], exported["decoder"]["up_blocks"])
+          == (m["window"] // 2, 1), str(exported["latent_tokens"]))
+    export_and_verify(binary, run, engine_file, os.path.join(out, "tiny_tokens"), "24-token model")
 
 
 def export_and_verify(binary, run, engine_file, stem, what):

@@ -42,7 +42,7 @@ from safetensors.numpy import load_file  # noqa: E402
 
 from humanflow_ref import HumanFlow  # noqa: E402
 from humanflow_ref.model import path_width  # noqa: E402
-from humanflow_ref.config import default_config, small_config, with_path  # noqa: E402
+from humanflow_ref.config import default_config, small_config, with_down_blocks, with_path  # noqa: E402
 
 PARENTS = [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19]
 FEET = [7, 8, 10, 11]  # ankles, toes
@@ -450,6 +450,9 @@ def main(argv=None):
                          "autoencoder's output and the diffusion stage's decoded motion (not in the paper)")
     ap.add_argument("--path", type=int, default=0, metavar="W",
                     help="a new run's model gets the trajectory path of W latent features (README, Two paths)")
+    ap.add_argument("--down-blocks", type=int, default=None, metavar="K",
+                    help="a new run's E, E_B and D get K stride-2 / up blocks: 48 / 2^K latent tokens "
+                         "(SPEC §2: 2, 12 tokens; README, Latent tokens)")
     ap.add_argument("--lambda-pos", type=float, default=1.0, help="decoded position L2 (diffusion stage)")
     ap.add_argument("--clip", type=float, default=5.0, help="gradient-norm clipping")
     ap.add_argument("--lambda-align", type=float, default=1.0,
@@ -500,6 +503,11 @@ def main(argv=None):
         cfg.pop("policy", None)
         if a.path:
             cfg = with_path(cfg, a.path)
+        if a.down_blocks is not None:
+            try:
+                cfg = with_down_blocks(cfg, a.down_blocks)
+            except ValueError as e:
+                raise SystemExit(f"--down-blocks: {e}")
         if rank == 0:
             json.dump(cfg, open(cfg_path, "w"), indent=1)
     if a.beta_end is not None and cfg["motion"]["diffusion"]["beta_end"] != a.beta_end:
@@ -528,6 +536,9 @@ def main(argv=None):
     if a.path and a.path != have:
         raise SystemExit(f"--path {a.path}: {cfg_path} (fixed at the run's first start) has "
                          + (f"a path of {have} features" if have else "no trajectory path"))
+    if a.down_blocks is not None and a.down_blocks != cfg["motion"]["encoder"]["down_blocks"]:
+        raise SystemExit(f"--down-blocks {a.down_blocks}: {cfg_path} (fixed at the run's first start) has "
+                         f"{cfg['motion']['encoder']['down_blocks']} ({cfg['motion']['latent_tokens']} latent tokens)")
     path = have > 0
     names = stage_modules(a.stage, path)
     if a.stage == "diffusion" and a.train_decoder:
