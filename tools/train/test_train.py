@@ -37,6 +37,15 @@ def check(name, ok, detail=""):
     passed, failed = passed + bool(ok), failed + (not ok)
 
 
+def refusal(call):
+    """The message of the SystemExit that `call` raises ("" when it returns)."""
+    try:
+        call()
+    except SystemExit as e:
+        return str(e)
+    return ""
+
+
 def losses(run, stage):
     rows = [json.loads(x) for x in open(os.path.join(run, "log.jsonl")) if x.strip()]
     return [r["loss"] for r in rows if r["stage"] == stage]
@@ -204,11 +213,7 @@ def path_part(binary, shards, out, split_path):
           ae[-1]["loss_pos"] < 0.7 * ae[0]["loss_pos"] and ae[-1]["loss_path_pos"] < 0.7 * ae[0]["loss_path_pos"],
           f"pose {ae[0]['loss_pos']:.4f} → {ae[-1]['loss_pos']:.4f}, path {ae[0]['loss_path_pos']:.4f} → "
           f"{ae[-1]['loss_path_pos']:.4f}")
-    try:
-        train.main(["--stage", "ae", "--steps", "65", "--path", "8"] + common)
-        refused = ""
-    except SystemExit as e:
-        refused = str(e)
+    refused = refusal(lambda: train.main(["--stage", "ae", "--steps", "65", "--path", "8"] + common))
     check("a run's path width is fixed at its first start", "--path 8" in refused and "16" in refused,
           refused[:160])
     train.main(["--stage", "diffusion", "--steps", "20", "--train-decoder", "--export", engine_file] + common)
@@ -258,11 +263,7 @@ def tokens_part(binary, shards, out, split_path):
     check("--down-blocks 1 gives E, E_B and D one block each and 24 latent tokens",
           (m["encoder"]["down_blocks"], m["noisy_encoder"]["down_blocks"], m["decoder"]["up_blocks"],
            m["latent_tokens"]) == (1, 1, 1, m["window"] // 2), json.dumps(m["encoder"])[:120])
-    try:
-        train.main(["--stage", "ae", "--steps", "25", "--down-blocks", "2"] + common)
-        refused = ""
-    except SystemExit as e:
-        refused = str(e)
+    refused = refusal(lambda: train.main(["--stage", "ae", "--steps", "25", "--down-blocks", "2"] + common))
     check("a run's down blocks are fixed at its first start", "--down-blocks 2" in refused and "24 latent" in refused,
           refused[:160])
     train.main(["--stage", "diffusion", "--steps", "10", "--train-decoder", "--export", engine_file] + common)
@@ -342,11 +343,8 @@ def policy_part(binary, data, out, motion_file, split_path):
             m = json.load(open(os.path.join(mixed, f)))
             m["weights_content_sha256"] = "0" * 64
             json.dump(m, open(os.path.join(mixed, f), "w"))
-    try:
-        train_policy.main(["--steps", "5", "--data", pdata, mixed, "--run-dir", prun + "-mixed", "--preset", "tiny"])
-        refused = ""
-    except SystemExit as e:
-        refused = str(e)
+    refused = refusal(lambda: train_policy.main(["--steps", "5", "--data", pdata, mixed,
+                                                 "--run-dir", prun + "-mixed", "--preset", "tiny"]))
     check("data of two motion models is refused", "different motion weights" in refused, refused[:160])
 
     # The past-joints ablation: the shards hold the tokens; they pad to the latent width as the
@@ -360,11 +358,8 @@ def policy_part(binary, data, out, motion_file, split_path):
     check("past joints pad with zeros to the token width",
           tuple(padded.shape[1:]) == (zn.shape[1], 128) and bool((padded[..., :88] == pj).all())
           and bool((padded[..., 88:] == 0).all()))
-    try:
-        train_policy.main(["--steps", "5", "--past-joints"] + [x if x != prun else prun + "-pj" for x in common])
-        refused = ""
-    except SystemExit as e:
-        refused = str(e)
+    pj_args = [x if x != prun else prun + "-pj" for x in common]
+    refused = refusal(lambda: train_policy.main(["--steps", "5", "--past-joints"] + pj_args))
     check("--past-joints refuses a latent width below 88", "fewer than the 88" in refused, refused[:120])
 
     # The human_position extension: the canonical window's latents and the vector to the human,
