@@ -335,7 +335,9 @@ pub(crate) fn run(a: Args) -> CliResult {
     // Its digests, read once, for checking every policy row against.
     let motion_digests = planners
         .contains(&"policy")
-        .then(|| provenance::MotionDigests::of(&a.weights));
+        .then_some(motion_weights.as_ref())
+        .flatten()
+        .map(|w| provenance::MotionDigests::of(&a.weights, w));
     // One row per planner, and per policy file and draw count for `policy`.
     // (label, planner, policy file, draws, MPC fallback)
     let mut runs: Vec<(String, &str, Option<&std::path::PathBuf>, usize, bool)> = Vec::new();

@@ -59,6 +59,9 @@ pub(crate) struct Args {
     pub(crate) output: std::path::PathBuf,
 }
 
+/// Manifest entries that runs of earlier versions did not write.
+const NEWER_DIGESTS: [&str; 2] = ["weights_content_sha256", "weights_latent_inputs_sha256"];
+
 /// Run it.
 pub(crate) fn run(a: Args) -> CliResult {
     use humanflow::control::policy_data::{write_shard, PolicyDataGenerator};
@@ -91,10 +94,12 @@ pub(crate) fn run(a: Args) -> CliResult {
     std::fs::create_dir_all(&a.output).map_err(|e| format!("{}: {e}", a.output.display()))?;
     // The run's parameters: a rerun with the same ones resumes (finished files are kept), a
     // run with others into the same folder is refused, so no file mixes two runs.
+    let wf = load_weights(&a.weights)?;
     let manifest = serde_json::json!({
         "format": "humanflow-policy-data-run",
         "weights_sha256": provenance::sha256_file(&a.weights),
         "weights_content_sha256": provenance::sha256_content(&a.weights),
+        "weights_latent_inputs_sha256": provenance::latent_inputs_sha256(&wf),
         "split_sha256": provenance::sha256_file(&a.split),
         "items": a.items,
         "states": a.states,
@@ -125,12 +130,12 @@ pub(crate) fn run(a: Args) -> CliResult {
             || [(&old, &manifest), (&manifest, &old)].iter().any(|(x, y)| {
                 x.as_object().is_none_or(|o| {
                     o.iter()
-                        // The content digest is newer than some runs: compared where both
-                        // manifests have it.
+                        // The content and latent-input digests are newer than some runs:
+                        // compared where both manifests have them.
                         .filter(|(k, _)| {
                             *k != "command"
-                                && !(*k == "weights_content_sha256"
-                                    && old.get("weights_content_sha256").is_none())
+                                && !(NEWER_DIGESTS.contains(&k.as_str())
+                                    && old.get(k.as_str()).is_none())
                         })
                         .any(|(k, v)| y.get(k) != Some(v))
                 })
@@ -150,7 +155,6 @@ pub(crate) fn run(a: Args) -> CliResult {
             .map_err(|e| format!("{}: {e}", manifest_path.display()))?;
     }
     let gpu = Gpu::new()?;
-    let wf = load_weights(&a.weights)?;
     let model = humanflow::HumanFlow::load(&gpu, &wf)?;
     let m = model.motion()?;
     let c = m.config().clone();
@@ -238,7 +242,7 @@ fn dagger(
     let flight_gpu = Gpu::new()?;
     let motion = humanflow::HumanFlow::load(&flight_gpu, motion_weights)?;
     let policy_weights = load_weights(policy_file)?;
-    let motion_digests = provenance::MotionDigests::of(&a.weights);
+    let motion_digests = provenance::MotionDigests::of(&a.weights, motion_weights);
     provenance::check_policy_motion_record(&policy_weights, policy_file, &motion_digests)
         .map_err(|e| format!("--dagger: {e}"))?;
     let policy = humanflow::HumanFlow::load(&flight_gpu, &policy_weights)

@@ -21,21 +21,81 @@ pub fn sha256_content(path: &Path) -> Option<String> {
         .map(|b| hex(&Sha256::digest(&b)))
 }
 
-/// A motion-weights file's digests (of the file and of its content), read once per command, to
-/// check policies against with [`check_policy_motion_record`].
+/// Tensor prefixes of the modules that make the latents a policy reads: z_noisy (E_B and its
+/// path) and z_S (E_S), and the mean pose that fills unobserved joints of E_B's input (SPEC §1).
+const LATENT_INPUT_TENSORS: [&str; 4] = [
+    "noisy_encoder.",
+    "noisy_path_encoder.",
+    "scene_encoder.",
+    "mean_pose",
+];
+
+/// The entries of the config's `motion` section that shape those modules.
+const LATENT_INPUT_CONFIG: [&str; 7] = [
+    "joints",
+    "window",
+    "latent_dim",
+    "latent_tokens",
+    "noisy_encoder",
+    "scene_encoder",
+    "path",
+];
+
+/// SHA-256 of what a policy reads from a motion model: the config entries, names, shapes and
+/// values of E_B (with its path), E_S and the mean pose, hex. Two motion files with the same
+/// digest give a policy the same latents, whatever their denoisers and decoders, so a policy
+/// trained on one flies on the other (a fine-tune with `train.py --freeze` keeps it).
+/// `None` for a file without a motion section.
+pub fn latent_inputs_sha256(w: &humanflow::weights::Weights) -> Option<String> {
+    let cfg: serde_json::Value = serde_json::from_str(w.metadata("config")?).ok()?;
+    let motion = cfg.get("motion")?.as_object()?;
+    let picked: serde_json::Map<String, serde_json::Value> = LATENT_INPUT_CONFIG
+        .iter()
+        .filter_map(|k| Some((k.to_string(), motion.get(*k)?.clone())))
+        .collect();
+    let mut h = Sha256::new();
+    let head = serde_json::json!({ "joint_order": cfg.get("joint_order"), "motion": picked });
+    h.update(head.to_string().as_bytes());
+    let mut names: Vec<String> = w
+        .config()
+        .expected_tensors()
+        .into_iter()
+        .map(|(n, _)| n)
+        .filter(|n| LATENT_INPUT_TENSORS.iter().any(|p| n.starts_with(p)))
+        .collect();
+    names.sort();
+    for name in names {
+        let t = w.tensor(&name)?;
+        h.update((name.len() as u64).to_le_bytes());
+        h.update(name.as_bytes());
+        h.update((t.shape.len() as u64).to_le_bytes());
+        for d in &t.shape {
+            h.update((*d as u64).to_le_bytes());
+        }
+        for v in &t.data {
+            h.update(v.to_le_bytes());
+        }
+    }
+    Some(hex(&h.finalize()))
+}
+
+/// A motion-weights file's digests (of the file, of its content and of its latent inputs),
+/// read once per command, to check policies against with [`check_policy_motion_record`].
 pub struct MotionDigests<'a> {
     path: &'a Path,
     file: Option<String>,
     content: Option<String>,
+    latent_inputs: Option<String>,
 }
 
 impl<'a> MotionDigests<'a> {
-    /// Read `path` and digest it.
-    pub fn of(path: &'a Path) -> Self {
+    /// Digest `path`, whose weights `weights` are.
+    pub fn of(path: &'a Path, weights: &humanflow::weights::Weights) -> Self {
         MotionDigests {
             path,
             file: sha256_file(path),
             content: sha256_content(path),
+            latent_inputs: latent_inputs_sha256(weights),
         }
     }
 }
@@ -44,14 +104,15 @@ impl<'a> MotionDigests<'a> {
 /// gives under `data.motion_weights` (written by `tools/train/train_policy.py` from the
 /// manifests of `make-policy-data`), content first. `None` where the record has none (no
 /// record, another trainer, or data from before the manifests named it).
-fn policy_motion_digests(
-    policy: &humanflow::weights::Weights,
-) -> Option<(Option<String>, Option<String>)> {
+/// Content, file and latent-input digests, in that order.
+type RecordDigests = (Option<String>, Option<String>, Option<String>);
+
+fn policy_motion_digests(policy: &humanflow::weights::Weights) -> Option<RecordDigests> {
     let training: serde_json::Value = serde_json::from_str(policy.training()?).ok()?;
     let m = training.get("data")?.get("motion_weights")?;
     let get = |k: &str| m.get(k).and_then(|v| v.as_str()).map(str::to_string);
     let (content, file) = (get("content_sha256"), get("sha256"));
-    (content.is_some() || file.is_some()).then_some((content, file))
+    (content.is_some() || file.is_some()).then_some((content, file, get("latent_inputs_sha256")))
 }
 
 /// Refuse to fly `policy` (read from `policy_path`) on the motion model `motion` when the
@@ -63,7 +124,7 @@ pub fn check_policy_motion_record(
     policy_path: &Path,
     motion: &MotionDigests,
 ) -> Result<(), String> {
-    let Some((content, file)) = policy_motion_digests(policy) else {
+    let Some((content, file, latent_inputs)) = policy_motion_digests(policy) else {
         eprintln!(
             "note: {} does not say which motion weights its training data came from, so it is not \
              checked against {} beyond the latents' shapes",
@@ -77,6 +138,17 @@ pub fn check_policy_motion_record(
     }
     match (&content, &motion.content) {
         (Some(a), Some(b)) if a == b => return Ok(()),
+        _ if latent_inputs.is_some() && latent_inputs == motion.latent_inputs => {
+            // Another motion model whose E_B, E_S and mean pose are the policy's: the policy
+            // reads the same latents (the experts of its data planned on the other's futures).
+            eprintln!(
+                "note: {} was trained on data of other motion weights than {}, with the same \
+                 latent inputs (E_B, E_S and the mean pose), so it reads the same latents",
+                policy_path.display(),
+                motion.path.display()
+            );
+            return Ok(());
+        }
         (Some(_), Some(_)) => {}
         _ => {
             // Only the file digest is recorded: another file may hold the same weights (say,
@@ -110,19 +182,21 @@ pub fn check_policy_motion_record(
 
 /// Path, SHA-256, config digest and training record of a weights file.
 pub fn weights(path: &Path) -> serde_json::Value {
-    let (config_digest, training) = match humanflow::weights::Weights::load(path) {
+    let (config_digest, latent_inputs, training) = match humanflow::weights::Weights::load(path) {
         Ok(w) => (
             w.metadata("config")
                 .map(|c| hex(&Sha256::digest(c.as_bytes()))[..16].to_string()),
+            latent_inputs_sha256(&w),
             w.training()
                 .and_then(|t| serde_json::from_str::<serde_json::Value>(t).ok()),
         ),
-        Err(_) => (None, None),
+        Err(_) => (None, None, None),
     };
     serde_json::json!({
         "path": path.display().to_string(),
         "sha256": sha256_file(path),
         "content_sha256": sha256_content(path),
+        "latent_inputs_sha256": latent_inputs,
         "config_digest": config_digest,
         "training": training,
     })

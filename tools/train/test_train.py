@@ -248,6 +248,27 @@ def path_part(binary, shards, out, split_path):
           pose.reshape(4, 48, 22, 3)[:, :, 0, :2].abs().max() == 0
           and bool(torch.equal(pose[..., 2::3], x[..., 2::3])))
     export_and_verify(binary, run, engine_file, os.path.join(out, "tiny_path"), "path model")
+    # --freeze: the diffusion stage goes on with E_B (and its path) and E_S held, so that a
+    # policy trained on this model's latents still reads the same ones.
+    held = ("noisy_encoder", "noisy_path_encoder", "scene_encoder")
+    before = torch.load(os.path.join(run, "diffusion.pt"), weights_only=True)["model"]
+    refused = refusal(lambda: train.main(["--stage", "diffusion", "--steps", "30", "--train-decoder",
+                                          "--freeze", "encoder"] + common))
+    check("--freeze refuses a module the stage does not train", "--freeze encoder" in refused, refused[:160])
+    train.main(["--stage", "diffusion", "--steps", "30", "--train-decoder", "--freeze", ",".join(held)] + common)
+    after = torch.load(os.path.join(run, "diffusion.pt"), weights_only=True)
+    changed = lambda prefix: [k for k in before if k.startswith(prefix + ".")
+                              and not torch.equal(before[k], after["model"][k])]
+    check("--freeze holds the frozen modules bit for bit and trains the others",
+          after["step"] == 30 and all(not changed(m) for m in held)
+          and changed("denoiser") and changed("decoder"),
+          f"step {after['step']}, changed: " + ", ".join(f"{m} {len(changed(m))}" for m in held + ("denoiser", "decoder")))
+    ck_path = os.path.join(run, "diffusion.pt")
+    lr_before = torch.load(ck_path, weights_only=True)["optimizer"]["state"]
+    check("a frozen run's optimizer holds only the trained modules' moments",
+          len(lr_before) == sum(1 for n in ("denoiser", "decoder", "path_decoder")
+                                for _ in getattr(HumanFlow(cfg), n).parameters()),
+          f"{len(lr_before)} parameter states")
 
 
 def tokens_part(binary, shards, out, split_path):
@@ -336,12 +357,40 @@ def policy_part(binary, data, out, motion_file, split_path):
     check("fly refuses a policy on other motion weights, naming both",
           other.returncode != 0 and "was trained on the latents of the motion weights" in other.stderr
           and motion_digest[:12] in other.stderr, other.stderr[-400:])
+    # A motion model with another denoiser but the same E_B, E_S and mean pose gives the policy
+    # the same latents: the record's latent-input digest (the manifests', written by the
+    # engine) lets fly go on, and says why.
+    manifests = [json.load(open(os.path.join(pdata, f))) for f in sorted(os.listdir(pdata))
+                 if f.startswith("run-") and f.endswith(".json")]
+    latent = rec.get("latent_inputs_sha256") or ""
+    check("the policy's record has the manifests' latent-input digest",
+          len(latent) == 64 and all(m.get("weights_latent_inputs_sha256") == latent for m in manifests),
+          f"{latent!r} against {[m.get('weights_latent_inputs_sha256') for m in manifests]}")
+    from safetensors.numpy import save_file
+    with safe_open(motion_file, "np") as g:
+        tensors, meta = {k: g.get_tensor(k) for k in g.keys()}, g.metadata()
+    same_inputs, other_inputs = (os.path.join(out, n) for n in ("motion-same-inputs.safetensors",
+                                                                "motion-other-inputs.safetensors"))
+    den = next(k for k in sorted(tensors) if k.startswith("denoiser.") and k.endswith("weight"))
+    save_file(dict(tensors, **{den: tensors[den] * 1.5}), same_inputs, metadata=meta)
+    enc = next(k for k in sorted(tensors) if k.startswith("scene_encoder.") and k.endswith("weight"))
+    save_file(dict(tensors, **{enc: tensors[enc] * 1.5}), other_inputs, metadata=meta)
+    fly = lambda motion, name: subprocess.run(
+        [binary, "fly", "--planner", "policy", "--episodes", "1", "--data", data, "--split", split_path,
+         "--weights", motion, "--policy", pfile, "-o", os.path.join(out, name)], capture_output=True, text=True)
+    same = fly(same_inputs, "fly-same-inputs")
+    check("fly takes a policy on other motion weights with the same latent inputs, and says so",
+          same.returncode == 0 and "same latent inputs" in same.stderr, same.stderr[-400:])
+    changed = fly(other_inputs, "fly-other-inputs")
+    check("fly refuses it where E_S differs", changed.returncode != 0
+          and "was trained on the latents of the motion weights" in changed.stderr, changed.stderr[-400:])
     mixed = os.path.join(out, "policy-data-other")
     shutil.copytree(pdata, mixed)
     for f in os.listdir(mixed):
         if f.startswith("run-") and f.endswith(".json"):
             m = json.load(open(os.path.join(mixed, f)))
             m["weights_content_sha256"] = "0" * 64
+            m["weights_latent_inputs_sha256"] = "0" * 64
             json.dump(m, open(os.path.join(mixed, f), "w"))
     refused = refusal(lambda: train_policy.main(["--steps", "5", "--data", pdata, mixed,
                                                  "--run-dir", prun + "-mixed", "--preset", "tiny"]))

@@ -11,6 +11,11 @@ steps; loss = latent L2 + decoded position L2 + λ_vel·velocity + λ_foot·foot
 AdamW; augmentation strength follows the paper's cosine schedule: a batch draws samples whose
 strength u (written by make-train-data) is at most max(floor, ½(1 − cos(π·step/ramp))).
 
+`--freeze noisy_encoder,noisy_path_encoder,scene_encoder` fine-tunes the diffusion stage with
+E_B and E_S held: the latents z_noisy and z_S that a policy reads stay what they were, so a
+policy trained on the model flies on the fine-tuned one (`humanflow fly` compares the two files'
+latent-input digests). Changing the frozen set restarts the optimizer (said on stdout).
+
 `--path W` gives a new run the trajectory path (README, *Two paths*): E, E_B and D work on the
 pose without the trajectory (every joint's x, y less the pelvis's), and path modules of width W
 (their convolution blocks, no transformer) on the pelvis's x, y; the latent holds both. The
@@ -463,6 +468,10 @@ def main(argv=None):
                     help="change the run's linear β schedule end (written into its config)")
     ap.add_argument("--train-decoder", action="store_true",
                     help="diffusion stage: also fine-tune D on the decoded losses (D then decodes what the denoiser gives it)")
+    ap.add_argument("--freeze", default="",
+                    help="diffusion stage: comma-separated modules of the stage kept as they are (e.g. "
+                         "noisy_encoder,noisy_path_encoder,scene_encoder, so that a policy trained on this "
+                         "model's z_noisy and z_S still reads the same latents)")
     ap.add_argument("--scene-batch", type=int, default=1 << 30,
                     help="diffusion stage: samples per batch that keep their scene grid (the rest see an unknown grid)")
     ap.add_argument("--resume-from-export",
@@ -543,6 +552,11 @@ def main(argv=None):
     names = stage_modules(a.stage, path)
     if a.stage == "diffusion" and a.train_decoder:
         names += ["decoder"] + (["path_decoder"] if path else [])
+    frozen = [n for n in a.freeze.split(",") if n]
+    for n in frozen:
+        if n not in names:
+            raise SystemExit(f"--freeze {n}: not a module the {a.stage} stage trains (it trains {', '.join(names)})")
+    names = [n for n in names if n not in frozen]
     if a.stage == "diffusion" and not os.path.exists(ckpt_path):
         # E_B starts as E: the same weights on the joint channels, zero on the mask channels
         # (and the noisy path encoder as the path encoder).
@@ -582,7 +596,13 @@ def main(argv=None):
     if os.path.exists(ckpt_path):
         ck = torch.load(ckpt_path, map_location="cpu", weights_only=True)
         model.load_state_dict(ck["model"])
-        if ck.get("optimizer") is not None:
+        was = [n for n in (ck.get("args") or {}).get("freeze", "").split(",") if n]
+        if ck.get("optimizer") is not None and was != frozen:
+            # The optimizer's parameter list is another one: its moments do not carry over.
+            if rank == 0:
+                print(f"note: {ckpt_path} froze [{', '.join(was)}] and this start freezes "
+                      f"[{', '.join(frozen)}], so the optimizer starts afresh", flush=True)
+        elif ck.get("optimizer") is not None:
             opt.load_state_dict(ck["optimizer"])
         step, elapsed = ck["step"], ck.get("elapsed", 0.0)
         # The schedule is the config's (a checkpoint from before a schedule change holds the old one).
@@ -594,6 +614,9 @@ def main(argv=None):
         print("warning: no --mean-pose; the weights' mean_pose stays zero", file=sys.stderr)
     model.to(dev)
     parts = {n: getattr(model, n) for n in names}
+    # Frozen modules still run in the losses (no dropout or batch statistics, so train mode
+    # leaves them as they are).
+    parts.update({n: getattr(model, n) for n in frozen})
     world = torch.distributed.get_world_size() if distributed else 1
     if distributed:
         # Every rank starts from rank 0's weights; gradients are averaged after each backward.

@@ -111,12 +111,15 @@ def load_shards(folders, human_position=False, past_joints=False):
 
 def motion_weights_of(folders):
     """The motion model the folders' data came from: the digests (`content_sha256` of the
-    decompressed file where the run recorded it, and `sha256` of the file) that the
-    `run-*.json` manifests of make-policy-data give. Data of two motion models is refused: the
-    latents of models of the same shapes still differ, so mixing them would train on both.
-    None where no folder has a manifest (said on stdout); the policy's record then names none
-    and `humanflow fly` says it cannot check it."""
-    seen = []  # (folder/manifest, content digest or None, file digest or None)
+    decompressed file where the run recorded it, `sha256` of the file, and
+    `latent_inputs_sha256` of E_B, E_S and the mean pose where every manifest has it) that
+    the `run-*.json` manifests of make-policy-data give. Data of two motion models is refused:
+    the latents of models of the same shapes still differ, so mixing them would train on both
+    (unless both manifests give the same latent-input digest: those models' latents are the
+    same). None where no folder has a manifest (said on stdout); the policy's record then
+    names none and `humanflow fly` says it cannot check it."""
+    # (folder/manifest, content digest, file digest, latent-input digest; each or None)
+    seen = []
     for folder in folders:
         names = sorted(f for f in os.listdir(folder) if f.startswith("run-") and f.endswith(".json"))
         if not names:
@@ -130,12 +133,16 @@ def motion_weights_of(folders):
                 raise SystemExit(f"{path}: not a readable make-policy-data manifest ({e})")
             if m.get("format") != "humanflow-policy-data-run":
                 continue
-            seen.append((path, m.get("weights_content_sha256"), m.get("weights_sha256")))
+            seen.append((path, m.get("weights_content_sha256"), m.get("weights_sha256"),
+                         m.get("weights_latent_inputs_sha256")))
     if not seen:
         return None
     first = seen[0]
     for other in seen[1:]:
-        if first[1] and other[1]:
+        if first[3] and other[3]:
+            # Two motion models with the same E_B, E_S and mean pose give the same latents.
+            same = first[3] == other[3]
+        elif first[1] and other[1]:
             same = first[1] == other[1]
         else:
             same = first[2] is not None and first[2] == other[2]
@@ -143,8 +150,12 @@ def motion_weights_of(folders):
             raise SystemExit(f"{first[0]} and {other[0]} come from different motion weights "
                              f"(SHA-256 {first[1] or first[2]} and {other[1] or other[2]}): their latents differ, "
                              "so one policy cannot be trained on both; make the data again on one motion model")
-    content = next((c for _, c, _ in seen if c), None)
-    return {"content_sha256": content, "sha256": first[2]}
+    content = next((c for _, c, _, _ in seen if c), None)
+    out = {"content_sha256": content, "sha256": first[2]}
+    latent = [x[3] for x in seen]
+    if all(latent):
+        out["latent_inputs_sha256"] = latent[0]
+    return out
 
 
 def pad_past_joints(past, width):
