@@ -172,6 +172,33 @@ def main():
             if k.startswith(("encoder.", "noisy_encoder.", "decoder.", "scene_encoder.", "denoiser.")))
     check("the seeded weights are the trained ones (folding undone)", d < 1e-5, f"max abs difference {d:.2e}")
 
+    # A fine-tune seeded from the export with E_B and E_S frozen exports them bit for bit as the
+    # file had them (not folded again from the unfolded copy), so a policy's latents stay.
+    run4 = os.path.join(out, "run4")
+    os.makedirs(run4)
+    json.dump(cfg, open(os.path.join(run4, "config.json"), "w"))
+    tuned = os.path.join(out, "tiny-frozen.safetensors")
+    # Seeded from an f16 copy (as the shipped default is stored): there the round trip through
+    # the unfolded f32 weights does not give the file's values back.
+    from safetensors import safe_open
+    from safetensors.torch import save_file
+    import export as exporter
+    seed16 = os.path.join(out, "tiny-f16.safetensors")
+    with safe_open(engine_file, "pt") as f:
+        save_file({k: f.get_tensor(k) if k.startswith(exporter.F32_ALWAYS) else f.get_tensor(k).half()
+                   for k in f.keys()}, seed16, metadata=f.metadata())
+    common4 = [x if x != run else run4 for x in common]
+    train.main(["--stage", "diffusion", "--steps", "45", "--train-decoder", "--resume-from-export", seed16,
+                "--freeze", "noisy_encoder,scene_encoder", "--export", tuned] + common4)
+    with safe_open(seed16, "pt") as f0, safe_open(tuned, "pt") as f1:
+        held = [k for k in f0.keys() if k.startswith(("noisy_encoder.", "scene_encoder.")) or k == "mean_pose"]
+        same = [k for k in held if torch.equal(f0.get_tensor(k).float(), f1.get_tensor(k))]
+        moved = [k for k in f0.keys() if k.startswith("denoiser.")
+                 and not torch.equal(f0.get_tensor(k).float(), f1.get_tensor(k))]
+    check("a frozen fine-tune exports E_B, E_S and the mean pose bit for bit as its seed file",
+          held and len(same) == len(held) and moved, f"{len(same)} of {len(held)} held tensors equal, "
+          f"{len(moved)} denoiser tensors trained")
+
     # Re-fitting the diffusion stage onto another autoencoder starts from the given run's E_B,
     # E_S and denoiser (here the same autoencoder, one step at a negligible learning rate).
     run3 = os.path.join(out, "run3")

@@ -14,7 +14,9 @@ strength u (written by make-train-data) is at most max(floor, ½(1 − cos(π·s
 `--freeze noisy_encoder,noisy_path_encoder,scene_encoder` fine-tunes the diffusion stage with
 E_B and E_S held: the latents z_noisy and z_S that a policy reads stay what they were, so a
 policy trained on the model flies on the fine-tuned one (`humanflow fly` compares the two files'
-latent-input digests). Changing the frozen set restarts the optimizer (said on stdout).
+latent-input digests; in a run seeded with `--resume-from-export`, the export takes the frozen
+modules' tensors from the seed file itself, since the fold and unfold round in the last bits).
+Changing the frozen set restarts the optimizer (said on stdout).
 
 `--path W` gives a new run the trajectory path (README, *Two paths*): E, E_B and D work on the
 pose without the trajectory (every joint's x, y less the pelvis's), and path modules of width W
@@ -760,7 +762,8 @@ def main(argv=None):
         torch.save(ck, ckpt_path + ".tmp")
         os.replace(ckpt_path + ".tmp", ckpt_path)
         # What tools/export.py reads (SPEC §8).
-        torch.save({"state_dict": folded_state(model, {k: v.cpu() for k, v in norm.items() if k != "latent_var"}), "config": cfg},
+        folded = folded_state(model, {k: v.cpu() for k, v in norm.items() if k != "latent_var"})
+        torch.save({"state_dict": hold_frozen(folded, frozen, a.run), "config": cfg},
                    os.path.join(a.run, "model.pt.tmp"))
         os.replace(os.path.join(a.run, "model.pt.tmp"), os.path.join(a.run, "model.pt"))
         plot_losses(log_path, os.path.join(a.run, f"{a.stage}-loss.png"), a.stage)
@@ -858,6 +861,9 @@ def seed_run_from_export(path, run, cfg):
     if not rec or "norm" not in rec:
         raise SystemExit(f"{path}: no training record with normalisation statistics")
     norm = {k: torch.tensor(v, dtype=torch.float32) for k, v in rec["norm"].items()}
+    # The file's own tensors, for the export of a run that freezes modules: unfolding and
+    # folding again round, so a frozen module's folded tensors would differ in the last bits.
+    torch.save(sd, os.path.join(run, SEED_TENSORS))
     sd = unfolded_state(sd, norm)
     model = HumanFlow(cfg)
     model.load_state_dict(sd)
@@ -866,6 +872,31 @@ def seed_run_from_export(path, run, cfg):
                     "elapsed": 60 * info["minutes"], "config": cfg, "args": info.get("args"), "norm": norm},
                    os.path.join(run, f"{stage}.pt"))
     print(f"seeded {run} from {path}: stages {sorted(rec['stages'])}", flush=True)
+
+
+SEED_TENSORS = "seed-export.pt"
+
+
+def hold_frozen(state, frozen, run):
+    """`state` (folded, as exported) with the frozen modules' tensors taken verbatim from the
+    engine file the run was seeded from (`--resume-from-export`), where they match it to
+    rounding: so a fine-tune with `--freeze` exports exactly the latent inputs it started from
+    (`latent_inputs_sha256`, README). Unchanged where the run was not seeded from a file, or
+    where a module moved (trained before it was frozen): said once on stdout."""
+    path = os.path.join(run, SEED_TENSORS)
+    if not frozen or not os.path.exists(path):
+        return state
+    seed = torch.load(path, map_location="cpu", weights_only=True)
+    keys = [k for k in state if k.startswith(tuple(f + "." for f in frozen))]
+    moved = [k for k in keys if k not in seed or seed[k].shape != state[k].shape
+             or (seed[k].float() - state[k].float()).abs().max() > 1e-4 * max(seed[k].abs().max().item(), 1e-12)]
+    if moved:
+        if not getattr(hold_frozen, "said", False):
+            print(f"note: {moved[0]} (and {len(moved) - 1} more) differ from {path}, so the export "
+                  "folds the frozen modules as trained", flush=True)
+            hold_frozen.said = True
+        return state
+    return dict(state, **{k: seed[k].to(state[k].dtype) for k in keys})
 
 
 def export(run, out, training):
