@@ -100,13 +100,13 @@ impl<'a> MotionDigests<'a> {
     }
 }
 
+/// Content, file and latent-input digests of a policy's record, in that order.
+type RecordDigests = (Option<String>, Option<String>, Option<String>);
+
 /// The motion model a policy file says it was trained on: the digests its training record
 /// gives under `data.motion_weights` (written by `tools/train/train_policy.py` from the
 /// manifests of `make-policy-data`), content first. `None` where the record has none (no
 /// record, another trainer, or data from before the manifests named it).
-/// Content, file and latent-input digests, in that order.
-type RecordDigests = (Option<String>, Option<String>, Option<String>);
-
 fn policy_motion_digests(policy: &humanflow::weights::Weights) -> Option<RecordDigests> {
     let training: serde_json::Value = serde_json::from_str(policy.training()?).ok()?;
     let m = training.get("data")?.get("motion_weights")?;
@@ -180,7 +180,8 @@ pub fn check_policy_motion_record(
     ))
 }
 
-/// Path, SHA-256, config digest and training record of a weights file.
+/// Path, SHA-256 (of the file and of its content), latent-input digest, config digest and
+/// training record of a weights file.
 pub fn weights(path: &Path) -> serde_json::Value {
     let (config_digest, latent_inputs, training) = match humanflow::weights::Weights::load(path) {
         Ok(w) => (
