@@ -95,11 +95,13 @@ pub(crate) fn run(a: Args) -> CliResult {
     // The run's parameters: a rerun with the same ones resumes (finished files are kept), a
     // run with others into the same folder is refused, so no file mixes two runs.
     let wf = load_weights(&a.weights)?;
+    // Read once: the manifest records them, and --dagger checks its policy against them.
+    let digests = provenance::MotionDigests::of(&a.weights, &wf);
     let manifest = serde_json::json!({
         "format": "humanflow-policy-data-run",
-        "weights_sha256": provenance::sha256_file(&a.weights),
-        "weights_content_sha256": provenance::sha256_content(&a.weights),
-        "weights_latent_inputs_sha256": provenance::latent_inputs_sha256(&wf),
+        "weights_sha256": digests.file(),
+        "weights_content_sha256": digests.content(),
+        "weights_latent_inputs_sha256": digests.latent_inputs(),
         "split_sha256": provenance::sha256_file(&a.split),
         "items": a.items,
         "states": a.states,
@@ -159,7 +161,16 @@ pub(crate) fn run(a: Args) -> CliResult {
     let m = model.motion()?;
     let c = m.config().clone();
     if let Some(policy_file) = &a.dagger {
-        return dagger(&a, policy_file, (si, sn), &clips, &rooms, &gpu, &wf, &model);
+        return dagger(
+            &a,
+            policy_file,
+            (si, sn),
+            &clips,
+            &rooms,
+            &gpu,
+            (&wf, &digests),
+            &model,
+        );
     }
     let mut generator =
         PolicyDataGenerator::new(&gpu, m, &clips, &rooms, mean, a.samples, a.states, a.seed)?;
@@ -226,7 +237,7 @@ fn dagger(
     clips: &[humanflow::motion::clip::SkeletalClip],
     rooms: &[humanflow::scene::synth::RoomScan],
     gpu: &Gpu,
-    motion_weights: &humanflow::weights::Weights,
+    (motion_weights, motion_digests): (&humanflow::weights::Weights, &provenance::MotionDigests),
     model: &humanflow::HumanFlow,
 ) -> CliResult {
     use humanflow::control::dagger::Dagger;
@@ -242,8 +253,7 @@ fn dagger(
     let flight_gpu = Gpu::new()?;
     let motion = humanflow::HumanFlow::load(&flight_gpu, motion_weights)?;
     let policy_weights = load_weights(policy_file)?;
-    let motion_digests = provenance::MotionDigests::of(&a.weights, motion_weights);
-    provenance::check_policy_motion_record(&policy_weights, policy_file, &motion_digests)
+    provenance::check_policy_motion_record(&policy_weights, policy_file, motion_digests)
         .map_err(|e| format!("--dagger: {e}"))?;
     let policy = humanflow::HumanFlow::load(&flight_gpu, &policy_weights)
         .map_err(|e| format!("--dagger {}: {e}", policy_file.display()))?;

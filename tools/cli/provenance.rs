@@ -98,6 +98,21 @@ impl<'a> MotionDigests<'a> {
             latent_inputs: latent_inputs_sha256(weights),
         }
     }
+
+    /// SHA-256 of the file.
+    pub fn file(&self) -> Option<&str> {
+        self.file.as_deref()
+    }
+
+    /// SHA-256 of the file's content (decompressed).
+    pub fn content(&self) -> Option<&str> {
+        self.content.as_deref()
+    }
+
+    /// [`latent_inputs_sha256`] of its weights.
+    pub fn latent_inputs(&self) -> Option<&str> {
+        self.latent_inputs.as_deref()
+    }
 }
 
 /// Content, file and latent-input digests of a policy's record, in that order.

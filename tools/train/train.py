@@ -619,6 +619,7 @@ def main(argv=None):
     # Frozen modules still run in the losses (no dropout or batch statistics, so train mode
     # leaves them as they are).
     parts.update({n: getattr(model, n) for n in frozen})
+    held = seed_tensors(a.run, frozen)
     world = torch.distributed.get_world_size() if distributed else 1
     if distributed:
         # Every rank starts from rank 0's weights; gradients are averaged after each backward.
@@ -763,7 +764,7 @@ def main(argv=None):
         os.replace(ckpt_path + ".tmp", ckpt_path)
         # What tools/export.py reads (SPEC §8).
         folded = folded_state(model, {k: v.cpu() for k, v in norm.items() if k != "latent_var"})
-        torch.save({"state_dict": hold_frozen(folded, frozen, a.run), "config": cfg},
+        torch.save({"state_dict": hold_frozen(folded, held, frozen, a.run), "config": cfg},
                    os.path.join(a.run, "model.pt.tmp"))
         os.replace(os.path.join(a.run, "model.pt.tmp"), os.path.join(a.run, "model.pt"))
         plot_losses(log_path, os.path.join(a.run, f"{a.stage}-loss.png"), a.stage)
@@ -877,26 +878,34 @@ def seed_run_from_export(path, run, cfg):
 SEED_TENSORS = "seed-export.pt"
 
 
-def hold_frozen(state, frozen, run):
-    """`state` (folded, as exported) with the frozen modules' tensors taken verbatim from the
-    engine file the run was seeded from (`--resume-from-export`), where they match it to
-    rounding: so a fine-tune with `--freeze` exports exactly the latent inputs it started from
-    (`latent_inputs_sha256`, README). Unchanged where the run was not seeded from a file, or
-    where a module moved (trained before it was frozen): said once on stdout."""
+def seed_tensors(run, frozen):
+    """The frozen modules' tensors of the engine file the run was seeded from
+    (`--resume-from-export`), for [`hold_frozen`]; empty where nothing is frozen or the run was
+    not seeded from a file."""
     path = os.path.join(run, SEED_TENSORS)
     if not frozen or not os.path.exists(path):
-        return state
+        return {}
     seed = torch.load(path, map_location="cpu", weights_only=True)
-    keys = [k for k in state if k.startswith(tuple(f + "." for f in frozen))]
-    moved = [k for k in keys if k not in seed or seed[k].shape != state[k].shape
-             or (seed[k].float() - state[k].float()).abs().max() > 1e-4 * max(seed[k].abs().max().item(), 1e-12)]
-    if moved:
-        if not getattr(hold_frozen, "said", False):
-            print(f"note: {moved[0]} (and {len(moved) - 1} more) differ from {path}, so the export "
-                  "folds the frozen modules as trained", flush=True)
-            hold_frozen.said = True
+    return {k: v for k, v in seed.items() if k.startswith(tuple(f + "." for f in frozen))}
+
+
+def hold_frozen(state, held, frozen, run):
+    """`state` (folded, as exported) with the frozen modules' tensors `held` (from
+    [`seed_tensors`]) put back verbatim where they match it to rounding: so a fine-tune with
+    `--freeze` exports exactly the latent inputs it started from (`latent_inputs_sha256`,
+    README). Unchanged where a frozen module moved (trained before it was frozen): said on
+    stdout, and `held` is emptied so that later exports neither check nor say it again."""
+    if not held:
         return state
-    return dict(state, **{k: seed[k].to(state[k].dtype) for k in keys})
+    frozen_keys = [k for k in state if k.startswith(tuple(f + "." for f in frozen))]
+    moved = [k for k in frozen_keys if k not in held or held[k].shape != state[k].shape
+             or (held[k].float() - state[k].float()).abs().max() > 1e-4 * max(held[k].abs().max().item(), 1e-12)]
+    if moved:
+        print(f"note: {moved[0]} (and {len(moved) - 1} more) differ from {os.path.join(run, SEED_TENSORS)}, "
+              "so the export folds the frozen modules as trained", flush=True)
+        held.clear()
+        return state
+    return dict(state, **{k: held[k].to(state[k].dtype) for k in frozen_keys})
 
 
 def export(run, out, training):
