@@ -140,8 +140,53 @@ fn policy_data_is_written_in_chunks_and_resumes() {
         }
     }
     assert!(labelled > 0, "the full-avoidance expert labelled no item");
+    // States drawn in the human's way: another parameter (refused into the first run's folder,
+    // a share outside 0–1 refused naming the flag), recorded in its run's manifest, and in its
+    // items the straight flight from the MAV (the policy frame's origin) to the goal passes the
+    // human (`to_human`: the window's canonical origin, the reference pelvis on the floor).
+    let way = run_into("0", &out, &["--in-the-way", "1"]);
+    assert!(String::from_utf8_lossy(&way.stderr).contains("other parameters"));
+    let bad = run_into("0", &out.with_extension("bad"), &["--in-the-way", "1.5"]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--in-the-way 1.5"));
+    let out_way = out.with_extension("way");
+    let way = run_into("0", &out_way, &["--in-the-way", "1"]);
+    assert!(
+        way.status.success(),
+        "{}",
+        String::from_utf8_lossy(&way.stderr)
+    );
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_way.join("run-0of1.json")).unwrap())
+            .unwrap();
+    assert_eq!(manifest["in_the_way"], serde_json::json!(1.0));
+    let mut misses = Vec::new();
+    for c in 0..2 {
+        let bytes =
+            std::fs::read(out_way.join(format!("policy-data-0of1-{c:05}.safetensors"))).unwrap();
+        let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+        let floats = |name: &str| -> Vec<f64> {
+            st.tensor(name)
+                .unwrap()
+                .data()
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64)
+                .collect()
+        };
+        let (state, human) = (floats("state"), floats("to_human"));
+        for (s, h) in state.chunks_exact(8).zip(human.chunks_exact(3)) {
+            let (g, d2) = ([s[0], s[1]], s[0] * s[0] + s[1] * s[1]);
+            let t = ((h[0] * g[0] + h[1] * g[1]) / d2).clamp(0.0, 1.0);
+            misses.push(((t * g[0] - h[0]).powi(2) + (t * g[1] - h[1]).powi(2)).sqrt());
+        }
+    }
+    assert!(misses.len() >= 2, "only {} items labelled", misses.len());
+    misses.sort_by(f64::total_cmp);
+    let median = misses[misses.len() / 2];
+    assert!(median < 0.6, "the flights miss the human by {misses:?} m");
     let _ = std::fs::remove_dir_all(&out);
     let _ = std::fs::remove_dir_all(&out_full);
+    let _ = std::fs::remove_dir_all(&out_way);
 }
 
 #[test]

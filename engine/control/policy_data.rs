@@ -8,8 +8,10 @@
 //! last 20 (one planned call, replayed for every window). Then `states` MAV states around the
 //! human (0.9–3.5 m from the pelvis; half flying towards the goal at up to the top speed on
 //! each horizontal axis, half drifting at up to 1.5 m/s; tilted up to ±0.2 rad), each with
-//! a goal across the human's path (or, one time in four, anywhere 1–5 m away), and the scenario
-//! MPC's certified controls for every scenario (the expert). Everything the policy reads is in
+//! a goal across the human's path (or, one time in four, anywhere 1–5 m away); with
+//! [`PolicyDataGenerator::set_in_the_way`], a share of them drawn with the human in the way
+//! instead, as the closed-loop episodes meet it; and the scenario MPC's certified controls for
+//! every scenario (the expert). Everything the policy reads is in
 //! its [`PolicyFrame`]: z_noisy of the window seen from the MAV, z_S of the window's grid, the
 //! state, and the controls.
 
@@ -213,6 +215,7 @@ pub struct PolicyDataGenerator<'a> {
     states: usize,
     seed: u64,
     full_avoidance: bool,
+    in_the_way: f64,
 }
 
 impl<'a> PolicyDataGenerator<'a> {
@@ -242,6 +245,7 @@ impl<'a> PolicyDataGenerator<'a> {
             states,
             seed,
             full_avoidance: false,
+            in_the_way: 0.0,
         })
     }
 
@@ -256,6 +260,16 @@ impl<'a> PolicyDataGenerator<'a> {
     /// per future with u₀ shared; off by default.
     pub fn set_full_avoidance(&mut self, on: bool) {
         self.full_avoidance = on;
+    }
+
+    /// Draw a fraction `p` (0–1) of the MAV states in the human's way, as the closed-loop
+    /// episodes meet it (`control::episodes`): the MAV on one side of the line the human walks
+    /// along, its goal on the other, both within 0.5 m (along that line) of the line's normal
+    /// through the pelvis, so that the straight flight passes the body and the expert has to go
+    /// round it. The others are drawn as before (any bearing around the human, a goal across
+    /// its path); 0 by default, which draws exactly what runs without it drew.
+    pub fn set_in_the_way(&mut self, p: f64) {
+        self.in_the_way = p;
     }
 
     /// MAV states per window.
@@ -374,9 +388,27 @@ impl<'a> PolicyDataGenerator<'a> {
                     .all(|f| body_distance(p, f) > s.margin + s.body_buffer + extra)
                     && esdf.distance_at(p) > s.scene_margin + s.scene_buffer + extra
             };
+            // Along the human's way (any line when it stands, redrawn per attempt).
+            let along_of = |a: f64| {
+                if len > 0.3 {
+                    [way[0] / len, way[1] / len]
+                } else {
+                    [a.cos(), a.sin()]
+                }
+            };
+            let in_the_way = self.in_the_way > 0.0 && v(903) < self.in_the_way;
             let mut found = None;
             for attempt in 0..30u64 {
                 let r = |k: u64| v(10 * attempt + k);
+                if in_the_way {
+                    let along = along_of(std::f64::consts::TAU * r(0));
+                    let (p, goal) = state_in_the_way(pelvis, along, r);
+                    if clear(p, 0.05) && clear(goal, 0.1) {
+                        found = Some((p, goal, r(7), r(9), v(904)));
+                        break;
+                    }
+                    continue;
+                }
                 let a = std::f64::consts::TAU * r(0);
                 let dist = 0.9 + 2.6 * r(1);
                 let p = [
@@ -390,11 +422,7 @@ impl<'a> PolicyDataGenerator<'a> {
                 // Across the path: the far side of the line through the pelvis along the way
                 // the human goes (any line when it stands), or anywhere 1–5 m away.
                 let goal = if r(3) < 0.75 {
-                    let along = if len > 0.3 {
-                        [way[0] / len, way[1] / len]
-                    } else {
-                        [a.cos(), a.sin()]
-                    };
+                    let along = along_of(a);
                     let n = [-along[1], along[0]];
                     let side = (p[0] - pelvis[0]) * n[0] + (p[1] - pelvis[1]) * n[1];
                     let sign = if side >= 0.0 { -1.0 } else { 1.0 };
@@ -517,6 +545,29 @@ pub fn write_shard(
     write_atomic(file, &tensors, meta)
 }
 
+/// A MAV position and goal with the human in the way ([`PolicyDataGenerator::set_in_the_way`]):
+/// the MAV 0.9–3.5 m from `pelvis` along the normal of `along` (the human's way, unit, in the
+/// horizontal plane), 0.8–2 m high, the goal 1.5–4 m on the other side, 1–1.8 m high, each
+/// within ±0.5 m along the way; `r` draws the uniforms (keys 1–6 and 8).
+fn state_in_the_way(
+    pelvis: [f64; 3],
+    along: [f64; 2],
+    r: impl Fn(u64) -> f64,
+) -> ([f64; 3], [f64; 3]) {
+    let n = [-along[1], along[0]];
+    let side = if r(3) < 0.5 { 1.0 } else { -1.0 };
+    let at = |d: f64, a: f64, h: f64| {
+        [
+            pelvis[0] + d * n[0] + a * along[0],
+            pelvis[1] + d * n[1] + a * along[1],
+            h,
+        ]
+    };
+    let p = at(side * (0.9 + 2.6 * r(1)), r(8) - 0.5, 0.8 + 1.2 * r(2));
+    let goal = at(-side * (1.5 + 2.5 * r(4)), r(5) - 0.5, 1.0 + 0.8 * r(6));
+    (p, goal)
+}
+
 /// A MAV state's velocity. Flying (half the states): towards the goal (±30° in heading) at
 /// up to the top speed on each horizontal axis, as in flight, where the MPCs and the policy
 /// fly diagonals at up to √2 · 3 m/s; climbing or sinking towards the goal's height at 0.5–1.5
@@ -548,7 +599,41 @@ fn start_velocity(top: f64, p: [f64; 3], goal: [f64; 3], flying: bool, r: [f64; 
 
 #[cfg(test)]
 mod tests {
-    use super::start_velocity;
+    use super::{start_velocity, state_in_the_way};
+
+    #[test]
+    fn states_in_the_way_put_the_body_on_the_straight_flight() {
+        // Fresh draws of every key, for a walking and a standing human's line.
+        for (i, along) in [[1.0, 0.0], [0.6, -0.8]].into_iter().enumerate() {
+            for k in 0..500u64 {
+                let r = |key: u64| crate::motion::protocol::uniform(17, k, key, i as u64);
+                let pelvis = [0.3, -1.2, 0.9];
+                let (p, goal) = state_in_the_way(pelvis, along, r);
+                let n = [-along[1], along[0]];
+                let side = |q: [f64; 3]| (q[0] - pelvis[0]) * n[0] + (q[1] - pelvis[1]) * n[1];
+                assert!(
+                    side(p).abs() >= 0.9 - 1e-9 && side(p).abs() <= 3.5 + 1e-9,
+                    "{p:?}"
+                );
+                assert!(side(goal).abs() >= 1.5 - 1e-9 && side(goal).abs() <= 4.0 + 1e-9);
+                assert!(side(p) * side(goal) < 0.0, "opposite sides: {p:?} {goal:?}");
+                assert!((0.8..=2.0).contains(&p[2]) && (1.0..=1.8).contains(&goal[2]));
+                // The horizontal segment from the MAV to the goal passes within 0.5 m of the
+                // pelvis (both ends within ±0.5 m along the way).
+                let d = [goal[0] - p[0], goal[1] - p[1]];
+                let t = (((pelvis[0] - p[0]) * d[0] + (pelvis[1] - p[1]) * d[1])
+                    / (d[0] * d[0] + d[1] * d[1]))
+                    .clamp(0.0, 1.0);
+                let miss = ((p[0] + t * d[0] - pelvis[0]).powi(2)
+                    + (p[1] + t * d[1] - pelvis[1]).powi(2))
+                .sqrt();
+                assert!(
+                    miss <= 0.5 + 1e-9,
+                    "draw {k}: the flight misses the body by {miss} m"
+                );
+            }
+        }
+    }
 
     #[test]
     fn flying_states_reach_the_diagonal_top_speed_within_the_axis_bounds() {

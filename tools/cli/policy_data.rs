@@ -54,6 +54,11 @@ pub(crate) struct Args {
     /// avoidance" ablation) instead of one per future with the first control shared.
     #[arg(long, conflicts_with = "dagger")]
     pub(crate) full_avoidance: bool,
+    /// Share (0–1) of the MAV states drawn with the human in the way, as the closed-loop
+    /// episodes meet it: the MAV on one side of the human's way and its goal on the other, the
+    /// straight flight passing the body (the rest are drawn at any bearing around the human).
+    #[arg(long, default_value_t = 0.0, conflicts_with = "dagger")]
+    pub(crate) in_the_way: f64,
     /// Output folder.
     #[arg(short, long, default_value = "out/policy-data")]
     pub(crate) output: std::path::PathBuf,
@@ -77,6 +82,13 @@ pub(crate) fn run(a: Args) -> CliResult {
     }
     if !(a.body_buffer.is_finite() && a.body_buffer >= 0.0) {
         return Err(format!("--body-buffer {}: metres ≥ 0", a.body_buffer).into());
+    }
+    if !(0.0..=1.0).contains(&a.in_the_way) {
+        return Err(format!(
+            "--in-the-way {}: a share of the states, 0 to 1",
+            a.in_the_way
+        )
+        .into());
     }
     if a.items == 0 {
         return Err("--items 0: a run that writes no item is an error (≥ 1)".into());
@@ -120,6 +132,10 @@ pub(crate) fn run(a: Args) -> CliResult {
     if a.full_avoidance {
         // Only where on, so that the manifests of earlier runs still match their reruns.
         manifest["full_avoidance"] = serde_json::json!(true);
+    }
+    if a.in_the_way > 0.0 {
+        // Likewise only where drawn.
+        manifest["in_the_way"] = serde_json::json!(a.in_the_way);
     }
     let manifest_path = a.output.join(format!("run-{si}of{sn}.json"));
     if manifest_path.exists() {
@@ -176,6 +192,7 @@ pub(crate) fn run(a: Args) -> CliResult {
         PolicyDataGenerator::new(&gpu, m, &clips, &rooms, mean, a.samples, a.states, a.seed)?;
     generator.set_body_buffer(a.body_buffer);
     generator.set_full_avoidance(a.full_avoidance);
+    generator.set_in_the_way(a.in_the_way);
     let windows = a.items.div_ceil(a.states);
     let mine: Vec<usize> = (0..windows).filter(|w| w % sn == si).collect();
     let bar = progress::Progress::new(mine.len() as u64, &format!("shard {si}/{sn}: windows"));
