@@ -267,9 +267,19 @@ impl<'a> PolicyDataGenerator<'a> {
     /// along, its goal on the other, both within 0.5 m (along that line) of the line's normal
     /// through the pelvis, so that the straight flight passes the body and the expert has to go
     /// round it. The others are drawn as before (any bearing around the human, a goal across
-    /// its path); 0 by default, which draws exactly what runs without it drew.
-    pub fn set_in_the_way(&mut self, p: f64) {
+    /// its path); 0 by default, which draws exactly what runs without it drew. An error for `p`
+    /// outside 0–1 (or not a number).
+    pub fn set_in_the_way(&mut self, p: f64) -> Result<()> {
+        if !(0.0..=1.0).contains(&p) {
+            return Err(crate::Error::Input {
+                call: "PolicyDataGenerator::set_in_the_way".into(),
+                problem: format!(
+                    "share {p}: the states drawn in the human's way are a share, 0 to 1"
+                ),
+            });
+        }
         self.in_the_way = p;
+        Ok(())
     }
 
     /// MAV states per window.

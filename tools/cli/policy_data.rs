@@ -192,7 +192,7 @@ pub(crate) fn run(a: Args) -> CliResult {
         PolicyDataGenerator::new(&gpu, m, &clips, &rooms, mean, a.samples, a.states, a.seed)?;
     generator.set_body_buffer(a.body_buffer);
     generator.set_full_avoidance(a.full_avoidance);
-    generator.set_in_the_way(a.in_the_way);
+    generator.set_in_the_way(a.in_the_way)?;
     let windows = a.items.div_ceil(a.states);
     let mine: Vec<usize> = (0..windows).filter(|w| w % sn == si).collect();
     let bar = progress::Progress::new(mine.len() as u64, &format!("shard {si}/{sn}: windows"));
