@@ -6,6 +6,16 @@ mod common;
 
 use std::process::Command;
 
+/// The values of the f32 tensor `name` of a shard.
+fn f32s(st: &safetensors::SafeTensors, name: &str) -> Vec<f32> {
+    st.tensor(name)
+        .unwrap()
+        .data()
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect()
+}
+
 #[test]
 fn policy_data_is_written_in_chunks_and_resumes() {
     let Some(data) = common::data_dir() else {
@@ -127,13 +137,7 @@ fn policy_data_is_written_in_chunks_and_resumes() {
         let bytes =
             std::fs::read(out_full.join(format!("policy-data-0of1-{c:05}.safetensors"))).unwrap();
         let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-        let controls: Vec<f32> = st
-            .tensor("controls")
-            .unwrap()
-            .data()
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect();
+        let controls = f32s(&st, "controls");
         for item in controls.chunks_exact(2 * 20 * 3) {
             assert_eq!(item[..60], item[60..], "one sequence for both futures");
             labelled += 1;
@@ -165,14 +169,8 @@ fn policy_data_is_written_in_chunks_and_resumes() {
         let bytes =
             std::fs::read(out_way.join(format!("policy-data-0of1-{c:05}.safetensors"))).unwrap();
         let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-        let floats = |name: &str| -> Vec<f64> {
-            st.tensor(name)
-                .unwrap()
-                .data()
-                .chunks_exact(4)
-                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64)
-                .collect()
-        };
+        let floats =
+            |name: &str| -> Vec<f64> { f32s(&st, name).into_iter().map(f64::from).collect() };
         let (state, human) = (floats("state"), floats("to_human"));
         for (s, h) in state.chunks_exact(8).zip(human.chunks_exact(3)) {
             let (g, d2) = ([s[0], s[1]], s[0] * s[0] + s[1] * s[1]);
