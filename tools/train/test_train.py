@@ -450,6 +450,22 @@ def policy_part(binary, data, out, motion_file, split_path):
     with safe_open(hgolden, "np") as g:
         check("the golden file holds policy.to_human", "policy.to_human" in g.keys(), str(list(g.keys())))
 
+    # Other layer widths and depths (--hidden, --token-mlp) go into the config, and the engine
+    # reads them from it: the export verifies. Malformed widths are refused, naming the flag.
+    wrun = os.path.join(out, "policy-run-widths")
+    wfile = os.path.join(out, "tiny-policy-widths.safetensors")
+    wcommon = [x if x != prun else wrun for x in common] + ["--hidden", "36,18", "--token-mlp", "10,7,3,4"]
+    train_policy.main(["--steps", "20", "--export", wfile] + wcommon)
+    wcfg = json.load(open(os.path.join(wrun, "config.json")))["policy"]
+    check("--hidden and --token-mlp set the policy config",
+          wcfg["hidden"] == [36, 18] and wcfg["token_mlp"] == [10, 7, 3, 4], str(wcfg))
+    export_and_verify(binary, wrun, wfile, os.path.join(out, "tiny_policy_widths"), "policy of other widths")
+    bad = [x if x != prun else prun + "-badwidths" for x in common]
+    refused = refusal(lambda: train_policy.main(["--steps", "5", "--hidden", "36,0"] + bad))
+    check("a malformed --hidden is refused, naming the flag", refused.startswith("--hidden '36,0'"), refused[:120])
+    refused = refusal(lambda: train_policy.main(["--steps", "5", "--token-mlp", "8,x"] + bad))
+    check("a malformed --token-mlp is refused, naming the flag", refused.startswith("--token-mlp '8,x'"), refused[:120])
+
 
 if __name__ == "__main__":
     sys.exit(main())

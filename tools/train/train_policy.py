@@ -169,8 +169,23 @@ def pad_past_joints(past, width):
     return torch.cat([past, past.new_zeros(n, tokens, width - f)], dim=2)
 
 
-def config_for(preset, data, human_position=False, past_joints=False):
+def widths(flag, text):
+    """A comma-separated list of layer widths (--hidden, --token-mlp), each a positive integer."""
+    try:
+        out = [int(x) for x in text.split(",")]
+    except ValueError:
+        out = []
+    if not out or min(out) < 1:
+        raise SystemExit(f"{flag} {text!r}: give layer widths as positive integers separated by commas, e.g. 256,128,64")
+    return out
+
+
+def config_for(preset, data, human_position=False, past_joints=False, hidden=None, token_mlp=None):
     p = dict(presets()[preset])
+    if hidden is not None:
+        p["hidden"] = hidden
+    if token_mlp is not None:
+        p["token_mlp"] = token_mlp
     if human_position:
         p["human_position"] = True
     if past_joints:
@@ -204,6 +219,10 @@ def main(argv=None):
     ap.add_argument("--past-joints", action="store_true",
                     help="the paper's 'past joints' ablation: the policy reads the observed joints in the policy "
                          "frame (make-policy-data's past_joints tensor, zero-padded) instead of E_B's latents")
+    ap.add_argument("--hidden", metavar="W,W,…",
+                    help="widths of the velocity MLP's hidden layers (default: the preset's; SPEC §4: 256,128,64)")
+    ap.add_argument("--token-mlp", metavar="W,W,…",
+                    help="widths of the token MLP's layers, the last one per token (default: the preset's; SPEC §4: 64,32,8)")
     ap.add_argument("--steps", type=int, default=40000)
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--lr", type=float, default=4e-4)
@@ -232,7 +251,9 @@ def main(argv=None):
         data["state"] = torch.cat([data["state"], data.pop("to_human")], dim=1)
     if a.past_joints:
         data["z_noisy"] = pad_past_joints(data.pop("past_joints"), data["z_scene"].shape[1])
-    cfg = config_for(a.preset, data, a.human_position, a.past_joints)
+    hidden = widths("--hidden", a.hidden) if a.hidden is not None else None
+    token_mlp = widths("--token-mlp", a.token_mlp) if a.token_mlp is not None else None
+    cfg = config_for(a.preset, data, a.human_position, a.past_joints, hidden, token_mlp)
     cfg_path = os.path.join(a.run, "config.json")
     if os.path.exists(cfg_path):
         if json.load(open(cfg_path)) != cfg:
