@@ -465,6 +465,7 @@ def policy_part(binary, data, out, motion_file, split_path):
     check("a malformed --hidden is refused, naming the flag", refused.startswith("--hidden '36,0'"), refused[:120])
     refused = refusal(lambda: train_policy.main(["--steps", "5", "--token-mlp", "8,x"] + bad))
     check("a malformed --token-mlp is refused, naming the flag", refused.startswith("--token-mlp '8,x'"), refused[:120])
+    check("a refused width makes no run folder", not os.path.exists(prun + "-badwidths"))
 
 
 if __name__ == "__main__":

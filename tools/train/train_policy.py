@@ -241,6 +241,9 @@ def main(argv=None):
     if a.threads:
         torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
+    # Flags are checked before the run folder is made and the data read.
+    hidden = widths("--hidden", a.hidden) if a.hidden is not None else None
+    token_mlp = widths("--token-mlp", a.token_mlp) if a.token_mlp is not None else None
     os.makedirs(a.run, exist_ok=True)
     if a.human_position and a.past_joints:
         raise SystemExit("--human-position and --past-joints exclude each other (past joints already say where the human is)")
@@ -251,13 +254,11 @@ def main(argv=None):
         data["state"] = torch.cat([data["state"], data.pop("to_human")], dim=1)
     if a.past_joints:
         data["z_noisy"] = pad_past_joints(data.pop("past_joints"), data["z_scene"].shape[1])
-    hidden = widths("--hidden", a.hidden) if a.hidden is not None else None
-    token_mlp = widths("--token-mlp", a.token_mlp) if a.token_mlp is not None else None
     cfg = config_for(a.preset, data, a.human_position, a.past_joints, hidden, token_mlp)
     cfg_path = os.path.join(a.run, "config.json")
     if os.path.exists(cfg_path):
         if json.load(open(cfg_path)) != cfg:
-            raise SystemExit(f"{cfg_path} holds another config than the data and preset give")
+            raise SystemExit(f"{cfg_path} holds another config than the data, preset and flags give")
     else:
         json.dump(cfg, open(cfg_path, "w"), indent=1)
     p = cfg["policy"]
