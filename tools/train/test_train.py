@@ -352,6 +352,11 @@ def policy_part(binary, data, out, motion_file, split_path):
     pfile = os.path.join(out, "tiny-policy.safetensors")
     common = ["--data", pdata, "--run-dir", prun, "--preset", "tiny", "--batch", "16", "--log-every", "10",
               "--val-every", "40", "--val-windows", "2", "--threads", "2", "--lr", "3e-3", "--warmup", "5"]
+
+    def common_in(run):
+        """`common` with another run folder in place of `prun`."""
+        return [run if x == prun else x for x in common]
+
     train_policy.main(["--steps", "200"] + common)
     rows = [json.loads(x) for x in open(os.path.join(prun, "log.jsonl")) if x.strip()]
     fm = [r["loss"] for r in rows]
@@ -434,7 +439,7 @@ def policy_part(binary, data, out, motion_file, split_path):
     check("past joints pad with zeros to the token width",
           tuple(padded.shape[1:]) == (zn.shape[1], 128) and bool((padded[..., :88] == pj).all())
           and bool((padded[..., 88:] == 0).all()))
-    pj_args = [x if x != prun else prun + "-pj" for x in common]
+    pj_args = common_in(prun + "-pj")
     refused = refusal(lambda: train_policy.main(["--steps", "5", "--past-joints"] + pj_args))
     check("--past-joints refuses a latent width below 88", "fewer than the 88" in refused, refused[:120])
 
@@ -442,7 +447,7 @@ def policy_part(binary, data, out, motion_file, split_path):
     # from the same shards; the engine reproduces it too.
     hrun = os.path.join(out, "policy-run-human")
     hfile = os.path.join(out, "tiny-policy-human.safetensors")
-    hcommon = [x if x != prun else hrun for x in common] + ["--human-position"]
+    hcommon = common_in(hrun) + ["--human-position"]
     train_policy.main(["--steps", "40", "--export", hfile] + hcommon)
     hcfg = json.load(open(os.path.join(hrun, "config.json")))
     check("--human-position sets the policy config", hcfg["policy"].get("human_position") is True, str(hcfg["policy"]))
@@ -454,13 +459,13 @@ def policy_part(binary, data, out, motion_file, split_path):
     # reads them from it: the export verifies. Malformed widths are refused, naming the flag.
     wrun = os.path.join(out, "policy-run-widths")
     wfile = os.path.join(out, "tiny-policy-widths.safetensors")
-    wcommon = [x if x != prun else wrun for x in common] + ["--hidden", "36,18", "--token-mlp", "10,7,3,4"]
+    wcommon = common_in(wrun) + ["--hidden", "36,18", "--token-mlp", "10,7,3,4"]
     train_policy.main(["--steps", "20", "--export", wfile] + wcommon)
     wcfg = json.load(open(os.path.join(wrun, "config.json")))["policy"]
     check("--hidden and --token-mlp set the policy config",
           wcfg["hidden"] == [36, 18] and wcfg["token_mlp"] == [10, 7, 3, 4], str(wcfg))
     export_and_verify(binary, wrun, wfile, os.path.join(out, "tiny_policy_widths"), "policy of other widths")
-    bad = [x if x != prun else prun + "-badwidths" for x in common]
+    bad = common_in(prun + "-badwidths")
     refused = refusal(lambda: train_policy.main(["--steps", "5", "--hidden", "36,0"] + bad))
     check("a malformed --hidden is refused, naming the flag", refused.startswith("--hidden '36,0'"), refused[:120])
     refused = refusal(lambda: train_policy.main(["--steps", "5", "--token-mlp", "8,x"] + bad))
