@@ -464,6 +464,7 @@ fn main() {
         history: 24,
         samples: 10,
         seed: 0,
+        ..TrackerSettings::default()
     };
     let mut tracker = Tracker::new(&gpu, m, settings).unwrap();
     let mut times = Vec::new();

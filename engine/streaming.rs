@@ -12,6 +12,7 @@ use std::collections::VecDeque;
 
 use crate::gpu::Gpu;
 use crate::models::humanflow::MotionModel;
+use crate::motion::follow::Follow;
 use crate::motion::skeleton::J;
 use crate::motion::window::{build_observation, Frame, WINDOW};
 use crate::sampling::ddpm::TrackForecastPlan;
@@ -29,6 +30,8 @@ pub struct TrackerSettings {
     pub samples: usize,
     /// Seed of frame 0's sampler (frame k uses seed + k).
     pub seed: u64,
+    /// How the output follows the joints it sees ([`Follow`]).
+    pub follow: Follow,
 }
 
 impl Default for TrackerSettings {
@@ -38,6 +41,7 @@ impl Default for TrackerSettings {
             history: 24,
             samples: 10,
             seed: 0,
+            follow: Follow::default(),
         }
     }
 }
@@ -79,6 +83,10 @@ impl<'g> Tracker<'g> {
     /// Plan for `model` on `gpu` (the device the model was loaded on), and warm the plan up
     /// ([`TrackForecastPlan::warm_up`]) so the first frame is as fast as the rest.
     pub fn new(gpu: &'g Gpu, model: &MotionModel, settings: TrackerSettings) -> Result<Self> {
+        settings.follow.check().map_err(|problem| Error::Input {
+            call: "Tracker::new".into(),
+            problem,
+        })?;
         if settings.history == 0 || settings.history >= WINDOW {
             return Err(Error::Input {
                 call: "Tracker".into(),
@@ -169,12 +177,15 @@ impl<'g> Tracker<'g> {
             .encode(&self.scene_cfg.values),
             None => self.unknown.clone(),
         };
-        let out = self.plan.run(
+        let mut out = self.plan.run(
             self.gpu,
             &obs.encoder_input(),
             &grid,
             self.settings.seed.wrapping_add(frame),
         )?;
+        self.settings
+            .follow
+            .apply(&mut out, self.settings.samples, &obs)?;
         let samples = obs.transform.motions_to_world(&out, self.settings.samples);
         let (current, current_spread) = mean_and_spread(&samples, observed - 1);
         let (forecast, forecast_spread) = (observed..WINDOW)

@@ -10,6 +10,7 @@
 
 use crate::gpu::Gpu;
 use crate::models::humanflow::MotionModel;
+use crate::motion::follow::Follow;
 use crate::motion::skeleton::J;
 use crate::motion::window::{build_observation, Frame, WINDOW};
 use crate::sampling::ddpm::TrackForecastPlan;
@@ -36,6 +37,8 @@ pub struct TrackSettings {
     pub observed: Option<usize>,
     /// Seed of the sampler (window k uses seed + k).
     pub seed: u64,
+    /// How the output follows the joints it sees ([`Follow`]).
+    pub follow: Follow,
 }
 
 impl Default for TrackSettings {
@@ -45,6 +48,7 @@ impl Default for TrackSettings {
             forecast: 0,
             observed: None,
             seed: 0,
+            follow: Follow::default(),
         }
     }
 }
@@ -90,6 +94,7 @@ pub fn track(
     if joints.is_empty() {
         return Err(input("no frames".into()));
     }
+    settings.follow.check().map_err(&input)?;
     if settings.stride == 0 || settings.stride > WINDOW {
         return Err(input(format!(
             "stride {} must be in 1..={WINDOW}",
@@ -171,12 +176,13 @@ pub fn track(
             .encode(&c.scene_encoder.values),
             None => unknown.clone(),
         };
-        let out = plan.run(
+        let mut out = plan.run(
             gpu,
             &obs.encoder_input(),
             &grid,
             settings.seed.wrapping_add(wi as u64),
         )?;
+        settings.follow.apply(&mut out, s_count, &obs)?;
         used.push(start);
         for k in 0..WINDOW {
             let w = (k.min(WINDOW - 1 - k) + 1) as f64;
@@ -257,6 +263,7 @@ pub struct TrackingMethod {
     use_scene: bool,
     samples: usize,
     seed: u64,
+    follow: Follow,
 }
 
 impl TrackingMethod {
@@ -272,7 +279,19 @@ impl TrackingMethod {
             use_scene: true,
             samples,
             seed: first_seed,
+            follow: Follow::default(),
         })
+    }
+
+    /// The same following the observation as `follow` says ([`Follow::OFF`]: the model's
+    /// output as it is); errors on a setting out of range.
+    pub fn with_follow(mut self, follow: Follow) -> Result<Self> {
+        follow.check().map_err(|problem| crate::Error::Input {
+            call: "TrackingMethod::with_follow".into(),
+            problem,
+        })?;
+        self.follow = follow;
+        Ok(self)
     }
 
     /// The same with every window's scene withheld (grid unknown): the scene ablation.
@@ -295,12 +314,17 @@ impl TrackingMethod {
 impl crate::motion::eval::Method for TrackingMethod {
     fn name(&self) -> String {
         format!(
-            "HumanFlow (engine, {} samples{})",
+            "HumanFlow (engine, {} samples{}{})",
             self.samples,
             if self.use_scene {
                 ""
             } else {
                 ", scene unknown"
+            },
+            if self.follow.is_off() {
+                ", not following the observation"
+            } else {
+                ""
             }
         )
     }
@@ -325,9 +349,10 @@ impl TrackingMethod {
             _ => self.unknown.clone(),
         };
         self.seed += 1;
-        let out = self
+        let mut out = self
             .plan
             .run(&self.gpu, &obs.encoder_input(), &grid, self.seed)?;
+        self.follow.apply(&mut out, self.samples, obs)?;
         Ok(obs.transform.motions_to_world(&out, self.samples))
     }
 }

@@ -42,6 +42,7 @@ fn main() -> humanflow::Result<()> {
         samples: arg(&args, "--samples", 5),
         history: arg(&args, "--history", 24),
         seed: 0,
+        ..TrackerSettings::default()
     };
     let gpu = Gpu::new()?;
     let weights = Weights::load("weights/humanflow-default.safetensors.gz")?;

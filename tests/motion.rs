@@ -317,3 +317,201 @@ fn plain_joint_files() {
         .to_string();
     assert!(e.contains("dtype \"<i4\""), "{e}");
 }
+
+// ---- Other bodies, mirror images and speeds (motion::body) ----
+
+use humanflow::motion::body::{hip_distance, stature, Augment, Body, BodyRanges};
+use humanflow::motion::skeleton::MIRROR;
+
+fn bundled() -> SkeletalClip {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("examples/data/dataset-2_walk-turn-left_normal_022.bvh.gz");
+    SkeletalClip::load(p, &JointMap::bandai()).unwrap()
+}
+
+fn bone_lengths(f: &[[f64; 3]; 22]) -> Vec<f64> {
+    (1..22)
+        .map(|j| {
+            let p = SMPL_PARENTS[j] as usize;
+            (0..3)
+                .map(|k| (f[j][k] - f[p][k]).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        })
+        .collect()
+}
+
+#[test]
+fn the_rigs_own_body_leaves_the_motion_alone() {
+    let clip = bundled();
+    let a = clip.joints(None).unwrap();
+    let b = Body::rig().apply(&clip).unwrap().joints(None).unwrap();
+    assert_eq!(a.len(), b.len());
+    let worst = a
+        .iter()
+        .zip(&b)
+        .flat_map(|(x, y)| {
+            x.iter()
+                .zip(y)
+                .flat_map(|(p, q)| (0..3).map(move |k| (p[k] - q[k]).abs()))
+        })
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-9, "the rig's body moved a joint by {worst} m");
+    let s = stature(&a[0]);
+    assert!(
+        (1.45..1.75).contains(&s),
+        "the Bandai rig's stature reads {s} m"
+    );
+    let h = hip_distance(&a[0]);
+    assert!(
+        (0.06..0.075).contains(&h),
+        "the Bandai rig's hips are {h} m from the pelvis"
+    );
+}
+
+#[test]
+fn random_bodies_are_whole_bodies_within_their_ranges() {
+    let clip = bundled();
+    let r = BodyRanges::OTHER_PROPORTIONS;
+    let base = clip.joints(None).unwrap();
+    let mut rng = humanflow::scene::synth::Rng::new(3);
+    let mut statures = Vec::new();
+    for _ in 0..12 {
+        let body = Body::draw(&r, &mut rng);
+        let c = body.apply(&clip).unwrap();
+        let f = c.joints(None).unwrap();
+        assert_eq!(f.len(), base.len());
+        let first = bone_lengths(&f[0]);
+        for (k, fr) in f.iter().enumerate() {
+            for (a, b) in bone_lengths(fr).iter().zip(&first) {
+                assert!(
+                    (a - b).abs() < 1e-6,
+                    "frame {k}: a bone changed length ({a} vs {b})"
+                );
+            }
+        }
+        let s = stature(&f[0]);
+        let want = body.height.unwrap();
+        assert!((s - want).abs() < 1e-3, "stature {s}, asked for {want}");
+        assert!((r.height[0]..=r.height[1]).contains(&want));
+        let h = hip_distance(&f[0]);
+        let want = body.hip_distance.unwrap();
+        assert!(
+            (h - want).abs() < 1e-3,
+            "hips {h} m from the pelvis, asked for {want}"
+        );
+        assert!((r.hip_distance[0]..=r.hip_distance[1]).contains(&want));
+        let floor = f
+            .iter()
+            .flat_map(|x| x.iter().map(|p| p[2]))
+            .fold(f64::INFINITY, f64::min);
+        assert!(floor.abs() < 1e-9, "lowest joint at {floor}");
+        statures.push(s);
+    }
+    let spread =
+        statures.iter().cloned().fold(0.0, f64::max) - statures.iter().cloned().fold(9.0, f64::min);
+    assert!(spread > 0.15, "12 bodies span only {spread} m of stature");
+}
+
+#[test]
+fn a_mirrored_clip_swaps_left_and_right_and_twice_is_the_clip() {
+    let clip = bundled();
+    let a = clip.joints(None).unwrap();
+    let m = clip.mirrored().joints(None).unwrap();
+    for (fa, fm) in a.iter().zip(&m) {
+        for j in 0..22 {
+            let p = fa[MIRROR[j]];
+            assert_eq!(fm[j], [p[0], -p[1], p[2]]);
+        }
+    }
+    assert_eq!(clip.mirrored().mirrored().joints(None).unwrap(), a);
+}
+
+#[test]
+fn a_faster_clip_is_the_same_motion_in_fewer_frames() {
+    let clip = bundled();
+    let a = clip.joints(None).unwrap();
+    let f = clip.at_speed(2.0).unwrap().joints(None).unwrap();
+    assert_eq!(f.len(), (a.len() - 1) / 2 + 1);
+    for (k, fr) in f.iter().enumerate() {
+        for j in 0..22 {
+            for c in 0..3 {
+                assert!(
+                    (fr[j][c] - a[2 * k][j][c]).abs() < 1e-9,
+                    "frame {k} joint {j}"
+                );
+            }
+        }
+    }
+    for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        let e = clip.at_speed(bad).unwrap_err().to_string();
+        assert!(e.contains("speed"), "{e}");
+    }
+}
+
+#[test]
+fn bad_bodies_and_augmentations_are_refused_by_name() {
+    let clip = bundled();
+    let mut b = Body::rig();
+    b.bone[4] = 0.0;
+    assert!(b
+        .apply(&clip)
+        .unwrap_err()
+        .to_string()
+        .contains("bone scale 0 of joint 4"));
+    let b = Body {
+        height: Some(f64::NAN),
+        ..Body::rig()
+    };
+    assert!(b.apply(&clip).unwrap_err().to_string().contains("height"));
+    assert!(Augment::NONE.check().is_ok() && Augment::NONE.is_none());
+    assert!(Augment::TRAINING.check().is_ok() && !Augment::TRAINING.is_none());
+    let bad = Augment {
+        p_mirror: 1.5,
+        ..Augment::TRAINING
+    };
+    assert!(bad.check().unwrap_err().contains("mirror probability"));
+    let bad = Augment {
+        speed: [1.4, 0.7],
+        ..Augment::TRAINING
+    };
+    assert!(bad.check().unwrap_err().contains("speed range"));
+    let mut r = BodyRanges::TRAINING;
+    r.height = [0.2, 1.0];
+    assert!(r.check().unwrap_err().contains("height"));
+}
+
+#[test]
+fn augmentation_draws_every_kind_and_is_repeatable() {
+    let clip = bundled();
+    let (mut bodies, mut mirrors, mut speeds) = (0, 0, 0);
+    for s in 0..40 {
+        let mut r1 = humanflow::scene::synth::Rng::new(s);
+        let mut r2 = humanflow::scene::synth::Rng::new(s);
+        let (c1, what) = Augment::TRAINING.draw(&clip, &mut r1).unwrap();
+        let (c2, again) = Augment::TRAINING.draw(&clip, &mut r2).unwrap();
+        assert_eq!(what, again);
+        assert_eq!(c1.joints(None).unwrap(), c2.joints(None).unwrap());
+        bodies += what.body.is_some() as usize;
+        mirrors += what.mirrored as usize;
+        if what.speed != 1.0 {
+            speeds += 1;
+            assert!((0.7..=1.4).contains(&what.speed), "speed {}", what.speed);
+        }
+        let (_, none) = Augment::NONE.draw(&clip, &mut r1).unwrap();
+        assert_eq!(none.body, None);
+        assert!(!none.mirrored && none.speed == 1.0);
+    }
+    assert!(
+        (20..=38).contains(&bodies),
+        "{bodies} of 40 on a random body (75 % asked)"
+    );
+    assert!(
+        (10..=30).contains(&mirrors),
+        "{mirrors} of 40 mirrored (50 % asked)"
+    );
+    assert!(
+        (10..=30).contains(&speeds),
+        "{speeds} of 40 at another speed (50 % asked)"
+    );
+}

@@ -48,6 +48,7 @@ fn each_push_is_the_offline_window_ending_at_it() {
         history: 9,
         samples: 3,
         seed: 40,
+        ..TrackerSettings::default()
     };
     let mut tracker = Tracker::new(gpu(), m, settings).unwrap();
     let reference = TrackForecastPlan::new(gpu(), m, 3).unwrap();
@@ -75,9 +76,10 @@ fn each_push_is_the_offline_window_ending_at_it() {
         wf.resize(WINDOW, [[0.0; 3]; J]);
         wv.resize(WINDOW, [false; J]);
         let obs = build_observation(&wf, &wv, observed, &mean_pose).unwrap();
-        let out = reference
+        let mut out = reference
             .run(gpu(), &obs.encoder_input(), &unknown, 40 + k as u64)
             .unwrap();
+        settings.follow.apply(&mut out, 3, &obs).unwrap();
         let want = obs.transform.motions_to_world(&out, 3);
         let mut worst = 0.0f64;
         for (s, w) in e.samples.iter().zip(&want) {
@@ -122,6 +124,7 @@ fn bad_frames_are_errors_naming_the_frame() {
                 history,
                 samples: 1,
                 seed: 0,
+                ..TrackerSettings::default()
             },
         )
         .err()

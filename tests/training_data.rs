@@ -356,6 +356,7 @@ fn tracking_covers_every_frame_and_maps_back_to_the_world() {
         forecast: 6,
         observed: Some(60),
         seed: 4,
+        ..TrackSettings::default()
     };
     let tr = track(gpu, m, &plan, &motion, &vis, None, &settings).unwrap();
     assert_eq!(tr.mean.len(), 76);
@@ -398,6 +399,14 @@ fn tracking_covers_every_frame_and_maps_back_to_the_world() {
         ..settings
     });
     assert!(e.contains("observed 0 frames"), "{e}");
+    let e = refused(TrackSettings {
+        follow: humanflow::motion::follow::Follow {
+            prior: -0.1,
+            sigma: 1.5,
+        },
+        ..settings
+    });
+    assert!(e.contains("follow prior -0.1"), "{e}");
     let mut nan = motion.clone();
     nan[3][4] = [f64::NAN; 3];
     let e = track(gpu, m, &plan, &nan, &vis, None, &settings).unwrap_err();
@@ -419,4 +428,85 @@ fn tracking_covers_every_frame_and_maps_back_to_the_world() {
     )
     .unwrap();
     assert_eq!(tr.mean.len(), 30);
+}
+
+#[test]
+fn augmented_material_puts_each_copy_on_its_own_body_and_speed() {
+    use humanflow::motion::body::{Augment, BodyRanges};
+    let clip = SkeletalClip::load(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("examples/data/dataset-2_walk-turn-left_normal_022.bvh.gz"),
+        &JointMap::bandai(),
+    )
+    .unwrap();
+    let mean: Frame = std::array::from_fn(|j| [0.0, 0.0, 0.05 * j as f64]);
+    let cfg = SceneConfig::spec_default();
+    let base = TrainDataSettings {
+        stride: 12,
+        variants: 4,
+        scenes: false,
+        ..TrainDataSettings::default()
+    };
+    // The thigh's length (left hip to left knee) of a sample's first target frame.
+    let thigh = |t: &[f32]| {
+        let p = |j: usize| [t[j * 3], t[j * 3 + 1], t[j * 3 + 2]];
+        let (a, b) = (p(1), p(4));
+        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+    };
+    let plain = clip_samples(&clip, 0, &base, &mean, &cfg, &[]).unwrap();
+    let rig = thigh(&plain[0].target);
+    assert!(plain.iter().all(|s| (thigh(&s.target) - rig).abs() < 1e-4));
+    let none = TrainDataSettings {
+        augment: Augment::NONE,
+        ..base.clone()
+    };
+    let again = clip_samples(&clip, 0, &none, &mean, &cfg, &[]).unwrap();
+    assert!(plain
+        .iter()
+        .zip(&again)
+        .all(|(a, b)| a.target == b.target && a.observation == b.observation));
+    let bodies = TrainDataSettings {
+        augment: Augment {
+            p_body: 1.0,
+            bodies: BodyRanges::OTHER_PROPORTIONS,
+            ..Augment::NONE
+        },
+        ..base.clone()
+    };
+    let s = clip_samples(&clip, 0, &bodies, &mean, &cfg, &[]).unwrap();
+    assert_eq!(s.len(), plain.len(), "a body change keeps the frames");
+    let mut per_variant: Vec<f32> = (0..4)
+        .map(|v| thigh(&s.iter().find(|x| x.variant == v).unwrap().target))
+        .collect();
+    for (v, want) in per_variant.iter().enumerate() {
+        // Within a copy, one body; across copies, other bodies.
+        assert!(s
+            .iter()
+            .filter(|x| x.variant == v)
+            .all(|x| (thigh(&x.target) - want).abs() < 1e-4));
+    }
+    per_variant.sort_by(f32::total_cmp);
+    assert!(
+        per_variant.windows(2).all(|w| w[1] - w[0] > 1e-4),
+        "thighs {per_variant:?}"
+    );
+    assert!(
+        per_variant.iter().any(|t| (t - rig).abs() > 0.01),
+        "thighs {per_variant:?} against the rig's {rig}"
+    );
+    let fast = TrainDataSettings {
+        augment: Augment {
+            p_speed: 1.0,
+            speed: [1.35, 1.4],
+            ..Augment::NONE
+        },
+        ..base
+    };
+    let f = clip_samples(&clip, 0, &fast, &mean, &cfg, &[]).unwrap();
+    assert!(
+        f.len() < plain.len(),
+        "{} windows at 1.35-1.4x against {}",
+        f.len(),
+        plain.len()
+    );
 }

@@ -89,10 +89,9 @@ fn reference_frame_is_the_last_with_pelvis_and_hips_observed() {
 
 #[test]
 fn filling_follows_the_spec() {
-    let mut mean = [[0.0; 3]; J];
-    for (j, m) in mean.iter_mut().enumerate() {
-        *m = [0.0, 0.0, 0.01 * j as f64];
-    }
+    // The mean configuration is the test body's own (so the fill's scale is 1; the scaled
+    // fill has its own test below).
+    let mean = body([0.0; 3], 0.0);
     let t = 6;
     let frames: Vec<Frame> = (0..t)
         .map(|k| body([k as f64 * 0.1, 0.0, 0.9], 0.0))
@@ -110,9 +109,9 @@ fn filling_follows_the_spec() {
         "frame 4 lacks its pelvis, so frame 2 is the last complete one"
     );
     let p1 = c(1, 0);
-    assert!(close(obs.joints[0][7], [p1[0], p1[1], p1[2] + 0.07]));
+    assert!(close(obs.joints[0][7], [p1[0], p1[1], p1[2] + 0.35]));
     let p2 = c(2, 0);
-    assert!(close(obs.joints[2][5], [p2[0], p2[1], p2[2] + 0.05]));
+    assert!(close(obs.joints[2][5], [p2[0], p2[1], p2[2] + 0.25]));
     assert!(close(obs.joints[2][6], c(2, 6)));
     assert_eq!(obs.joints[3], obs.joints[2]);
     assert!(close(obs.joints[4][0], p2) && close(obs.joints[4][1], c(4, 1)));
@@ -123,6 +122,57 @@ fn filling_follows_the_spec() {
     assert_eq!(row[3 * J + 5 + 2 * 4 * J], 0.0, "mask of the missing joint");
     assert_eq!(row[3 * J + 6 + 2 * 4 * J], 1.0);
     assert!((row[2 * 4 * J + 3 * 6] as f64 - c(2, 6)[0]).abs() < 1e-6);
+}
+
+#[test]
+fn the_fill_is_the_mean_scaled_to_the_persons_visible_bones() {
+    use humanflow::motion::window::fill_scale;
+    // A mean configuration with bones of unequal lengths, and a person 1.2 times its size.
+    let mut mean = body([0.0; 3], 0.0);
+    for (j, m) in mean.iter_mut().enumerate().skip(3) {
+        *m = [
+            0.01 * (j % 3) as f64,
+            0.02 * (j % 2) as f64,
+            0.04 * j as f64,
+        ];
+    }
+    let person: Frame = mean.map(|m| [1.2 * m[0] + 0.5, 1.2 * m[1], 1.2 * m[2] + 1.0]);
+    let t = 4;
+    let frames = vec![person; t];
+    let mut vis = vec![[true; J]; t];
+    for v in vis.iter_mut() {
+        for j in [4, 5, 7, 8, 10, 11, 18, 20] {
+            v[j] = false; // the legs and one arm unseen
+        }
+    }
+    assert!((fill_scale(&frames, &vis, &mean) - 1.2).abs() < 1e-12);
+    let obs = build_observation(&frames, &vis, t, &mean).unwrap();
+    let pelvis = obs.joints[1][0];
+    for j in [4, 7, 18, 20] {
+        let want = [
+            pelvis[0] + 1.2 * mean[j][0],
+            pelvis[1] + 1.2 * mean[j][1],
+            pelvis[2] + 1.2 * mean[j][2],
+        ];
+        assert!(
+            close(obs.joints[1][j], want),
+            "joint {j}: {:?} against {want:?}",
+            obs.joints[1][j]
+        );
+    }
+    // One bone far off (a bad detection) does not move the median.
+    let mut odd = frames.clone();
+    odd[0][21] = [9.0, 9.0, 9.0];
+    assert!((fill_scale(&odd, &vis, &mean) - 1.2).abs() < 1e-12);
+    // No bone seen whole: the rig's size.
+    let lone = vec![
+        [[true; J]; 1].map(|mut v| {
+            v.iter_mut().skip(1).for_each(|b| *b = false);
+            v
+        })[0];
+        t
+    ];
+    assert_eq!(fill_scale(&frames, &lone, &mean), 1.0);
 }
 
 #[test]
@@ -139,4 +189,136 @@ fn bad_observations_are_typed_errors() {
     flat[2][1] = flat[2][2];
     let e = build_observation(&flat, &[[true; J]; 3], 3, &mean).unwrap_err();
     assert_eq!(e, WindowError::NoFacing(2));
+}
+
+// ---- Following what is seen (motion::follow) ----
+
+use humanflow::motion::follow::Follow;
+
+/// An observation of `frames` (all joints visible but joint 21 unseen), with the model's output
+/// `out` as one sample `[T][J][3]`.
+fn observed(frames: &[Frame]) -> humanflow::motion::window::Observation {
+    let mut vis = vec![[true; J]; frames.len()];
+    for v in vis.iter_mut() {
+        v[21] = false;
+    }
+    let mean = body([0.0; 3], 0.0);
+    build_observation(frames, &vis, frames.len(), &mean).unwrap()
+}
+
+fn flat(frames: &[Frame]) -> Vec<f32> {
+    frames
+        .iter()
+        .flat_map(|f| f.iter().flat_map(|p| p.map(|c| c as f32)))
+        .collect()
+}
+
+#[test]
+fn a_clean_observation_is_followed_and_a_noisy_one_hardly() {
+    let t = 48;
+    let truth: Vec<Frame> = (0..t)
+        .map(|k| body([0.05 * k as f64, 0.0, 0.9], 0.0))
+        .collect();
+    // The model is 5 cm off on every joint.
+    let model: Vec<Frame> = truth
+        .iter()
+        .map(|f| f.map(|p| [p[0], p[1] + 0.05, p[2]]))
+        .collect();
+    let obs = observed(&truth);
+    let canon = |f: &[Frame]| -> Vec<Frame> {
+        f.iter()
+            .map(|x| obs.transform.frame_to_canonical(x))
+            .collect()
+    };
+    let mut out = flat(&canon(&model));
+    let before = out.clone();
+    Follow::default().apply(&mut out, 1, &obs).unwrap();
+    let c_truth = canon(&truth);
+    for (k, frame) in c_truth.iter().enumerate() {
+        for (j, p) in frame.iter().enumerate() {
+            for (a, want) in p.iter().enumerate() {
+                let o = (k * J + j) * 3 + a;
+                if j == 21 {
+                    assert_eq!(out[o], before[o], "an unseen joint moved");
+                } else {
+                    assert!(
+                        (out[o] as f64 - want).abs() < 1e-4,
+                        "frame {k} joint {j}: not followed"
+                    );
+                }
+            }
+        }
+    }
+    // White noise of 5 cm per coordinate on the observation: the weight is small, and the
+    // output moves by a fraction of the offset.
+    let mut r = 0x1234_5678u64;
+    let mut gauss = || {
+        let mut u = || {
+            r = r
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((r >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        (-2.0 * u().ln()).sqrt() * (std::f64::consts::TAU * u()).cos()
+    };
+    let noisy: Vec<Frame> = truth
+        .iter()
+        .map(|f| f.map(|p| p.map(|c| c + 0.05 * gauss())))
+        .collect();
+    let obs = observed(&noisy);
+    let w = Follow::default().weights(&obs);
+    for (j, &wj) in w.iter().enumerate().take(21) {
+        // σ_m² / (σ_m² + σ_o²) with σ_m 2 cm, σ_o about 5 cm: about 0.14.
+        assert!((0.05..0.3).contains(&wj), "joint {j}: weight {wj}");
+    }
+    assert_eq!(w[21], 0.0, "an unseen joint has no weight");
+    // Off: nothing moves; a wrong size is an error.
+    let mut out = flat(&canon(&model));
+    let same = out.clone();
+    Follow::OFF.apply(&mut out, 1, &obs).unwrap();
+    assert_eq!(out, same);
+    let e = Follow::default()
+        .apply(&mut out[1..], 1, &obs)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("values for 1 samples"), "{e}");
+    assert!(Follow {
+        prior: f64::NAN,
+        sigma: 1.0
+    }
+    .check()
+    .unwrap_err()
+    .contains("prior"));
+    assert!(Follow {
+        prior: 0.02,
+        sigma: -1.0
+    }
+    .check()
+    .unwrap_err()
+    .contains("sigma"));
+}
+
+#[test]
+fn following_weights_are_the_median_second_difference_formula() {
+    // One joint's track with a known second-difference sequence: x = k² · c on one axis, so
+    // every second difference is 2c; the median is that, σ_o² = (2c)² / 18.
+    let t = 20;
+    let c = 0.01;
+    let frames: Vec<Frame> = (0..t)
+        .map(|k| {
+            let mut f = body([0.0, 0.0, 0.9], 0.0);
+            f[20][2] += c * (k * k) as f64;
+            f
+        })
+        .collect();
+    let obs = observed(&frames);
+    let w = Follow {
+        prior: 0.02,
+        sigma: 0.0,
+    }
+    .weights(&obs);
+    let so2 = (2.0 * c) * (2.0 * c) / 18.0;
+    let want = 0.0004 / (0.0004 + so2);
+    assert!((w[20] - want).abs() < 1e-12, "{} against {want}", w[20]);
+    assert_eq!(w[3], 1.0, "a still joint is followed fully");
 }

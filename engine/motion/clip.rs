@@ -92,6 +92,22 @@ pub struct SkeletalClip {
     in_body: Vec<bool>,
     floor: f64,
     frame_time: f64,
+    shape: Option<Box<Shape>>,
+    mirror: bool,
+}
+
+/// A change of a clip's body applied in forward kinematics (see [`super::body`]): every body
+/// joint's local translation t becomes `m·t + c`, and the root's translation is scaled by
+/// `root_scale` about `root_ref` (its first frame's position on the floor), so that the
+/// trajectory's strides and the pelvis's height follow the legs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Shape {
+    /// Per BVH joint: (m, c) of its local translation, file units.
+    pub joint: Vec<(DMat3, DVec3)>,
+    /// Scale of the root's translation.
+    pub root_scale: f64,
+    /// Fixed point of that scale, file units.
+    pub root_ref: DVec3,
 }
 
 /// The frame time a file means: files write 1/30 s as `0.0333333`; a frame time within 1 µs of
@@ -153,13 +169,91 @@ impl SkeletalClip {
             in_body,
             floor: 0.0,
             frame_time,
+            shape: None,
+            mirror: false,
         };
-        let frames = clip.joints(None)?;
-        clip.floor = frames
+        clip.refloor()?;
+        Ok(clip)
+    }
+
+    /// Put the floor at the clean clip's lowest joint again (after a change of body).
+    fn refloor(&mut self) -> Result<(), MotionError> {
+        self.floor = 0.0;
+        let frames = self.joints(None)?;
+        self.floor = frames
             .iter()
             .flat_map(|f| f.iter().map(|p| p[2]))
             .fold(f64::INFINITY, f64::min);
-        Ok(clip)
+        Ok(())
+    }
+
+    /// Index of the BVH joint that SMPL joint `smpl` is read from (its `from` joint for an
+    /// interpolated one), and whether it is read from that joint alone.
+    pub fn source_joint(&self, smpl: usize) -> (usize, bool) {
+        let (a, _, t) = self.indices[smpl];
+        (a, t == 0.0)
+    }
+
+    /// Whether BVH joint `j` belongs to the body (the pelvis's joint and everything below it).
+    pub fn in_body(&self, j: usize) -> bool {
+        self.in_body[j]
+    }
+
+    /// Index of the BVH joint the pelvis maps to (the body's root).
+    pub fn root_joint(&self) -> usize {
+        self.root
+    }
+
+    /// The body change applied, if any.
+    pub fn shape(&self) -> Option<&Shape> {
+        self.shape.as_deref()
+    }
+
+    /// The same motion on another body: `shape` replaces any earlier one (it acts on the file's
+    /// own skeleton). The floor is found again. Errors when `shape` does not have one entry per
+    /// BVH joint, or the new body's joints are not finite.
+    pub fn with_shape(&self, shape: Shape) -> Result<Self, MotionError> {
+        if shape.joint.len() != self.bvh.joints.len() {
+            return Err(MotionError::File {
+                file: self.file.clone(),
+                message: format!(
+                    "a body change of {} joints for a skeleton of {}",
+                    shape.joint.len(),
+                    self.bvh.joints.len()
+                ),
+            });
+        }
+        let mut c = self.clone();
+        c.shape = Some(Box::new(shape));
+        c.refloor()?;
+        Ok(c)
+    }
+
+    /// The mirror image of the motion: the world's y negated and every left joint swapped
+    /// with its right one (a left-handed wave becomes a right-handed one). Twice is the clip.
+    pub fn mirrored(&self) -> Self {
+        let mut c = self.clone();
+        c.mirror = !c.mirror;
+        c
+    }
+
+    /// Whether the clip is mirrored.
+    pub fn is_mirrored(&self) -> bool {
+        self.mirror
+    }
+
+    /// The motion played `speed` times as fast (resampled to 10 fps from the source frames, as
+    /// every clip is). Errors on a speed that is not finite and positive.
+    pub fn at_speed(&self, speed: f64) -> Result<Self, MotionError> {
+        if !(speed.is_finite() && speed > 0.0) {
+            return Err(MotionError::File {
+                file: self.file.clone(),
+                message: format!("speed {speed}: must be finite and > 0"),
+            });
+        }
+        let mut c = self.clone();
+        c.frame_time /= speed;
+        Ok(c)
     }
 
     /// Frames at 10 fps.
@@ -194,6 +288,16 @@ impl SkeletalClip {
         noise: &mut Option<&mut dyn PoseNoise>,
     ) -> Vec<DVec3> {
         let mut local = self.bvh.local_pose(frame);
+        if let Some(shape) = &self.shape {
+            for (j, l) in local.iter_mut().enumerate() {
+                if j == self.root {
+                    l.0 = shape.root_ref + (l.0 - shape.root_ref) * shape.root_scale;
+                } else if self.in_body[j] {
+                    let (m, c) = shape.joint[j];
+                    l.0 = m * l.0 + c;
+                }
+            }
+        }
         if let Some(n) = noise.as_deref_mut() {
             for (j, l) in local.iter_mut().enumerate() {
                 if !self.in_body[j] {
@@ -237,7 +341,12 @@ impl SkeletalClip {
             };
             let mut frame = [[0.0; 3]; J];
             for (j, p) in pts.iter().enumerate() {
-                let v = [p.x, p.y, p.z - self.floor];
+                let (j, y) = if self.mirror {
+                    (super::skeleton::MIRROR[j], -p.y)
+                } else {
+                    (j, p.y)
+                };
+                let v = [p.x, y, p.z - self.floor];
                 if v.iter().any(|c| !c.is_finite()) {
                     return Err(MotionError::NotFinite {
                         file: self.file.clone(),

@@ -35,6 +35,11 @@ pub const SMPL_PARENTS: [i32; 22] = [
 /// Number of joints J.
 pub const J: usize = 22;
 
+/// Each joint's mirror image: left and right swapped, the spine and head kept.
+pub const MIRROR: [usize; J] = [
+    0, 2, 1, 3, 5, 4, 6, 8, 7, 9, 11, 10, 12, 14, 13, 15, 17, 16, 19, 18, 21, 20,
+];
+
 /// Lower-body joints (Occ-L masks them).
 pub const LOWER_BODY: [usize; 8] = [1, 2, 4, 5, 7, 8, 10, 11];
 

@@ -12,12 +12,17 @@
 //! applies, it is the one used.
 //!
 //! Filling: a missing joint of a frame with observed joints is the mean configuration
-//! (pelvis-relative, canonical) placed at the last known pelvis; a wholly missing frame repeats
+//! (pelvis-relative, canonical) placed at the last known pelvis, **scaled to the person**
+//! (decision, beyond SPEC §1): by the median, over every bone observed whole in the observed
+//! frames, of its length over the mean configuration's (1 when no bone is observed whole), so
+//! that a person larger or smaller than the training rig is not filled with the rig's body; a wholly missing frame repeats
 //! the last valid frame (zero-order hold); frames before any valid frame take the mean
 //! configuration at the first observed pelvis. Frames after T_obs (the forecast part) are masked
 //! and filled the same way.
 
-use super::skeleton::{J, LEFT_HIP, LEFT_SHOULDER, PELVIS, RIGHT_HIP, RIGHT_SHOULDER};
+use super::skeleton::{
+    J, LEFT_HIP, LEFT_SHOULDER, PELVIS, RIGHT_HIP, RIGHT_SHOULDER, SMPL_PARENTS,
+};
 
 /// Frames per window T.
 pub const WINDOW: usize = 48;
@@ -157,6 +162,36 @@ impl Observation {
     }
 }
 
+/// The scale of the mean configuration for a person (see the module's *Filling*): the median,
+/// over every bone (joint and parent both visible) of every frame, of its length over the mean
+/// configuration's; 1 when no bone is visible whole. Bones of the mean configuration shorter
+/// than 1 mm are left out.
+pub fn fill_scale(joints: &[Frame], visible: &[[bool; J]], mean_pose: &Frame) -> f64 {
+    let len = |a: [f64; 3], b: [f64; 3]| {
+        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+    };
+    let mut ratios = Vec::new();
+    for (f, v) in joints.iter().zip(visible) {
+        for j in 1..J {
+            let p = SMPL_PARENTS[j] as usize;
+            let m = len(mean_pose[j], mean_pose[p]);
+            if v[j] && v[p] && m > 1e-3 {
+                ratios.push(len(f[j], f[p]) / m);
+            }
+        }
+    }
+    if ratios.is_empty() {
+        return 1.0;
+    }
+    ratios.sort_by(f64::total_cmp);
+    let n = ratios.len();
+    if n % 2 == 1 {
+        ratios[n / 2]
+    } else {
+        0.5 * (ratios[n / 2 - 1] + ratios[n / 2])
+    }
+}
+
 /// Build the observation of a window: `joints` and `visible` `[T][J]` (world frame; values of
 /// invisible joints are ignored), the first `t_obs` frames observed, `mean_pose` the
 /// pelvis-relative canonical mean configuration.
@@ -192,8 +227,15 @@ pub fn build_observation(
         .find(|&k| vis[k][PELVIS])
         .map(|k| canon[k][PELVIS])
         .ok_or(WindowError::NoReferenceFrame)?;
+    let k = fill_scale(joints, &vis, mean_pose);
     let place = |pelvis: [f64; 3]| -> Frame {
-        mean_pose.map(|m| [pelvis[0] + m[0], pelvis[1] + m[1], pelvis[2] + m[2]])
+        mean_pose.map(|m| {
+            [
+                pelvis[0] + k * m[0],
+                pelvis[1] + k * m[1],
+                pelvis[2] + k * m[2],
+            ]
+        })
     };
     let mut out = Vec::with_capacity(t);
     let mut last_valid: Option<Frame> = None;

@@ -15,6 +15,13 @@
 //! - with probability `p_forecast`: forecast masking, the observation ending after T_obs frames,
 //!   T_obs uniform in [48 − 8 − 36·u, 47].
 //!
+//! With `augment` ([`crate::motion::body::Augment`]), each variant of a clip first draws its
+//! own copy of the motion: a random body through forward kinematics (per-bone scales, hip
+//! and shoulder width, stature), the mirror image, another speed (resampled before the
+//! 10 fps windows). Targets, observations and scenes are then made from that copy, in the
+//! same way. Its draws have their own stream, so without it the material is the same as
+//! before.
+//!
 //! The target is the clean window in the observation's own canonical frame. With scenes, each
 //! window gets a scene built around it ([`crate::scene::synth`]), seen from a sensor near the
 //! human and ray cast into the human-centric grid of each variant's canonical frame; a variant
@@ -24,6 +31,7 @@ pub mod shards;
 
 use std::collections::HashMap;
 
+use crate::motion::body::Augment;
 use crate::motion::clip::{MotionError, SkeletalClip};
 use crate::motion::protocol::GaussianPoseNoise;
 use crate::motion::skeleton::{J, LOWER_BODY};
@@ -67,6 +75,8 @@ pub struct TrainDataSettings {
     pub p_no_scene: f64,
     /// Scene construction.
     pub scene: SceneSettings,
+    /// Bodies, mirror images and speeds, drawn per clip and variant.
+    pub augment: Augment,
     /// Seed of everything.
     pub seed: u64,
 }
@@ -84,6 +94,7 @@ impl Default for TrainDataSettings {
             p_scene_crop: 0.3,
             p_no_scene: 0.15,
             scene: SceneSettings::default(),
+            augment: Augment::NONE,
             seed: 0,
         }
     }
@@ -165,6 +176,39 @@ fn flat(frames: &[Frame]) -> Vec<f32> {
         .collect()
 }
 
+/// The scene of each window of `clean` (one entry per start): the scene, the points the
+/// sensor sees, and the motion's clearance.
+type WindowScenes = Vec<Option<(crate::scene::synth::Scene, Vec<[f64; 3]>, f64)>>;
+
+fn window_scenes(
+    clean: &[Frame],
+    starts: &[usize],
+    settings: &TrainDataSettings,
+    rooms: &[RoomScan],
+    seed: u64,
+) -> WindowScenes {
+    starts
+        .iter()
+        .map(|&s| {
+            settings.scenes.then(|| {
+                let scene = scene_around(
+                    &clean[s..s + WINDOW],
+                    rooms,
+                    &settings.scene,
+                    seed ^ (s as u64) << 20 ^ 0xA5,
+                );
+                let seen = if scene.kind.starts_with("room") {
+                    scene.points.clone()
+                } else {
+                    scene.visible_points(1.0)
+                };
+                let clearance = scene.clearance(&clean[s..s + WINDOW]);
+                (scene, seen, clearance)
+            })
+        })
+        .collect()
+}
+
 /// Every sample of one clip (clip `ci` of the list, for seeds and records).
 pub fn clip_samples(
     clip: &SkeletalClip,
@@ -174,40 +218,43 @@ pub fn clip_samples(
     scene_cfg: &SceneConfig,
     rooms: &[RoomScan],
 ) -> Result<Vec<Sample>, MotionError> {
-    let frames = clip.frames();
-    if frames < WINDOW {
-        return Ok(Vec::new());
-    }
-    let clean = clip.joints(None)?;
     let cseed = settings.seed ^ (ci as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    let starts: Vec<usize> = (0..=frames - WINDOW)
-        .step_by(settings.stride.max(1))
-        .collect();
+    let augmented = !settings.augment.is_none();
+    // Without augmentation every variant shares the clip's windows and scenes.
+    let mut shared: Option<(Vec<Frame>, Vec<usize>, WindowScenes)> = None;
     let mut out = Vec::new();
-    let mut scenes = Vec::with_capacity(starts.len());
-    for &s in &starts {
-        scenes.push(settings.scenes.then(|| {
-            let scene = scene_around(
-                &clean[s..s + WINDOW],
-                rooms,
-                &settings.scene,
-                cseed ^ (s as u64) << 20 ^ 0xA5,
-            );
-            let seen = if scene.kind.starts_with("room") {
-                scene.points.clone()
-            } else {
-                scene.visible_points(1.0)
-            };
-            let clearance = scene.clearance(&clean[s..s + WINDOW]);
-            (scene, seen, clearance)
-        }));
-    }
     for v in 0..settings.variants {
         let mut rng = Rng::new(cseed ^ (v as u64) << 48);
         // Scene draws have their own stream, so that the observations and targets are the same
-        // with and without scenes.
+        // with and without scenes; augmentation draws too.
         let mut srng = Rng::new(cseed ^ (v as u64) << 48 ^ 0x5CE0_5CE0);
+        let copy;
+        let clip = if augmented {
+            let mut arng = Rng::new(cseed ^ (v as u64) << 48 ^ 0xA06_3E47);
+            copy = settings.augment.draw(clip, &mut arng)?.0;
+            &copy
+        } else {
+            clip
+        };
+        let frames = clip.frames();
         let u = (v as f64 + rng.uniform()) / settings.variants as f64;
+        if frames < WINDOW {
+            continue;
+        }
+        if augmented || shared.is_none() {
+            let clean = clip.joints(None)?;
+            let starts: Vec<usize> = (0..=frames - WINDOW)
+                .step_by(settings.stride.max(1))
+                .collect();
+            let scene_seed = if augmented {
+                cseed ^ (v as u64) << 40
+            } else {
+                cseed
+            };
+            let scenes = window_scenes(&clean, &starts, settings, rooms, scene_seed);
+            shared = Some((clean, starts, scenes));
+        }
+        let (clean, starts, scenes) = shared.as_ref().expect("set above");
         let level = settings.max_noise * u;
         let mut noise = GaussianPoseNoise {
             level,

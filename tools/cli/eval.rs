@@ -59,6 +59,18 @@ pub(crate) struct Args {
     /// left out, and said so).
     #[arg(long)]
     pub(crate) smooth_sigma: Option<f64>,
+    /// Evaluate every clip on a random body of other proportions, drawn per clip from this
+    /// seed: hips 10–16 cm from the pelvis, each bone group ×0.8–1.25, statures 1.5–1.95 m,
+    /// through forward kinematics (the other-proportions set; BVH clips only).
+    #[arg(long)]
+    pub(crate) bodies: Option<u64>,
+    /// How closely the model's output follows the joints it sees: its prior error on a visible
+    /// joint in metres (0: the model's output as it is; see `track --follow-prior`).
+    #[arg(long, default_value_t = humanflow::motion::follow::Follow::default().prior)]
+    pub(crate) follow_prior: f64,
+    /// Width (frames) of the smoothing of the residual to the observation when following it.
+    #[arg(long, default_value_t = humanflow::motion::follow::Follow::default().sigma)]
+    pub(crate) follow_sigma: f64,
 }
 
 /// Run it.
@@ -80,6 +92,11 @@ pub(crate) fn run(a: Args) -> CliResult {
         near_obstacles: a.near_obstacles,
         scene_ablation: a.scene_ablation,
         smooth_sigma: a.smooth_sigma,
+        bodies: a.bodies,
+        follow: humanflow::motion::follow::Follow {
+            prior: a.follow_prior,
+            sigma: a.follow_sigma,
+        },
     })
 }
 
@@ -100,6 +117,36 @@ pub(crate) struct EvalArgs<'a> {
     pub(crate) near_obstacles: Option<f64>,
     pub(crate) scene_ablation: bool,
     pub(crate) smooth_sigma: Option<f64>,
+    pub(crate) bodies: Option<u64>,
+    pub(crate) follow: humanflow::motion::follow::Follow,
+}
+
+/// Every clip on a random body of other proportions (`--bodies SEED`): clip `i` draws from
+/// `seed` and its index, so a clip keeps its body whatever else is evaluated.
+fn other_bodies(
+    clips: Vec<humanflow::motion::eval::EvalClip>,
+    seed: u64,
+) -> CliResult<Vec<humanflow::motion::eval::EvalClip>> {
+    use humanflow::motion::body::{Body, BodyRanges};
+    use humanflow::motion::eval::EvalClip;
+    clips
+        .into_iter()
+        .enumerate()
+        .map(|(i, c)| match c {
+            EvalClip::Skeletal(clip) => {
+                let mut rng = humanflow::scene::synth::Rng::new(
+                    seed ^ (i as u64 + 1).wrapping_mul(0xB0D1_E5B0_D1E5),
+                );
+                let body = Body::draw(&BodyRanges::OTHER_PROPORTIONS, &mut rng);
+                Ok(EvalClip::Skeletal(body.apply(&clip)?))
+            }
+            other => Err(format!(
+                "--bodies: {} is a joint array; other bodies are made through forward kinematics, so they need BVH clips",
+                other.file()
+            )
+            .into()),
+        })
+        .collect()
 }
 
 pub(crate) fn eval(a: EvalArgs) -> CliResult {
@@ -141,11 +188,19 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
             Some(f) => {
                 let (split, mean) = Split::load(f)?;
                 let (clips, left) = load_eval_clips(data, &split.val, a.fps);
+                let clips = match a.bodies {
+                    Some(seed) => other_bodies(clips, seed)?,
+                    None => clips,
+                };
                 let n = split.val.len();
                 (clips, left, Some((split, mean)), n)
             }
             None => {
                 let (clips, left, n) = load_motion_clips(data, a.fps)?;
+                let clips = match a.bodies {
+                    Some(seed) => other_bodies(clips, seed)?,
+                    None => clips,
+                };
                 (clips, left, None, n)
             }
         };
@@ -177,6 +232,10 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
         (None, Some((split, _))) => {
             let names: Vec<String> = split.train.iter().step_by(5).cloned().collect();
             let (train, _) = load_eval_clips(data, &names, a.fps);
+            let train = match a.bodies {
+                Some(seed) => other_bodies(train, seed ^ 0x0074_7261_696e)?,
+                None => train,
+            };
             if train.is_empty() {
                 return Err(format!(
                     "{}: none of the split's training clips loads from {}, so the smoothing width cannot be chosen on them; give --smooth-sigma",
@@ -212,11 +271,15 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
     }
     let mut adapter = None;
     if let Some(wf) = &wf {
-        let mm = model_method(wf, samples, 0)?;
+        let mm = model_method(wf, samples, 0)?.with_follow(a.follow)?;
         adapter = Some(mm.gpu().adapter_name().to_string());
         methods.push(Box::new(mm));
         if a.scene_ablation {
-            methods.push(Box::new(model_method(wf, samples, 0)?.without_scene()));
+            methods.push(Box::new(
+                model_method(wf, samples, 0)?
+                    .with_follow(a.follow)?
+                    .without_scene(),
+            ));
         }
     }
     let rooms = load_rooms(a.rooms)?;
@@ -263,8 +326,11 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
     } else {
         "clips"
     };
+    let bodies_note = a
+        .bodies
+        .map_or(String::new(), |b| format!(" · other bodies (seed {b})"));
     let title = format!(
-        "{} · noise {noise} · {} {what}, {windows} windows · seed {seed}",
+        "{} · noise {noise} · {} {what}{bodies_note}, {windows} windows · seed {seed}",
         protocol.name(),
         clips.len()
     );
@@ -315,8 +381,12 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
         let h = sha2::Sha256::digest(key.as_bytes());
         format!("{:02x}{:02x}{:02x}{:02x}", h[0], h[1], h[2], h[3])
     };
+    let mut bodies_tag = a.bodies.map_or(String::new(), |b| format!("-bodies{b}"));
+    if a.follow != humanflow::motion::follow::Follow::default() {
+        bodies_tag += &format!("-follow{}x{}", a.follow.prior, a.follow.sigma);
+    }
     let stem = format!(
-        "eval-{tag}-noise{noise}-seed{seed}-stride{stride}-s{samples}{scene_tag}-{weights_tag}-d{data_tag}"
+        "eval-{tag}-noise{noise}-seed{seed}-stride{stride}-s{samples}{scene_tag}{bodies_tag}-{weights_tag}-d{data_tag}"
     );
     let json = serde_json::json!({
         "title": title,
@@ -333,6 +403,11 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
         "rooms": a.rooms.iter().map(|r| r.display().to_string()).collect::<Vec<_>>(),
         "near_obstacles": a.near_obstacles,
         "smoothing_sigma_frames": sigma,
+        "follow": a.follow,
+        "bodies": a.bodies.map(|seed| serde_json::json!({
+            "seed": seed,
+            "ranges": humanflow::motion::body::BodyRanges::OTHER_PROPORTIONS,
+        })),
         "weights": weights.map(provenance::weights),
         "engine": {"version": env!("CARGO_PKG_VERSION"), "adapter": adapter},
         "results": results,

@@ -436,7 +436,7 @@ fn model_method(
 }
 
 /// The mean pose a weights file holds (SPEC §1), as a frame; `path` names the file in errors.
-fn weights_mean_pose(
+pub(crate) fn weights_mean_pose(
     wf: &humanflow::weights::Weights,
     path: &std::path::Path,
 ) -> CliResult<humanflow::motion::window::Frame> {

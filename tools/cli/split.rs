@@ -20,11 +20,31 @@ pub(crate) struct Args {
     /// Frame rate of .npy files (and .npz files without an fps entry).
     #[arg(long, default_value_t = 30.0)]
     pub(crate) fps: f64,
+    /// Hold one style out: every clip of this style (the third `_`-separated field of the
+    /// file name, as in `dataset-2_walk_youthful_001.bvh.gz`) is validation, and training takes
+    /// the other clips outside the hash's validation share (so it shares no clip with the
+    /// plain split's validation either).
+    #[arg(long)]
+    pub(crate) hold_out_style: Option<String>,
+}
+
+/// The style of a clip named `dataset_content_style_take` (the third `_`-separated field of the
+/// file name), if it has one.
+pub(crate) fn style_of(clip: &str) -> Option<&str> {
+    let name = std::path::Path::new(clip).file_name()?.to_str()?;
+    name.split('_').nth(2)
 }
 
 /// Run it.
 pub(crate) fn run(a: Args) -> CliResult {
-    split(&a.data, &a.output, a.val_percent, a.force, a.fps)
+    split(
+        &a.data,
+        &a.output,
+        a.val_percent,
+        a.force,
+        a.fps,
+        a.hold_out_style.as_deref(),
+    )
 }
 
 pub(crate) fn split(
@@ -33,6 +53,7 @@ pub(crate) fn split(
     val_percent: u64,
     force: bool,
     fps: f64,
+    hold_out_style: Option<&str>,
 ) -> CliResult {
     use humanflow::motion::split::{find_clips, is_validation, mean_configuration, Split};
     if !(1..=99).contains(&val_percent) {
@@ -48,8 +69,26 @@ pub(crate) fn split(
         )
         .into());
     }
-    let (val, train): (Vec<String>, Vec<String>) =
-        all.into_iter().partition(|c| is_validation(c, val_percent));
+    let (val, train): (Vec<String>, Vec<String>) = match hold_out_style {
+        None => all.into_iter().partition(|c| is_validation(c, val_percent)),
+        Some(style) => {
+            let (val, rest): (Vec<String>, Vec<String>) =
+                all.into_iter().partition(|c| style_of(c) == Some(style));
+            if val.is_empty() {
+                return Err(format!(
+                    "--hold-out-style {style}: no clip under {} has that style (the third `_`-separated field of the file name)",
+                    data.display()
+                )
+                .into());
+            }
+            (
+                val,
+                rest.into_iter()
+                    .filter(|c| !is_validation(c, val_percent))
+                    .collect(),
+            )
+        }
+    };
     if train.is_empty() || val.is_empty() {
         return Err(format!(
             "{}: {} training and {} validation clips at --val-percent {val_percent}; both must be ≥ 1",
@@ -71,8 +110,12 @@ pub(crate) fn split(
         .into());
     }
     let mean = mean_configuration(&clips)?;
+    let rule = match hold_out_style {
+        None => format!("validation when a hash of the file name falls in the lowest {val_percent} % (humanflow split)"),
+        Some(style) => format!("validation: every clip of style {style} (the third _-separated field of the file name); training: the other clips whose hash falls outside the lowest {val_percent} % (humanflow split --hold-out-style)"),
+    };
     let s = Split {
-        rule: format!("validation when a hash of the file name falls in the lowest {val_percent} % (humanflow split)"),
+        rule,
         train,
         val,
         mean_pose: mean.to_vec(),

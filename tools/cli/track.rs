@@ -66,6 +66,14 @@ pub struct Args {
     /// Seed of the sampler.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// How closely the output follows the joints it sees: the model's prior error on a visible
+    /// joint in metres, weighed against each joint's observation noise measured in the window
+    /// (0: the model's output as it is; `humanflow::motion::follow`).
+    #[arg(long, default_value_t = humanflow::motion::follow::Follow::default().prior)]
+    follow_prior: f64,
+    /// Width (frames) of the smoothing of the residual to the observation when following it.
+    #[arg(long, default_value_t = humanflow::motion::follow::Follow::default().sigma)]
+    follow_sigma: f64,
     /// Output folder.
     #[arg(short, long, default_value = "out/track")]
     output: PathBuf,
@@ -231,6 +239,10 @@ fn track_file(a: &Args, job: Job) -> CliResult {
         forecast: a.forecast,
         observed: a.observed,
         seed: a.seed,
+        follow: humanflow::motion::follow::Follow {
+            prior: a.follow_prior,
+            sigma: a.follow_sigma,
+        },
     };
     let t0 = std::time::Instant::now();
     let tr = track(
@@ -293,6 +305,7 @@ fn track_file(a: &Args, job: Job) -> CliResult {
         "samples": a.samples,
         "stride": a.stride,
         "seed": a.seed,
+        "follow": settings.follow,
         "windows": tr.windows,
         "seconds": seconds,
         "engine": crate::provenance::engine(gpu),

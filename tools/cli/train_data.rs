@@ -49,6 +49,70 @@ pub struct Args {
     /// Seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Augment with the default's recipe: each copy of a clip (variant) on a random body in
+    /// 75 % of the copies (bone groups ×0.8–1.25, hips 6–17 cm from the pelvis, statures
+    /// 1.45–2.0 m), mirrored in 50 %, at another speed (0.7–1.4×) in 50 %. The three shares
+    /// can be set apart with --p-body, --p-mirror and --p-speed (without --augment they start
+    /// from 0).
+    #[arg(long)]
+    augment: bool,
+    /// Share of copies on a random body (0–1).
+    #[arg(long)]
+    p_body: Option<f64>,
+    /// Share of mirrored copies (0–1).
+    #[arg(long)]
+    p_mirror: Option<f64>,
+    /// Share of copies at another speed (0–1), log-uniform in --speed-range.
+    #[arg(long)]
+    p_speed: Option<f64>,
+    /// Speed range LOW:HIGH of those copies.
+    #[arg(long, default_value = "0.7:1.4")]
+    speed_range: String,
+    /// Take the observations' mean pose from this engine file (the weights a fine-tune starts
+    /// from, SPEC §1) instead of from the split.
+    #[arg(long)]
+    weights: Option<PathBuf>,
+}
+
+/// The augmentation the flags ask for; errors name the flag.
+fn augment(a: &Args) -> Result<humanflow::motion::body::Augment, String> {
+    use humanflow::motion::body::Augment;
+    let base = if a.augment {
+        Augment::TRAINING
+    } else {
+        Augment::NONE
+    };
+    let range = a
+        .speed_range
+        .split_once(':')
+        .and_then(|(l, h)| Some([l.trim().parse::<f64>().ok()?, h.trim().parse::<f64>().ok()?]))
+        .ok_or_else(|| {
+            format!(
+                "--speed-range {:?}: expected LOW:HIGH, e.g. 0.7:1.4",
+                a.speed_range
+            )
+        })?;
+    let out = Augment {
+        p_body: a.p_body.unwrap_or(base.p_body),
+        p_mirror: a.p_mirror.unwrap_or(base.p_mirror),
+        p_speed: a.p_speed.unwrap_or(base.p_speed),
+        speed: range,
+        ..base
+    };
+    for (flag, p) in [
+        ("--p-body", a.p_body),
+        ("--p-mirror", a.p_mirror),
+        ("--p-speed", a.p_speed),
+    ] {
+        if let Some(p) = p {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(format!("{flag} {p}: must be within 0–1"));
+            }
+        }
+    }
+    out.check()
+        .map_err(|e| format!("--speed-range {:?}: {e}", a.speed_range))?;
+    Ok(out)
 }
 
 /// Run it.
@@ -70,7 +134,15 @@ pub fn run(a: Args) -> CliResult {
         "none" => false,
         s => return Err(format!("--scenes {s:?}: expected synthetic or none").into()),
     };
+    let augment = augment(&a)?;
     let (split, mean) = Split::load(&a.split)?;
+    let mean = match &a.weights {
+        Some(w) => {
+            let wf = crate::load_weights(w)?;
+            crate::weights_mean_pose(&wf, w)?
+        }
+        None => mean,
+    };
     if split.train.is_empty() {
         return Err(format!(
             "{}: the split has no training clips, so no mean pose",
@@ -102,6 +174,7 @@ pub fn run(a: Args) -> CliResult {
         max_noise: a.max_noise,
         scenes,
         seed: a.seed,
+        augment,
         ..TrainDataSettings::default()
     };
     let bar = crate::progress::Progress::new(clips.len() as u64, "clips");
