@@ -500,7 +500,7 @@ fn every_planner_flies_the_same_episodes() {
 }
 
 /// The shipped motion model, whose latents the shipped policy was trained on.
-const SHIPPED_MOTION: &str = "weights/humanflow-default.safetensors.gz";
+const SHIPPED_MOTION: &str = "weights/humanflow-policy-motion.safetensors.gz";
 const SHIPPED_POLICY: &str = "weights/humanflow-policy.safetensors.gz";
 
 /// A weights file of the repository (shipped or a fixture) loaded on `gpu`.

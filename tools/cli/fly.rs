@@ -59,8 +59,8 @@ pub(crate) struct Args {
     #[arg(long, default_value_t = 0.5)]
     pub(crate) p_room: f64,
     /// Motion-model weights (dc-forecast, scenario, and the policy's encoders, whose latents
-    /// the policy must have been trained on).
-    #[arg(long, default_value = DEFAULT_WEIGHTS)]
+    /// the policy must have been trained on; by default the shipped policy's motion model).
+    #[arg(long, default_value = DEFAULT_POLICY_MOTION)]
     pub(crate) weights: std::path::PathBuf,
     /// Policy weights (the policy planner); repeat the flag to fly several policies, each its
     /// own row (`policy`, `policy2`, … in file names), on the same episodes.

@@ -25,6 +25,10 @@ pub type CliResult<T = ()> = Result<T, CliError>;
 pub const DEFAULT_WEIGHTS: &str = "weights/humanflow-default.safetensors.gz";
 /// The shipped policy weights (the flow-matching MAV policy).
 pub const DEFAULT_POLICY: &str = "weights/humanflow-policy.safetensors.gz";
+/// The motion model whose latents the shipped policy was trained on (`fly`'s default motion
+/// weights): the policy reads its E_B and E_S, so it flies on this file until it is retrained on
+/// the default's latents.
+pub const DEFAULT_POLICY_MOTION: &str = "weights/humanflow-policy-motion.safetensors.gz";
 
 /// Load a weights file; say on stderr when it carries no training record (test fixtures with
 /// random weights), so that nobody reads its numbers as a model's.
@@ -32,7 +36,7 @@ pub fn load_weights(path: &std::path::Path) -> CliResult<humanflow::weights::Wei
     // The default path is relative to the repository; from elsewhere, look beside the crate.
     let fallback = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
     let path = if !path.exists()
-        && [DEFAULT_WEIGHTS, DEFAULT_POLICY]
+        && [DEFAULT_WEIGHTS, DEFAULT_POLICY, DEFAULT_POLICY_MOTION]
             .iter()
             .any(|d| path == std::path::Path::new(d))
         && fallback.exists()

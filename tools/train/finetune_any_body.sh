@@ -10,11 +10,12 @@
 #      does not see the body), exporting to OUT every checkpoint.
 #
 #   tools/train/finetune_any_body.sh SEED.safetensors.gz WORK OUT.safetensors [DATA]
-#   (AE_STEPS, DIFF_STEPS, DIFF_MINUTES, DIFF_LR override the lengths)
+#   (AE_STEPS, AE_LR, DIFF_STEPS, DIFF_MINUTES, DIFF_LR override the lengths and rates)
 set -euo pipefail
 seed=$1; work=$2; out=$3; data=${4:-../shared/data}
 bin=${HUMANFLOW_BIN:-target/release/humanflow}
-ae_steps=${AE_STEPS:-8000}          # the seed's autoencoder is at step 6,000
+ae_steps=${AE_STEPS:-10000}         # the seed's autoencoder is at step 6,000
+ae_lr=${AE_LR:-3e-3}
 diff_steps=${DIFF_STEPS:-6000}
 diff_lr=${DIFF_LR:-3e-4}
 rooms=(--room "$data/scenes/room_scan1.pcd" --room "$data/scenes/room_scan2.pcd")
@@ -38,7 +39,7 @@ for run in ("ae", "diffusion"):
         json.dump(cfg, open(p, "w"), indent=1)
 PY
 python3 tools/train/train.py --stage ae --data "$work/train-data" --val-data "$work/val-bodies" \
-  --run "$work/ae" --resume-from-export "$seed" --steps "$ae_steps" --lr 1e-3 --warmup 100 \
+  --run "$work/ae" --resume-from-export "$seed" --steps "$ae_steps" --lr "$ae_lr" --warmup 100 \
   --lambda-acc 10 --strength-floor 1 --ckpt-minutes 4 --val-every 250
 if [ ! -e "$work/diffusion/ae.pt" ]; then cp "$work/ae/ae.pt" "$work/diffusion/ae.pt"; fi
 python3 tools/train/train.py --stage diffusion --data "$work/train-data" --val-data "$work/val-bodies" \
