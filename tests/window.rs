@@ -322,3 +322,52 @@ fn following_weights_are_the_median_second_difference_formula() {
     assert!((w[20] - want).abs() < 1e-12, "{} against {want}", w[20]);
     assert_eq!(w[3], 1.0, "a still joint is followed fully");
 }
+
+#[test]
+fn the_correction_fades_out_where_a_joint_leaves_view() {
+    let t = 48;
+    let truth: Vec<Frame> = (0..t)
+        .map(|k| body([0.05 * k as f64, 0.0, 0.9], 0.0))
+        .collect();
+    let mut vis = vec![[true; J]; t];
+    for v in vis.iter_mut().skip(20) {
+        v[20] = false; // the left wrist leaves view after frame 19
+    }
+    let mean = body([0.0; 3], 0.0);
+    let obs = build_observation(&truth, &vis, t, &mean).unwrap();
+    let canon: Vec<Frame> = truth
+        .iter()
+        .map(|f| obs.transform.frame_to_canonical(f))
+        .collect();
+    // The model is 5 cm off on the wrist.
+    let model: Vec<Frame> = canon
+        .iter()
+        .map(|f| {
+            let mut g = *f;
+            g[20][1] += 0.05;
+            g
+        })
+        .collect();
+    let mut out = flat(&model);
+    let f = Follow::default();
+    f.apply(&mut out, 1, &obs).unwrap();
+    let off = |k: usize| out[(k * J + 20) * 3 + 1] as f64 - canon[k][20][1];
+    assert!(off(19).abs() < 1e-4, "seen: followed ({})", off(19));
+    let reach = (3.0 * f.sigma).ceil() as usize;
+    let mut last = off(19);
+    for k in 20..20 + reach {
+        assert!(
+            off(k) > last && off(k) < 0.05,
+            "frame {k}: {} after {last}",
+            off(k)
+        );
+        last = off(k);
+    }
+    for k in 20 + reach..t {
+        assert!(
+            (off(k) - 0.05).abs() < 1e-6,
+            "frame {k}, out of reach, moved ({})",
+            off(k)
+        );
+    }
+}

@@ -9,8 +9,11 @@
 //! ([`Follow::prior`]) the joint's weight is w = σ_m² / (σ_m² + σ_o²), and every sample moves by
 //! w times its residual to the observation, smoothed over the visible frames with a Gaussian
 //! of [`Follow::sigma`] frames (so that the observation's own jitter is not passed through):
-//! `out += w · G_σ(obs − out)` on visible joints; the others are left as the model wrote them.
-//! Joints with fewer than 4 visible triples in the window are left alone.
+//! `out += w · G_σ(obs − out)` on the frames where the joint is visible. In frames where it is
+//! hidden, within the kernel's reach of frames where it is seen, the correction is the same sum
+//! divided by the whole kernel's mass rather than the seen frames' (it fades out over about 3σ
+//! instead of stopping in a step); farther away the output is the model's. Joints with fewer
+//! than 4 visible triples in the window are left alone.
 //!
 //! Without noise the weight is near 1 and the output keeps the joints it sees; under heavy noise
 //! it is small and the model's estimate stands. The defaults were chosen on training material
@@ -125,6 +128,7 @@ impl Follow {
                 }
             })
             .collect();
+        let g_sum: f64 = g.iter().sum();
         for s in 0..samples {
             let at = |k: usize, j: usize| ((s * t + k) * J + j) * 3;
             for (j, &wj) in w.iter().enumerate() {
@@ -138,9 +142,6 @@ impl Follow {
                     .collect();
                 let moves: Vec<Option<[f64; 3]>> = (0..t)
                     .map(|k| {
-                        if !obs.visible[k][j] {
-                            return None;
-                        }
                         let (mut num, mut den) = ([0.0; 3], 0.0);
                         for (gi, i) in g.iter().zip(-radius..=radius) {
                             let q = k as isize + i;
@@ -152,7 +153,14 @@ impl Follow {
                                 num[a] += gi * residual[q as usize][a];
                             }
                         }
-                        Some(num.map(|v| wj * v / den))
+                        if den == 0.0 {
+                            return None;
+                        }
+                        // A hidden frame near seen ones moves by the share of the kernel that
+                        // falls on them, so that the correction fades out instead of ending in a
+                        // step where the joint leaves view.
+                        let norm = if obs.visible[k][j] { den } else { g_sum };
+                        Some(num.map(|v| wj * v / norm))
                     })
                     .collect();
                 for (k, m) in moves.iter().enumerate() {

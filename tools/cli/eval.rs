@@ -71,6 +71,10 @@ pub(crate) struct Args {
     /// Width (frames) of the smoothing of the residual to the observation when following it.
     #[arg(long, default_value_t = humanflow::motion::follow::Follow::default().sigma)]
     pub(crate) follow_sigma: f64,
+    /// Also run the model without following the observation (its output as it is): the
+    /// follow ablation.
+    #[arg(long)]
+    pub(crate) follow_ablation: bool,
 }
 
 /// Run it.
@@ -97,6 +101,7 @@ pub(crate) fn run(a: Args) -> CliResult {
             prior: a.follow_prior,
             sigma: a.follow_sigma,
         },
+        follow_ablation: a.follow_ablation,
     })
 }
 
@@ -119,6 +124,7 @@ pub(crate) struct EvalArgs<'a> {
     pub(crate) smooth_sigma: Option<f64>,
     pub(crate) bodies: Option<u64>,
     pub(crate) follow: humanflow::motion::follow::Follow,
+    pub(crate) follow_ablation: bool,
 }
 
 /// Every clip on a random body of other proportions (`--bodies SEED`): clip `i` draws from
@@ -281,6 +287,12 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
                     .without_scene(),
             ));
         }
+        if a.follow_ablation && !a.follow.is_off() {
+            methods.push(Box::new(
+                model_method(wf, samples, 0)?
+                    .with_follow(humanflow::motion::follow::Follow::OFF)?,
+            ));
+        }
     }
     let rooms = load_rooms(a.rooms)?;
     let scene_settings = humanflow::scene::synth::SceneSettings::default();
@@ -384,6 +396,9 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
     let mut bodies_tag = a.bodies.map_or(String::new(), |b| format!("-bodies{b}"));
     if a.follow != humanflow::motion::follow::Follow::default() {
         bodies_tag += &format!("-follow{}x{}", a.follow.prior, a.follow.sigma);
+    }
+    if a.follow_ablation {
+        bodies_tag += "-followablation";
     }
     let stem = format!(
         "eval-{tag}-noise{noise}-seed{seed}-stride{stride}-s{samples}{scene_tag}{bodies_tag}-{weights_tag}-d{data_tag}"

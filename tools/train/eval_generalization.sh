@@ -8,7 +8,9 @@
 # Scenes as in the card (walls, boxes and the room scans placed around the motion).
 #
 #   tools/train/eval_generalization.sh WEIGHTS OUT [DATA]
-#   (SAMPLES=5 samples per window by default; SETS="split style bodies" picks the sets)
+#   (SAMPLES=5 samples per window by default; SETS="split style bodies" picks the sets,
+#   TABLES="occ-10:0 occ-l:0 occ-10:3 occ-l:3 forecast:3" the tables, and EVAL_ARGS adds
+#   arguments to every eval, e.g. "--follow-ablation" or "--follow-prior 0.03")
 set -euo pipefail
 weights=$1; out=$2; data=${3:-../shared/data}
 bin=${HUMANFLOW_BIN:-target/release/humanflow}
@@ -22,9 +24,10 @@ for set in ${SETS:-split style bodies}; do
     bodies) extra=(--split weights/splits/bandai.json --bodies 1) ;;
     *) echo "unknown set $set (split, style or bodies)" >&2; exit 2 ;;
   esac
-  for run in "occ-10 0" "occ-l 0" "occ-10 3" "occ-l 3" "forecast 3"; do
-    set -- $run
-    "$bin" eval --data "$data" "${extra[@]}" --protocol "$1" --noise "$2" --observed 24 \
+  for run in ${TABLES:-occ-10:0 occ-l:0 occ-10:3 occ-l:3 forecast:3}; do
+    set -- ${run/:/ }
+    # shellcheck disable=SC2086
+    "$bin" eval ${EVAL_ARGS:-} --data "$data" "${extra[@]}" --protocol "$1" --noise "$2" --observed 24 \
       --weights "$weights" --samples "$samples" --scenes synthetic "${rooms[@]}" --out "$out/$set" \
       | tee -a "$out/$set.log"
   done
