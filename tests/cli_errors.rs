@@ -23,6 +23,50 @@ fn bad_arguments_are_named_errors() {
     let out = tmp.join("split.json");
     let out = out.to_str().unwrap();
     for (args, wanted) in [
+        (
+            vec!["make-train-data", "--p-body", "2"],
+            "--p-body 2: must be within 0–1",
+        ),
+        (
+            vec!["make-train-data", "--augment", "--speed-range", "1.4:0.7"],
+            "--speed-range \"1.4:0.7\": speed range [1.4, 0.7]: needs finite 0 < low ≤ high",
+        ),
+        (
+            vec!["make-train-data", "--speed-range", "fast"],
+            "--speed-range \"fast\": expected LOW:HIGH",
+        ),
+        (
+            vec![
+                "eval",
+                "--data",
+                "examples/data/dataset-2_walk-turn-left_normal_022.npz",
+                "--bodies",
+                "1",
+                "--noise",
+                "0",
+            ],
+            "is a joint array; other bodies are made through forward kinematics",
+        ),
+        (
+            vec![
+                "track",
+                "examples/data/dataset-2_walk-turn-left_normal_022.npz",
+                "--follow-prior=-1",
+            ],
+            "follow prior -1: must be finite and ≥ 0",
+        ),
+        (
+            vec![
+                "split",
+                "--data",
+                "examples/data",
+                "--hold-out-style",
+                "nosuch",
+                "-o",
+                out,
+            ],
+            "--hold-out-style nosuch: no clip under examples/data has that style",
+        ),
         (vec!["fly", "--episodes", "0"], "--episodes 0"),
         (
             vec!["fly", "--draw", "first,x"],
