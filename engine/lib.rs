@@ -19,6 +19,7 @@
 //! Kernels know nothing of models; models know nothing of files; the CLI only wires them.
 
 #[cfg(feature = "control")]
+pub mod api;
 pub mod control;
 pub mod error;
 pub mod gpu;
@@ -38,6 +39,7 @@ pub mod training;
 pub mod verify;
 pub mod weights;
 
+pub use api::Model;
 pub use error::{Error, Result};
 pub use gpu::{Gpu, Program, Tensor};
 pub use model::HumanFlow;

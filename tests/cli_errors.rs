@@ -24,15 +24,34 @@ fn bad_arguments_are_named_errors() {
     let out = out.to_str().unwrap();
     for (args, wanted) in [
         (
-            vec!["make-train-data", "--p-body", "2"],
+            vec![
+                "make-train-data",
+                "--data",
+                "examples/data",
+                "--p-body",
+                "2",
+            ],
             "--p-body 2: must be within 0–1",
         ),
         (
-            vec!["make-train-data", "--augment", "--speed-range", "1.4:0.7"],
+            vec![
+                "make-train-data",
+                "--data",
+                "examples/data",
+                "--augment",
+                "--speed-range",
+                "1.4:0.7",
+            ],
             "--speed-range \"1.4:0.7\": speed range [1.4, 0.7]: needs finite 0 < low ≤ high",
         ),
         (
-            vec!["make-train-data", "--speed-range", "fast"],
+            vec![
+                "make-train-data",
+                "--data",
+                "examples/data",
+                "--speed-range",
+                "fast",
+            ],
             "--speed-range \"fast\": expected LOW:HIGH",
         ),
         (
@@ -68,6 +87,13 @@ fn bad_arguments_are_named_errors() {
             "--hold-out-style nosuch: no clip under examples/data has that style",
         ),
         (vec!["fly", "--episodes", "0"], "--episodes 0"),
+        // No default points outside the repository: the training material's clips are named.
+        (vec!["make-train-data", "-o", out], "--data <DATA>"),
+        (vec!["make-policy-data", "-o", out], "--data <DATA>"),
+        (
+            vec!["fly", "--data", "tests/fixtures"],
+            "--data tests/fixtures: no BVH clip (.bvh, .bvh.gz) found",
+        ),
         (
             vec!["fly", "--draw", "first,x"],
             "--draw \"first,x\": \"x\" is not an episode index, first, failed, all or none",
@@ -81,7 +107,7 @@ fn bad_arguments_are_named_errors() {
             "\"16\" is not a count in 1..=256 (each once)",
         ),
         (
-            vec!["fly", "--policy-fallback", "mpc"],
+            vec!["fly", "--policy-samples", "1", "--policy-fallback", "mpc"],
             "--policy-fallback \"mpc\": only the best-of-K rows have fallbacks",
         ),
         (

@@ -1,6 +1,8 @@
 //! The streaming tracker: each push equals one offline window (the last `history` frames, built
 //! by `build_observation`, run through its own plan with the same seed), the window fills up as
-//! the stream starts, and bad frames are typed errors naming the frame.
+//! the stream starts, and bad frames are typed errors naming the frame. And the `Model` facade:
+//! its builder runs `tracking::track` with a kept plan, and two threads on one model get what
+//! one thread gets, bit for bit.
 
 mod common;
 
@@ -152,4 +154,112 @@ fn bad_frames_are_errors_naming_the_frame() {
     // A frame with nothing visible once the stream has seen one is held, not an error.
     let held = t.push(&[[f64::NAN; 3]; J], &hidden).unwrap();
     assert!(held.current.iter().flatten().all(|v| v.is_finite()));
+}
+
+const SMALL: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/tests/fixtures/small/model.safetensors"
+);
+
+/// `stream` as the facade takes it: hidden joints as NaN.
+fn nan_hidden(frames: &[(Frame, [bool; J])]) -> Vec<Frame> {
+    frames
+        .iter()
+        .map(|(f, v)| std::array::from_fn(|j| if v[j] { f[j] } else { [f64::NAN; 3] }))
+        .collect()
+}
+
+fn same(a: &humanflow::tracking::Track, b: &humanflow::tracking::Track) -> bool {
+    let bits = |t: &humanflow::tracking::Track| -> Vec<u64> {
+        t.samples
+            .iter()
+            .flatten()
+            .chain(&t.mean)
+            .flatten()
+            .flatten()
+            .map(|v| v.to_bits())
+            .chain(t.spread.iter().flatten().map(|v| v.to_bits()))
+            .collect()
+    };
+    bits(a) == bits(b) && a.observed == b.observed && a.windows == b.windows
+}
+
+#[test]
+fn the_model_facade_is_track_with_a_kept_plan_and_threads_agree() {
+    use humanflow::tracking::{track, TrackSettings};
+    let hf = humanflow::Model::open_on(common::shared_gpu().clone(), SMALL).unwrap();
+    let mut r = rng("facade");
+    let frames = stream(30, &mut r);
+    let joints = nan_hidden(&frames);
+    let call = |seed: u64| {
+        hf.track(&joints)
+            .samples(3)
+            .forecast(4)
+            .seed(seed)
+            .run()
+            .unwrap()
+    };
+    let one = call(7);
+    assert_eq!(one.mean.len(), 34);
+    assert_eq!(one.samples.len(), 3);
+    // The same as the seven-argument call with a fresh plan, and visibility from the NaNs.
+    let m = hf.model().motion().unwrap();
+    let plan = TrackForecastPlan::new(hf.gpu(), m, 3).unwrap();
+    let visible: Vec<[bool; J]> = frames.iter().map(|(_, v)| *v).collect();
+    let settings = TrackSettings {
+        forecast: 4,
+        seed: 7,
+        ..TrackSettings::default()
+    };
+    let low = track(hf.gpu(), m, &plan, &joints, &visible, None, &settings).unwrap();
+    assert!(same(&one, &low), "facade and track() differ");
+    // The kept plan gives the same again; another seed gives another draw.
+    assert!(same(&call(7), &one));
+    let other = call(8);
+    assert!(!same(&other, &one), "the seed changes nothing");
+    // Two threads at once on one model, each its own plan from the pool.
+    let (a, b) = std::thread::scope(|s| {
+        let a = s.spawn(|| (0..3).map(|_| call(7)).collect::<Vec<_>>());
+        let b = s.spawn(|| (0..3).map(|_| call(8)).collect::<Vec<_>>());
+        (a.join().unwrap(), b.join().unwrap())
+    });
+    assert!(
+        a.iter().all(|t| same(t, &one)),
+        "thread A differs from one thread"
+    );
+    assert!(
+        b.iter().all(|t| same(t, &other)),
+        "thread B differs from one thread"
+    );
+}
+
+#[test]
+fn the_model_facade_names_bad_input() {
+    let e = humanflow::Model::open("no/such/weights.safetensors")
+        .err()
+        .expect("missing file");
+    assert!(e.to_string().contains("no/such/weights.safetensors"), "{e}");
+    let hf = humanflow::Model::open_on(common::shared_gpu().clone(), SMALL).unwrap();
+    let e = hf.track(&[]).run().expect_err("no frames");
+    assert!(e.to_string().contains("joints: 0 frames"), "{e}");
+    let mut r = rng("facade errors");
+    let joints = nan_hidden(&stream(10, &mut r));
+    let e = hf.track(&joints).samples(0).run().expect_err("0 samples");
+    assert!(e.to_string().contains("samples: 0"), "{e}");
+    let e = hf
+        .track(&joints)
+        .forecast(41)
+        .run()
+        .expect_err("forecast 41");
+    assert!(e.to_string().contains("forecast"), "{e}");
+    let short = [[true; J]; 3];
+    let e = hf
+        .track(&joints)
+        .visible(&short)
+        .run()
+        .expect_err("mask length");
+    assert!(
+        e.to_string().contains("10") && e.to_string().contains("3"),
+        "{e}"
+    );
 }

@@ -39,9 +39,9 @@ pub struct SimSettings {
     /// What planners keep beyond `scene_margin` (the ESDF constraint is linearised and the
     /// field interpolated, so a plan at exactly the margin can end a millimetre inside it).
     pub scene_buffer: f64,
-    /// What planners keep beyond `margin` from the human's body (0: plan to exactly the
-    /// collision distance d, as SPEC §5; the human moves between steps and a plan at d grazes
-    /// it).
+    /// What planners keep beyond `margin` from the human's body: 0.2 m by default, the
+    /// setting the cards report (0: plan to exactly the collision distance d, as SPEC §5; the
+    /// human moves between steps, and a plan at d grazes a moving hand).
     pub body_buffer: f64,
     /// Steps before an episode times out.
     pub max_steps: usize,
@@ -61,7 +61,7 @@ impl Default for SimSettings {
             margin: 0.5,
             scene_margin: 0.3,
             scene_buffer: 0.1,
-            body_buffer: 0.0,
+            body_buffer: 0.2,
             max_steps: 150,
             goal_radius: 0.3,
             human_speed: 1.5,

@@ -61,6 +61,12 @@ pub fn find_motion_files(path: &Path) -> Result<Vec<PathBuf>, MotionError> {
     Ok(out)
 }
 
+/// [`load_motion`] with the Bandai Namco joint map for BVH input: a BVH, or a joint array
+/// (`.npy` at `fps`, `.npz` at its stored rate or `fps`) of `[T, 22, 3]` metres, z up.
+pub fn load_joints(path: impl AsRef<Path>, fps: f64) -> Result<MotionInput, MotionError> {
+    load_motion(path.as_ref(), &JointMap::bandai(), fps)
+}
+
 /// Load one motion file. `map` binds BVH skeletons; `fps` is the frame rate of `.npy` files
 /// (and of `.npz` files that do not say), resampled to 10 fps.
 pub fn load_motion(path: &Path, map: &JointMap, fps: f64) -> Result<MotionInput, MotionError> {

@@ -1,7 +1,7 @@
 //! Shared by the integration tests: one GPU per test binary, fresh seeds, comparisons.
 #![allow(dead_code)]
 
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 
 use humanflow::reference::{self, Rng};
 use humanflow::{Gpu, Tensor};
@@ -9,12 +9,17 @@ use humanflow::{Gpu, Tensor};
 /// The test binary's GPU (the adapter the environment picks; lavapipe in CI). A machine without
 /// any adapter fails the tests: a skipped test is not a pass.
 pub fn gpu() -> &'static Gpu {
-    static GPU: OnceLock<Gpu> = OnceLock::new();
+    shared_gpu()
+}
+
+/// The same GPU as [`gpu`], as the `Arc` that `humanflow::Model::open_on` shares.
+pub fn shared_gpu() -> &'static Arc<Gpu> {
+    static GPU: OnceLock<Arc<Gpu>> = OnceLock::new();
     GPU.get_or_init(|| {
         let g = Gpu::new()
             .unwrap_or_else(|e| panic!("tests need a GPU adapter (lavapipe will do): {e}"));
         eprintln!("adapter: {}", g.adapter_name());
-        g
+        Arc::new(g)
     })
 }
 

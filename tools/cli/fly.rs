@@ -29,15 +29,18 @@ pub(crate) struct Args {
     /// Seed of clips, start frames, scenes, starts, goals and noise.
     #[arg(long, default_value_t = 0)]
     pub(crate) seed: u64,
-    /// Folder of clips.
-    #[arg(long, default_value = "../shared/data")]
+    /// Folder (or file) of BVH clips (by default the bundled clip; the card's episodes use
+    /// `--data ../shared/data --split weights/splits/bandai.json`).
+    #[arg(long, default_value = "examples/data")]
     pub(crate) data: std::path::PathBuf,
-    /// Split file: its validation clips are replayed.
-    #[arg(long, default_value = "weights/splits/bandai.json")]
-    pub(crate) split: std::path::PathBuf,
-    /// Metres the MPC planners keep beyond the 0.5 m collision distance from the human's body
-    /// (0: plan to exactly the collision distance).
-    #[arg(long, default_value_t = 0.0)]
+    /// Split file: its validation clips under --data are replayed (without it, every BVH clip
+    /// under --data).
+    #[arg(long)]
+    pub(crate) split: Option<std::path::PathBuf>,
+    /// Metres the planners (the MPCs and the policy's safety layer) keep beyond the 0.5 m
+    /// collision distance from the human's body (0: plan to exactly the collision distance,
+    /// where a moving hand grazes the MAV).
+    #[arg(long, default_value_t = humanflow::control::sim::SimSettings::default().body_buffer)]
     pub(crate) body_buffer: f64,
     /// Steps (0.1 s) before an episode times out.
     #[arg(long, default_value_t = 150)]
@@ -74,7 +77,7 @@ pub(crate) struct Args {
     /// clear of the human (its last pose at constant velocity) and the scene, nearest the goal;
     /// where no draw is clear, a brake to hover or an escape manoeuvre round or over the person
     /// (`best of K`; the table counts the steps flown on these fallbacks).
-    #[arg(long, default_value = "1")]
+    #[arg(long, default_value = "16")]
     pub(crate) policy_samples: String,
     /// The fallbacks of the best-of-K rows, comma-separated, one row each: `escape` (a brake
     /// to hover or an escape manoeuvre), `mpc` (the DC MPC on the constant-velocity human
@@ -256,17 +259,31 @@ pub(crate) fn run(a: Args) -> CliResult {
         }
     }
     let draw = parse_draw(&a.draw)?;
-    let (split, _) = humanflow::motion::split::Split::load(&a.split)?;
-    let (clips, left) = load_clips(&a.data, &split.val);
+    let (base, names) = match &a.split {
+        Some(path) => (
+            a.data.clone(),
+            humanflow::motion::split::Split::load(path)?.0.val,
+        ),
+        None => bvh_clips_under(&a.data)?,
+    };
+    let (clips, left) = load_clips(&base, &names);
+    // The clips flown, by name (relative to --data), in the result's name and JSON.
+    let clips_used: Vec<&String> = names
+        .iter()
+        .filter(|n| !left.iter().any(|l| &l.clip == *n))
+        .collect();
     for l in &left {
         eprintln!("left out: {}: {}", l.clip, l.reason);
     }
     if clips.is_empty() {
-        return Err(format!(
-            "no validation clip of {} loaded from {}",
-            a.split.display(),
-            a.data.display()
-        )
+        return Err(match &a.split {
+            Some(path) => format!(
+                "no validation clip of {} loaded from {}",
+                path.display(),
+                a.data.display()
+            ),
+            None => format!("no BVH clip loaded from {}", a.data.display()),
+        }
         .into());
     }
     let rooms = match a.scenes.as_str() {
@@ -477,9 +494,19 @@ pub(crate) fn run(a: Args) -> CliResult {
         a.episodes,
         a.max_steps
     );
-    if a.body_buffer > 0.0 {
-        stem += &format!("-buffer{}", a.body_buffer);
-    }
+    stem += &format!("-buffer{}", a.body_buffer);
+    // The clips flown: the split's, or those found under --data.
+    stem += &format!(
+        "-clips{}",
+        &provenance::sha256_bytes(
+            clips_used
+                .iter()
+                .map(|n| n.as_str())
+                .collect::<Vec<_>>()
+                .join("\n")
+                .as_bytes(),
+        )[..8]
+    );
     if a.in_the_way {
         stem += "-in-the-way";
     }
@@ -524,7 +551,8 @@ pub(crate) fn run(a: Args) -> CliResult {
         "weights": needs_motion.then(|| provenance::weights(&a.weights)),
         "policy": planners.contains(&"policy").then(|| a.policy.iter().map(|f| provenance::weights(f)).collect::<Vec<_>>()),
         "data": a.data.display().to_string(),
-        "split": {"path": a.split.display().to_string(), "sha256": provenance::sha256_file(&a.split)},
+        "split": a.split.as_ref().map(|p| serde_json::json!({"path": p.display().to_string(), "sha256": provenance::sha256_file(p)})),
+        "clips": clips_used,
         "engine": {"version": env!("CARGO_PKG_VERSION")},
         "setups": setups.iter().map(|s| serde_json::json!({
             "episode": s.index, "clip": s.clip, "human_start": s.human_start,
@@ -576,4 +604,36 @@ pub(crate) fn run(a: Args) -> CliResult {
         );
     }
     Ok(())
+}
+
+/// The BVH clips (`.bvh`, `.bvh.gz`) under `data` (a folder, searched recursively, or one
+/// file): the folder [`load_clips`] reads them from and their names relative to it. None is an
+/// error.
+fn bvh_clips_under(data: &std::path::Path) -> CliResult<(std::path::PathBuf, Vec<String>)> {
+    let files = humanflow::motion::input::find_motion_files(data)?;
+    let base = if data.is_file() {
+        data.parent()
+            .unwrap_or(std::path::Path::new(""))
+            .to_path_buf()
+    } else {
+        data.to_path_buf()
+    };
+    let bvh = |p: &std::path::Path| {
+        let n = p.to_string_lossy().to_ascii_lowercase();
+        n.ends_with(".bvh") || n.ends_with(".bvh.gz")
+    };
+    let names: Vec<String> = files
+        .iter()
+        .filter(|f| bvh(f))
+        .filter_map(|f| f.strip_prefix(&base).ok())
+        .map(|rel| rel.display().to_string())
+        .collect();
+    if names.is_empty() {
+        return Err(format!(
+            "--data {}: no BVH clip (.bvh, .bvh.gz) found; fly replays skeletal clips",
+            data.display()
+        )
+        .into());
+    }
+    Ok((base, names))
 }

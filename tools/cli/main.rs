@@ -125,6 +125,12 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // The docs' test (tests/docs.rs) checks every documented command's arguments this way,
+    // without running it.
+    if std::env::var_os("HUMANFLOW_CHECK_ARGS").is_some() {
+        println!("arguments parse");
+        return ExitCode::SUCCESS;
+    }
     if cli.max_input_mb == 0 {
         eprintln!("error: --max-input-mb must be ≥ 1");
         return ExitCode::FAILURE;

@@ -6,8 +6,9 @@ use super::*;
 /// Arguments of the subcommand.
 #[derive(clap::Args)]
 pub(crate) struct Args {
-    /// Folder of clips.
-    #[arg(long, default_value = "../shared/data")]
+    /// Folder of clips the split's names are relative to (for example the Bandai Namco
+    /// clips).
+    #[arg(long)]
     pub(crate) data: std::path::PathBuf,
     /// Split file: its training clips are used.
     #[arg(long, default_value = "weights/splits/bandai.json")]

@@ -13,6 +13,11 @@ pub fn sha256_file(path: &Path) -> Option<String> {
     std::fs::read(path).ok().map(|b| hex(&Sha256::digest(&b)))
 }
 
+/// SHA-256 of bytes, hex.
+pub fn sha256_bytes(bytes: &[u8]) -> String {
+    hex(&Sha256::digest(bytes))
+}
+
 /// SHA-256 of a file's content, hex: of the decompressed bytes for a `.gz` file, so that a
 /// weights file and its gzipped copy have the same digest.
 pub fn sha256_content(path: &Path) -> Option<String> {

@@ -12,8 +12,9 @@ use humanflow::weights::config::SceneConfig;
 /// Arguments of `make-train-data`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Folder of clips the split's names are relative to.
-    #[arg(long, default_value = "../shared/data")]
+    /// Folder of clips the split's names are relative to (for example the Bandai Namco
+    /// clips).
+    #[arg(long)]
     data: PathBuf,
     /// Split file: its training clips (or, with --part val, its validation clips).
     #[arg(long, default_value = "weights/splits/bandai.json")]
