@@ -39,7 +39,8 @@ pub mod training;
 pub mod verify;
 pub mod weights;
 
-pub use api::Model;
+#[cfg(feature = "control")]
+pub use api::{Model, Policy};
 pub use error::{Error, Result};
 pub use gpu::{Gpu, Program, Tensor};
 pub use model::HumanFlow;

@@ -68,7 +68,7 @@ pub struct Estimate {
 
 /// Streaming tracking + forecasting with one planned call (see the module docs).
 pub struct Tracker<'g> {
-    gpu: &'g Gpu,
+    gpu: GpuRef<'g>,
     plan: TrackForecastPlan,
     settings: TrackerSettings,
     mean_pose: Frame,
@@ -79,10 +79,41 @@ pub struct Tracker<'g> {
     pushed: u64,
 }
 
+/// The tracker's adapter: borrowed ([`Tracker::new`]) or shared ([`Tracker::shared`]).
+enum GpuRef<'g> {
+    Borrowed(&'g Gpu),
+    Shared(std::sync::Arc<Gpu>),
+}
+
+impl GpuRef<'_> {
+    fn get(&self) -> &Gpu {
+        match self {
+            GpuRef::Borrowed(g) => g,
+            GpuRef::Shared(g) => g,
+        }
+    }
+}
+
+impl Tracker<'static> {
+    /// As [`Tracker::new`] on a shared adapter, so that the tracker borrows nothing and can be
+    /// kept in a struct or handed to a thread (`Tracker<'static>` is `Send`).
+    pub fn shared(
+        gpu: std::sync::Arc<Gpu>,
+        model: &MotionModel,
+        settings: TrackerSettings,
+    ) -> Result<Self> {
+        Self::with_gpu(GpuRef::Shared(gpu), model, settings)
+    }
+}
+
 impl<'g> Tracker<'g> {
     /// Plan for `model` on `gpu` (the device the model was loaded on), and warm the plan up
     /// ([`TrackForecastPlan::warm_up`]) so the first frame is as fast as the rest.
     pub fn new(gpu: &'g Gpu, model: &MotionModel, settings: TrackerSettings) -> Result<Self> {
+        Self::with_gpu(GpuRef::Borrowed(gpu), model, settings)
+    }
+
+    fn with_gpu(gpu: GpuRef<'g>, model: &MotionModel, settings: TrackerSettings) -> Result<Self> {
         settings.follow.check().map_err(|problem| Error::Input {
             call: "Tracker::new".into(),
             problem,
@@ -97,8 +128,8 @@ impl<'g> Tracker<'g> {
                 ),
             });
         }
-        let plan = TrackForecastPlan::new(gpu, model, settings.samples)?;
-        plan.warm_up(gpu)?;
+        let plan = TrackForecastPlan::new(gpu.get(), model, settings.samples)?;
+        plan.warm_up(gpu.get())?;
         let c = model.config();
         Ok(Tracker {
             gpu,
@@ -178,7 +209,7 @@ impl<'g> Tracker<'g> {
             None => self.unknown.clone(),
         };
         let mut out = self.plan.run(
-            self.gpu,
+            self.gpu.get(),
             &obs.encoder_input(),
             &grid,
             self.settings.seed.wrapping_add(frame),

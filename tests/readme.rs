@@ -167,6 +167,17 @@ fn every_documented_command_exists_with_its_flags() {
                     }
                 }
             }
+            // pip installs and pytest runs of files in the tree: every path named exists.
+            ["python3", "-m", "pip", "install", args @ ..]
+            | ["python3", "-m", "pytest", args @ ..] => {
+                let missing: Vec<&str> = args
+                    .iter()
+                    .filter(|a| !a.starts_with('-') && (a.contains('/') || a.ends_with(".txt")))
+                    .filter(|a| !root.join(a).exists())
+                    .copied()
+                    .collect();
+                (!missing.is_empty()).then(|| format!("no such path: {missing:?}"))
+            }
             [script, ..] if script.ends_with(".sh") => {
                 use std::os::unix::fs::PermissionsExt;
                 match std::fs::metadata(root.join(script)) {
