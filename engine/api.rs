@@ -295,6 +295,23 @@ pub struct PolicyInput<'a> {
     pub visible: &'a [[bool; J]],
 }
 
+impl<'a> PolicyInput<'a> {
+    /// The input of one step (see the fields).
+    pub fn new(
+        state: [f64; crate::control::mav::NX],
+        goal: [f64; 3],
+        observed: &'a [Frame],
+        visible: &'a [[bool; J]],
+    ) -> Self {
+        PolicyInput {
+            state,
+            goal,
+            observed,
+            visible,
+        }
+    }
+}
+
 /// The MAV's flow-matching policy (SPEC §4) with its safety layer, as `fly` flies it: E_B and
 /// E_S of the motion model it was trained on, act() drawing `samples` control sequences, and
 /// the draw whose rollout keeps clear of the person kept, else the DC-CV MPC, a brake or an
