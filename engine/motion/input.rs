@@ -20,6 +20,9 @@ pub struct MotionInput {
     pub visible: Vec<[bool; J]>,
     /// The skeletal clip, for BVH input (pose noise needs its rotations).
     pub clip: Option<SkeletalClip>,
+    /// The caller's frame rate where the file stores none (a `.npy`, or an `.npz` without an
+    /// `fps` entry): the rate it was read at, which callers should report.
+    pub fps_assumed: Option<f64>,
 }
 
 /// Whether a path names a motion file this crate reads.
@@ -98,6 +101,7 @@ pub fn load_motion(path: &Path, map: &JointMap, fps: f64) -> Result<MotionInput,
             frames,
             visible,
             clip: None,
+            fps_assumed: jf.fps.is_none().then_some(rate),
         });
     }
     if !(lower.ends_with(".bvh") || lower.ends_with(".bvh.gz")) {
@@ -112,5 +116,6 @@ pub fn load_motion(path: &Path, map: &JointMap, fps: f64) -> Result<MotionInput,
         visible: vec![[true; J]; frames.len()],
         frames,
         clip: Some(clip),
+        fps_assumed: None,
     })
 }

@@ -176,6 +176,7 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
         out,
         ..
     } = a;
+    let protocol_flag = protocol.to_string();
     let protocol = checked_protocol(protocol, observed, noise, samples)?;
     if stride == 0 {
         return Err("--stride must be ≥ 1".into());
@@ -216,10 +217,22 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
     let mean: humanflow::motion::window::Frame = match (weights.zip(wf.as_ref()), &split) {
         (Some((w, wf)), _) => weights_mean_pose(wf, w)?,
         (None, Some((_, mean))) => *mean,
-        (None, None) => return Err(
-            "the observations need a mean pose (SPEC §1): give --weights (it holds one) or --split"
-                .into(),
-        ),
+        (None, None) => {
+            // The observations' mean pose is the default weights' (SPEC §1), as `track` uses.
+            let default = std::path::Path::new(crate::DEFAULT_WEIGHTS);
+            if !default.is_file() {
+                return Err(format!(
+                    "the observations need a mean pose (SPEC §1): give --weights (it holds one) or --split ({} is not here to take it from)",
+                    default.display()
+                )
+                .into());
+            }
+            eprintln!(
+                "note: neither --weights nor --split: the observations are filled with the mean pose of {} (SPEC §1)",
+                default.display()
+            );
+            weights_mean_pose(&load_weights(default)?, default)?
+        }
     };
     let settings = EvalSettings {
         protocol,
@@ -232,8 +245,11 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
         (Some(s), _) if s >= 0.0 && s.is_finite() => Some(s),
         (Some(s), _) => return Err(format!("--smooth-sigma {s} must be ≥ 0").into()),
         (None, None) => {
-            eprintln!("note: the smoothed baseline is left out: its width is chosen on a split's training clips (give --split, or --smooth-sigma)");
-            None
+            let (sigma, at) = shipped_smoothing(&protocol_flag, noise);
+            eprintln!(
+                "note: no --split to choose the smoothing width on: σ = {sigma} frames, the width chosen on the shipped split's training clips ({protocol_flag}, noise {at}; give --smooth-sigma for another)"
+            );
+            Some(sigma)
         }
         (None, Some((split, _))) => {
             let names: Vec<String> = split.train.iter().step_by(5).cloned().collect();
@@ -418,12 +434,23 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
         "rooms": a.rooms.iter().map(|r| r.display().to_string()).collect::<Vec<_>>(),
         "near_obstacles": a.near_obstacles,
         "smoothing_sigma_frames": sigma,
+        "smoothing_sigma_from": match (a.smooth_sigma, split_file) {
+            (Some(_), _) => "--smooth-sigma",
+            (None, Some(_)) => "chosen on the split's training clips",
+            (None, None) => "the width chosen on the shipped split (no --split)",
+        },
+        "fps_of_joint_arrays_without_a_rate": a.fps,
         "follow": a.follow,
         "bodies": a.bodies.map(|seed| serde_json::json!({
             "seed": seed,
             "ranges": humanflow::motion::body::BodyRanges::OTHER_PROPORTIONS,
         })),
         "weights": weights.map(provenance::weights),
+        "mean_pose_from": match (weights, split_file) {
+            (Some(w), _) => w.display().to_string(),
+            (None, Some(f)) => f.display().to_string(),
+            (None, None) => crate::DEFAULT_WEIGHTS.to_string(),
+        },
         "engine": {"version": env!("CARGO_PKG_VERSION"), "adapter": adapter},
         "results": results,
         "left_out": left,
@@ -435,4 +462,27 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
     std::fs::write(out.join(format!("{stem}.md")), md)?;
     println!("wrote {}/{stem}.json and {stem}.md", out.display());
     Ok(())
+}
+
+/// The smoothed baseline's width (frames) that `eval` chose on the shipped split's training
+/// clips (`weights/splits/bandai.json`, every fifth, with its synthetic scenes and seed 0), by
+/// protocol and noise level, for folders that come without training clips. Measured on
+/// 2026-12-22 with `tools/train/eval_generalization.sh` (its `smoothing_sigma_frames`).
+const SHIPPED_SMOOTHING: &[(&str, f64, f64)] = &[
+    ("occ-10", 0.0, 0.0),
+    ("occ-l", 0.0, 0.0),
+    ("occ-10", 3.0, 1.5),
+    ("occ-l", 3.0, 1.5),
+    ("forecast", 3.0, 1.5),
+];
+
+/// [`SHIPPED_SMOOTHING`]'s width for `protocol` at the measured noise level nearest `noise`,
+/// and that level.
+fn shipped_smoothing(protocol: &str, noise: f64) -> (f64, f64) {
+    SHIPPED_SMOOTHING
+        .iter()
+        .filter(|(p, _, _)| *p == protocol)
+        .min_by(|a, b| (a.1 - noise).abs().total_cmp(&(b.1 - noise).abs()))
+        .map(|&(_, at, sigma)| (sigma, at))
+        .unwrap_or((1.5, 3.0))
 }

@@ -415,10 +415,15 @@ fn load_eval_files(
 ) {
     let map = humanflow::motion::skeleton::JointMap::bandai();
     let bar = progress::Progress::new(files.len() as u64, "loading clips");
-    let (mut clips, mut left) = (Vec::new(), Vec::new());
+    let (mut clips, mut left, mut assumed) = (Vec::new(), Vec::new(), Vec::new());
     for (i, (path, name)) in files.iter().enumerate() {
         match humanflow::motion::input::load_motion(path, &map, fps) {
-            Ok(m) => clips.push(humanflow::motion::eval::EvalClip::from_input(m)),
+            Ok(m) => {
+                if m.fps_assumed.is_some() {
+                    assumed.push(name.clone());
+                }
+                clips.push(humanflow::motion::eval::EvalClip::from_input(m))
+            }
             Err(e) => left.push(humanflow::motion::eval::LeftOut {
                 clip: name.clone(),
                 reason: e.to_string(),
@@ -427,6 +432,15 @@ fn load_eval_files(
         bar.set(i as u64 + 1);
     }
     bar.finish();
+    if !assumed.is_empty() {
+        let shown: Vec<&str> = assumed.iter().take(3).map(String::as_str).collect();
+        eprintln!(
+            "note: {} of the joint arrays store no frame rate and were read at {fps} fps (--fps): {}{}",
+            assumed.len(),
+            shown.join(", "),
+            if assumed.len() > 3 { ", …" } else { "" }
+        );
+    }
     (clips, left)
 }
 

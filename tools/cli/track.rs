@@ -180,6 +180,12 @@ fn track_file(a: &Args, job: Job) -> CliResult {
         plan,
     } = job;
     let motion = load_motion(input, map, a.fps)?;
+    if let Some(rate) = motion.fps_assumed {
+        eprintln!(
+            "note: {} stores no frame rate; read at {rate} fps (give --fps if it is another)",
+            input.display()
+        );
+    }
     let frames = motion.frames.len();
     if let Some(n) = a.observed {
         if n == 0 || n > frames {
@@ -295,6 +301,10 @@ fn track_file(a: &Args, job: Job) -> CliResult {
         "command": std::env::args().collect::<Vec<_>>(),
         "input": motion.file,
         "frames_in": frames,
+        "fps_in": motion.fps_assumed.map_or_else(
+            || serde_json::json!("stored in the file"),
+            |r| serde_json::json!({"assumed": r}),
+        ),
         "frames_out": total,
         "observed": a.observed.unwrap_or(frames),
         "forecast": a.forecast,
