@@ -62,6 +62,18 @@ def _missing_keys(c, reference, at=""):
     return out
 
 
+def _key_paths(c, at=""):
+    """Every leaf key path of a nested dict, dotted (`motion.frames`)."""
+    out = []
+    for k, v in c.items():
+        path = f"{at}{k}"
+        if isinstance(v, dict) and v:
+            out += _key_paths(v, path + ".")
+        else:
+            out.append(path)
+    return out
+
+
 def read_checkpoint(path, user_config=None):
     """(state_dict with SPEC names, config, notes); raises ExportError listing every problem.
 
@@ -107,9 +119,11 @@ def read_checkpoint(path, user_config=None):
         infer.merge(reference, user_config, reference)
     except ValueError as e:
         raise ExportError(path, [f"--config: {e}"])
-    # This project's configs have a `motion` and/or `policy` section: such a config is read (and
-    # an unknown or missing key in it is an error); any other is another training code's.
-    own = isinstance(config, dict) and ("motion" in config or "policy" in config)
+    # This project's configs are known by their `format_version` (with a `motion` and/or `policy`
+    # section): such a config is read, and an unknown or missing key in it is an error. Any other
+    # is another training code's, even where its section names are ours (`motion`, `diffusion`):
+    # it is not read, and the config comes from the tensor shapes.
+    own = isinstance(config, dict) and "format_version" in config and ("motion" in config or "policy" in config)
     if own:
         missing = _missing_keys(config, reference)
         if missing:
@@ -119,9 +133,10 @@ def read_checkpoint(path, user_config=None):
         config = infer.merge(config, user_config, reference)
     elif mapped:
         if isinstance(config, dict) and config:
-            foreign = sorted(set(validate.unknown_keys(config, reference)) | set(_missing_keys(config, reference)))
-            notes.append(f"the checkpoint's config does not use this project's keys ({', '.join(foreign[:6])}"
-                         f"{', …' if len(foreign) > 6 else ''}): it is not read; the config comes from the tensor shapes")
+            ignored = _key_paths(config)
+            shown = ", ".join(ignored[:24]) + (f", and {len(ignored) - 24} more" if len(ignored) > 24 else "")
+            notes.append("the checkpoint's config is another training code's (no format_version): it is not read, "
+                         f"and the config comes from the tensor shapes; keys ignored: {shown}")
         else:
             notes.append("no config in the checkpoint: the config comes from the tensor shapes")
         try:

@@ -136,6 +136,14 @@ def main(out):
         ("other key names", {"state_dict": {"net." + k: v for k, v in ck["state_dict"].items()},
                              "config": {"d_latent": m["latent_dim"], "n_heads": 4, "lr": 3e-4}}),
         ("a bare state dict", dict(ck["state_dict"])),
+        # Another code's config with this project's section names but other keys inside.
+        ("overlapping section names", {
+            "state_dict": {"model." + k: v for k, v in ck["state_dict"].items()},
+            "config": {"motion": {"frames": 48, "fps": 10, "joints": 22},
+                       "autoencoder": {"width": m["latent_dim"], "depth": 2},
+                       "denoiser": {"layers": 2, "heads": 4},
+                       "diffusion": {"steps": 1000, "schedule": "linear"},
+                       "mean_pose": [0.0] * 66}}),
     ]:
         fpath = os.path.join(out, "foreign.pt")
         torch.save(ckpt, fpath)
@@ -143,6 +151,9 @@ def main(out):
         r = run_export(fpath, "-o", target, "--config", cpath)
         check(r.returncode == 0, f"{layout}: exported ({r.stderr.strip()[-300:]})")
         check("from the tensor shapes" in r.stderr, f"{layout}: says the config was inferred ({r.stderr.strip()[-200:]})")
+        if layout == "overlapping section names":
+            check("keys ignored: motion.frames, motion.fps, motion.joints, autoencoder.width" in r.stderr
+                  and "mean_pose" in r.stderr, f"{layout}: lists the keys ignored ({r.stderr.strip()[-300:]})")
         if r.returncode == 0:
             fa, fb = safe_open(target, "pt"), safe_open(os.path.join(FIXTURES, "small", "model.safetensors"), "pt")
             ca, cb = json.loads(fa.metadata()["config"]), json.loads(fb.metadata()["config"])

@@ -216,11 +216,35 @@ def main():
 
     _, stderr = export_and_verify(binary, run, engine_file, os.path.join(out, "tiny"), "motion model")
     check("the export carries a training record", "no training record" not in stderr, stderr.strip()[:200])
+    torchrun_part(binary, shards, out, split_path)
     path_part(binary, shards, out, split_path)
     tokens_part(binary, shards, out, split_path)
     policy_part(binary, data, out, engine_file, split_path)
     print(f"{passed} passed, {failed} failed")
     return 1 if failed else 0
+
+
+def torchrun_part(binary, shards, out, split_path):
+    """Data-parallel training for real: both stages under `torchrun --nproc_per_node 2` on the
+    CPU (gloo), the losses falling, and the export verifying in the engine."""
+    run = os.path.join(out, "run-ddp")
+    engine_file = os.path.join(out, "ddp.safetensors")
+    common = ["--data", shards, "--run-dir", run, "--preset", "tiny", "--batch", "8", "--log-every", "5",
+              "--threads", "1", "--lr", "2e-3", "--warmup", "5", "--mean-pose", split_path]
+    torchrun = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+                os.path.join(HERE, "train.py")]
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    for stage, extra in (("ae", []), ("diffusion", ["--train-decoder", "--export", engine_file])):
+        r = subprocess.run(torchrun + ["--stage", stage, "--steps", "40"] + extra + common,
+                           env=env, capture_output=True, text=True, timeout=900)
+        check(f"torchrun: the {stage} stage runs on 2 ranks", r.returncode == 0 and "2 ranks" in r.stdout,
+              (r.stdout + r.stderr).strip()[-400:])
+        if r.returncode != 0:
+            return
+        got = losses(run, stage)
+        check(f"torchrun: the {stage} loss falls", got[-1] < (0.5 if stage == "ae" else 0.8) * got[0],
+              f"{got[0]:.4f} → {got[-1]:.4f}")
+    export_and_verify(binary, run, engine_file, os.path.join(out, "ddp"), "torchrun model")
 
 
 def path_part(binary, shards, out, split_path):

@@ -648,7 +648,7 @@ def main(argv=None):
     if rank == 0:
         n = sum(p.numel() for p in params)
         print(f"stage {a.stage}: {len(data['target'])} samples, {n / 1e6:.2f} M trainable parameters, "
-              f"batch {a.batch}, steps {step}→{a.steps}", flush=True)
+              f"batch {a.batch}{f' per rank, {world} ranks' if world > 1 else ''}, steps {step}→{a.steps}", flush=True)
     ab = model.schedule.alphas_cumprod.to(dev)
     T = cfg["motion"]["diffusion"]["train_steps"]
 
