@@ -327,7 +327,8 @@ pub struct Policy {
 
 impl Policy {
     /// The shipped policy ([`DEFAULT_POLICY_FILES`], under the working directory or this
-    /// crate's source tree) with 16 draws and the MPC fallback, on the default adapter.
+    /// crate's source tree) with 16 draws, checked on the person's reachable set, and the
+    /// reachable MPC as its first fallback, on the default adapter.
     pub fn open_default() -> Result<Self> {
         let (p, m) = DEFAULT_POLICY_FILES;
         Self::open(shipped_file(p), shipped_file(m), 16)
@@ -367,7 +368,9 @@ impl Policy {
     }
 
     /// The controls `[thrust, pitch, roll reference]` from now on; the first is to be applied.
-    /// `Plan::fallback` says whether the safety layer replaced the policy's draws.
+    /// `Plan::fallback` says whether the safety layer replaced the policy's draws,
+    /// `Plan::unverified` whether nothing it flies is verified against the person's reachable
+    /// set (the promise in docs/navigation.md does not cover that step).
     pub fn act(&mut self, input: &PolicyInput) -> Result<crate::control::sim::Plan> {
         use crate::control::sim::{PlanInput, Planner};
         let bad = |problem: String| Error::Input {

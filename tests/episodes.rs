@@ -6,7 +6,7 @@
 use humanflow::control::episodes::{draw_episodes, fly, EpisodeSettings, Scenes, Summary};
 use humanflow::control::mav::{MavModel, MavParams};
 use humanflow::control::mpc::{body_distance, Joints};
-use humanflow::control::planners::{DcBaseline, DcPlanner, PolicyPlanner};
+use humanflow::control::planners::{DcBaseline, DcPlanner, HumanCheck, PolicyPlanner};
 use humanflow::control::sim::{run_episode, Outcome, Plan, PlanInput, Planner, SimSettings};
 use humanflow::motion::clip::SkeletalClip;
 use humanflow::scene::synth::{RoomScan, SceneSettings};
@@ -144,12 +144,14 @@ fn a_failing_planner_is_counted_and_the_mav_brakes() {
                     controls: vec![[0.0, 0.3, 0.0]; 3],
                     seconds: 0.0,
                     fallback: false,
+                    unverified: false,
                 })
             } else if self.0 == 2 {
                 Ok(Plan {
                     controls: vec![[f64::NAN, 0.0, 0.0]],
                     seconds: 0.0,
                     fallback: false,
+                    unverified: false,
                 })
             } else {
                 Err(humanflow::Error::Input {
@@ -236,6 +238,7 @@ fn collisions_with_the_body_and_the_scene_are_told_apart() {
                 controls: vec![[0.0, 0.2, 0.0]],
                 seconds: 0.0,
                 fallback: false,
+                unverified: false,
             })
         }
     }
@@ -611,6 +614,7 @@ fn commands_beyond_the_vehicle_limits_are_saturated_and_counted() {
                 controls: vec![[if self.0 == 1 { 0.0 } else { 9.0 }, t, -t]],
                 seconds: 0.0,
                 fallback: false,
+                unverified: false,
             })
         }
     }
@@ -888,11 +892,17 @@ fn past_a_standing_person(planner: &mut dyn Planner) -> humanflow::control::sim:
 }
 
 /// A person standing on the line from the start to the goal: best of 16 on the shipped
-/// weights goes round or over them to the goal, flying a fallback where no draw is clear, and
-/// keeps the safety distance; it does not hover in front of them until the time runs out.
+/// weights, checked on the constant-velocity human, goes round or over them to the goal with
+/// the brake and escapes alone, flying a fallback where no draw is clear, and keeps the safety
+/// distance; it does not hover in front of them until the time runs out. (The sound check's
+/// counterpart, with its MPC fallback: tests/safety_layer.rs.)
 #[test]
 fn best_of_k_gets_past_a_person_standing_in_the_way() {
-    let ep = past_a_standing_person(&mut shipped_policy_planner(16).unwrap());
+    let ep = past_a_standing_person(
+        &mut shipped_policy_planner(16)
+            .unwrap()
+            .with_check(HumanCheck::ConstantVelocity),
+    );
     assert!(ep.fallback_steps > 0, "no draw was ever refused");
 }
 
@@ -900,7 +910,10 @@ fn best_of_k_gets_past_a_person_standing_in_the_way() {
 /// as safely, and sooner than with the brake and escapes alone (they fly at most 2.5 m/s).
 #[test]
 fn the_mpc_fallback_gets_past_a_standing_person_sooner() {
-    let mut planner = shipped_policy_planner(16).unwrap().with_mpc_fallback();
+    let mut planner = shipped_policy_planner(16)
+        .unwrap()
+        .with_check(HumanCheck::ConstantVelocity)
+        .with_mpc_fallback();
     assert!(
         planner
             .name()
@@ -909,7 +922,11 @@ fn the_mpc_fallback_gets_past_a_standing_person_sooner() {
         planner.name()
     );
     let with_mpc = past_a_standing_person(&mut planner);
-    let escapes = past_a_standing_person(&mut shipped_policy_planner(16).unwrap());
+    let escapes = past_a_standing_person(
+        &mut shipped_policy_planner(16)
+            .unwrap()
+            .with_check(HumanCheck::ConstantVelocity),
+    );
     assert!(with_mpc.fallback_steps > 0);
     let (t_mpc, t_esc) = (
         with_mpc.time_to_goal.unwrap(),

@@ -305,6 +305,7 @@ fn render_draws_truth_observation_and_prediction() {
         truth: Some(&truth),
         observed: Some((&truth, &vis)),
         predicted: std::slice::from_ref(&pred),
+        points: &[],
     };
     let img = panel(&scene, [0.0, 0.0], "t=3");
     let count = |f: &dyn Fn(&image::Rgba<u8>) -> bool| img.pixels().filter(|p| f(p)).count();

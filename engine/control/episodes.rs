@@ -481,6 +481,8 @@ pub struct Summary {
     pub saturated_steps: usize,
     /// Steps that flew a safety layer's fallback, over all episodes.
     pub fallback_steps: usize,
+    /// Steps that flew a safety layer's unverified controls, over all episodes.
+    pub unverified_steps: usize,
     /// Steps flown, over all episodes.
     pub steps: usize,
     /// Smallest MAV–body distance per episode: 5th and 50th percentile, metres.
@@ -525,6 +527,7 @@ impl Summary {
                 .count(),
             saturated_steps: episodes.iter().map(|e| e.saturated_steps).sum(),
             fallback_steps: episodes.iter().map(|e| e.fallback_steps).sum(),
+            unverified_steps: episodes.iter().map(|e| e.unverified_steps).sum(),
             steps: episodes.iter().map(|e| e.planning_seconds.len()).sum(),
             min_distance: [5.0, 50.0].map(|q| percentile(&dmin, q)),
             time_to_goal: [25.0, 50.0, 75.0].map(|q| percentile(&ttg, q)),
@@ -536,11 +539,11 @@ impl Summary {
     pub fn table(rows: &[Summary]) -> String {
         let f2 = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.2}"));
         let mut s = String::from(
-            "| Planner | episodes | collision-free | goal | timeouts | collisions human / scene | planner failures (steps / episodes) | commands saturated (steps) | fallback flown (steps) | min distance p5 / p50 (m) | time-to-goal p25 / p50 / p75 (s) | planning ms/step p50 / p99 |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+            "| Planner | episodes | collision-free | goal | timeouts | collisions human / scene | planner failures (steps / episodes) | commands saturated (steps) | fallback flown (steps) | unverified (steps) | min distance p5 / p50 (m) | time-to-goal p25 / p50 / p75 (s) | planning ms/step p50 / p99 |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
         );
         for r in rows {
             s += &format!(
-                "| {} | {} | {:.0} % | {:.0} % | {} | {} / {} | {} / {} | {} of {} | {} | {} / {} | {} / {} / {} | {} / {} |\n",
+                "| {} | {} | {:.0} % | {:.0} % | {} | {} / {} | {} / {} | {} of {} | {} | {} | {} / {} | {} / {} / {} | {} / {} |\n",
                 r.planner,
                 r.episodes,
                 r.collision_free_percent,
@@ -553,6 +556,7 @@ impl Summary {
                 r.saturated_steps,
                 r.steps,
                 r.fallback_steps,
+                r.unverified_steps,
                 f2(r.min_distance[0]),
                 f2(r.min_distance[1]),
                 f2(r.time_to_goal[0]),

@@ -7,12 +7,14 @@
 use std::time::Instant;
 
 use super::mav::MavModel;
-use super::mpc::{body_distance, solve, Joints, MpcSettings, ScenarioProblem};
+use super::mpc::{
+    body_distance, closest_on_segment, dist, solve, Joints, MpcSettings, ScenarioProblem,
+};
 use super::policy_frame::{PolicyEncoders, PolicyFrame};
 use super::sim::{no_human, Plan, PlanInput, Planner, SimSettings};
 use crate::gpu::Gpu;
 use crate::model::HumanFlow;
-use crate::motion::skeleton::J;
+use crate::motion::skeleton::{J, SMPL_PARENTS};
 use crate::motion::skeleton::{LEFT_HIP, LEFT_SHOULDER, PELVIS, RIGHT_HIP, RIGHT_SHOULDER};
 use crate::motion::window::{build_observation, Frame, Observation, WindowError, WINDOW};
 use crate::sampling::flow::ActPlan;
@@ -141,12 +143,24 @@ impl Planner for ForecastPlanner {
 ///
 /// With [`PolicyPlanner::best_of`] K > 1 (an extension, not SPEC §4), act() draws K control
 /// sequences in one batch and [`select_sample`] keeps the one whose rollout stays clear of
-/// the human (its last observed pose moving on at constant velocity) and of the scene, nearest
-/// the goal. Where no draw is clear, it flies a fallback: a brake to hover
-/// ([`brake_sequence`]) or an escape manoeuvre ([`escape_velocities`]), the clear one nearest
-/// the goal, else the candidate that falls least short of the clearances. The fallbacks are
-/// built and checked only on the steps where no draw is clear;
-/// [`PolicyPlanner::with_mpc_fallback`] adds the DC-CV MPC's plan before them.
+/// the human and of the scene, nearest the goal. Where no draw is clear, it flies a fallback:
+/// a brake to hover ([`brake_sequence`]) or an escape manoeuvre ([`escape_velocities`]), the
+/// clear one nearest the goal. The fallbacks are built and checked only on the steps where no
+/// draw is clear; [`PolicyPlanner::with_mpc_fallback`] adds the DC MPC's plan before them.
+///
+/// What "clear" means is the [`HumanCheck`] ([`PolicyPlanner::with_check`]):
+/// - [`HumanCheck::Reachable`], the default, checks every candidate against the human's
+///   forward-reachable set over the whole horizon ([`check_sample_reachable`]) and keeps the
+///   plan it flies (the gatekeeper pattern): where no candidate is verified, it flies on the
+///   last verified plan, whose steps were checked against every motion within the bound when
+///   it was chosen. Only when that plan is used up too does it fly the candidate that falls
+///   least short ([`Plan::unverified`]). The promise: while every body point moves at most
+///   [`SimSettings::human_speed`] and the observation is exact, no flown step comes closer to
+///   the body than the safety distance plus the body buffer, unless the step is counted as
+///   unverified.
+/// - [`HumanCheck::ConstantVelocity`] checks against the last observed pose moving on at
+///   constant velocity, re-decided from scratch at every step; where nothing is clear, it
+///   flies the candidate that falls least short.
 pub struct PolicyPlanner {
     gpu: Gpu,
     encoders: PolicyEncoders,
@@ -158,9 +172,15 @@ pub struct PolicyPlanner {
     /// With [`PolicyConditioning::PastJoints`], the z tokens' count and width.
     past_joints: Option<(usize, usize)>,
     samples: usize,
-    /// With [`PolicyPlanner::with_mpc_fallback`], the DC-CV MPC tried first where no draw is
-    /// clear (its warm start is kept only from one such step to the next).
+    /// With [`PolicyPlanner::with_mpc_fallback`], the DC MPC (on the human the check uses)
+    /// tried first where no draw is clear (its warm start is kept only from one such step to
+    /// the next).
     mpc: Option<DcPlanner>,
+    /// What candidates are checked against.
+    check: HumanCheck,
+    /// With [`HumanCheck::Reachable`], the verified controls of the last verified plan not yet
+    /// flown.
+    committed: Vec<[f64; 3]>,
 }
 
 /// The clearances a safety layer keeps: from the human's body and from the scene, metres.
@@ -207,6 +227,41 @@ pub fn check_sample(
     scene: Option<&crate::scene::esdf::Esdf>,
     clear: Clearances,
 ) -> SampleCheck {
+    rollout_check(model, x, controls, goal, scene, clear, |i, p| {
+        future.get(i).or(future.last()).map(|h| body_distance(p, h))
+    })
+}
+
+/// Roll `controls` out from `x` and measure it (see [`SampleCheck`]) against every place the
+/// human's body can reach ([`ReachableHuman::distance`] at the end of each step), and `clear`.
+/// A clear result is a verified plan: for every motion of the human in which no body point
+/// moves faster than the set's speed bound, the rollout keeps the clearances at every step.
+pub fn check_sample_reachable(
+    model: &MavModel,
+    x: &[f64],
+    controls: &[[f64; 3]],
+    human: &ReachableHuman,
+    goal: [f64; 3],
+    scene: Option<&crate::scene::esdf::Esdf>,
+    clear: Clearances,
+) -> SampleCheck {
+    let dt = model.params.dt;
+    rollout_check(model, x, controls, goal, scene, clear, |i, p| {
+        Some(human.distance(p, (i + 1) as f64 * dt))
+    })
+}
+
+/// The rollout both checks share; `body(i, p)` is the distance that counts at step i + 1 from
+/// position p (None: no human).
+fn rollout_check(
+    model: &MavModel,
+    x: &[f64],
+    controls: &[[f64; 3]],
+    goal: [f64; 3],
+    scene: Option<&crate::scene::esdf::Esdf>,
+    clear: Clearances,
+    body: impl Fn(usize, [f64; 3]) -> Option<f64>,
+) -> SampleCheck {
     let mut state = x.to_vec();
     let mut c = SampleCheck {
         body: f64::INFINITY,
@@ -217,8 +272,7 @@ pub fn check_sample(
     for (i, u) in controls.iter().enumerate() {
         state = model.step(&state, &model.saturate(u));
         let p = [state[0], state[1], state[2]];
-        if let Some(human) = future.get(i).or(future.last()) {
-            let d = body_distance(p, human);
+        if let Some(d) = body(i, p) {
             c.body = c.body.min(d);
             c.shortfall += (clear.body - d).max(0.0);
         }
@@ -230,6 +284,68 @@ pub fn check_sample(
         c.cost += (0..3).map(|i| (p[i] - goal[i]).powi(2)).sum::<f64>();
     }
     c
+}
+
+/// What a safety layer checks a candidate control sequence against.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum HumanCheck {
+    /// The sound check (the default): the human's forward-reachable set ([`ReachableHuman`]),
+    /// every body point anywhere within [`SimSettings::human_speed`] × t of where it was last
+    /// seen. A plan that passes keeps the clearances over the whole horizon for every motion
+    /// within that bound, whatever the person does; where no candidate passes, the layer flies
+    /// on the last plan that did (verified when it was chosen) while it lasts.
+    Reachable,
+    /// The last observed pose moving on at constant velocity ([`constant_velocity_future`]):
+    /// one guess of the future, not a bound. A person who turns, stops or reaches out is not
+    /// covered.
+    ConstantVelocity,
+}
+
+/// Where the human's body can be t seconds from now, if no point of it moves faster than
+/// `speed`: each joint within `speed` × (t + its age) of where it was last seen.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReachableHuman {
+    /// Each joint where it was last seen (world frame, metres).
+    pub pose: Joints,
+    /// Seconds since each joint was last seen (0 for a joint seen now).
+    pub age: [f64; J],
+    /// The speed bound, m/s.
+    pub speed: f64,
+}
+
+impl ReachableHuman {
+    /// The set from the frames observed so far, one every `dt` seconds (the last is now;
+    /// a hidden joint holds its last seen place, as [`PlanInput::observed`] does) and which
+    /// joints each frame saw. A joint seen in none of them counts as seen at the first frame;
+    /// frames past the end of `visible` count as seeing every joint. None without a frame.
+    pub fn new(observed: &[Joints], visible: &[[bool; J]], dt: f64, speed: f64) -> Option<Self> {
+        let pose = *observed.last()?;
+        let now = observed.len() - 1;
+        let mut age = [0.0; J];
+        for (j, a) in age.iter_mut().enumerate() {
+            let last_seen = (0..=now)
+                .rev()
+                .find(|&k| visible.get(k).is_none_or(|v| v[j]))
+                .unwrap_or(0);
+            *a = (now - last_seen) as f64 * dt;
+        }
+        Some(ReachableHuman { pose, age, speed })
+    }
+
+    /// A lower bound on the distance from `p` to the body `t` seconds from now, over every
+    /// motion within the bound: the distance to each bone (each joint to its parent) where it
+    /// was last seen, less how far its farther-reaching end can have gone since. Every point
+    /// of a bone lies between its ends, so it moves no faster than they do.
+    pub fn distance(&self, p: [f64; 3], t: f64) -> f64 {
+        let reach = |j: usize| self.speed * (t + self.age[j]);
+        let mut best = dist(p, self.pose[PELVIS]) - reach(PELVIS);
+        for (j, &parent) in SMPL_PARENTS.iter().enumerate().skip(1) {
+            let parent = parent as usize;
+            let c = closest_on_segment(p, self.pose[j], self.pose[parent]);
+            best = best.min(dist(p, c) - reach(j).max(reach(parent)));
+        }
+        best
+    }
 }
 
 /// Controls that make the MAV from `x` fly at `velocity` (world frame, m/s): each step a
@@ -358,17 +474,43 @@ impl PolicyPlanner {
                 .then(|| (p.config().latent_tokens, p.config().latent_dim)),
             samples,
             mpc: None,
+            check: HumanCheck::Reachable,
+            committed: Vec::new(),
         })
     }
 
     /// The same planner with one more fallback, tried where none of the draws is clear and
-    /// listed before the brake and the escapes: the DC MPC on the constant-velocity human
-    /// ([`DcBaseline::ConstantVelocity`], the human the draws are checked against), with the
-    /// same clearances. Its plan is checked like every other candidate; where its solve
-    /// fails, the other fallbacks remain. A no-op with one draw (no safety layer).
+    /// listed before the brake and the escapes: the DC MPC on the human the draws are checked
+    /// against ([`DcBaseline::Reachable`] with [`HumanCheck::Reachable`],
+    /// [`DcBaseline::ConstantVelocity`] with [`HumanCheck::ConstantVelocity`]), with the same
+    /// clearances. Its plan is checked like every other candidate; where its solve fails, the
+    /// other fallbacks remain. A no-op with one draw (no safety layer).
     pub fn with_mpc_fallback(mut self) -> Self {
-        self.mpc = Some(DcPlanner::new(DcBaseline::ConstantVelocity));
+        self.mpc = Some(DcPlanner::new(self.mpc_kind()));
         self
+    }
+
+    /// The same planner checking candidates against `check` (by default
+    /// [`HumanCheck::Reachable`]); the MPC fallback, if any, follows.
+    pub fn with_check(mut self, check: HumanCheck) -> Self {
+        self.check = check;
+        if self.mpc.is_some() {
+            self.mpc = Some(DcPlanner::new(self.mpc_kind()));
+        }
+        self.committed.clear();
+        self
+    }
+
+    /// What candidates are checked against.
+    pub fn check(&self) -> HumanCheck {
+        self.check
+    }
+
+    fn mpc_kind(&self) -> DcBaseline {
+        match self.check {
+            HumanCheck::Reachable => DcBaseline::Reachable,
+            HumanCheck::ConstantVelocity => DcBaseline::ConstantVelocity,
+        }
     }
 }
 
@@ -402,6 +544,7 @@ impl Planner for PolicyPlanner {
         if let Some(dc) = &mut self.mpc {
             dc.reset();
         }
+        self.committed.clear();
     }
 
     fn name(&self) -> String {
@@ -413,15 +556,22 @@ impl Planner for PolicyPlanner {
             "HumanFlow policy (flow matching)"
         };
         if self.samples > 1 {
-            let fallbacks = if self.mpc.is_some() {
-                "DC-CV MPC, brake or escape"
-            } else {
-                "brake or escape"
+            let (mpc, check) = match self.check {
+                HumanCheck::Reachable => (
+                    "DC-reachable MPC, ",
+                    "verified on the human's reachable set".to_string(),
+                ),
+                HumanCheck::ConstantVelocity => (
+                    "DC-CV MPC, ",
+                    "checked on a constant-velocity human".to_string(),
+                ),
             };
-            format!(
-                "{base}, best of {} + {fallbacks}, checked on a constant-velocity human",
-                self.samples
-            )
+            let fallbacks = if self.mpc.is_some() {
+                format!("{mpc}brake or escape")
+            } else {
+                "brake or escape".to_string()
+            };
+            format!("{base}, best of {} + {fallbacks}, {check}", self.samples)
         } else {
             base.into()
         }
@@ -472,35 +622,74 @@ impl Planner for PolicyPlanner {
             })
             .collect();
         let future = constant_velocity_future(input.observed, s.horizon);
+        let reach = ReachableHuman::new(
+            input.observed,
+            input.visible,
+            model.params.dt,
+            s.human_speed,
+        );
         let mut mpc_planned = false;
-        let chosen = if k == 1 || future.is_empty() {
-            0
-        } else {
-            let clear = Clearances {
-                body: s.margin + s.body_buffer,
-                scene: s.scene_margin + s.scene_buffer,
-            };
-            let esdf = input.scene.map(|sc| &sc.esdf);
-            let check =
-                |p: &Vec<[f64; 3]>| check_sample(model, &x, p, &future, input.goal, esdf, clear);
-            let mut checks: Vec<SampleCheck> = plans.iter().map(check).collect();
-            if !checks.iter().any(SampleCheck::is_clear) {
-                // The fallbacks a safety layer keeps, where no draw is clear: the DC-CV MPC
-                // (with_mpc_fallback), a brake to a hover, or one of the escape manoeuvres
-                // round or over the person.
-                if let Some(dc) = &mut self.mpc {
-                    mpc_planned = true;
-                    if let Ok(plan) = dc.plan(input, model, s) {
-                        plans.push(plan.controls);
+        let mut unverified = false;
+        let chosen = match reach {
+            Some(reach) if k > 1 && !future.is_empty() => {
+                let clear = Clearances {
+                    body: s.margin + s.body_buffer,
+                    scene: s.scene_margin + s.scene_buffer,
+                };
+                let esdf = input.scene.map(|sc| &sc.esdf);
+                let check = |p: &Vec<[f64; 3]>| match self.check {
+                    HumanCheck::Reachable => {
+                        check_sample_reachable(model, &x, p, &reach, input.goal, esdf, clear)
                     }
+                    HumanCheck::ConstantVelocity => {
+                        check_sample(model, &x, p, &future, input.goal, esdf, clear)
+                    }
+                };
+                let mut checks: Vec<SampleCheck> = plans.iter().map(check).collect();
+                if !checks.iter().any(SampleCheck::is_clear) {
+                    // The fallbacks a safety layer keeps, where no draw is clear: the DC MPC
+                    // (with_mpc_fallback), a brake to a hover, or one of the escape manoeuvres
+                    // round or over the person.
+                    if let Some(dc) = &mut self.mpc {
+                        mpc_planned = true;
+                        if let Ok(plan) = dc.plan(input, model, s) {
+                            plans.push(plan.controls);
+                        }
+                    }
+                    plans.push(brake_sequence(model, &x, s.horizon));
+                    for v in escape_velocities([x[0], x[1], x[2]], input.goal) {
+                        plans.push(steer_sequence(model, &x, s.horizon, v));
+                    }
+                    checks.extend(plans[k..].iter().map(check));
                 }
-                plans.push(brake_sequence(model, &x, s.horizon));
-                for v in escape_velocities([x[0], x[1], x[2]], input.goal) {
-                    plans.push(steer_sequence(model, &x, s.horizon, v));
+                let verified = checks.iter().any(SampleCheck::is_clear);
+                if !verified && self.check == HumanCheck::Reachable && !self.committed.is_empty() {
+                    // Nothing new is verified: fly on the last verified plan. Its steps were
+                    // checked against every motion within the bound from the pose seen then,
+                    // which holds the human's motion since.
+                    let controls = self.committed.clone();
+                    self.committed.remove(0);
+                    if !mpc_planned {
+                        if let Some(dc) = &mut self.mpc {
+                            dc.reset();
+                        }
+                    }
+                    return Ok(Plan {
+                        controls,
+                        seconds: t0.elapsed().as_secs_f64(),
+                        fallback: true,
+                        unverified: false,
+                    });
                 }
-                checks.extend(plans[k..].iter().map(check));
+                let chosen = select_sample(&checks, k).unwrap_or(0);
+                self.committed.clear();
+                if verified && self.check == HumanCheck::Reachable {
+                    self.committed.extend_from_slice(&plans[chosen][1..]);
+                }
+                unverified = !verified;
+                chosen
             }
-            select_sample(&checks, k).unwrap_or(0)
+            _ => 0,
         };
         if !mpc_planned {
             // The MPC's warm start is its previous step's plan, so it lasts only while it plans
@@ -513,6 +702,7 @@ impl Planner for PolicyPlanner {
             fallback: chosen >= k,
             controls: plans.swap_remove(chosen),
             seconds: t0.elapsed().as_secs_f64(),
+            unverified,
         })
     }
 }

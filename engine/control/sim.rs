@@ -112,6 +112,10 @@ pub struct Plan {
     /// Whether these controls are a safety layer's fallback rather than the planner's own
     /// (e.g. the brake or an escape where none of a policy's draws was clear).
     pub fallback: bool,
+    /// Whether a safety layer flies these controls without having verified them: none of its
+    /// candidates passed its check and no earlier verified plan was left to fly on, so the
+    /// controls are the candidate that fell least short. False for planners without a layer.
+    pub unverified: bool,
 }
 
 impl Plan {
@@ -121,6 +125,7 @@ impl Plan {
             controls: flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
             seconds,
             fallback: false,
+            unverified: false,
         }
     }
 }
@@ -247,6 +252,8 @@ pub struct Episode {
     pub saturated_steps: usize,
     /// Steps that flew a safety layer's fallback ([`Plan::fallback`]).
     pub fallback_steps: usize,
+    /// Steps that flew a safety layer's unverified controls ([`Plan::unverified`]).
+    pub unverified_steps: usize,
     /// MAV positions: the start, then one per step.
     pub path: Vec<[f64; 3]>,
     /// Index of the human's first frame in the clip.
@@ -350,6 +357,7 @@ pub fn run_episode(
         planner_failures: Vec::new(),
         saturated_steps: 0,
         fallback_steps: 0,
+        unverified_steps: 0,
         path: vec![start],
         human_start: 0,
         human_held_from: None,
@@ -399,6 +407,7 @@ pub fn run_episode(
             Ok(plan) => {
                 ep.planning_seconds.push(plan.seconds);
                 ep.fallback_steps += usize::from(plan.fallback);
+                ep.unverified_steps += usize::from(plan.unverified);
                 let u = plan.controls[0];
                 last_plan = Some((plan.controls, 1));
                 u

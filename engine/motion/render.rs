@@ -16,6 +16,9 @@ pub struct Scene<'a> {
     pub observed: Option<(&'a Frame, &'a [bool; J])>,
     /// Predicted samples.
     pub predicted: &'a [Frame],
+    /// Scene points (world frame, metres) to draw under the skeletons; those beyond the
+    /// panel's ±1 m square around its centre are left out of the drawing.
+    pub points: &'a [[f64; 3]],
 }
 
 const W: u32 = 260;
@@ -126,6 +129,12 @@ pub fn panel(scene: &Scene, centre: [f64; 2], label: &str) -> RgbaImage {
             grid,
             1.0,
         );
+    }
+    let ink = Rgba([90, 130, 90, 255]);
+    for q in scene.points {
+        if (q[0] - centre[0]).abs() <= 1.0 && (q[1] - centre[1]).abs() <= 1.0 {
+            disc(&mut img, project(*q, centre), 1.0, ink, 0.6);
+        }
     }
     if let Some(t) = scene.truth {
         skeleton(

@@ -411,7 +411,7 @@ impl NativePolicy {
         })
     }
 
-    /// One step: returns (controls [H, 3] float64, fallback).
+    /// One step: returns (controls [H, 3] float64, fallback, unverified).
     fn act<'py>(
         &self,
         py: Python<'py>,
@@ -454,7 +454,11 @@ impl NativePolicy {
             .map_err(to_py)?;
         let h = plan.controls.len();
         let flat: Vec<f64> = plan.controls.iter().flatten().copied().collect();
-        (PyArray1::from_vec(py, flat).reshape([h, 3])?, plan.fallback)
+        (
+            PyArray1::from_vec(py, flat).reshape([h, 3])?,
+            plan.fallback,
+            plan.unverified,
+        )
             .into_pyobject(py)
             .map(|o| o.into_any())
     }

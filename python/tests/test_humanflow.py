@@ -132,7 +132,7 @@ def test_the_policy_acts():
     a = p.act(state, [4.0, 0.0, 1.5], person)
     assert a.controls.ndim == 2 and a.controls.shape[1] == 3
     assert np.isfinite(a.controls).all()
-    assert isinstance(a.fallback, bool)
+    assert isinstance(a.fallback, bool) and isinstance(a.unverified, bool)
     with pytest.raises(ValueError, match="state"):
         p.act(np.zeros(9), [4.0, 0.0, 1.5], person)
     with pytest.raises(ValueError, match="goal"):

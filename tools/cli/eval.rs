@@ -471,9 +471,9 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
 const SHIPPED_SMOOTHING: &[(&str, f64, f64)] = &[
     ("occ-10", 0.0, 0.0),
     ("occ-l", 0.0, 0.0),
-    ("occ-10", 3.0, 1.5),
+    ("occ-10", 3.0, 1.0),
     ("occ-l", 3.0, 1.5),
-    ("forecast", 3.0, 1.5),
+    ("forecast", 3.0, 2.0),
 ];
 
 /// [`SHIPPED_SMOOTHING`]'s width for `protocol` at the measured noise level nearest `noise`,

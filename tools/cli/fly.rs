@@ -73,17 +73,27 @@ pub(crate) struct Args {
     #[arg(long, default_value_t = 10)]
     pub(crate) samples: usize,
     /// Control sequences the policy draws per step, comma-separated, one row each: 1 is SPEC
-    /// §4's policy; K > 1 draws K in one act() batch and flies the one whose rollout stays
-    /// clear of the human (its last pose at constant velocity) and the scene, nearest the goal;
-    /// where no draw is clear, a brake to hover or an escape manoeuvre round or over the person
-    /// (`best of K`; the table counts the steps flown on these fallbacks).
+    /// §4's policy; K > 1 draws K in one act() batch and flies the one whose rollout passes
+    /// --policy-check (clear of the person and the scene), nearest the goal; where no draw
+    /// passes, the --policy-fallback candidates (`best of K`; the table counts the steps flown
+    /// on fallbacks, and those flown unverified).
     #[arg(long, default_value = "16")]
     pub(crate) policy_samples: String,
-    /// The fallbacks of the best-of-K rows, comma-separated, one row each: `escape` (a brake
-    /// to hover or an escape manoeuvre), `mpc` (the DC MPC on the constant-velocity human
-    /// first, then those).
-    #[arg(long, default_value = "escape")]
+    /// The fallbacks of the best-of-K rows, comma-separated, one row each: `mpc` (the DC MPC
+    /// on the human the check uses, the reachable set or the constant-velocity person, then a
+    /// brake to hover or an escape manoeuvre), `escape` (the brake and escapes alone).
+    #[arg(long, default_value = "mpc")]
     pub(crate) policy_fallback: String,
+    /// What the best-of-K rows check candidates against, comma-separated, one row each:
+    /// `reachable` (sound: every place the person's body can reach at --human-speed over the
+    /// horizon; where nothing passes, the layer flies on its last verified plan), `cv` (the
+    /// person's last pose moving on at constant velocity, one guess of the future).
+    #[arg(long, default_value = "reachable")]
+    pub(crate) policy_check: String,
+    /// The speed bound of the person's body points, m/s: the reachable-set check's and the
+    /// `reachable` MPC's.
+    #[arg(long, default_value_t = humanflow::control::sim::SimSettings::default().human_speed)]
+    pub(crate) human_speed: f64,
     /// Keep only episodes in which the person is in the way: drawn as usual (index 0, 1, …),
     /// each kept where the flight that ignores the person (DC-static with the scene only)
     /// would pass within the planners' clearance (0.5 m + --body-buffer) of them, until
@@ -188,7 +198,7 @@ pub(crate) fn run(a: Args) -> CliResult {
     };
     use humanflow::control::mav::{MavModel, MavParams};
     use humanflow::control::planners::{DcBaseline, DcPlanner};
-    use humanflow::control::planners::{ForecastPlanner, PolicyPlanner};
+    use humanflow::control::planners::{ForecastPlanner, HumanCheck, PolicyPlanner};
     use humanflow::control::sim::{Planner, SimSettings};
     if a.episodes == 0 {
         return Err("--episodes 0: a run of no episode measures nothing (≥ 1)".into());
@@ -233,13 +243,37 @@ pub(crate) fn run(a: Args) -> CliResult {
             }
         }
     }
-    if policy_fallback != ["escape"] && !policy_samples.iter().any(|&k| k > 1) {
+    if policy_fallback != ["mpc"] && !policy_samples.iter().any(|&k| k > 1) {
         return Err(format!(
             "--policy-fallback {:?}: only the best-of-K rows have fallbacks; add a count above 1 \
              to --policy-samples (now {:?})",
             a.policy_fallback, a.policy_samples
         )
         .into());
+    }
+    let mut policy_check: Vec<&str> = Vec::new();
+    for part in a.policy_check.split(',').map(str::trim) {
+        match part {
+            "reachable" | "cv" if !policy_check.contains(&part) => policy_check.push(part),
+            _ => {
+                return Err(format!(
+                    "--policy-check {:?}: {part:?} is not reachable or cv (each once)",
+                    a.policy_check
+                )
+                .into())
+            }
+        }
+    }
+    if policy_check != ["reachable"] && !policy_samples.iter().any(|&k| k > 1) {
+        return Err(format!(
+            "--policy-check {:?}: only the best-of-K rows check candidates; add a count above 1 \
+             to --policy-samples (now {:?})",
+            a.policy_check, a.policy_samples
+        )
+        .into());
+    }
+    if !(a.human_speed.is_finite() && a.human_speed > 0.0) {
+        return Err(format!("--human-speed {}: m/s > 0", a.human_speed).into());
     }
     if !(0.0..=1.0).contains(&a.p_room) {
         return Err(format!("--p-room {}: a probability is in 0..=1", a.p_room).into());
@@ -305,6 +339,7 @@ pub(crate) fn run(a: Args) -> CliResult {
         max_steps: a.max_steps,
         body_buffer: a.body_buffer,
         occlusion: a.occlusion,
+        human_speed: a.human_speed,
         ..SimSettings::default()
     };
     let settings = EpisodeSettings {
@@ -356,8 +391,16 @@ pub(crate) fn run(a: Args) -> CliResult {
         .flatten()
         .map(|w| provenance::MotionDigests::of(&a.weights, w));
     // One row per planner, and per policy file and draw count for `policy`.
-    // (label, planner, policy file, draws, MPC fallback)
-    let mut runs: Vec<(String, &str, Option<&std::path::PathBuf>, usize, bool)> = Vec::new();
+    // (label, planner, policy file, draws, MPC fallback, check)
+    type Run<'a> = (
+        String,
+        &'a str,
+        Option<&'a std::path::PathBuf>,
+        usize,
+        bool,
+        HumanCheck,
+    );
+    let mut runs: Vec<Run> = Vec::new();
     for kind in &planners {
         if *kind == "policy" {
             for (i, f) in a.policy.iter().enumerate() {
@@ -368,7 +411,7 @@ pub(crate) fn run(a: Args) -> CliResult {
                         format!("policy{}", i + 1)
                     };
                     if k == 1 {
-                        runs.push((label, kind, Some(f), k, false));
+                        runs.push((label, kind, Some(f), k, false, HumanCheck::Reachable));
                         continue;
                     }
                     label += &format!("-best{k}");
@@ -379,17 +422,31 @@ pub(crate) fn run(a: Args) -> CliResult {
                         } else {
                             label.clone()
                         };
-                        runs.push((label, kind, Some(f), k, mpc));
+                        for chk in &policy_check {
+                            let (label, check) = if *chk == "cv" {
+                                (format!("{label}-cv"), HumanCheck::ConstantVelocity)
+                            } else {
+                                (label.clone(), HumanCheck::Reachable)
+                            };
+                            runs.push((label, kind, Some(f), k, mpc, check));
+                        }
                     }
                 }
             }
         } else {
-            runs.push((kind.to_string(), kind, None, 1, false));
+            runs.push((
+                kind.to_string(),
+                kind,
+                None,
+                1,
+                false,
+                HumanCheck::Reachable,
+            ));
         }
     }
     let mut rows = Vec::new();
     let mut flown = Vec::new();
-    for (name, kind, policy_file, draws, mpc_fallback) in &runs {
+    for (name, kind, policy_file, draws, mpc_fallback, check) in &runs {
         let mut p: Box<dyn Planner> = match *kind {
             "dc-static" => Box::new(DcPlanner::new(DcBaseline::Static)),
             "dc-cv" => Box::new(DcPlanner::new(DcBaseline::ConstantVelocity)),
@@ -433,7 +490,8 @@ pub(crate) fn run(a: Args) -> CliResult {
                     mean.expect("loaded"),
                     a.seed,
                     *draws,
-                )?;
+                )?
+                .with_check(*check);
                 Box::new(if *mpc_fallback {
                     planner.with_mpc_fallback()
                 } else {
@@ -524,10 +582,16 @@ pub(crate) fn run(a: Args) -> CliResult {
             let k: Vec<String> = policy_samples.iter().map(|k| k.to_string()).collect();
             stem += &format!("-k{}", k.join("+"));
         }
-        // (Checked above: a fallback other than escape comes with a best-of-K row.)
-        if policy_fallback != ["escape"] {
+        // (Checked above: a fallback other than mpc comes with a best-of-K row.)
+        if policy_fallback != ["mpc"] {
             stem += &format!("-fb{}", policy_fallback.join("+"));
         }
+        if policy_check != ["reachable"] {
+            stem += &format!("-chk{}", policy_check.join("+"));
+        }
+    }
+    if a.human_speed != SimSettings::default().human_speed {
+        stem += &format!("-v{}", a.human_speed);
     }
     let json = serde_json::json!({
         "command": provenance::command(),
@@ -548,6 +612,7 @@ pub(crate) fn run(a: Args) -> CliResult {
         "samples": a.samples,
         "policy_samples": planners.contains(&"policy").then_some(&policy_samples),
         "policy_fallback": planners.contains(&"policy").then_some(&policy_fallback),
+        "policy_check": planners.contains(&"policy").then_some(&policy_check),
         "weights": needs_motion.then(|| provenance::weights(&a.weights)),
         "policy": planners.contains(&"policy").then(|| a.policy.iter().map(|f| provenance::weights(f)).collect::<Vec<_>>()),
         "data": a.data.display().to_string(),

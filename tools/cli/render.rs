@@ -198,6 +198,7 @@ fn render_one(
             truth: Some(&truth),
             observed: Some((&o, &vis)),
             predicted: &preds,
+            points: &[],
         };
         let label = format!("t={}{}", k, if k >= t_obs { "*" } else { "" });
         panel(&scene, [truth[0][0], truth[0][1]], &label)

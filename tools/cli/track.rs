@@ -325,7 +325,23 @@ fn track_file(a: &Args, job: Job) -> CliResult {
     std::fs::write(&json, serde_json::to_string_pretty(&provenance).unwrap())
         .map_err(|e| format!("{}: {e}", json.display()))?;
 
-    // Picture: truth (grey) where the input is complete, observation (blue), samples (red).
+    // Picture: truth (grey) where the input is complete, observation (blue), samples (red), the
+    // scene's points near the person's path (green; at most 20,000, evenly taken).
+    let near: Vec<[f64; 3]> = scene.as_ref().map_or_else(Vec::new, |sc| {
+        let close: Vec<[f64; 3]> = sc
+            .points
+            .iter()
+            .filter(|q| {
+                tr.mean
+                    .iter()
+                    .step_by(5)
+                    .any(|f| (q[0] - f[0][0]).abs() <= 1.0 && (q[1] - f[0][1]).abs() <= 1.0)
+            })
+            .copied()
+            .collect();
+        let step = close.len().div_ceil(20_000).max(1);
+        close.into_iter().step_by(step).collect()
+    });
     let truth_known = motion.visible.iter().all(|v| v.iter().all(|&b| b));
     let observed_len = a.observed.unwrap_or(frames);
     let frame_panel = |k: usize| {
@@ -341,6 +357,7 @@ fn track_file(a: &Args, job: Job) -> CliResult {
             truth: truth.as_ref(),
             observed: (k < observed_len).then_some((&o, &vis)),
             predicted: &preds,
+            points: &near,
         };
         let label = format!(
             "t={:.1}s{}",

@@ -9,9 +9,12 @@
 #   BODY_BUFFER=0.2 (metres the MPC planners keep beyond the 0.5 m collision distance; 0 = SPEC §5)
 #   NOISE="0 5" OCCLUSION="no yes" (the tables to run)
 #   POLICY_SAMPLES=1 (comma-separated draws per step, one policy row each: 1 is SPEC §4's policy,
-#   K > 1 the best of K with the brake and escape fallbacks, checked on a constant-velocity human)
-#   POLICY_FALLBACK=escape (comma-separated fallbacks of the best-of-K rows, one row each: escape,
-#   or mpc for the DC-CV MPC tried before the brake and escapes)
+#   K > 1 the best of K with its safety layer's fallbacks)
+#   POLICY_FALLBACK=mpc (comma-separated fallbacks of the best-of-K rows, one row each: mpc for the
+#   DC MPC tried before the brake and escapes, or escape for those alone)
+#   POLICY_CHECK=reachable (comma-separated checks of the best-of-K rows, one row each: reachable,
+#   the sound check on the person's reachable set, or cv, the person moving on at constant velocity)
+#   SPLIT=weights/splits/bandai.json (its validation clips are replayed)
 #   IN_THE_WAY=no (yes: only episodes in which the person is in the way, `fly --in-the-way`)
 set -euo pipefail
 policy_flags=(); IFS=, read -ra policies <<< "$1"
@@ -23,7 +26,9 @@ episodes=${EPISODES:-50}
 seed=${SEED:-1}
 buffer=${BODY_BUFFER:-0}
 policy_samples=${POLICY_SAMPLES:-1}
-policy_fallback=${POLICY_FALLBACK:-escape}
+policy_fallback=${POLICY_FALLBACK:-mpc}
+policy_check=${POLICY_CHECK:-reachable}
+split=${SPLIT:-weights/splits/bandai.json}
 in_the_way=""; [ "${IN_THE_WAY:-no}" = yes ] && in_the_way=--in-the-way
 mkdir -p "$out"
 for noise in ${NOISE:-0 5}; do
@@ -32,7 +37,7 @@ for noise in ${NOISE:-0 5}; do
     # shellcheck disable=SC2086 # $occ and $in_the_way are empty or one flag
     "$bin" fly --planner "$planners" --episodes "$episodes" --seed "$seed" --noise "$noise" $occ $in_the_way \
       --body-buffer "$buffer" --policy-samples "$policy_samples" --policy-fallback "$policy_fallback" \
-      --data "$data" --room "$data/scenes/room_scan1.pcd" --room "$data/scenes/room_scan2.pcd" \
+      --policy-check "$policy_check" --data "$data" --split "$split" --room "$data/scenes/room_scan1.pcd" --room "$data/scenes/room_scan2.pcd" \
       "${policy_flags[@]}" --draw first,failed -o "$out" | tee -a "$out/tables.log"
   done
 done

@@ -258,14 +258,19 @@ class Action:
     controls: np.ndarray
     """[thrust, pitch, roll reference] from now on, float64 [H, 3]; apply the first."""
     fallback: bool
-    """Whether the safety layer replaced the policy's draws (MPC, brake or escape)."""
+    """Whether the safety layer replaced the policy's draws (its MPC, a brake or an escape, or
+    the rest of its last verified plan)."""
+    unverified: bool
+    """Whether no candidate passed the layer's check and no verified plan was left: the
+    controls fall least short of the clearances, and the layer's promise does not cover them."""
 
 
 class Policy:
     """The MAV's flow-matching policy on a motion model's latents, with the safety layer `fly`
-    uses: `samples` draws per step, the one whose rollout keeps clear of the person flown, else
-    a fallback. samples=1 is the paper's policy alone. Defaults: the shipped policy and the
-    motion model it was trained on."""
+    uses: `samples` draws per step, the one whose rollout is verified clear of every place the
+    person can reach (1.5 m/s) flown, else a fallback (docs/navigation.md states the promise).
+    samples=1 is the paper's policy alone. Defaults: the shipped policy and the motion model it
+    was trained on."""
 
     def __init__(self, policy: Optional[PathLike] = None, motion: Optional[PathLike] = None, samples: int = 16):
         for name, p in (("policy", policy), ("motion", motion)):
@@ -284,5 +289,5 @@ class Policy:
         st = _float_array("state", state, (_NX,), allow_nan=False, dtype=np.float64)
         g = _point("goal", goal)
         obs = _float_array("observed", observed, (None, JOINTS, 3), allow_nan=True)
-        controls, fallback = self._p.act([float(v) for v in st], g, obs)
-        return Action(controls=controls, fallback=bool(fallback))
+        controls, fallback, unverified = self._p.act([float(v) for v in st], g, obs)
+        return Action(controls=controls, fallback=bool(fallback), unverified=bool(unverified))
