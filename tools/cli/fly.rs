@@ -659,15 +659,68 @@ pub(crate) fn run(a: Args) -> CliResult {
                 .join(format!("{stem}-{name}-episode{}.png", setup.index));
             img.save(&png)
                 .map_err(|e| format!("{}: {e}", png.display()))?;
+            write_episode_npz(
+                &a.output
+                    .join(format!("{stem}-{name}-episode{}.npz", setup.index)),
+                setup,
+                ep,
+                model.params.dt,
+            )?;
             drawn += 1;
         }
     }
     if drawn > 0 {
         println!(
-            "drew {drawn} episode picture(s) as {}-PLANNER-episodeN.png",
+            "drew {drawn} episode picture(s) as {}-PLANNER-episodeN.png, each with its .npz (for a recording: python -m humanflow.recording FILE.npz)",
             a.output.join(&stem).display()
         );
     }
+    Ok(())
+}
+
+/// One flown episode's arrays, for a recording (`python -m humanflow.recording`): the human
+/// at every step of the flight `[S + 1, 22, 3]`, the MAV's path `[S + 1, 3]`, start, goal, the
+/// step of the closest approach, the scene's points within 2 m of the path (at most 20,000,
+/// evenly taken) and the step length.
+fn write_episode_npz(
+    path: &std::path::Path,
+    setup: &humanflow::control::episodes::EpisodeSetup,
+    ep: &humanflow::control::sim::Episode,
+    dt: f64,
+) -> CliResult {
+    let steps = ep.path.len();
+    let human: Vec<f32> = (0..steps)
+        .flat_map(|k| setup.human_at(k).iter().flat_map(|p| p.map(|c| c as f32)))
+        .collect();
+    let mav: Vec<f32> = ep.path.iter().flat_map(|p| p.map(|c| c as f32)).collect();
+    let near: Vec<[f64; 3]> = setup.scene.as_ref().map_or_else(Vec::new, |sc| {
+        let close: Vec<[f64; 3]> = sc
+            .points
+            .iter()
+            .filter(|q| {
+                ep.path.iter().step_by(3).any(|p| {
+                    (q[0] - p[0]).abs() <= 2.0 && (q[1] - p[1]).abs() <= 2.0
+                })
+            })
+            .copied()
+            .collect();
+        let every = close.len().div_ceil(20_000).max(1);
+        close.into_iter().step_by(every).collect()
+    });
+    let points: Vec<f32> = near.iter().flat_map(|q| q.map(|c| c as f32)).collect();
+    let f = |v: [f64; 3]| v.map(|c| c as f32);
+    humanflow::motion::joints_file::write_npz(
+        path,
+        &[
+            ("human", vec![steps, 22, 3], &human),
+            ("mav", vec![steps, 3], &mav),
+            ("start", vec![3], &f(setup.start)),
+            ("goal", vec![3], &f(setup.goal)),
+            ("closest_step", vec![1], &[(ep.min_distance_step + 1) as f32]),
+            ("scene_points", vec![near.len(), 3], &points),
+            ("dt", vec![1], &[dt as f32]),
+        ],
+    )?;
     Ok(())
 }
 

@@ -286,6 +286,34 @@ fn track_file(a: &Args, job: Job) -> CliResult {
         .iter()
         .flat_map(|r| r.map(|v| if v { 1.0 } else { 0.0 }))
         .collect();
+    // The scene's points near the person's path (at most 20,000, evenly taken): drawn in the
+    // picture and kept in the npz (for a recording, `python -m humanflow.recording`).
+    let near: Vec<[f64; 3]> = scene.as_ref().map_or_else(Vec::new, |sc| {
+        let close: Vec<[f64; 3]> = sc
+            .points
+            .iter()
+            .filter(|q| {
+                tr.mean
+                    .iter()
+                    .step_by(5)
+                    .any(|f| (q[0] - f[0][0]).abs() <= 1.0 && (q[1] - f[0][1]).abs() <= 1.0)
+            })
+            .copied()
+            .collect();
+        let step = close.len().div_ceil(20_000).max(1);
+        close.into_iter().step_by(step).collect()
+    });
+    // The observation as the model read it: NaN where a joint was not observed (hidden, beyond
+    // --observed, or forecast).
+    let mut observed_in: Vec<f32> = Vec::with_capacity(total * J * 3);
+    for k in 0..total {
+        for j in 0..J {
+            let seen = k < frames && tr.observed[k][j];
+            let p = motion.frames[k.min(frames - 1)][j];
+            observed_in.extend(p.map(|c| if seen { c as f32 } else { f32::NAN }));
+        }
+    }
+    let points: Vec<f32> = near.iter().flat_map(|q| q.map(|c| c as f32)).collect();
     let npz = a.output.join(format!("{stem}.npz"));
     write_npz(
         &npz,
@@ -294,6 +322,8 @@ fn track_file(a: &Args, job: Job) -> CliResult {
             ("mean", vec![total, J, 3], &flat(&tr.mean)),
             ("spread", vec![total, J], &spread),
             ("mask", vec![total, J], &mask),
+            ("observed", vec![total, J, 3], &observed_in),
+            ("scene_points", vec![near.len(), 3], &points),
             ("fps", vec![1], &[10.0]),
         ],
     )?;
@@ -319,29 +349,12 @@ fn track_file(a: &Args, job: Job) -> CliResult {
         "windows": tr.windows,
         "seconds": seconds,
         "engine": crate::provenance::engine(gpu),
-        "arrays": {"samples": "[S, T, 22, 3] m, world frame", "mean": "[T, 22, 3]", "spread": "[T, 22] RMS distance of the samples from their mean, m", "mask": "[T, 22] 1 = observed", "fps": "10"},
+        "arrays": {"samples": "[S, T, 22, 3] m, world frame", "mean": "[T, 22, 3]", "spread": "[T, 22] RMS distance of the samples from their mean, m", "mask": "[T, 22] 1 = observed", "observed": "[T, 22, 3] the observation read, NaN where not observed", "scene_points": "[N, 3] the scene's points within 1 m (x, y) of the person's path, at most 20,000", "fps": "10"},
     });
     let json = a.output.join(format!("{stem}.json"));
     std::fs::write(&json, serde_json::to_string_pretty(&provenance).unwrap())
         .map_err(|e| format!("{}: {e}", json.display()))?;
 
-    // Picture: truth (grey) where the input is complete, observation (blue), samples (red), the
-    // scene's points near the person's path (green; at most 20,000, evenly taken).
-    let near: Vec<[f64; 3]> = scene.as_ref().map_or_else(Vec::new, |sc| {
-        let close: Vec<[f64; 3]> = sc
-            .points
-            .iter()
-            .filter(|q| {
-                tr.mean
-                    .iter()
-                    .step_by(5)
-                    .any(|f| (q[0] - f[0][0]).abs() <= 1.0 && (q[1] - f[0][1]).abs() <= 1.0)
-            })
-            .copied()
-            .collect();
-        let step = close.len().div_ceil(20_000).max(1);
-        close.into_iter().step_by(step).collect()
-    });
     let truth_known = motion.visible.iter().all(|v| v.iter().all(|&b| b));
     let observed_len = a.observed.unwrap_or(frames);
     let frame_panel = |k: usize| {
