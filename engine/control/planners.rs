@@ -645,37 +645,22 @@ impl Planner for PolicyPlanner {
                         check_sample(model, &x, p, &future, input.goal, esdf, clear)
                     }
                 };
-                // With the sound check, the reachable MPC plans at every step and competes with
-                // the draws on cost: a draw that passes the reachable check is rarely the
-                // fastest way past a person, and the MPC's plan usually passes.
-                let mut competing = k;
-                if self.check == HumanCheck::Reachable {
+                let mut checks: Vec<SampleCheck> = plans.iter().map(check).collect();
+                if !checks.iter().any(SampleCheck::is_clear) {
+                    // The fallbacks a safety layer keeps, where no draw is clear: the DC MPC
+                    // (with_mpc_fallback), a brake to a hover, or one of the escape manoeuvres
+                    // round or over the person.
                     if let Some(dc) = &mut self.mpc {
                         mpc_planned = true;
                         if let Ok(plan) = dc.plan(input, model, s) {
                             plans.push(plan.controls);
-                            competing += 1;
-                        }
-                    }
-                }
-                let mut checks: Vec<SampleCheck> = plans.iter().map(check).collect();
-                if !checks.iter().any(SampleCheck::is_clear) {
-                    // The fallbacks a safety layer keeps, where no draw is clear: the DC MPC
-                    // (with_mpc_fallback, where it has not planned already), a brake to a
-                    // hover, or one of the escape manoeuvres round or over the person.
-                    if let Some(dc) = &mut self.mpc {
-                        if !mpc_planned {
-                            mpc_planned = true;
-                            if let Ok(plan) = dc.plan(input, model, s) {
-                                plans.push(plan.controls);
-                            }
                         }
                     }
                     plans.push(brake_sequence(model, &x, s.horizon));
                     for v in escape_velocities([x[0], x[1], x[2]], input.goal) {
                         plans.push(steer_sequence(model, &x, s.horizon, v));
                     }
-                    checks.extend(plans[competing..].iter().map(check));
+                    checks.extend(plans[k..].iter().map(check));
                 }
                 let verified = checks.iter().any(SampleCheck::is_clear);
                 if !verified && self.check == HumanCheck::Reachable && !self.committed.is_empty() {
@@ -696,7 +681,7 @@ impl Planner for PolicyPlanner {
                         unverified: false,
                     });
                 }
-                let chosen = select_sample(&checks, competing).unwrap_or(0);
+                let chosen = select_sample(&checks, k).unwrap_or(0);
                 self.committed.clear();
                 if verified && self.check == HumanCheck::Reachable {
                     self.committed.extend_from_slice(&plans[chosen][1..]);
