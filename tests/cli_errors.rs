@@ -107,8 +107,20 @@ fn bad_arguments_are_named_errors() {
             "\"16\" is not a count in 1..=256 (each once)",
         ),
         (
-            vec!["fly", "--policy-samples", "1", "--policy-fallback", "mpc"],
-            "--policy-fallback \"mpc\": only the best-of-K rows have fallbacks",
+            vec!["fly", "--policy-samples", "1", "--policy-fallback", "escape"],
+            "--policy-fallback \"escape\": only the best-of-K rows have fallbacks",
+        ),
+        (
+            vec!["fly", "--policy-samples", "1", "--policy-check", "cv"],
+            "--policy-check \"cv\": only the best-of-K rows check candidates",
+        ),
+        (
+            vec!["fly", "--policy-check", "reachable,sometimes"],
+            "--policy-check \"reachable,sometimes\": \"sometimes\" is not reachable or cv (each once)",
+        ),
+        (
+            vec!["fly", "--human-speed", "0"],
+            "--human-speed 0: m/s > 0",
         ),
         (
             vec![
