@@ -698,9 +698,10 @@ fn write_episode_npz(
             .points
             .iter()
             .filter(|q| {
-                ep.path.iter().step_by(3).any(|p| {
-                    (q[0] - p[0]).abs() <= 2.0 && (q[1] - p[1]).abs() <= 2.0
-                })
+                ep.path
+                    .iter()
+                    .step_by(3)
+                    .any(|p| (q[0] - p[0]).abs() <= 2.0 && (q[1] - p[1]).abs() <= 2.0)
             })
             .copied()
             .collect();
@@ -716,7 +717,11 @@ fn write_episode_npz(
             ("mav", vec![steps, 3], &mav),
             ("start", vec![3], &f(setup.start)),
             ("goal", vec![3], &f(setup.goal)),
-            ("closest_step", vec![1], &[(ep.min_distance_step + 1) as f32]),
+            (
+                "closest_step",
+                vec![1],
+                &[(ep.min_distance_step + 1) as f32],
+            ),
             ("scene_points", vec![near.len(), 3], &points),
             ("dt", vec![1], &[dt as f32]),
         ],
