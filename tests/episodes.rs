@@ -11,6 +11,8 @@ use humanflow::control::sim::{run_episode, Outcome, Plan, PlanInput, Planner, Si
 use humanflow::motion::clip::SkeletalClip;
 use humanflow::scene::synth::{RoomScan, SceneSettings};
 
+mod common;
+
 fn clip() -> SkeletalClip {
     SkeletalClip::load(
         std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -506,21 +508,14 @@ fn every_planner_flies_the_same_episodes() {
 const SHIPPED_MOTION: &str = "weights/humanflow-policy-motion.safetensors.gz";
 const SHIPPED_POLICY: &str = "weights/humanflow-policy.safetensors.gz";
 
-/// A weights file of the repository (shipped or a fixture) loaded on `gpu`.
-fn shipped(gpu: &humanflow::gpu::Gpu, file: &str) -> humanflow::HumanFlow {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    humanflow::HumanFlow::load(
-        gpu,
-        &humanflow::weights::Weights::load(root.join(file)).unwrap(),
-    )
-    .unwrap()
-}
-
 /// The shipped policy drawing `samples` per step on the shipped motion weights' encoders,
 /// on a device of its own.
 fn shipped_policy_planner(samples: usize) -> humanflow::Result<PolicyPlanner> {
     let gpu = humanflow::gpu::Gpu::new().unwrap();
-    let (motion, policy) = (shipped(&gpu, SHIPPED_MOTION), shipped(&gpu, SHIPPED_POLICY));
+    let (motion, policy) = (
+        common::shipped(&gpu, SHIPPED_MOTION),
+        common::shipped(&gpu, SHIPPED_POLICY),
+    );
     let mean = motion.motion().unwrap().mean_frame();
     PolicyPlanner::best_of(gpu, &motion, &policy, mean, 1, samples)
 }
@@ -576,8 +571,8 @@ fn the_shipped_policy_flies() {
 fn a_policy_on_another_motion_models_latents_is_refused_by_name() {
     // The path fixture's E_B and E_S write 88-wide latents; the shipped policy reads 256.
     let gpu = humanflow::gpu::Gpu::new().unwrap();
-    let motion = shipped(&gpu, "tests/fixtures/path/model.safetensors");
-    let policy = shipped(&gpu, SHIPPED_POLICY);
+    let motion = common::shipped(&gpu, "tests/fixtures/path/model.safetensors");
+    let policy = common::shipped(&gpu, SHIPPED_POLICY);
     let mean = motion.motion().unwrap().mean_frame();
     let err = match PolicyPlanner::best_of(gpu, &motion, &policy, mean, 1, 1) {
         Ok(_) => panic!("a policy of 256-wide latents was planned on an 88-wide motion model"),
@@ -1027,7 +1022,7 @@ fn shipped_policy_as_past_joints() -> humanflow::weights::Weights {
 fn a_past_joints_policy_reads_the_joints_instead_of_the_latents() {
     let mut a = shipped_policy_planner(1).unwrap();
     let gpu = humanflow::gpu::Gpu::new().unwrap();
-    let motion = shipped(&gpu, SHIPPED_MOTION);
+    let motion = common::shipped(&gpu, SHIPPED_MOTION);
     let joints = humanflow::HumanFlow::load(&gpu, &shipped_policy_as_past_joints()).unwrap();
     let mean = motion.motion().unwrap().mean_frame();
     let mut b = PolicyPlanner::new(gpu, &motion, &joints, mean, 1).unwrap();

@@ -37,20 +37,11 @@ fn u(rng: &mut humanflow::reference::Rng, lo: f64, hi: f64) -> f64 {
     f64::from(rng.uniform(lo as f32, hi as f32))
 }
 
-fn shipped(gpu: &humanflow::gpu::Gpu, file: &str) -> humanflow::HumanFlow {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    humanflow::HumanFlow::load(
-        gpu,
-        &humanflow::weights::Weights::load(root.join(file)).unwrap(),
-    )
-    .unwrap()
-}
-
 /// The shipped policy, best of 16, on the shipped policy-motion model's latents.
 fn layer(check: HumanCheck, mpc: bool) -> PolicyPlanner {
     let gpu = humanflow::gpu::Gpu::new().unwrap();
-    let motion = shipped(&gpu, "weights/humanflow-policy-motion.safetensors.gz");
-    let policy = shipped(&gpu, "weights/humanflow-policy.safetensors.gz");
+    let motion = common::shipped(&gpu, "weights/humanflow-policy-motion.safetensors.gz");
+    let policy = common::shipped(&gpu, "weights/humanflow-policy.safetensors.gz");
     let mean = motion.motion().unwrap().mean_frame();
     let p = PolicyPlanner::best_of(gpu, &motion, &policy, mean, 1, 16)
         .unwrap()

@@ -116,3 +116,13 @@ pub fn run_python(script: &str, args: &[&std::ffi::OsStr]) -> String {
     );
     stdout
 }
+
+/// A weights file of the repository (shipped or a fixture) loaded on `gpu`.
+pub fn shipped(gpu: &Gpu, file: &str) -> humanflow::HumanFlow {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    humanflow::HumanFlow::load(
+        gpu,
+        &humanflow::weights::Weights::load(root.join(file)).unwrap(),
+    )
+    .unwrap()
+}

@@ -230,47 +230,24 @@ pub(crate) fn run(a: Args) -> CliResult {
             }
         }
     }
-    let mut policy_fallback: Vec<&str> = Vec::new();
-    for part in a.policy_fallback.split(',').map(str::trim) {
-        match part {
-            "escape" | "mpc" if !policy_fallback.contains(&part) => policy_fallback.push(part),
-            _ => {
-                return Err(format!(
-                    "--policy-fallback {:?}: {part:?} is not escape or mpc (each once)",
-                    a.policy_fallback
-                )
-                .into())
-            }
-        }
+    let best_of = policy_samples.iter().any(|&k| k > 1);
+    let policy_fallback = choices("--policy-fallback", &a.policy_fallback, &["escape", "mpc"])?;
+    if policy_fallback != ["mpc"] && !best_of {
+        return Err(no_best_of(
+            "--policy-fallback",
+            &a.policy_fallback,
+            "have fallbacks",
+            &a.policy_samples,
+        ));
     }
-    if policy_fallback != ["mpc"] && !policy_samples.iter().any(|&k| k > 1) {
-        return Err(format!(
-            "--policy-fallback {:?}: only the best-of-K rows have fallbacks; add a count above 1 \
-             to --policy-samples (now {:?})",
-            a.policy_fallback, a.policy_samples
-        )
-        .into());
-    }
-    let mut policy_check: Vec<&str> = Vec::new();
-    for part in a.policy_check.split(',').map(str::trim) {
-        match part {
-            "reachable" | "cv" if !policy_check.contains(&part) => policy_check.push(part),
-            _ => {
-                return Err(format!(
-                    "--policy-check {:?}: {part:?} is not reachable or cv (each once)",
-                    a.policy_check
-                )
-                .into())
-            }
-        }
-    }
-    if policy_check != ["reachable"] && !policy_samples.iter().any(|&k| k > 1) {
-        return Err(format!(
-            "--policy-check {:?}: only the best-of-K rows check candidates; add a count above 1 \
-             to --policy-samples (now {:?})",
-            a.policy_check, a.policy_samples
-        )
-        .into());
+    let policy_check = choices("--policy-check", &a.policy_check, &["reachable", "cv"])?;
+    if policy_check != ["reachable"] && !best_of {
+        return Err(no_best_of(
+            "--policy-check",
+            &a.policy_check,
+            "check candidates",
+            &a.policy_samples,
+        ));
     }
     if !(a.human_speed.is_finite() && a.human_speed > 0.0) {
         return Err(format!("--human-speed {}: m/s > 0", a.human_speed).into());
@@ -678,6 +655,31 @@ pub(crate) fn run(a: Args) -> CliResult {
     Ok(())
 }
 
+/// The comma-separated words of `flag`'s value `given`, each one of `allowed` and each once.
+fn choices<'a>(flag: &str, given: &'a str, allowed: &[&str]) -> CliResult<Vec<&'a str>> {
+    let mut out: Vec<&str> = Vec::new();
+    for part in given.split(',').map(str::trim) {
+        if !allowed.contains(&part) || out.contains(&part) {
+            let names = match allowed {
+                [a, b] => format!("{a} or {b}"),
+                _ => allowed.join(", "),
+            };
+            return Err(format!("{flag} {given:?}: {part:?} is not {names} (each once)").into());
+        }
+        out.push(part);
+    }
+    Ok(out)
+}
+
+/// The refusal of a `flag` that only best-of-K rows use, given without one.
+fn no_best_of(flag: &str, given: &str, what: &str, samples: &str) -> CliError {
+    format!(
+        "{flag} {given:?}: only the best-of-K rows {what}; add a count above 1 to \
+         --policy-samples (now {samples:?})"
+    )
+    .into()
+}
+
 /// One flown episode's arrays, for a recording (`python -m humanflow.recording`): the human
 /// at every step of the flight `[S + 1, 22, 3]`, the MAV's path `[S + 1, 3]`, start, goal, the
 /// step of the closest approach, the scene's points within 2 m of the path (at most 20,000,
@@ -693,20 +695,9 @@ fn write_episode_npz(
         .flat_map(|k| setup.human_at(k).iter().flat_map(|p| p.map(|c| c as f32)))
         .collect();
     let mav: Vec<f32> = ep.path.iter().flat_map(|p| p.map(|c| c as f32)).collect();
-    let near: Vec<[f64; 3]> = setup.scene.as_ref().map_or_else(Vec::new, |sc| {
-        let close: Vec<[f64; 3]> = sc
-            .points
-            .iter()
-            .filter(|q| {
-                ep.path
-                    .iter()
-                    .step_by(3)
-                    .any(|p| (q[0] - p[0]).abs() <= 2.0 && (q[1] - p[1]).abs() <= 2.0)
-            })
-            .copied()
-            .collect();
-        let every = close.len().div_ceil(20_000).max(1);
-        close.into_iter().step_by(every).collect()
+    let flown: Vec<[f64; 2]> = ep.path.iter().step_by(3).map(|p| [p[0], p[1]]).collect();
+    let near = setup.scene.as_ref().map_or_else(Vec::new, |sc| {
+        super::points_near(&sc.points, &flown, 2.0, 20_000)
     });
     let points: Vec<f32> = near.iter().flat_map(|q| q.map(|c| c as f32)).collect();
     let f = |v: [f64; 3]| v.map(|c| c as f32);

@@ -306,6 +306,21 @@ fn report(r: CliResult) -> ExitCode {
 /// A scan's points; points with a non-finite coordinate are left out, and said so on stderr.
 /// Room scans to place around motion (`--room` of eval, make-train-data, fly,
 /// make-policy-data), each named by its file stem.
+/// The scene points within `reach` metres (in x and y) of any of `path`'s points, at most
+/// `most` of them, evenly taken: what the pictures and recordings draw of a scene.
+fn points_near(points: &[[f64; 3]], path: &[[f64; 2]], reach: f64, most: usize) -> Vec<[f64; 3]> {
+    let close: Vec<[f64; 3]> = points
+        .iter()
+        .filter(|q| {
+            path.iter()
+                .any(|p| (q[0] - p[0]).abs() <= reach && (q[1] - p[1]).abs() <= reach)
+        })
+        .copied()
+        .collect();
+    let every = close.len().div_ceil(most).max(1);
+    close.into_iter().step_by(every).collect()
+}
+
 fn load_rooms(paths: &[std::path::PathBuf]) -> CliResult<Vec<humanflow::scene::synth::RoomScan>> {
     paths
         .iter()

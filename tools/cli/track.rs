@@ -288,20 +288,14 @@ fn track_file(a: &Args, job: Job) -> CliResult {
         .collect();
     // The scene's points near the person's path (at most 20,000, evenly taken): drawn in the
     // picture and kept in the npz (for a recording, `python -m humanflow.recording`).
-    let near: Vec<[f64; 3]> = scene.as_ref().map_or_else(Vec::new, |sc| {
-        let close: Vec<[f64; 3]> = sc
-            .points
-            .iter()
-            .filter(|q| {
-                tr.mean
-                    .iter()
-                    .step_by(5)
-                    .any(|f| (q[0] - f[0][0]).abs() <= 1.0 && (q[1] - f[0][1]).abs() <= 1.0)
-            })
-            .copied()
-            .collect();
-        let step = close.len().div_ceil(20_000).max(1);
-        close.into_iter().step_by(step).collect()
+    let pelvis: Vec<[f64; 2]> = tr
+        .mean
+        .iter()
+        .step_by(5)
+        .map(|f| [f[0][0], f[0][1]])
+        .collect();
+    let near = scene.as_ref().map_or_else(Vec::new, |sc| {
+        super::points_near(&sc.points, &pelvis, 1.0, 20_000)
     });
     // The observation as the model read it: NaN where a joint was not observed (hidden, beyond
     // --observed, or forecast).
