@@ -20,6 +20,7 @@
 
 #[cfg(feature = "control")]
 pub mod api;
+#[cfg(feature = "control")]
 pub mod control;
 pub mod error;
 pub mod gpu;
