@@ -275,7 +275,7 @@ fn main() {
     let peak = flops / probe_us / 1e3;
     println!("FMA probe: {peak:.1} GFLOP/s\n");
 
-    let mut rng = humanflow::reference::Rng::new(3);
+    let mut rng = humanflow::rng::Rng::new(3);
     let obs = rng.vec(c.window * c.noisy_encoder.in_features, -1.0, 1.0);
     let grid: Vec<f32> = (0..c.scene_encoder.grid.iter().product::<usize>())
         .map(|_| rng.uniform(0.0, 3.0).floor() - 1.0)

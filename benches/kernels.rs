@@ -19,7 +19,7 @@ use humanflow::ops::{
     linear::{Linear, Tiling},
     pool, probe, random, sampler, upsample, Activation,
 };
-use humanflow::reference::Rng;
+use humanflow::rng::Rng;
 use humanflow::{Gpu, Program, Tensor};
 
 struct Case {

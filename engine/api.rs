@@ -32,25 +32,32 @@ use crate::{Error, Gpu, HumanFlow, Result};
 /// The default motion model's file, relative to the repository root.
 pub const DEFAULT_WEIGHTS_FILE: &str = "weights/humanflow-default.safetensors.gz";
 
+/// The repository this crate was built from (the workspace root above `engine/`), where the
+/// shipped weights, splits and examples are.
+pub fn source_tree() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
 /// Where [`Model::open_default`] looks, in order: `$HUMANFLOW_WEIGHTS`; the default file under
-/// the working directory; the default file in this crate's own source tree.
+/// the working directory; the default file in the source tree this crate was built from.
 pub fn default_weights_candidates() -> Vec<PathBuf> {
     let mut out = Vec::new();
     if let Some(p) = std::env::var_os("HUMANFLOW_WEIGHTS") {
         out.push(PathBuf::from(p));
     }
     out.push(PathBuf::from(DEFAULT_WEIGHTS_FILE));
-    out.push(Path::new(env!("CARGO_MANIFEST_DIR")).join(DEFAULT_WEIGHTS_FILE));
+    out.push(source_tree().join(DEFAULT_WEIGHTS_FILE));
     out
 }
 
 /// A shipped file (a path relative to the repository root, such as [`DEFAULT_WEIGHTS_FILE`]):
-/// under the working directory where it is there, else in this crate's source tree.
+/// under the working directory where it is there, else in the source tree this crate was built
+/// from ([`source_tree`]).
 pub fn shipped_file(relative: &str) -> PathBuf {
     if Path::new(relative).is_file() {
         PathBuf::from(relative)
     } else {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join(relative)
+        source_tree().join(relative)
     }
 }
 
@@ -273,152 +280,6 @@ impl<'a> TrackCall<'a> {
     }
 }
 
-/// The shipped policy file, relative to the repository root, and the motion model whose
-/// latents it was trained on.
-pub const DEFAULT_POLICY_FILES: (&str, &str) = (
-    "weights/humanflow-policy.safetensors.gz",
-    "weights/humanflow-policy-motion.safetensors.gz",
-);
-
-/// What the policy sees at one control step.
-#[derive(Debug, Clone, Copy)]
-pub struct PolicyInput<'a> {
-    /// The MAV's state `[position 3, velocity 3, pitch, roll, their rates]` (SPEC §5), world
-    /// frame, SI units.
-    pub state: [f64; crate::control::mav::NX],
-    /// Where it flies to, world frame, metres.
-    pub goal: [f64; 3],
-    /// The person's frames observed so far at 10 fps, the last one now (world frame, metres,
-    /// z up); a hidden joint holds its last seen position.
-    pub observed: &'a [Frame],
-    /// Which joints of each observed frame were seen.
-    pub visible: &'a [[bool; J]],
-}
-
-impl<'a> PolicyInput<'a> {
-    /// The input of one step (see the fields).
-    pub fn new(
-        state: [f64; crate::control::mav::NX],
-        goal: [f64; 3],
-        observed: &'a [Frame],
-        visible: &'a [[bool; J]],
-    ) -> Self {
-        PolicyInput {
-            state,
-            goal,
-            observed,
-            visible,
-        }
-    }
-}
-
-/// The MAV's flow-matching policy (SPEC §4) with its safety layer, as `fly` flies it: E_B and
-/// E_S of the motion model it was trained on, act() drawing `samples` control sequences, and
-/// the draw whose rollout keeps clear of the person kept, else the DC-CV MPC, a brake or an
-/// escape ([`crate::control::planners::PolicyPlanner`]). One draw is the paper's policy alone.
-///
-/// `Policy` is `Send` (a control thread owns it) but not `Sync`: `act` takes `&mut self`, as
-/// the draws' seeds and the MPC's warm start move on from one step to the next.
-pub struct Policy {
-    planner: crate::control::planners::PolicyPlanner,
-    mav: crate::control::mav::MavModel,
-    settings: crate::control::sim::SimSettings,
-}
-
-impl Policy {
-    /// The shipped policy ([`DEFAULT_POLICY_FILES`], under the working directory or this
-    /// crate's source tree) with 16 draws, checked on the person's reachable set, and the
-    /// reachable MPC as its first fallback, on the default adapter.
-    pub fn open_default() -> Result<Self> {
-        let (p, m) = DEFAULT_POLICY_FILES;
-        Self::open(shipped_file(p), shipped_file(m), 16)
-    }
-
-    /// The policy in `policy` on the latents of the motion model in `motion` (the one its
-    /// training data came from), drawing `samples` sequences per step (1: no safety layer).
-    pub fn open(
-        policy: impl AsRef<Path>,
-        motion: impl AsRef<Path>,
-        samples: usize,
-    ) -> Result<Self> {
-        use crate::control::planners::PolicyPlanner;
-        let pw = Weights::load(policy.as_ref())?;
-        let mw = Weights::load(motion.as_ref())?;
-        let gpu = Gpu::new()?;
-        let p = HumanFlow::load(&gpu, &pw)?;
-        let m = HumanFlow::load(&gpu, &mw)?;
-        let mean = m.motion()?.mean_frame();
-        let planner = PolicyPlanner::best_of(gpu, &m, &p, mean, 0, samples)?;
-        let planner = if samples > 1 {
-            planner.with_mpc_fallback()
-        } else {
-            planner
-        };
-        Ok(Policy {
-            planner,
-            mav: crate::control::mav::MavModel::new(crate::control::mav::MavParams::default()),
-            settings: crate::control::sim::SimSettings::default(),
-        })
-    }
-
-    /// The clearances and horizon its safety layer keeps (`SimSettings::default()` unless
-    /// changed here).
-    pub fn settings_mut(&mut self) -> &mut crate::control::sim::SimSettings {
-        &mut self.settings
-    }
-
-    /// The controls `[thrust, pitch, roll reference]` from now on; the first is to be applied.
-    /// `Plan::fallback` says whether the safety layer replaced the policy's draws,
-    /// `Plan::unverified` whether nothing it flies is verified against the person's reachable
-    /// set (the promise in docs/navigation.md does not cover that step).
-    pub fn act(&mut self, input: &PolicyInput) -> Result<crate::control::sim::Plan> {
-        use crate::control::sim::{PlanInput, Planner};
-        let bad = |problem: String| Error::Input {
-            call: "Policy::act".into(),
-            problem,
-        };
-        if input.observed.is_empty() {
-            return Err(bad(
-                "observed: 0 frames; the policy needs the person's last frame".into(),
-            ));
-        }
-        if input.visible.len() != input.observed.len() {
-            return Err(bad(format!(
-                "visible has {} frames, observed {}",
-                input.visible.len(),
-                input.observed.len()
-            )));
-        }
-        if let Some(i) = input.state.iter().position(|v| !v.is_finite()) {
-            return Err(bad(format!(
-                "state[{i}] = {} is not finite",
-                input.state[i]
-            )));
-        }
-        if let Some(i) = input.goal.iter().position(|v| !v.is_finite()) {
-            return Err(bad(format!("goal[{i}] = {} is not finite", input.goal[i])));
-        }
-        for (t, f) in input.observed.iter().enumerate() {
-            if let Some(j) = (0..J).find(|&j| f[j].iter().any(|c| !c.is_finite())) {
-                return Err(bad(format!(
-                    "observed frame {t}, joint {j}: not finite (a hidden joint holds its last seen position)"
-                )));
-            }
-        }
-        self.planner.plan(
-            &PlanInput {
-                x: input.state,
-                goal: input.goal,
-                observed: input.observed,
-                visible: input.visible,
-                scene: None,
-            },
-            &self.mav,
-            &self.settings,
-        )
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -429,7 +290,6 @@ mod tests {
         check::<Model>();
         check::<Gpu>();
         fn send<T: Send>() {}
-        send::<Policy>();
         send::<Tracker<'static>>();
     }
 }

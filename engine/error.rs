@@ -94,9 +94,6 @@ pub enum Error {
     #[error(transparent)]
     Mesh(#[from] crate::scene::mesh::MeshError),
     /// The scenario MPC refused its input or failed.
-    #[cfg(feature = "control")]
-    #[error(transparent)]
-    Mpc(#[from] crate::control::mpc::MpcError),
     /// Reading a buffer back failed.
     #[error("reading back {name} failed: {message}")]
     Readback {

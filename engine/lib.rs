@@ -18,10 +18,7 @@
 //!
 //! Kernels know nothing of models; models know nothing of files; the CLI only wires them.
 
-#[cfg(feature = "control")]
 pub mod api;
-#[cfg(feature = "control")]
-pub mod control;
 pub mod error;
 pub mod gpu;
 pub mod io;
@@ -30,18 +27,17 @@ pub mod models;
 pub mod motion;
 pub mod ops;
 pub mod reference;
+pub mod rng;
 pub mod sampling;
 pub mod scene;
 pub mod selfcheck;
 pub mod shaders;
 pub mod streaming;
 pub mod tracking;
-pub mod training;
 pub mod verify;
 pub mod weights;
 
-#[cfg(feature = "control")]
-pub use api::{Model, Policy};
+pub use api::{shipped_file, Model};
 pub use error::{Error, Result};
 pub use gpu::{Gpu, Program, Tensor};
 pub use model::HumanFlow;

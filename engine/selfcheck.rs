@@ -6,7 +6,8 @@ use crate::gpu::{Gpu, Program, Tensor};
 use crate::ops::{
     attention, conv3d::Conv3d, layer_norm::LayerNorm, linear::Linear, random, Activation,
 };
-use crate::reference::{self, Rng};
+use crate::reference;
+use crate::rng::Rng;
 
 /// One line of the self-check.
 #[derive(Debug, Clone)]

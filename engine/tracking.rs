@@ -233,7 +233,7 @@ pub fn track(
 
 /// Frame `t` of `samples` `[S][T]`: their mean, and per joint the RMS distance of the samples
 /// from it (metres).
-pub(crate) fn mean_and_spread(samples: &[Vec<Frame>], t: usize) -> (Frame, [f64; J]) {
+pub fn mean_and_spread(samples: &[Vec<Frame>], t: usize) -> (Frame, [f64; J]) {
     let n = samples.len() as f64;
     let mean: Frame = std::array::from_fn(|j| {
         std::array::from_fn(|a| samples.iter().map(|s| s[t][j][a]).sum::<f64>() / n)
@@ -252,7 +252,7 @@ pub(crate) fn mean_and_spread(samples: &[Vec<Frame>], t: usize) -> (Frame, [f64;
     (mean, spread)
 }
 
-/// The model as a tracking-evaluation method ([`crate::motion::eval::Method`]): tracking +
+/// The model as a tracking-evaluation method (the evaluation crate's `Method`): tracking +
 /// forecasting planned once for `samples` samples, each window's scene ray cast into its grid
 /// (or the grid unknown), one run per window with the next seed.
 pub struct TrackingMethod {
@@ -309,29 +309,15 @@ impl TrackingMethod {
     pub fn samples(&self) -> usize {
         self.samples
     }
-}
 
-impl crate::motion::eval::Method for TrackingMethod {
-    fn name(&self) -> String {
-        format!(
-            "HumanFlow (engine, {} samples{}{})",
-            self.samples,
-            if self.use_scene {
-                ""
-            } else {
-                ", scene unknown"
-            },
-            if self.follow.is_off() {
-                ", not following the observation"
-            } else {
-                ""
-            }
-        )
+    /// Whether each window's scene is used (false after [`TrackingMethod::without_scene`]).
+    pub fn uses_scene(&self) -> bool {
+        self.use_scene
     }
 
-    fn predict(&mut self, w: &crate::motion::eval::WindowInput) -> Result<Vec<Vec<Frame>>> {
-        let scan = w.scene.map(|s| (s.sensor, s.points.as_slice()));
-        self.forecast(w.observation, scan)
+    /// How the output follows the observation.
+    pub fn follow(&self) -> Follow {
+        self.follow
     }
 }
 

@@ -6,11 +6,11 @@
 
 const CLIP: &str = "examples/data/dataset-2_walk-turn-left_normal_022.bvh.gz";
 
-use humanflow::api::PolicyInput;
+use humanflow_navigation::PolicyInput;
 
-fn main() -> humanflow::Result<()> {
+fn main() -> humanflow_navigation::Result<()> {
     let clip = humanflow::motion::input::load_joints(CLIP, 30.0)?;
-    let mut policy = humanflow::Policy::open_default()?;
+    let mut policy = humanflow_navigation::Policy::open_default()?;
     // The MAV 3 m before the pelvis at 1.5 m, at rest (position, velocity, pitch, roll, rates).
     let [x, y, _] = clip.frames[0][0];
     let state = [x - 3.0, y, 1.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Checks of the export tool against the committed fixtures; run by `cargo test` (tests/export_tool.rs).
+"""Checks of the export tool against the committed fixtures; run by `cargo test` (tests/cli/export_tool.rs).
 
     python tools/test_export.py OUT_DIR
 

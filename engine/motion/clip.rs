@@ -96,7 +96,7 @@ pub struct SkeletalClip {
     mirror: bool,
 }
 
-/// A change of a clip's body applied in forward kinematics (see [`super::body`]): every body
+/// A change of a clip's body applied in forward kinematics (see `humanflow_lab::body`): every body
 /// joint's local translation t becomes `m·t + c`, and the root's translation is scaled by
 /// `root_scale` about `root_ref` (its first frame's position on the floor), so that the
 /// trajectory's strides and the pelvis's height follow the legs.

@@ -3,7 +3,7 @@
 //!
 //! For joint j of a window, the observation's noise variance per coordinate is estimated from
 //! its own second differences: σ_o² = median over visible triples (k − 1, k, k + 1) of
-//! |x[k+1] − 2x[k] + x[k−1]|² / 18 (white noise of σ per coordinate gives a second difference of
+//! |x\[k+1\] − 2x\[k\] + x\[k−1\]|² / 18 (white noise of σ per coordinate gives a second difference of
 //! variance 6σ² per coordinate, three coordinates). A clean motion's second differences at 10
 //! fps are a few millimetres, a noisy one's centimetres. With the model's prior error σ_m
 //! ([`Follow::prior`]) the joint's weight is w = σ_m² / (σ_m² + σ_o²), and every sample moves by

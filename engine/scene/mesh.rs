@@ -1,14 +1,7 @@
-//! Triangle meshes from OBJ and PLY (ascii or binary little-endian) files, with parry3d for the
-//! exact geometric queries (point–mesh distance) and surface sampling for occupancy grids.
+//! Triangle meshes from OBJ and PLY (ascii or binary little-endian) files, and surface sampling
+//! for occupancy grids.
 
 use std::path::Path;
-
-#[cfg(feature = "mesh")]
-use parry3d::math::Vector;
-#[cfg(feature = "mesh")]
-use parry3d::query::PointQuery;
-#[cfg(feature = "mesh")]
-use parry3d::shape::TriMesh;
 
 /// A problem reading a mesh.
 #[derive(Debug, thiserror::Error)]
@@ -343,17 +336,6 @@ impl Mesh {
         })
     }
 
-    /// The parry3d shape of the mesh (feature `mesh`).
-    #[cfg(feature = "mesh")]
-    pub fn trimesh(&self) -> Result<TriMesh, String> {
-        let v = self
-            .vertices
-            .iter()
-            .map(|p| Vector::new(p[0], p[1], p[2]))
-            .collect();
-        TriMesh::new(v, self.triangles.clone()).map_err(|e| format!("{e:?}"))
-    }
-
     /// Points on the surface, at most `spacing` apart along each triangle's edges (for
     /// occupancy grids and the ESDF). A mesh that would need more than
     /// [`MAX_SURFACE_SAMPLES`] points at this spacing (a huge extent) is an error, counted
@@ -392,10 +374,4 @@ impl Mesh {
         }
         Ok(out)
     }
-}
-
-/// Exact distance from a point to a mesh's surface (parry3d; feature `mesh`).
-#[cfg(feature = "mesh")]
-pub fn distance_to(mesh: &TriMesh, p: [f32; 3]) -> f32 {
-    mesh.distance_to_local_point(Vector::new(p[0], p[1], p[2]), false)
 }

@@ -1,11 +1,11 @@
-//! Scenes: point clouds from real scans ([`pcd`]) and the distance field the MPC needs
-//! ([`esdf`]).
+//! Scenes: point clouds from real scans ([`pcd`]) and meshes ([`mesh`]), the voxel grid
+//! ([`grid`]) and the occupancy grid the scene encoder reads ([`occupancy`]). (The MPC's
+//! distance field is in `humanflow-navigation`, scenes built around motion in `humanflow-lab`.)
 
-pub mod esdf;
+pub mod grid;
 pub mod mesh;
 pub mod occupancy;
 pub mod pcd;
-pub mod synth;
 
 /// The points of a scan or mesh file: `.pcd` points as they are (points with a NaN or
 /// infinite coordinate left out and counted in [`pcd::Cloud::non_finite`]); `.ply` / `.obj`

@@ -4,7 +4,7 @@
 //! and unknown otherwise — so space behind walls and outside the sensor's view stays unknown.
 //! Rays are traversed voxel by voxel (Amanatides & Woo).
 
-use super::esdf::GridSpec;
+use super::grid::GridSpec;
 use crate::motion::window::CanonicalTransform;
 use crate::weights::config::SceneConfig;
 

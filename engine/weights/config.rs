@@ -352,7 +352,7 @@ pub struct PolicyConfig {
     /// Euler steps from t = 0 to 1.
     pub euler_steps: usize,
     /// An extension of SPEC §4 (absent or false: the SPEC's policy). When true, the state gains
-    /// the vector from the MAV to the human ([`crate::control::policy_frame`]'s `to_human`,
+    /// the vector from the MAV to the human (`humanflow_navigation::policy_frame`'s `to_human`,
     /// 3 values after pitch and roll) and z_noisy is E_B of the window in its own canonical
     /// frame: the motion model's latents do not carry a human moved metres from the origin
     /// faithfully, so the policy is told where the human is instead.
@@ -376,7 +376,7 @@ pub enum PolicyConditioning {
     Latent,
     /// The paper's "past joints" ablation: the observed joints themselves, in the policy
     /// frame, instead of the pretrained encoder's latents
-    /// ([`crate::control::policy_frame::PolicyFrame::past_joint_tokens`]): `latent_tokens`
+    /// (`humanflow_navigation::policy_frame::PolicyFrame::past_joint_tokens`): `latent_tokens`
     /// observed frames at a stride of 2 ending at the last one, each the 22 joints'
     /// coordinates then their mask (88 values), zero-padded to `latent_dim`.
     PastJoints,
@@ -417,7 +417,7 @@ impl PolicyConfig {
     /// (empty: it can): z_noisy's tokens and width against E_B's output (not with the
     /// past-joints ablation, whose tokens are the joints themselves), and z_S's width against
     /// E_S's output. The one check for a policy and a motion model, in one file
-    /// ([`Config::problems`]) or two ([`crate::control::planners::check_policy_motion`]);
+    /// ([`Config::problems`]) or two (`humanflow_navigation::planners::check_policy_motion`);
     /// `tools/humanflow_ref/validate.py` words it the same.
     pub fn motion_problems(&self, m: &MotionConfig) -> Vec<String> {
         let mut p = Vec::new();

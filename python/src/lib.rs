@@ -33,6 +33,19 @@ fn to_py(e: Error) -> PyErr {
     }
 }
 
+/// Navigation's error likewise: a refused argument or MPC problem is a `ValueError`, the
+/// engine's and the lab's errors as theirs.
+fn nav_to_py(e: humanflow_navigation::Error) -> PyErr {
+    use humanflow_navigation::Error as Nav;
+    match e {
+        Nav::Engine(e) => to_py(e),
+        e @ (Nav::Input { .. } | Nav::Mpc(humanflow_navigation::mpc::MpcError::Input(_))) => {
+            PyValueError::new_err(e.to_string())
+        }
+        e => PyRuntimeError::new_err(e.to_string()),
+    }
+}
+
 fn bad(name: &str, problem: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(format!("{name}: {problem}"))
 }
@@ -381,7 +394,7 @@ impl NativeTracker {
 /// The MAV policy with its safety layer (`humanflow.Policy` wraps it).
 #[pyclass(module = "humanflow._humanflow", frozen)]
 struct NativePolicy {
-    inner: Mutex<humanflow::Policy>,
+    inner: Mutex<humanflow_navigation::Policy>,
 }
 
 #[pymethods]
@@ -396,16 +409,16 @@ impl NativePolicy {
     ) -> PyResult<Self> {
         let p = py
             .detach(move || match (policy, motion) {
-                (None, None) if samples == 16 => humanflow::Policy::open_default(),
+                (None, None) if samples == 16 => humanflow_navigation::Policy::open_default(),
                 (p, m) => {
-                    let (dp, dm) = humanflow::api::DEFAULT_POLICY_FILES;
+                    let (dp, dm) = humanflow_navigation::DEFAULT_POLICY_FILES;
                     let pick = |f: Option<std::path::PathBuf>, d: &str| {
                         f.unwrap_or_else(|| humanflow::api::shipped_file(d))
                     };
-                    humanflow::Policy::open(pick(p, dp), pick(m, dm), samples)
+                    humanflow_navigation::Policy::open(pick(p, dp), pick(m, dm), samples)
                 }
             })
-            .map_err(to_py)?;
+            .map_err(nav_to_py)?;
         Ok(NativePolicy {
             inner: Mutex::new(p),
         })
@@ -419,7 +432,7 @@ impl NativePolicy {
         goal: [f64; 3],
         observed: PyReadonlyArrayDyn<'py, f32>,
     ) -> PyResult<Bound<'py, PyAny>> {
-        use humanflow::control::mav::NX;
+        use humanflow_navigation::mav::NX;
         let state: [f64; NX] = state
             .try_into()
             .map_err(|s: Vec<f64>| bad("state", format!("{} values, expected {NX}", s.len())))?;
@@ -444,14 +457,14 @@ impl NativePolicy {
         let plan = py
             .detach(|| {
                 let mut p = self.inner.lock().unwrap_or_else(|e| e.into_inner());
-                p.act(&humanflow::api::PolicyInput {
+                p.act(&humanflow_navigation::PolicyInput {
                     state,
                     goal,
                     observed: &held,
                     visible: &visible,
                 })
             })
-            .map_err(to_py)?;
+            .map_err(nav_to_py)?;
         let h = plan.controls.len();
         let flat: Vec<f64> = plan.controls.iter().flatten().copied().collect();
         (
@@ -469,7 +482,7 @@ impl NativePolicy {
 fn defaults() -> (f64, f64, usize, usize) {
     let f = Follow::default();
     let t = TrackerSettings::default();
-    (f.prior, f.sigma, t.history, humanflow::control::mav::NX)
+    (f.prior, f.sigma, t.history, humanflow_navigation::mav::NX)
 }
 
 #[pymodule]

@@ -3,7 +3,8 @@
 
 use std::sync::{Arc, OnceLock};
 
-use humanflow::reference::{self, Rng};
+use humanflow::reference;
+use humanflow::rng::Rng;
 use humanflow::{Gpu, Tensor};
 
 /// The test binary's GPU (the adapter the environment picks; lavapipe in CI). A machine without

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
-"""Write the malformed-input corpus of tests/corpus.rs (run from the repository root; the files
+"""Write the malformed-input corpus of tests/engine/corpus.rs (run from the repository root; the files
 are committed, this script says how each was made). Every file is small; the decompression
-bombs inflate past the 64 MiB input limit that tests/corpus.rs sets."""
+bombs inflate past the 64 MiB input limit that tests/engine/corpus.rs sets."""
 import gzip
 import io
 import os

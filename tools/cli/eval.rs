@@ -130,18 +130,19 @@ pub(crate) struct EvalArgs<'a> {
 /// Every clip on a random body of other proportions (`--bodies SEED`): clip `i` draws from
 /// `seed` and its index, so a clip keeps its body whatever else is evaluated.
 fn other_bodies(
-    clips: Vec<humanflow::motion::eval::EvalClip>,
+    clips: Vec<humanflow_lab::eval::EvalClip>,
     seed: u64,
-) -> CliResult<Vec<humanflow::motion::eval::EvalClip>> {
-    use humanflow::motion::body::{Body, BodyRanges};
-    use humanflow::motion::eval::EvalClip;
+) -> CliResult<Vec<humanflow_lab::eval::EvalClip>> {
+    use humanflow_lab::body::{Body, BodyRanges};
+    use humanflow_lab::eval::EvalClip;
     clips
         .into_iter()
         .enumerate()
         .map(|(i, c)| match c {
             EvalClip::Skeletal(clip) => {
-                let mut rng = humanflow::scene::synth::Rng::new(
+                let mut rng = humanflow::rng::Rng::salted(
                     seed ^ (i as u64 + 1).wrapping_mul(0xB0D1_E5B0_D1E5),
+                    humanflow_lab::synth::SALT,
                 );
                 let body = Body::draw(&BodyRanges::OTHER_PROPORTIONS, &mut rng);
                 Ok(EvalClip::Skeletal(body.apply(&clip)?))
@@ -156,13 +157,13 @@ fn other_bodies(
 }
 
 pub(crate) fn eval(a: EvalArgs) -> CliResult {
-    use humanflow::motion::baselines::Smoothed;
-    use humanflow::motion::eval::{
+    use humanflow_lab::baselines::Smoothed;
+    use humanflow_lab::eval::{
         baseline_methods, choose_smoothing, evaluate_in_scenes, markdown, EvalClip, EvalSettings,
         LeftOut, SmoothedMethod, WindowScene,
     };
-    use humanflow::motion::protocol::Protocol;
-    use humanflow::motion::split::Split;
+    use humanflow_lab::protocol::Protocol;
+    use humanflow_lab::split::Split;
     let EvalArgs {
         data,
         protocol,
@@ -311,10 +312,10 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
         }
     }
     let rooms = load_rooms(a.rooms)?;
-    let scene_settings = humanflow::scene::synth::SceneSettings::default();
+    let scene_settings = humanflow_lab::synth::SceneSettings::default();
     let scene_source = |ci: usize, start: usize, gt: &[humanflow::motion::window::Frame]| {
         use_scenes.then(|| {
-            let scene = humanflow::scene::synth::scene_around(
+            let scene = humanflow_lab::synth::scene_around(
                 gt,
                 &rooms,
                 &scene_settings,
@@ -443,7 +444,7 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
         "follow": a.follow,
         "bodies": a.bodies.map(|seed| serde_json::json!({
             "seed": seed,
-            "ranges": humanflow::motion::body::BodyRanges::OTHER_PROPORTIONS,
+            "ranges": humanflow_lab::body::BodyRanges::OTHER_PROPORTIONS,
         })),
         "weights": weights.map(provenance::weights),
         "mean_pose_from": match (weights, split_file) {

@@ -40,7 +40,7 @@ pub(crate) struct Args {
     /// Metres the planners (the MPCs and the policy's safety layer) keep beyond the 0.5 m
     /// collision distance from the human's body (0: plan to exactly the collision distance,
     /// where a moving hand grazes the MAV).
-    #[arg(long, default_value_t = humanflow::control::sim::SimSettings::default().body_buffer)]
+    #[arg(long, default_value_t = humanflow_navigation::sim::SimSettings::default().body_buffer)]
     pub(crate) body_buffer: f64,
     /// Steps (0.1 s) before an episode times out.
     #[arg(long, default_value_t = 150)]
@@ -92,7 +92,7 @@ pub(crate) struct Args {
     pub(crate) policy_check: String,
     /// The speed bound of the person's body points, m/s: the reachable-set check's and the
     /// `reachable` MPC's.
-    #[arg(long, default_value_t = humanflow::control::sim::SimSettings::default().human_speed)]
+    #[arg(long, default_value_t = humanflow_navigation::sim::SimSettings::default().human_speed)]
     pub(crate) human_speed: f64,
     /// Keep only episodes in which the person is in the way: drawn as usual (index 0, 1, …),
     /// each kept where the flight that ignores the person (DC-static with the scene only)
@@ -192,14 +192,14 @@ fn list_indices(indices: &[usize]) -> String {
 
 /// Run it.
 pub(crate) fn run(a: Args) -> CliResult {
-    use humanflow::control::episodes::{
+    use humanflow_navigation::episodes::{
         draw_episodes, draw_episodes_in_the_way, fly, EpisodeSettings, EpisodeSetup, PairedTime,
         Scenes, Summary,
     };
-    use humanflow::control::mav::{MavModel, MavParams};
-    use humanflow::control::planners::{DcBaseline, DcPlanner};
-    use humanflow::control::planners::{ForecastPlanner, HumanCheck, PolicyPlanner};
-    use humanflow::control::sim::{Planner, SimSettings};
+    use humanflow_navigation::mav::{MavModel, MavParams};
+    use humanflow_navigation::planners::{DcBaseline, DcPlanner};
+    use humanflow_navigation::planners::{ForecastPlanner, HumanCheck, PolicyPlanner};
+    use humanflow_navigation::sim::{Planner, SimSettings};
     if a.episodes == 0 {
         return Err("--episodes 0: a run of no episode measures nothing (≥ 1)".into());
     }
@@ -273,7 +273,7 @@ pub(crate) fn run(a: Args) -> CliResult {
     let (base, names) = match &a.split {
         Some(path) => (
             a.data.clone(),
-            humanflow::motion::split::Split::load(path)?.0.val,
+            humanflow_lab::split::Split::load(path)?.0.val,
         ),
         None => bvh_clips_under(&a.data)?,
     };
@@ -305,7 +305,7 @@ pub(crate) fn run(a: Args) -> CliResult {
     let scenes = match a.scenes.as_str() {
         "around" => Scenes::Around {
             rooms: &rooms,
-            settings: humanflow::scene::synth::SceneSettings {
+            settings: humanflow_lab::synth::SceneSettings {
                 p_room: a.p_room,
                 ..Default::default()
             },
@@ -625,12 +625,12 @@ pub(crate) fn run(a: Args) -> CliResult {
             continue;
         }
         for (setup, ep) in setups.iter().zip(episodes) {
-            let failed = ep.outcome != humanflow::control::sim::Outcome::GoalReached;
+            let failed = ep.outcome != humanflow_navigation::sim::Outcome::GoalReached;
             if !draw.wants(setup.index, indices[0], failed) {
                 continue;
             }
             let img =
-                humanflow::control::picture::episode_picture(setup, ep, full, model.params.dt)?;
+                humanflow_navigation::picture::episode_picture(setup, ep, full, model.params.dt)?;
             let png = a
                 .output
                 .join(format!("{stem}-{name}-episode{}.png", setup.index));
@@ -686,8 +686,8 @@ fn no_best_of(flag: &str, given: &str, what: &str, samples: &str) -> CliError {
 /// evenly taken) and the step length.
 fn write_episode_npz(
     path: &std::path::Path,
-    setup: &humanflow::control::episodes::EpisodeSetup,
-    ep: &humanflow::control::sim::Episode,
+    setup: &humanflow_navigation::episodes::EpisodeSetup,
+    ep: &humanflow_navigation::sim::Episode,
     dt: f64,
 ) -> CliResult {
     let steps = ep.path.len();

@@ -125,7 +125,7 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    // The docs' test (tests/docs.rs) checks every documented command's arguments this way,
+    // The docs' test (tests/cli/readme.rs) checks every documented command's arguments this way,
     // without running it.
     if std::env::var_os("HUMANFLOW_CHECK_ARGS").is_some() {
         println!("arguments parse");
@@ -321,7 +321,7 @@ fn points_near(points: &[[f64; 3]], path: &[[f64; 2]], reach: f64, most: usize) 
     close.into_iter().step_by(every).collect()
 }
 
-fn load_rooms(paths: &[std::path::PathBuf]) -> CliResult<Vec<humanflow::scene::synth::RoomScan>> {
+fn load_rooms(paths: &[std::path::PathBuf]) -> CliResult<Vec<humanflow_lab::synth::RoomScan>> {
     paths
         .iter()
         .map(|r| {
@@ -329,7 +329,7 @@ fn load_rooms(paths: &[std::path::PathBuf]) -> CliResult<Vec<humanflow::scene::s
             let name = r
                 .file_stem()
                 .map_or("room".into(), |s| s.to_string_lossy().into_owned());
-            humanflow::scene::synth::RoomScan::new(&name, &pts)
+            humanflow_lab::synth::RoomScan::new(&name, &pts)
                 .ok_or_else(|| format!("{}: fewer than 100 finite points", r.display()).into())
         })
         .collect()
@@ -358,8 +358,8 @@ fn load_motion_clips(
     fps: f64,
 ) -> Result<
     (
-        Vec<humanflow::motion::eval::EvalClip>,
-        Vec<humanflow::motion::eval::LeftOut>,
+        Vec<humanflow_lab::eval::EvalClip>,
+        Vec<humanflow_lab::eval::LeftOut>,
         usize,
     ),
     CliError,
@@ -385,7 +385,7 @@ fn load_clips(
     names: &[String],
 ) -> (
     Vec<humanflow::motion::clip::SkeletalClip>,
-    Vec<humanflow::motion::eval::LeftOut>,
+    Vec<humanflow_lab::eval::LeftOut>,
 ) {
     let map = humanflow::motion::skeleton::JointMap::bandai();
     let bar = progress::Progress::new(names.len() as u64, "loading clips");
@@ -394,7 +394,7 @@ fn load_clips(
     for n in names {
         match humanflow::motion::clip::SkeletalClip::load(data.join(n), &map) {
             Ok(c) => clips.push(c),
-            Err(e) => left.push(humanflow::motion::eval::LeftOut {
+            Err(e) => left.push(humanflow_lab::eval::LeftOut {
                 clip: n.clone(),
                 reason: e.to_string(),
             }),
@@ -412,8 +412,8 @@ fn load_eval_clips(
     names: &[String],
     fps: f64,
 ) -> (
-    Vec<humanflow::motion::eval::EvalClip>,
-    Vec<humanflow::motion::eval::LeftOut>,
+    Vec<humanflow_lab::eval::EvalClip>,
+    Vec<humanflow_lab::eval::LeftOut>,
 ) {
     let files: Vec<_> = names.iter().map(|n| (data.join(n), n.clone())).collect();
     load_eval_files(&files, fps)
@@ -425,8 +425,8 @@ fn load_eval_files(
     files: &[(std::path::PathBuf, String)],
     fps: f64,
 ) -> (
-    Vec<humanflow::motion::eval::EvalClip>,
-    Vec<humanflow::motion::eval::LeftOut>,
+    Vec<humanflow_lab::eval::EvalClip>,
+    Vec<humanflow_lab::eval::LeftOut>,
 ) {
     let map = humanflow::motion::skeleton::JointMap::bandai();
     let bar = progress::Progress::new(files.len() as u64, "loading clips");
@@ -437,9 +437,9 @@ fn load_eval_files(
                 if m.fps_assumed.is_some() {
                     assumed.push(name.clone());
                 }
-                clips.push(humanflow::motion::eval::EvalClip::from_input(m))
+                clips.push(humanflow_lab::eval::EvalClip::from_input(m))
             }
-            Err(e) => left.push(humanflow::motion::eval::LeftOut {
+            Err(e) => left.push(humanflow_lab::eval::LeftOut {
                 clip: name.clone(),
                 reason: e.to_string(),
             }),
@@ -500,9 +500,9 @@ fn checked_protocol(
     observed: usize,
     noise: f64,
     samples: usize,
-) -> CliResult<humanflow::motion::protocol::Protocol> {
+) -> CliResult<humanflow_lab::protocol::Protocol> {
     use humanflow::motion::window::WINDOW;
-    let p = humanflow::motion::protocol::Protocol::parse(protocol, observed)
+    let p = humanflow_lab::protocol::Protocol::parse(protocol, observed)
         .ok_or_else(|| format!("unknown protocol {protocol:?} (occ-l, occ-10, forecast)"))?;
     if protocol == "forecast" && !(1..WINDOW).contains(&observed) {
         return Err(format!(

@@ -70,8 +70,8 @@ const NEWER_DIGESTS: [&str; 2] = ["weights_content_sha256", "weights_latent_inpu
 
 /// Run it.
 pub(crate) fn run(a: Args) -> CliResult {
-    use humanflow::control::policy_data::{write_shard, PolicyDataGenerator};
     use humanflow::motion::window::WINDOW;
+    use humanflow_navigation::policy_data::{write_shard, PolicyDataGenerator};
     let (si, sn) = a
         .shard
         .split_once('/')
@@ -94,7 +94,7 @@ pub(crate) fn run(a: Args) -> CliResult {
     if a.items == 0 {
         return Err("--items 0: a run that writes no item is an error (≥ 1)".into());
     }
-    let (split, mean) = humanflow::motion::split::Split::load(&a.split)?;
+    let (split, mean) = humanflow_lab::split::Split::load(&a.split)?;
     let (clips, left) = load_clips(&a.data, &split.train);
     for l in &left {
         eprintln!("left out: {}: {}", l.clip, l.reason);
@@ -253,18 +253,18 @@ fn dagger(
     policy_file: &std::path::Path,
     (si, sn): (usize, usize),
     clips: &[humanflow::motion::clip::SkeletalClip],
-    rooms: &[humanflow::scene::synth::RoomScan],
+    rooms: &[humanflow_lab::synth::RoomScan],
     gpu: &Gpu,
     (motion_weights, motion_digests): (&humanflow::weights::Weights, &provenance::MotionDigests),
     model: &humanflow::HumanFlow,
 ) -> CliResult {
-    use humanflow::control::dagger::Dagger;
-    use humanflow::control::episodes::{draw_episodes, fly, EpisodeSettings, Scenes};
-    use humanflow::control::mav::{MavModel, MavParams};
-    use humanflow::control::planners::PolicyPlanner;
-    use humanflow::control::policy_data::write_shard;
-    use humanflow::control::sim::SimSettings;
-    use humanflow::motion::protocol::uniform;
+    use humanflow::rng::hashed_uniform as uniform;
+    use humanflow_navigation::dagger::Dagger;
+    use humanflow_navigation::episodes::{draw_episodes, fly, EpisodeSettings, Scenes};
+    use humanflow_navigation::mav::{MavModel, MavParams};
+    use humanflow_navigation::planners::PolicyPlanner;
+    use humanflow_navigation::policy_data::write_shard;
+    use humanflow_navigation::sim::SimSettings;
     let m = model.motion()?;
     let c = m.config().clone();
     let mean = m.mean_frame();

@@ -78,7 +78,7 @@ pub(crate) fn render(
     fps: f64,
     output: &std::path::Path,
 ) -> CliResult {
-    use humanflow::motion::eval::EvalClip;
+    use humanflow_lab::eval::EvalClip;
     let protocol_p = checked_protocol(protocol, observed, noise, samples)?;
     let map = humanflow::motion::skeleton::JointMap::bandai();
     let files = match clip {
@@ -96,7 +96,7 @@ pub(crate) fn render(
     };
     let mean: humanflow::motion::window::Frame = match weights.zip(wf.as_ref()) {
         Some((w, wf)) => weights_mean_pose(wf, w)?,
-        None => humanflow::motion::split::Split::load(split_file)?.1,
+        None => humanflow_lab::split::Split::load(split_file)?.1,
     };
     let weights_tag = weights
         .and_then(provenance::sha256_file)
@@ -124,24 +124,24 @@ pub(crate) fn render(
 /// The window to draw and how it is corrupted.
 struct RenderWindow<'a> {
     start: usize,
-    protocol: humanflow::motion::protocol::Protocol,
+    protocol: humanflow_lab::protocol::Protocol,
     noise: f64,
     seed: u64,
     mean: &'a humanflow::motion::window::Frame,
 }
 
 fn render_one(
-    c: &humanflow::motion::eval::EvalClip,
+    c: &humanflow_lab::eval::EvalClip,
     label: &str,
     w: RenderWindow,
     model: Option<&mut humanflow::tracking::TrackingMethod>,
     weights_tag: &str,
     output: &std::path::Path,
 ) -> CliResult {
-    use humanflow::motion::baselines::Baseline;
-    use humanflow::motion::eval::Method;
-    use humanflow::motion::render::{panel, strip, write_gif, Scene};
     use humanflow::motion::window::{build_observation, Frame, WINDOW};
+    use humanflow_lab::baselines::Baseline;
+    use humanflow_lab::eval::Method;
+    use humanflow_lab::render::{panel, strip, write_gif, Scene};
     let RenderWindow {
         start,
         protocol,
@@ -170,7 +170,7 @@ fn render_one(
     let observation = build_observation(obs, &visible, t_obs, mean)?;
     let with_model = model.is_some();
     let predicted: Vec<Vec<Frame>> = if let Some(m) = model {
-        m.predict(&humanflow::motion::eval::WindowInput {
+        m.predict(&humanflow_lab::eval::WindowInput {
             observed: obs,
             visible: &visible,
             t_obs,
@@ -206,9 +206,9 @@ fn render_one(
     std::fs::create_dir_all(output).map_err(|e| format!("{}: {e}", output.display()))?;
     let base = label;
     let tag = match protocol {
-        humanflow::motion::protocol::Protocol::OccL => "occ-l".to_string(),
-        humanflow::motion::protocol::Protocol::Occ10 => "occ-10".to_string(),
-        humanflow::motion::protocol::Protocol::Forecast { observed } => {
+        humanflow_lab::protocol::Protocol::OccL => "occ-l".to_string(),
+        humanflow_lab::protocol::Protocol::Occ10 => "occ-10".to_string(),
+        humanflow_lab::protocol::Protocol::Forecast { observed } => {
             format!("forecast{observed}")
         }
     };

@@ -55,7 +55,7 @@ pub(crate) fn split(
     fps: f64,
     hold_out_style: Option<&str>,
 ) -> CliResult {
-    use humanflow::motion::split::{find_clips, is_validation, mean_configuration, Split};
+    use humanflow_lab::split::{find_clips, is_validation, mean_configuration, Split};
     if !(1..=99).contains(&val_percent) {
         return Err(format!(
             "--val-percent {val_percent}: must be in 1..=99 (a split needs training clips for the mean pose, and validation clips)"

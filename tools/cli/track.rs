@@ -7,14 +7,14 @@ use std::path::PathBuf;
 
 use humanflow::motion::input::load_motion;
 use humanflow::motion::joints_file::write_npz;
-use humanflow::motion::render::{panel, strip, write_gif, Scene};
 use humanflow::motion::skeleton::{JointMap, J};
 use humanflow::motion::window::Frame;
 use humanflow::sampling::ddpm::TrackForecastPlan;
-use humanflow::scene::synth::{RoomScan, ScanPlacement, SceneSettings};
 use humanflow::tracking::{track, SceneScan, TrackSettings};
 use humanflow::Gpu;
 use humanflow::HumanFlow;
+use humanflow_lab::render::{panel, strip, write_gif, Scene};
+use humanflow_lab::synth::{RoomScan, ScanPlacement, SceneSettings};
 
 /// Arguments of `track`.
 #[derive(clap::Args)]

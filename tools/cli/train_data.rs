@@ -1,13 +1,13 @@
 //! `humanflow make-train-data`: the motion model's training material, written by the engine's
-//! own observation code (see `humanflow::training`).
+//! own observation code (see `humanflow_lab::training`).
 
 use crate::CliResult;
 
 use std::path::PathBuf;
 
-use humanflow::motion::split::Split;
-use humanflow::training::{write_dataset, TrainDataSettings};
 use humanflow::weights::config::SceneConfig;
+use humanflow_lab::split::Split;
+use humanflow_lab::training::{write_dataset, TrainDataSettings};
 
 /// Arguments of `make-train-data`.
 #[derive(clap::Args)]
@@ -76,8 +76,8 @@ pub struct Args {
 }
 
 /// The augmentation the flags ask for; errors name the flag.
-fn augment(a: &Args) -> Result<humanflow::motion::body::Augment, String> {
-    use humanflow::motion::body::Augment;
+fn augment(a: &Args) -> Result<humanflow_lab::body::Augment, String> {
+    use humanflow_lab::body::Augment;
     let base = if a.augment {
         Augment::TRAINING
     } else {

@@ -275,7 +275,7 @@ __all__ = ["HumanFlow", "path_width", "path_parts", "MotionEncoder", "MotionDeco
 def expected_tensors(cfg):
     """name → shape of every tensor a checkpoint of `cfg` holds (SPEC §8), derived from the
     reference modules themselves: their state dict, built on the meta device (nothing is
-    allocated). tests/export_tool.rs checks that the engine's own list agrees."""
+    allocated). tests/cli/export_tool.rs checks that the engine's own list agrees."""
     with torch.device("meta"):
         model = HumanFlow(cfg)
     return {k: list(v.shape) for k, v in model.state_dict().items()}

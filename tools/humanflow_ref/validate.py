@@ -1,7 +1,7 @@
 """The engine's config checks, on the Python side: what `Config::problems()` in
 engine/weights/config.rs refuses, with the same messages, so that the exporter never writes a
 file the engine would refuse. The size limits come from the one file both sides read,
-engine/weights/limits.json. tests/export_tool.rs feeds the same hostile configs to both sides
+engine/weights/limits.json. tests/cli/export_tool.rs feeds the same hostile configs to both sides
 and compares the messages.
 
     problems(config) -> list of messages (empty when the engine would accept the config)
@@ -249,7 +249,7 @@ def unknown_keys(c, reference):
 
 if __name__ == "__main__":
     # python tools/humanflow_ref/validate.py CONFIGS.json: a JSON list of configs in, the list of
-    # each one's problems out (what tests/export_tool.rs compares with the engine's).
+    # each one's problems out (what tests/cli/export_tool.rs compares with the engine's).
     # python tools/humanflow_ref/validate.py --default: the reference's default config (SPEC).
     import sys
     if sys.argv[1] == "--tensors":

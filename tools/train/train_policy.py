@@ -5,7 +5,7 @@
         --export weights/humanflow-policy.safetensors.gz
 
 Each item holds what the policy reads (z_noisy, z_S, the state: goal − position, velocity,
-pitch, roll; all in the policy frame of engine/control/policy_frame.rs) and the scenario MPC's
+pitch, roll; all in the policy frame of navigation/src/policy_frame.rs) and the scenario MPC's
 control sequences of its S scenarios. Every scenario's sequence is a sample of the expert's
 distribution (they share u₀): a step draws a batch of items and one scenario of each, and
 regresses the flow-matching velocity: y(1) the normalised sequence, y(0) ~ N(0, I),
@@ -215,7 +215,7 @@ def main(argv=None):
     ap.add_argument("--preset", default="paper", choices=list(presets()))
     ap.add_argument("--human-position", action="store_true",
                     help="this project's extension of SPEC §4: the state gains the vector from the MAV to the "
-                         "human and z_noisy is E_B of the canonical window (engine/control/policy_frame.rs)")
+                         "human and z_noisy is E_B of the canonical window (navigation/src/policy_frame.rs)")
     ap.add_argument("--past-joints", action="store_true",
                     help="the paper's 'past joints' ablation: the policy reads the observed joints in the policy "
                          "frame (make-policy-data's past_joints tensor, zero-padded) instead of E_B's latents")

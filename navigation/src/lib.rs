@@ -1,0 +1,30 @@
+//! # humanflow-navigation
+//!
+//! The MAV that flies among people on HumanFlow's latents (SPEC §5), on top of the `humanflow`
+//! engine:
+//!
+//! - [`mav`]: the linear MAV model with exact zero-order-hold discretisation.
+//! - [`mpc`]: the scenario MPC on Clarabel; [`esdf`]: the scene's signed distance field.
+//! - [`planners`]: the DC baselines (static, constant-velocity, reachable), the scenario MPC on
+//!   HumanFlow futures, and the learned policy with its safety layer; [`policy_frame`]: what
+//!   the policy sees.
+//! - [`Policy`]: the shipped policy and its safety layer, one call per control step.
+//! - [`sim`], [`episodes`]: the closed-loop simulator and the paper's episodes in scenes;
+//!   [`picture`]: flights as PNGs.
+//! - [`policy_data`], [`dagger`]: the expert's training data for the policy.
+
+pub mod dagger;
+pub mod episodes;
+pub mod error;
+pub mod esdf;
+pub mod mav;
+pub mod mpc;
+pub mod picture;
+pub mod planners;
+pub mod policy;
+pub mod policy_data;
+pub mod policy_frame;
+pub mod sim;
+
+pub use error::{Error, Result};
+pub use policy::{Policy, PolicyInput, DEFAULT_POLICY_FILES};
