@@ -11,4 +11,3 @@ mod export_tool;
 mod policy_data;
 mod python_package;
 mod readme;
-mod training;

@@ -237,8 +237,11 @@ def torchrun_part(binary, shards, out, split_path):
     for stage, extra in (("ae", []), ("diffusion", ["--train-decoder", "--export", engine_file])):
         r = subprocess.run(torchrun + ["--stage", stage, "--steps", "40"] + extra + common,
                            env=env, capture_output=True, text=True, timeout=900)
+        text = (r.stdout + r.stderr).strip()
+        # A failing rank's own traceback, not only torchrun's summary after it.
+        cause = text[text.find("Traceback"):][:2000] if "Traceback" in text else text[-1500:]
         check(f"torchrun: the {stage} stage runs on 2 ranks", r.returncode == 0 and "2 ranks" in r.stdout,
-              (r.stdout + r.stderr).strip()[-400:])
+              cause)
         if r.returncode != 0:
             return
         got = losses(run, stage)
