@@ -181,6 +181,9 @@ pub struct PolicyPlanner {
     /// With [`HumanCheck::Reachable`], the verified controls of the last verified plan not yet
     /// flown.
     committed: Vec<[f64; 3]>,
+    /// With [`PolicyPlanner::with_competing_mpc`], the MPC plans at every step and its plan
+    /// competes with the draws on cost.
+    mpc_competes: bool,
 }
 
 /// The clearances a safety layer keeps: from the human's body and from the scene, metres.
@@ -233,9 +236,10 @@ pub fn check_sample(
 }
 
 /// Roll `controls` out from `x` and measure it (see [`SampleCheck`]) against every place the
-/// human's body can reach ([`ReachableHuman::distance`] at the end of each step), and `clear`.
-/// A clear result is a verified plan: for every motion of the human in which no body point
-/// moves faster than the set's speed bound, the rollout keeps the clearances at every step.
+/// human's body can reach ([`ReachableHuman::distance`] at the end of each step within the
+/// set's [`ReachableHuman::horizon`]; the scene at every step), and `clear`. A clear result is
+/// a verified plan: for every motion of the human in which no body point moves faster than the
+/// set's speed bound, the rollout keeps the clearances at each of those steps.
 pub fn check_sample_reachable(
     model: &MavModel,
     x: &[f64],
@@ -247,7 +251,8 @@ pub fn check_sample_reachable(
 ) -> SampleCheck {
     let dt = model.params.dt;
     rollout_check(model, x, controls, goal, scene, clear, |i, p| {
-        Some(human.distance(p, (i + 1) as f64 * dt))
+        let t = (i + 1) as f64 * dt;
+        (t <= human.horizon + 1e-9).then(|| human.distance(p, t))
     })
 }
 
@@ -311,9 +316,19 @@ pub struct ReachableHuman {
     pub age: [f64; J],
     /// The speed bound, m/s.
     pub speed: f64,
+    /// How far ahead the set is checked, seconds ([`ReachableHuman::within`]; unbounded by
+    /// default): a rollout step later than this is not held to it.
+    pub horizon: f64,
 }
 
 impl ReachableHuman {
+    /// The same set, checked only over the next `seconds` (a plan verified against it is
+    /// verified for that long).
+    pub fn within(mut self, seconds: f64) -> Self {
+        self.horizon = seconds;
+        self
+    }
+
     /// The set from the frames observed so far, one every `dt` seconds (the last is now;
     /// a hidden joint holds its last seen place, as [`PlanInput::observed`] does) and which
     /// joints each frame saw. A joint seen in none of them counts as seen at the first frame;
@@ -329,7 +344,12 @@ impl ReachableHuman {
                 .unwrap_or(0);
             *a = (now - last_seen) as f64 * dt;
         }
-        Some(ReachableHuman { pose, age, speed })
+        Some(ReachableHuman {
+            pose,
+            age,
+            speed,
+            horizon: f64::INFINITY,
+        })
     }
 
     /// A lower bound on the distance from `p` to the body `t` seconds from now, over every
@@ -476,6 +496,7 @@ impl PolicyPlanner {
             mpc: None,
             check: HumanCheck::Reachable,
             committed: Vec::new(),
+            mpc_competes: false,
         })
     }
 
@@ -487,6 +508,18 @@ impl PolicyPlanner {
     /// other fallbacks remain. A no-op with one draw (no safety layer).
     pub fn with_mpc_fallback(mut self) -> Self {
         self.mpc = Some(DcPlanner::new(self.mpc_kind()));
+        self
+    }
+
+    /// The same planner with its MPC (see [`PolicyPlanner::with_mpc_fallback`], which this
+    /// implies) planning at every step, its plan a candidate beside the draws: the cheapest
+    /// candidate that passes the check is flown, so where the draws that pass lead away from
+    /// the goal, the MPC's plan towards it wins. A no-op with one draw.
+    pub fn with_competing_mpc(mut self) -> Self {
+        if self.mpc.is_none() {
+            self = self.with_mpc_fallback();
+        }
+        self.mpc_competes = true;
         self
     }
 
@@ -566,7 +599,9 @@ impl Planner for PolicyPlanner {
                     "checked on a constant-velocity human".to_string(),
                 ),
             };
-            let fallbacks = if self.mpc.is_some() {
+            let fallbacks = if self.mpc_competes {
+                format!("{mpc}competing at every step, brake or escape")
+            } else if self.mpc.is_some() {
                 format!("{mpc}brake or escape")
             } else {
                 "brake or escape".to_string()
@@ -622,12 +657,14 @@ impl Planner for PolicyPlanner {
             })
             .collect();
         let future = constant_velocity_future(input.observed, s.horizon);
+        let verify = s.verify_horizon.min(s.horizon);
         let reach = ReachableHuman::new(
             input.observed,
             input.visible,
             model.params.dt,
             s.human_speed,
-        );
+        )
+        .map(|r| r.within(verify as f64 * model.params.dt));
         let mut mpc_planned = false;
         let mut unverified = false;
         let chosen = match reach {
@@ -645,22 +682,35 @@ impl Planner for PolicyPlanner {
                         check_sample(model, &x, p, &future, input.goal, esdf, clear)
                     }
                 };
-                let mut checks: Vec<SampleCheck> = plans.iter().map(check).collect();
-                if !checks.iter().any(SampleCheck::is_clear) {
-                    // The fallbacks a safety layer keeps, where no draw is clear: the DC MPC
-                    // (with_mpc_fallback), a brake to a hover, or one of the escape manoeuvres
-                    // round or over the person.
+                // With a competing MPC, its plan is one more candidate from the start.
+                let mut competing = k;
+                if self.mpc_competes {
                     if let Some(dc) = &mut self.mpc {
                         mpc_planned = true;
                         if let Ok(plan) = dc.plan(input, model, s) {
                             plans.push(plan.controls);
+                            competing += 1;
+                        }
+                    }
+                }
+                let mut checks: Vec<SampleCheck> = plans.iter().map(check).collect();
+                if !checks.iter().any(SampleCheck::is_clear) {
+                    // The fallbacks a safety layer keeps, where no draw is clear: the DC MPC
+                    // (with_mpc_fallback, where it has not planned already), a brake to a
+                    // hover, or one of the escape manoeuvres round or over the person.
+                    if let Some(dc) = &mut self.mpc {
+                        if !mpc_planned {
+                            mpc_planned = true;
+                            if let Ok(plan) = dc.plan(input, model, s) {
+                                plans.push(plan.controls);
+                            }
                         }
                     }
                     plans.push(brake_sequence(model, &x, s.horizon));
                     for v in escape_velocities([x[0], x[1], x[2]], input.goal) {
                         plans.push(steer_sequence(model, &x, s.horizon, v));
                     }
-                    checks.extend(plans[k..].iter().map(check));
+                    checks.extend(plans[competing..].iter().map(check));
                 }
                 let verified = checks.iter().any(SampleCheck::is_clear);
                 if !verified && self.check == HumanCheck::Reachable && !self.committed.is_empty() {
@@ -681,10 +731,12 @@ impl Planner for PolicyPlanner {
                         unverified: false,
                     });
                 }
-                let chosen = select_sample(&checks, k).unwrap_or(0);
+                let chosen = select_sample(&checks, competing).unwrap_or(0);
                 self.committed.clear();
                 if verified && self.check == HumanCheck::Reachable {
-                    self.committed.extend_from_slice(&plans[chosen][1..]);
+                    // What is left of it within the verified horizon.
+                    let end = verify.min(plans[chosen].len()).max(1);
+                    self.committed.extend_from_slice(&plans[chosen][1..end]);
                 }
                 unverified = !verified;
                 chosen

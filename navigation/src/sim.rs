@@ -49,6 +49,10 @@ pub struct SimSettings {
     pub goal_radius: f64,
     /// Human speed bound for the reachable set, m/s.
     pub human_speed: f64,
+    /// Steps over which the sound safety layer verifies a plan against the reachable set (at
+    /// most `horizon`; the default is the whole horizon). Where nothing new verifies, it flies
+    /// on the verified part of its last plan, so this is also how long that can last.
+    pub verify_horizon: usize,
     /// Whether the human's own body hides joints from the MAV (a hidden joint keeps its last
     /// seen position in what the planner observes).
     pub occlusion: bool,
@@ -65,6 +69,7 @@ impl Default for SimSettings {
             max_steps: 150,
             goal_radius: 0.3,
             human_speed: 1.5,
+            verify_horizon: 20,
             occlusion: false,
         }
     }

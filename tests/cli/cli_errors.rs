@@ -122,6 +122,14 @@ fn bad_arguments_are_named_errors() {
             "--human-speed 0: m/s > 0",
         ),
         (
+            vec!["fly", "--verify-horizon", "0.05"],
+            "--verify-horizon 0.05: seconds, a multiple of the 0.1 s step from 0.1 to the 2 s horizon",
+        ),
+        (
+            vec!["fly", "--verify-horizon", "2.5"],
+            "--verify-horizon 2.5: seconds, a multiple of the 0.1 s step from 0.1 to the 2 s horizon",
+        ),
+        (
             vec![
                 "fly",
                 "--policy-samples",
@@ -129,7 +137,7 @@ fn bad_arguments_are_named_errors() {
                 "--policy-fallback",
                 "escape,brake",
             ],
-            "--policy-fallback \"escape,brake\": \"brake\" is not escape or mpc (each once)",
+            "--policy-fallback \"escape,brake\": \"brake\" is not escape, mpc, compete (each once)",
         ),
         (
             vec![

@@ -63,8 +63,12 @@ fn settings() -> SimSettings {
 }
 
 fn fly(planner: &mut dyn Planner, human: &[Joints]) -> Episode {
+    fly_with(planner, human, &settings())
+}
+
+fn fly_with(planner: &mut dyn Planner, human: &[Joints], s: &SimSettings) -> Episode {
     let model = MavModel::new(MavParams::default());
-    run_episode(planner, &model, human, None, None, START, GOAL, &settings()).unwrap()
+    run_episode(planner, &model, human, None, None, START, GOAL, s).unwrap()
 }
 
 /// Every body point of `pose` moved by at most `reach` (random directions and lengths, the
@@ -154,6 +158,10 @@ fn the_reachable_check_grows_with_the_horizon() {
     let b = check_sample_reachable(&model, &x, &hover, &fast, GOAL, None, clear);
     assert!(a.is_clear(), "{a:?}");
     assert!(!b.is_clear() && b.body < 0.7, "{b:?}");
+    // Verified over its first 0.8 s only, the same hover passes the fast bound: the person can
+    // reach 1.2 m by then, not 3 m.
+    let c = check_sample_reachable(&model, &x, &hover, &fast.within(0.8), GOAL, None, clear);
+    assert!(c.is_clear() && c.body > b.body, "{c:?}");
 }
 
 /// A person walking at 1 m/s towards the MAV's start beside its line (0.9 m to the side),
@@ -212,10 +220,14 @@ fn a_person_who_turns_on_the_mav_is_survived_only_by_a_sound_check() {
         caught,
         "the turning person never caught the constant-velocity MPC: not an adversary"
     );
-    let sound: [(&str, MakePlanner); 3] = [
+    let sound: [(&str, MakePlanner); 4] = [
         (
             "layer, reachable, escapes",
             Box::new(|| Box::new(layer(HumanCheck::Reachable, false))),
+        ),
+        (
+            "layer, reachable, competing MPC",
+            Box::new(|| Box::new(layer(HumanCheck::Reachable, false).with_competing_mpc())),
         ),
         (
             "layer, reachable, MPC fallback",
@@ -303,4 +315,26 @@ fn the_layer_goes_past_a_person_waving_in_the_way() {
     assert_eq!(ep.unverified_steps, 0);
     assert!(ep.min_distance >= s.margin + s.body_buffer - 1e-9);
     assert!(ep.time_to_goal.unwrap() < 0.5 * s.max_steps as f64 * 0.1);
+    // Verified over 1 s instead of 2, with the MPC's plan competing at every step: still
+    // every step verified and clear, and well before the time-out (here 3.61 s against 3.58 s:
+    // the lever pays on the card's episodes, not on a person standing on the line).
+    let short = SimSettings {
+        verify_horizon: 10,
+        ..settings()
+    };
+    let mut competing = layer(HumanCheck::Reachable, false).with_competing_mpc();
+    let quick = fly_with(&mut competing, &human, &short);
+    eprintln!(
+        "waving, 1 s verified, competing MPC: {:?} after {:?} s, closest {:.3} m, {} fallback and {} unverified of {} steps",
+        quick.outcome,
+        quick.time_to_goal,
+        quick.min_distance,
+        quick.fallback_steps,
+        quick.unverified_steps,
+        quick.planning_seconds.len()
+    );
+    assert_eq!(quick.outcome, Outcome::GoalReached, "{:?}", quick.collision);
+    assert_eq!(quick.unverified_steps, 0);
+    assert!(quick.min_distance >= s.margin + s.body_buffer - 1e-9);
+    assert!(quick.time_to_goal.unwrap() < 0.5 * s.max_steps as f64 * 0.1);
 }

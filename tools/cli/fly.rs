@@ -81,7 +81,9 @@ pub(crate) struct Args {
     pub(crate) policy_samples: String,
     /// The fallbacks of the best-of-K rows, comma-separated, one row each: `mpc` (the DC MPC
     /// on the human the check uses, the reachable set or the constant-velocity person, then a
-    /// brake to hover or an escape manoeuvre), `escape` (the brake and escapes alone).
+    /// brake to hover or an escape manoeuvre), `escape` (the brake and escapes alone),
+    /// `compete` (as `mpc`, the MPC planning at every step and its plan competing with the
+    /// draws on cost).
     #[arg(long, default_value = "mpc")]
     pub(crate) policy_fallback: String,
     /// What the best-of-K rows check candidates against, comma-separated, one row each:
@@ -94,6 +96,12 @@ pub(crate) struct Args {
     /// `reachable` MPC's.
     #[arg(long, default_value_t = humanflow_navigation::sim::SimSettings::default().human_speed)]
     pub(crate) human_speed: f64,
+    /// Seconds over which the `reachable` check verifies a candidate (a multiple of 0.1 s, at
+    /// most the 2 s horizon): a plan is flown only where it keeps clear of every place the
+    /// person can reach within that time, and where nothing new passes, the layer flies on the
+    /// verified part of its last plan.
+    #[arg(long, default_value_t = 2.0)]
+    pub(crate) verify_horizon: f64,
     /// Keep only episodes in which the person is in the way: drawn as usual (index 0, 1, …),
     /// each kept where the flight that ignores the person (DC-static with the scene only)
     /// would pass within the planners' clearance (0.5 m + --body-buffer) of them, until
@@ -231,7 +239,11 @@ pub(crate) fn run(a: Args) -> CliResult {
         }
     }
     let best_of = policy_samples.iter().any(|&k| k > 1);
-    let policy_fallback = choices("--policy-fallback", &a.policy_fallback, &["escape", "mpc"])?;
+    let policy_fallback = choices(
+        "--policy-fallback",
+        &a.policy_fallback,
+        &["escape", "mpc", "compete"],
+    )?;
     if policy_fallback != ["mpc"] && !best_of {
         return Err(no_best_of(
             "--policy-fallback",
@@ -251,6 +263,23 @@ pub(crate) fn run(a: Args) -> CliResult {
     }
     if !(a.human_speed.is_finite() && a.human_speed > 0.0) {
         return Err(format!("--human-speed {}: m/s > 0", a.human_speed).into());
+    }
+    let (horizon, dt) = (
+        SimSettings::default().horizon,
+        humanflow_navigation::mav::MavParams::default().dt,
+    );
+    let verify_steps = (a.verify_horizon / dt).round();
+    if !(a.verify_horizon.is_finite()
+        && verify_steps >= 1.0
+        && verify_steps <= horizon as f64
+        && (verify_steps * dt - a.verify_horizon).abs() < 1e-9)
+    {
+        return Err(format!(
+            "--verify-horizon {}: seconds, a multiple of the {dt} s step from {dt} to the {} s horizon",
+            a.verify_horizon,
+            horizon as f64 * dt
+        )
+        .into());
     }
     if !(0.0..=1.0).contains(&a.p_room) {
         return Err(format!("--p-room {}: a probability is in 0..=1", a.p_room).into());
@@ -317,6 +346,7 @@ pub(crate) fn run(a: Args) -> CliResult {
         body_buffer: a.body_buffer,
         occlusion: a.occlusion,
         human_speed: a.human_speed,
+        verify_horizon: verify_steps as usize,
         ..SimSettings::default()
     };
     let settings = EpisodeSettings {
@@ -368,13 +398,13 @@ pub(crate) fn run(a: Args) -> CliResult {
         .flatten()
         .map(|w| provenance::MotionDigests::of(&a.weights, w));
     // One row per planner, and per policy file and draw count for `policy`.
-    // (label, planner, policy file, draws, MPC fallback, check)
+    // (label, planner, policy file, draws, fallback: "escape", "mpc" or "compete", check)
     type Run<'a> = (
         String,
         &'a str,
         Option<&'a std::path::PathBuf>,
         usize,
-        bool,
+        &'a str,
         HumanCheck,
     );
     let mut runs: Vec<Run> = Vec::new();
@@ -388,16 +418,15 @@ pub(crate) fn run(a: Args) -> CliResult {
                         format!("policy{}", i + 1)
                     };
                     if k == 1 {
-                        runs.push((label, kind, Some(f), k, false, HumanCheck::Reachable));
+                        runs.push((label, kind, Some(f), k, "escape", HumanCheck::Reachable));
                         continue;
                     }
                     label += &format!("-best{k}");
-                    for fb in &policy_fallback {
-                        let mpc = *fb == "mpc";
-                        let label = if mpc {
-                            format!("{label}-mpc")
-                        } else {
-                            label.clone()
+                    for &fb in &policy_fallback {
+                        let label = match fb {
+                            "mpc" => format!("{label}-mpc"),
+                            "compete" => format!("{label}-compete"),
+                            _ => label.clone(),
                         };
                         for chk in &policy_check {
                             let (label, check) = if *chk == "cv" {
@@ -405,7 +434,7 @@ pub(crate) fn run(a: Args) -> CliResult {
                             } else {
                                 (label.clone(), HumanCheck::Reachable)
                             };
-                            runs.push((label, kind, Some(f), k, mpc, check));
+                            runs.push((label, kind, Some(f), k, fb, check));
                         }
                     }
                 }
@@ -416,14 +445,14 @@ pub(crate) fn run(a: Args) -> CliResult {
                 kind,
                 None,
                 1,
-                false,
+                "escape",
                 HumanCheck::Reachable,
             ));
         }
     }
     let mut rows = Vec::new();
     let mut flown = Vec::new();
-    for (name, kind, policy_file, draws, mpc_fallback, check) in &runs {
+    for (name, kind, policy_file, draws, fallback, check) in &runs {
         let mut p: Box<dyn Planner> = match *kind {
             "dc-static" => Box::new(DcPlanner::new(DcBaseline::Static)),
             "dc-cv" => Box::new(DcPlanner::new(DcBaseline::ConstantVelocity)),
@@ -469,10 +498,10 @@ pub(crate) fn run(a: Args) -> CliResult {
                     *draws,
                 )?
                 .with_check(*check);
-                Box::new(if *mpc_fallback {
-                    planner.with_mpc_fallback()
-                } else {
-                    planner
+                Box::new(match *fallback {
+                    "mpc" => planner.with_mpc_fallback(),
+                    "compete" => planner.with_competing_mpc(),
+                    _ => planner,
                 })
             }
         };
@@ -569,6 +598,9 @@ pub(crate) fn run(a: Args) -> CliResult {
     }
     if a.human_speed != SimSettings::default().human_speed {
         stem += &format!("-v{}", a.human_speed);
+    }
+    if sim.verify_horizon != SimSettings::default().verify_horizon {
+        stem += &format!("-vh{}", a.verify_horizon);
     }
     let json = serde_json::json!({
         "command": provenance::command(),
