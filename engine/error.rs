@@ -131,3 +131,28 @@ impl From<crate::motion::joints_file::JointsFileError> for Error {
         Error::Motion(e.into())
     }
 }
+
+/// For a crate above the engine whose error type has an `Engine(humanflow::Error)` variant:
+/// `From` for each of the engine's own error types, through [`Error`](enum@Error), so that `?` on any engine
+/// call converts. The list of those types lives here, beside the conversions into [`Error`](enum@Error).
+#[macro_export]
+macro_rules! engine_error_conversions {
+    ($target:ty) => {
+        $crate::engine_error_conversions!(
+            $target:
+            $crate::motion::clip::MotionError,
+            $crate::motion::bvh::BvhError,
+            $crate::motion::window::WindowError,
+            $crate::motion::joints_file::JointsFileError,
+            $crate::scene::pcd::PcdError,
+            $crate::scene::mesh::MeshError
+        );
+    };
+    ($target:ty: $($t:ty),*) => {$(
+        impl From<$t> for $target {
+            fn from(e: $t) -> Self {
+                Self::Engine(e.into())
+            }
+        }
+    )*};
+}

@@ -37,22 +37,5 @@ pub enum Error {
     },
 }
 
-/// The engine's own error types convert here through [`humanflow::Error`].
-macro_rules! through_engine {
-    ($($t:ty),* $(,)?) => {$(
-        impl From<$t> for Error {
-            fn from(e: $t) -> Self {
-                Error::Engine(e.into())
-            }
-        }
-    )*};
-}
-
-through_engine!(
-    humanflow::motion::clip::MotionError,
-    humanflow::motion::bvh::BvhError,
-    humanflow::motion::window::WindowError,
-    humanflow::motion::joints_file::JointsFileError,
-    humanflow::scene::pcd::PcdError,
-    humanflow::scene::mesh::MeshError,
-);
+// The engine's own error types convert here through `humanflow::Error`.
+humanflow::engine_error_conversions!(Error);
