@@ -291,6 +291,16 @@ fn rollout_check(
     c
 }
 
+/// The person as one step's check mode sees them (one a step, on the stack, so the variants'
+/// sizes do not matter).
+#[allow(clippy::large_enum_variant)]
+enum CheckedHuman {
+    /// [`HumanCheck::Reachable`]: the forward-reachable set.
+    Reachable(ReachableHuman),
+    /// [`HumanCheck::ConstantVelocity`]: the last pose moving on, one pose per step.
+    ConstantVelocity(Vec<Joints>),
+}
+
 /// What a safety layer checks a candidate control sequence against.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub enum HumanCheck {
@@ -656,30 +666,36 @@ impl Planner for PolicyPlanner {
                     .collect()
             })
             .collect();
-        let future = constant_velocity_future(input.observed, s.horizon);
         let verify = s.verify_horizon.min(s.horizon);
-        let reach = ReachableHuman::new(
-            input.observed,
-            input.visible,
-            model.params.dt,
-            s.human_speed,
-        )
-        .map(|r| r.within(verify as f64 * model.params.dt));
+        // The person a candidate is checked against, as the check mode needs it (None: no
+        // person seen yet).
+        let human = match self.check {
+            HumanCheck::Reachable => ReachableHuman::new(
+                input.observed,
+                input.visible,
+                model.params.dt,
+                s.human_speed,
+            )
+            .map(|r| CheckedHuman::Reachable(r.within(verify as f64 * model.params.dt))),
+            HumanCheck::ConstantVelocity => {
+                let future = constant_velocity_future(input.observed, s.horizon);
+                (!future.is_empty()).then_some(CheckedHuman::ConstantVelocity(future))
+            }
+        };
         let mut mpc_planned = false;
-        let mut unverified = false;
-        let chosen = match reach {
-            Some(reach) if k > 1 && !future.is_empty() => {
+        let plan = match human {
+            Some(human) if k > 1 => {
                 let clear = Clearances {
                     body: s.margin + s.body_buffer,
                     scene: s.scene_margin + s.scene_buffer,
                 };
                 let esdf = input.scene.map(|sc| &sc.esdf);
-                let check = |p: &Vec<[f64; 3]>| match self.check {
-                    HumanCheck::Reachable => {
-                        check_sample_reachable(model, &x, p, &reach, input.goal, esdf, clear)
+                let check = |p: &Vec<[f64; 3]>| match &human {
+                    CheckedHuman::Reachable(reach) => {
+                        check_sample_reachable(model, &x, p, reach, input.goal, esdf, clear)
                     }
-                    HumanCheck::ConstantVelocity => {
-                        check_sample(model, &x, p, &future, input.goal, esdf, clear)
+                    CheckedHuman::ConstantVelocity(future) => {
+                        check_sample(model, &x, p, future, input.goal, esdf, clear)
                     }
                 };
                 // With a competing MPC, its plan is one more candidate from the start.
@@ -719,29 +735,34 @@ impl Planner for PolicyPlanner {
                     // which holds the human's motion since.
                     let controls = self.committed.clone();
                     self.committed.remove(0);
-                    if !mpc_planned {
-                        if let Some(dc) = &mut self.mpc {
-                            dc.reset();
-                        }
-                    }
-                    return Ok(Plan {
+                    Plan {
                         controls,
-                        seconds: t0.elapsed().as_secs_f64(),
+                        seconds: 0.0,
                         fallback: true,
                         unverified: false,
-                    });
+                    }
+                } else {
+                    let chosen = select_sample(&checks, competing).unwrap_or(0);
+                    self.committed.clear();
+                    if verified && self.check == HumanCheck::Reachable {
+                        // What is left of it within the verified horizon.
+                        let end = verify.min(plans[chosen].len()).max(1);
+                        self.committed.extend_from_slice(&plans[chosen][1..end]);
+                    }
+                    Plan {
+                        fallback: chosen >= k,
+                        controls: plans.swap_remove(chosen),
+                        seconds: 0.0,
+                        unverified: !verified,
+                    }
                 }
-                let chosen = select_sample(&checks, competing).unwrap_or(0);
-                self.committed.clear();
-                if verified && self.check == HumanCheck::Reachable {
-                    // What is left of it within the verified horizon.
-                    let end = verify.min(plans[chosen].len()).max(1);
-                    self.committed.extend_from_slice(&plans[chosen][1..end]);
-                }
-                unverified = !verified;
-                chosen
             }
-            _ => 0,
+            _ => Plan {
+                fallback: false,
+                controls: plans.swap_remove(0),
+                seconds: 0.0,
+                unverified: false,
+            },
         };
         if !mpc_planned {
             // The MPC's warm start is its previous step's plan, so it lasts only while it plans
@@ -751,10 +772,8 @@ impl Planner for PolicyPlanner {
             }
         }
         Ok(Plan {
-            fallback: chosen >= k,
-            controls: plans.swap_remove(chosen),
             seconds: t0.elapsed().as_secs_f64(),
-            unverified,
+            ..plan
         })
     }
 }
