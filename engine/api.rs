@@ -121,6 +121,12 @@ impl Model {
         })
     }
 
+    /// How its output follows the joints it sees unless a call says otherwise: the weights
+    /// file's own (`motion.follow`), else [`Follow::default`]. Errors on a policy-only file.
+    pub fn follow(&self) -> Result<Follow> {
+        Ok(self.model.motion()?.config().follow_default())
+    }
+
     /// The weights file it was opened from.
     pub fn path(&self) -> &Path {
         &self.path
@@ -234,9 +240,9 @@ impl<'a> TrackCall<'a> {
     }
 
     /// How the output follows the joints it sees ([`Follow`]; [`Follow::OFF`] for the model's
-    /// output as it is).
+    /// output as it is; by default the weights file's own).
     pub fn follow(mut self, follow: Follow) -> Self {
-        self.settings.follow = follow;
+        self.settings.follow = Some(follow);
         self
     }
 

@@ -30,8 +30,9 @@ pub struct TrackerSettings {
     pub samples: usize,
     /// Seed of frame 0's sampler (frame k uses seed + k).
     pub seed: u64,
-    /// How the output follows the joints it sees ([`Follow`]).
-    pub follow: Follow,
+    /// How the output follows the joints it sees ([`Follow`]; None: the weights file's own,
+    /// [`crate::weights::config::MotionConfig::follow_default`]).
+    pub follow: Option<Follow>,
 }
 
 impl Default for TrackerSettings {
@@ -41,7 +42,7 @@ impl Default for TrackerSettings {
             history: 24,
             samples: 10,
             seed: 0,
-            follow: Follow::default(),
+            follow: None,
         }
     }
 }
@@ -71,6 +72,7 @@ pub struct Tracker<'g> {
     gpu: GpuRef<'g>,
     plan: TrackForecastPlan,
     settings: TrackerSettings,
+    follow: Follow,
     mean_pose: Frame,
     scene_cfg: crate::weights::config::SceneConfig,
     unknown: Vec<f32>,
@@ -114,7 +116,12 @@ impl<'g> Tracker<'g> {
     }
 
     fn with_gpu(gpu: GpuRef<'g>, model: &MotionModel, settings: TrackerSettings) -> Result<Self> {
-        settings.follow.check().map_err(|problem| Error::Input {
+        let mut settings = settings;
+        let follow = settings
+            .follow
+            .unwrap_or_else(|| model.config().follow_default());
+        settings.follow = Some(follow);
+        follow.check().map_err(|problem| Error::Input {
             call: "Tracker::new".into(),
             problem,
         })?;
@@ -135,6 +142,7 @@ impl<'g> Tracker<'g> {
             gpu,
             plan,
             settings,
+            follow,
             mean_pose: model.mean_frame(),
             unknown: vec![c.scene_encoder.values.unknown; c.scene_encoder.grid.iter().product()],
             scene_cfg: c.scene_encoder.clone(),
@@ -214,9 +222,7 @@ impl<'g> Tracker<'g> {
             &grid,
             self.settings.seed.wrapping_add(frame),
         )?;
-        self.settings
-            .follow
-            .apply(&mut out, self.settings.samples, &obs)?;
+        self.follow.apply(&mut out, self.settings.samples, &obs)?;
         let samples = obs.transform.motions_to_world(&out, self.settings.samples);
         let (current, current_spread) = mean_and_spread(&samples, observed - 1);
         let (forecast, forecast_spread) = (observed..WINDOW)

@@ -37,8 +37,9 @@ pub struct TrackSettings {
     pub observed: Option<usize>,
     /// Seed of the sampler (window k uses seed + k).
     pub seed: u64,
-    /// How the output follows the joints it sees ([`Follow`]).
-    pub follow: Follow,
+    /// How the output follows the joints it sees ([`Follow`]; None: the weights file's own,
+    /// [`crate::weights::config::MotionConfig::follow_default`]).
+    pub follow: Option<Follow>,
 }
 
 impl Default for TrackSettings {
@@ -48,7 +49,7 @@ impl Default for TrackSettings {
             forecast: 0,
             observed: None,
             seed: 0,
-            follow: Follow::default(),
+            follow: None,
         }
     }
 }
@@ -94,7 +95,10 @@ pub fn track(
     if joints.is_empty() {
         return Err(input("no frames".into()));
     }
-    settings.follow.check().map_err(&input)?;
+    let follow = settings
+        .follow
+        .unwrap_or_else(|| model.config().follow_default());
+    follow.check().map_err(&input)?;
     if settings.stride == 0 || settings.stride > WINDOW {
         return Err(input(format!(
             "stride {} must be in 1..={WINDOW}",
@@ -182,7 +186,7 @@ pub fn track(
             &grid,
             settings.seed.wrapping_add(wi as u64),
         )?;
-        settings.follow.apply(&mut out, s_count, &obs)?;
+        follow.apply(&mut out, s_count, &obs)?;
         used.push(start);
         for k in 0..WINDOW {
             let w = (k.min(WINDOW - 1 - k) + 1) as f64;
@@ -267,7 +271,8 @@ pub struct TrackingMethod {
 }
 
 impl TrackingMethod {
-    /// Plan for `model` on `gpu`; window i runs with seed `first_seed + i + 1`.
+    /// Plan for `model` on `gpu`; window i runs with seed `first_seed + i + 1`; following the
+    /// observation as the weights file says ([`crate::weights::config::MotionConfig::follow_default`]).
     pub fn new(gpu: Gpu, model: &MotionModel, samples: usize, first_seed: u64) -> Result<Self> {
         let c = model.config();
         let plan = TrackForecastPlan::new(&gpu, model, samples)?;
@@ -279,7 +284,7 @@ impl TrackingMethod {
             use_scene: true,
             samples,
             seed: first_seed,
-            follow: Follow::default(),
+            follow: c.follow_default(),
         })
     }
 
@@ -329,16 +334,43 @@ impl TrackingMethod {
         obs: &crate::motion::window::Observation,
         scan: Option<([f64; 3], &[[f64; 3]])>,
     ) -> Result<Vec<Vec<Frame>>> {
+        let follow = self.follow;
+        Ok(self
+            .forecast_each(obs, scan, &[follow])?
+            .pop()
+            .expect("one following, one result"))
+    }
+
+    /// As [`Self::forecast`], for each following of `follows` from one run of the model (the
+    /// same seed and samples): the follow sweep of `eval --follow-prior A,B,…`.
+    pub fn forecast_each(
+        &mut self,
+        obs: &crate::motion::window::Observation,
+        scan: Option<([f64; 3], &[[f64; 3]])>,
+        follows: &[Follow],
+    ) -> Result<Vec<Vec<Vec<Frame>>>> {
+        for f in follows {
+            f.check().map_err(|problem| crate::Error::Input {
+                call: "TrackingMethod::forecast_each".into(),
+                problem,
+            })?;
+        }
         let grid = match (scan, self.use_scene) {
             (Some(s), true) => human_centric_grid(&self.scene_cfg, &obs.transform, &[s])
                 .encode(&self.scene_cfg.values),
             _ => self.unknown.clone(),
         };
         self.seed += 1;
-        let mut out = self
+        let raw = self
             .plan
             .run(&self.gpu, &obs.encoder_input(), &grid, self.seed)?;
-        self.follow.apply(&mut out, self.samples, obs)?;
-        Ok(obs.transform.motions_to_world(&out, self.samples))
+        follows
+            .iter()
+            .map(|f| {
+                let mut out = raw.clone();
+                f.apply(&mut out, self.samples, obs)?;
+                Ok(obs.transform.motions_to_world(&out, self.samples))
+            })
+            .collect()
     }
 }

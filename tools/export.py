@@ -272,6 +272,12 @@ def main(argv=None):
                     help="config entries (this project's keys, weights/config.schema.json) laid over the "
                          "checkpoint's config, or over SPEC's defaults when the config is inferred from "
                          "the tensor shapes (another training code's checkpoint)")
+    ap.add_argument("--follow-prior", type=float, metavar="METRES",
+                    help="the model's own following (config motion.follow.prior): its prior error on a visible "
+                         "joint, chosen on validation with `humanflow eval --follow-prior A,B,...`; the engine's "
+                         "commands use it unless told otherwise (absent: the engine's 0.02)")
+    ap.add_argument("--follow-sigma", type=float, default=1.5, metavar="FRAMES",
+                    help="with --follow-prior: the width of the residual's smoothing (motion.follow.sigma)")
     ap.add_argument("--dtype", choices=["f32", "f16"], default="f32",
                     help="storage of the engine file's tensors (f16 halves it; the engine computes in f32). "
                          "The golden file is then written from the f16-rounded weights")
@@ -300,6 +306,15 @@ def main(argv=None):
         return 2
     for n in notes:
         print(f"note: {n}", file=sys.stderr)
+    if args.follow_prior is not None:
+        if "motion" not in config:
+            print("error: --follow-prior: the checkpoint has no motion model", file=sys.stderr)
+            return 2
+        config["motion"]["follow"] = {"prior": args.follow_prior, "sigma": args.follow_sigma}
+        bad = validate.problems(config)
+        if bad:
+            print(f"error: --follow-prior / --follow-sigma: {'; '.join(bad)}", file=sys.stderr)
+            return 2
     dtype = {"f32": torch.float32, "f16": torch.float16}[args.dtype]
     if args.dtype == "f16":
         big = [k for k, v in state.items() if v.abs().max().item() > 65504]

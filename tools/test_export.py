@@ -10,6 +10,7 @@
    status 2, every problem named, and no file written.
 4. The paper-size checkpoint, regenerated from its seed, exports to the committed engine file.
 5. A fresh golden file of the small model is written to OUT_DIR for the engine to verify.
+6. --follow-prior writes the model's own following (motion.follow) and refuses one out of range.
 """
 
 import json
@@ -199,6 +200,19 @@ def main(out):
         dst.write(src.read())
     ok, why = same_engine_files(os.path.join(out, "paper.safetensors"), committed)
     check(ok, f"paper-size checkpoint (regenerated from its seed) → committed engine file {why}")
+
+    # The model's own following (motion.follow), written by --follow-prior; refused out of range.
+    fpath_out = os.path.join(out, "small-follow.safetensors")
+    r = run_export(small_ckpt, "-o", fpath_out, "--follow-prior", "0.04", "--follow-sigma", "2")
+    check(r.returncode == 0, f"--follow-prior 0.04 exits 0 ({r.stderr.strip()[-300:]})")
+    if r.returncode == 0:
+        cfg = json.loads(safe_open(fpath_out, "pt").metadata()["config"])
+        check(cfg["motion"].get("follow") == {"prior": 0.04, "sigma": 2.0},
+              f"--follow-prior writes motion.follow ({cfg['motion'].get('follow')})")
+    r = run_export(small_ckpt, "-o", os.path.join(out, "small-follow-bad.safetensors"), "--follow-prior", "3")
+    check(r.returncode == 2 and "motion.follow.prior = 3 is outside 0..=1" in r.stderr
+          and not os.path.exists(os.path.join(out, "small-follow-bad.safetensors")),
+          f"--follow-prior 3 is refused, naming the key ({r.stderr.strip()[-200:]})")
 
     print(f"{len(failures)} failed")
     return 1 if failures else 0

@@ -16,14 +16,21 @@
 //! than 4 visible triples in the window are left alone.
 //!
 //! Without noise the weight is near 1 and the output keeps the joints it sees; under heavy noise
-//! it is small and the model's estimate stands. The defaults were chosen on training material
-//! (weights card).
+//! it is small and the model's estimate stands.
+//!
+//! σ_m belongs to a model, not to the engine: a weights file carries its own in its config
+//! (`motion.follow`, chosen on validation by `eval --follow-prior A,B,…` and written by
+//! `tools/export.py --follow-prior`), and every command and the API use it unless told
+//! otherwise. A file without one gets [`Follow::default`].
 
 use super::skeleton::J;
 use super::window::Observation;
 
-/// How the output follows the observation.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+/// How the output follows the observation. A weights file may carry its own
+/// (`motion.follow` of its config, [`crate::weights::config::MotionConfig::follow_default`]);
+/// [`Follow::default`] is the setting for files without one.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Follow {
     /// The model's prior error σ_m on a visible joint, metres (0 turns following off).
     pub prior: f64,
@@ -32,6 +39,8 @@ pub struct Follow {
 }
 
 impl Default for Follow {
+    /// σ_m 0.02 m, σ 1.5 frames: chosen for the first default weights on training material;
+    /// the setting of a file whose config has no `motion.follow`.
     fn default() -> Self {
         Follow {
             prior: 0.02,

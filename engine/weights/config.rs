@@ -4,6 +4,7 @@
 
 use serde::{Deserialize, Deserializer};
 
+use crate::motion::follow::Follow;
 use crate::ops::Activation;
 
 /// A value the config names by a string, with its typed meaning: the one table of names per
@@ -292,6 +293,11 @@ pub struct MotionConfig {
     /// The trajectory path (absent: none).
     #[serde(default)]
     pub path: Option<PathConfig>,
+    /// How the output follows the joints it sees, as measured for this model on validation
+    /// (this project's decision; absent: [`Follow::default`], the setting chosen for the first
+    /// default weights). Commands and the API use it unless told otherwise.
+    #[serde(default)]
+    pub follow: Option<Follow>,
     /// E.
     pub encoder: EncoderConfig,
     /// E_B.
@@ -307,6 +313,11 @@ pub struct MotionConfig {
 }
 
 impl MotionConfig {
+    /// The model's own following ([`Self::follow`], else [`Follow::default`]).
+    pub fn follow_default(&self) -> Follow {
+        self.follow.unwrap_or_default()
+    }
+
     /// The path's latent features per token (0 without a path).
     pub fn path_dim(&self) -> usize {
         self.path.as_ref().map_or(0, |p| p.latent_dim)
@@ -563,6 +574,16 @@ impl Config {
             bound(&mut p, "motion.latent_tokens", m.latent_tokens, 1, window);
             if let Some(path) = &m.path {
                 bound(&mut p, "motion.path.latent_dim", path.latent_dim, 1, width);
+            }
+            if let Some(f) = &m.follow {
+                for (key, v, hi) in [
+                    ("motion.follow.prior", f.prior, 1.0),
+                    ("motion.follow.sigma", f.sigma, m.window as f64),
+                ] {
+                    if !(v.is_finite() && (0.0..=hi).contains(&v)) {
+                        p.push(format!("{key} = {v} is outside 0..={hi}"));
+                    }
+                }
             }
             for (name, e) in [
                 ("motion.encoder", &m.encoder),

@@ -317,7 +317,8 @@ pub enum HumanCheck {
 }
 
 /// Where the human's body can be t seconds from now, if no point of it moves faster than
-/// `speed`: each joint within `speed` × (t + its age) of where it was last seen.
+/// `speed`: each joint within `speed` × (t + its age) of where it was last seen, and (with
+/// [`ReachableHuman::through_bones`]) within the bones' lengths of a joint seen more recently.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReachableHuman {
     /// Each joint where it was last seen (world frame, metres).
@@ -329,6 +330,12 @@ pub struct ReachableHuman {
     /// How far ahead the set is checked, seconds ([`ReachableHuman::within`]; unbounded by
     /// default): a rollout step later than this is not held to it.
     pub horizon: f64,
+    /// Each bone's length (joint j to its parent; None for the pelvis and for a bone never
+    /// seen with both ends in one frame): the longest seen.
+    pub bones: [Option<f64>; J],
+    /// The joint each joint's reach is measured from (itself, or through the bones a joint
+    /// seen more recently) and how far beyond `speed` × t it reaches from there.
+    pub anchor: [(usize, f64); J],
 }
 
 impl ReachableHuman {
@@ -343,35 +350,78 @@ impl ReachableHuman {
     /// a hidden joint holds its last seen place, as [`PlanInput::observed`] does) and which
     /// joints each frame saw. A joint seen in none of them counts as seen at the first frame;
     /// frames past the end of `visible` count as seeing every joint. None without a frame.
+    /// Each joint reaches `speed` × (t + age) from where it was last seen; see
+    /// [`ReachableHuman::through_bones`] for the tighter set.
     pub fn new(observed: &[Joints], visible: &[[bool; J]], dt: f64, speed: f64) -> Option<Self> {
         let pose = *observed.last()?;
         let now = observed.len() - 1;
+        let seen = |k: usize, j: usize| visible.get(k).is_none_or(|v| v[j]);
         let mut age = [0.0; J];
         for (j, a) in age.iter_mut().enumerate() {
-            let last_seen = (0..=now)
-                .rev()
-                .find(|&k| visible.get(k).is_none_or(|v| v[j]))
-                .unwrap_or(0);
+            let last_seen = (0..=now).rev().find(|&k| seen(k, j)).unwrap_or(0);
             *a = (now - last_seen) as f64 * dt;
+        }
+        let mut bones = [None; J];
+        for (j, &parent) in SMPL_PARENTS.iter().enumerate().skip(1) {
+            let parent = parent as usize;
+            bones[j] = (0..=now)
+                .filter(|&k| seen(k, j) && seen(k, parent))
+                .map(|k| dist(observed[k][j], observed[k][parent]))
+                .max_by(f64::total_cmp);
         }
         Some(ReachableHuman {
             pose,
             age,
             speed,
             horizon: f64::INFINITY,
+            bones,
+            anchor: std::array::from_fn(|j| (j, speed * age[j])),
         })
     }
 
+    /// The tighter set, still sound if the bones are rigid (a joint centre keeps its distance
+    /// to its parent's, as a skeleton's do): a joint lies within the bones' lengths of any
+    /// other joint, so a hidden joint can be no farther from where a more recently seen joint
+    /// was than that joint's reach plus the bones between them. Each joint takes the anchor
+    /// (itself or another joint, through bones of known length) whose reach plus bones is
+    /// least. Without it, a joint hidden for a while reaches `speed` × its age however near a
+    /// seen neighbour is.
+    pub fn through_bones(mut self) -> Self {
+        let mut anchor: [(usize, f64); J] = std::array::from_fn(|j| (j, self.speed * self.age[j]));
+        // Shortest paths over the skeleton's tree (21 bones): relax every bone both ways
+        // until nothing changes (at most J rounds).
+        for _ in 0..J {
+            let mut changed = false;
+            for (j, &parent) in SMPL_PARENTS.iter().enumerate().skip(1) {
+                let Some(len) = self.bones[j] else { continue };
+                let p = parent as usize;
+                for (a, b) in [(j, p), (p, j)] {
+                    if anchor[b].1 + len < anchor[a].1 - 1e-12 {
+                        anchor[a] = (anchor[b].0, anchor[b].1 + len);
+                        changed = true;
+                    }
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
+        self.anchor = anchor;
+        self
+    }
+
     /// A lower bound on the distance from `p` to the body `t` seconds from now, over every
-    /// motion within the bound: the distance to each bone (each joint to its parent) where it
-    /// was last seen, less how far its farther-reaching end can have gone since. Every point
-    /// of a bone lies between its ends, so it moves no faster than they do.
+    /// motion within the bound: the distance to each bone (each joint to its parent) between
+    /// its ends' anchors, less the farther reach of the two. Every point of a bone lies between
+    /// its ends, and with each end within its reach of its anchor, the point is within the
+    /// larger reach of the segment between the anchors (a convex combination of the ends).
     pub fn distance(&self, p: [f64; 3], t: f64) -> f64 {
-        let reach = |j: usize| self.speed * (t + self.age[j]);
-        let mut best = dist(p, self.pose[PELVIS]) - reach(PELVIS);
+        let centre = |j: usize| self.pose[self.anchor[j].0];
+        let reach = |j: usize| self.speed * t + self.anchor[j].1;
+        let mut best = dist(p, centre(PELVIS)) - reach(PELVIS);
         for (j, &parent) in SMPL_PARENTS.iter().enumerate().skip(1) {
             let parent = parent as usize;
-            let c = closest_on_segment(p, self.pose[j], self.pose[parent]);
+            let c = closest_on_segment(p, centre(j), centre(parent));
             best = best.min(dist(p, c) - reach(j).max(reach(parent)));
         }
         best
@@ -676,6 +726,13 @@ impl Planner for PolicyPlanner {
                 model.params.dt,
                 s.human_speed,
             )
+            .map(|r| {
+                if s.reach_through_bones {
+                    r.through_bones()
+                } else {
+                    r
+                }
+            })
             .map(|r| CheckedHuman::Reachable(r.within(verify as f64 * model.params.dt))),
             HumanCheck::ConstantVelocity => {
                 let future = constant_velocity_future(input.observed, s.horizon);

@@ -53,6 +53,11 @@ pub struct SimSettings {
     /// most `horizon`; the default is the whole horizon). Where nothing new verifies, it flies
     /// on the verified part of its last plan, so this is also how long that can last.
     pub verify_horizon: usize,
+    /// Whether the sound safety layer's reachable set also bounds a joint through its bones
+    /// ([`crate::planners::ReachableHuman::through_bones`]: within the lengths of the bones
+    /// between it and a joint seen more recently, of that joint's reach), which tightens it
+    /// around joints the body hides. It adds an assumption to the promise: rigid bones.
+    pub reach_through_bones: bool,
     /// Whether the human's own body hides joints from the MAV (a hidden joint keeps its last
     /// seen position in what the planner observes).
     pub occlusion: bool,
@@ -70,6 +75,7 @@ impl Default for SimSettings {
             goal_radius: 0.3,
             human_speed: 1.5,
             verify_horizon: 20,
+            reach_through_bones: false,
             occlusion: false,
         }
     }

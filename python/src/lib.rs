@@ -163,8 +163,21 @@ fn rows_array<'py>(py: Python<'py>, rows: &[[f64; J]]) -> PyResult<Bound<'py, Py
         .into_any())
 }
 
-fn follow_of(prior: f64, sigma: f64) -> Follow {
-    Follow { prior, sigma }
+/// The following asked for: None where neither value is given (the weights file's own), else
+/// each value given over the file's own.
+fn follow_of(
+    model: &humanflow::Model,
+    prior: Option<f64>,
+    sigma: Option<f64>,
+) -> PyResult<Option<Follow>> {
+    if prior.is_none() && sigma.is_none() {
+        return Ok(None);
+    }
+    let own = model.follow().map_err(to_py)?;
+    Ok(Some(Follow {
+        prior: prior.unwrap_or(own.prior),
+        sigma: sigma.unwrap_or(own.sigma),
+    }))
 }
 
 /// A motion model on its adapter (`humanflow.Model` wraps it).
@@ -187,6 +200,13 @@ impl NativeModel {
         self.inner.gpu().adapter_name().to_string()
     }
 
+    /// The weights file's own following: (prior metres, sigma frames).
+    #[getter]
+    fn follow(&self) -> PyResult<(f64, f64)> {
+        let f = self.inner.follow().map_err(to_py)?;
+        Ok((f.prior, f.sigma))
+    }
+
     /// Track: returns (samples [S,T,22,3], mean [T,22,3], spread [T,22], observed [T,22],
     /// windows).
     #[allow(clippy::too_many_arguments)]
@@ -203,9 +223,10 @@ impl NativeModel {
         seed: u64,
         observed: Option<usize>,
         stride: usize,
-        follow_prior: f64,
-        follow_sigma: f64,
+        follow_prior: Option<f64>,
+        follow_sigma: Option<f64>,
     ) -> PyResult<Bound<'py, PyAny>> {
+        let follow = follow_of(&self.inner, follow_prior, follow_sigma)?;
         let (frames, visible) = joints_of("joints", &joints)?;
         let (frames, visible) = resampled(frames, visible, fps)?;
         let scene = match scene {
@@ -224,8 +245,10 @@ impl NativeModel {
                     .samples(samples)
                     .forecast(forecast)
                     .seed(seed)
-                    .stride(stride)
-                    .follow(follow_of(follow_prior, follow_sigma));
+                    .stride(stride);
+                if let Some(f) = follow {
+                    call = call.follow(f);
+                }
                 if let Some(n) = observed {
                     call = call.observed(n);
                 }
@@ -305,9 +328,10 @@ impl NativeTracker {
         history: usize,
         samples: usize,
         seed: u64,
-        follow_prior: f64,
-        follow_sigma: f64,
+        follow_prior: Option<f64>,
+        follow_sigma: Option<f64>,
     ) -> PyResult<Self> {
+        let follow = follow_of(&model.inner, follow_prior, follow_sigma)?;
         let m = model.inner.clone();
         let t = py
             .detach(move || {
@@ -318,7 +342,7 @@ impl NativeTracker {
                         history,
                         samples,
                         seed,
-                        follow: follow_of(follow_prior, follow_sigma),
+                        follow,
                     },
                 )
             })
@@ -479,10 +503,9 @@ impl NativePolicy {
 
 /// Defaults the Python layer shows in its signatures.
 #[pyfunction]
-fn defaults() -> (f64, f64, usize, usize) {
-    let f = Follow::default();
+fn defaults() -> (usize, usize) {
     let t = TrackerSettings::default();
-    (f.prior, f.sigma, t.history, humanflow_navigation::mav::NX)
+    (t.history, humanflow_navigation::mav::NX)
 }
 
 #[pymodule]

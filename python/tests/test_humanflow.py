@@ -59,6 +59,21 @@ def test_track_equals_the_cli(small):
     assert not np.array_equal(other.samples, py.samples)
 
 
+def test_the_weights_files_following_is_the_default(small):
+    """`Model.follow` is the file's own following, what `track` uses unless told otherwise; a
+    value given replaces only itself, and following off changes the result."""
+    prior, sigma = small.follow
+    assert prior > 0 and sigma >= 0
+    joints, fps = bundled_clip()
+    base = small.track(joints, samples=1, fps=fps)
+    same = small.track(joints, samples=1, fps=fps, follow_prior=prior, follow_sigma=sigma)
+    np.testing.assert_array_equal(base.mean, same.mean)
+    only_prior = small.track(joints, samples=1, fps=fps, follow_prior=prior)
+    np.testing.assert_array_equal(base.mean, only_prior.mean)
+    off = small.track(joints, samples=1, fps=fps, follow_prior=0.0)
+    assert np.abs(off.mean - base.mean).max() > 1e-4
+
+
 def test_a_view_is_copied_not_refused(small):
     joints, fps = bundled_clip()
     wide = np.zeros((joints.shape[0], 22, 6), np.float32)

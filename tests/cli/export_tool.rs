@@ -81,6 +81,10 @@ fn exporter_and_engine_refuse_the_same_configs_with_the_same_words() {
             c["motion"]["latent_dim"] = 80.into();
         },
         |c| c["motion"]["path"] = serde_json::json!({"latent_dim": 1_000_000}),
+        // The model's own following: a prior beyond a metre, a negative or too-wide smoothing.
+        |c| c["motion"]["follow"] = serde_json::json!({"prior": 2.0, "sigma": 1.5}),
+        |c| c["motion"]["follow"] = serde_json::json!({"prior": 0.04, "sigma": -1.0}),
+        |c| c["motion"]["follow"] = serde_json::json!({"prior": 0.04, "sigma": 100.0}),
     ];
     let configs: Vec<serde_json::Value> = edits
         .iter()
@@ -151,6 +155,7 @@ fn schema_paths(s: &serde_json::Value, at: &str, out: &mut Vec<String>, objects:
                 "policy.human_position",
                 "policy.conditioning",
                 "motion.path",
+                "motion.follow",
             ]
             .iter()
             .any(|o| p == *o || p.starts_with(&format!("{o}.")))
@@ -208,6 +213,20 @@ fn the_published_config_schema_matches_the_engine_and_the_exporter() {
     let mut c = rust_cfg.clone();
     c["motion"]["path"] = serde_json::json!({"latent_dim": 8});
     assert_eq!(parse(&c).unwrap().motion.unwrap().path_dim(), 8);
+    let mut c = rust_cfg.clone();
+    assert_eq!(
+        parse(&c).unwrap().motion.unwrap().follow_default(),
+        humanflow::motion::follow::Follow::default()
+    );
+    c["motion"]["follow"] = serde_json::json!({"prior": 0.04, "sigma": 1.5});
+    let m = parse(&c).unwrap().motion.unwrap();
+    assert_eq!(
+        (m.follow_default().prior, m.follow_default().sigma),
+        (0.04, 1.5)
+    );
+    c["motion"]["follow"] = serde_json::json!({"prior": 0.04});
+    let e = parse(&c).unwrap_err().to_string();
+    assert!(e.contains("missing field `sigma`"), "{e}");
     let mut c = rust_cfg.clone();
     c["motion"]["path"] = serde_json::json!({"latent_dim": 8, "width": 8});
     let e = parse(&c).unwrap_err().to_string();

@@ -81,7 +81,10 @@ fn each_push_is_the_offline_window_ending_at_it() {
         let mut out = reference
             .run(gpu(), &obs.encoder_input(), &unknown, 40 + k as u64)
             .unwrap();
-        settings.follow.apply(&mut out, 3, &obs).unwrap();
+        m.config()
+            .follow_default()
+            .apply(&mut out, 3, &obs)
+            .unwrap();
         let want = obs.transform.motions_to_world(&out, 3);
         let mut worst = 0.0f64;
         for (s, w) in e.samples.iter().zip(&want) {

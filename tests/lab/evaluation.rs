@@ -326,3 +326,85 @@ fn render_draws_truth_observation_and_prediction() {
     assert!(bytes.starts_with(b"GIF89a") && bytes.len() > 1000);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `eval --follow-prior A,B,…`: the rows of a follow sweep share one run of the model per
+/// window, and each row's table is the one a separate model row with that following gives
+/// (same seeds); a row called before the first on a window is a named error.
+#[test]
+fn a_follow_sweep_equals_one_model_row_per_following() {
+    use humanflow::motion::follow::Follow;
+    use humanflow::tracking::TrackingMethod;
+    use humanflow_lab::eval::{follow_rows, Method};
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let clip = SkeletalClip::load(
+        root.join("examples/data/dataset-2_walk-turn-left_normal_022.bvh.gz"),
+        &JointMap::bandai(),
+    )
+    .unwrap();
+    let weights = "tests/fixtures/small/model.safetensors";
+    let method = || {
+        let gpu = humanflow::Gpu::new().unwrap();
+        let model = common::shipped(&gpu, weights);
+        TrackingMethod::new(gpu, model.motion().unwrap(), 2, 0).unwrap()
+    };
+    let follows = [
+        Follow::OFF,
+        Follow::default(),
+        Follow {
+            prior: 0.05,
+            sigma: 0.0,
+        },
+    ];
+    let settings = EvalSettings {
+        protocol: Protocol::Occ10,
+        noise: 0.0,
+        seed: 3,
+        stride: 4,
+        near_obstacles: None,
+    };
+    let clips = [EvalClip::from(clip)];
+    let mean = [[0.0; 3]; J];
+    let mut separate: Vec<Box<dyn Method>> = follows
+        .iter()
+        .map(|&f| Box::new(method().with_follow(f).unwrap()) as Box<dyn Method>)
+        .collect();
+    let mut sweep: Vec<Box<dyn Method>> = follow_rows(method(), &follows)
+        .into_iter()
+        .map(|r| Box::new(r) as Box<dyn Method>)
+        .collect();
+    assert!(
+        sweep[2].name().contains("following σm 0.05 m"),
+        "{}",
+        sweep[2].name()
+    );
+    assert!(
+        sweep[0].name().contains("not following"),
+        "{}",
+        sweep[0].name()
+    );
+    let (a, _) = evaluate(&clips, &settings, &mean, &mut separate, |_| {}).unwrap();
+    let (b, _) = evaluate(&clips, &settings, &mean, &mut sweep, |_| {}).unwrap();
+    let metrics = |r: &humanflow_lab::eval::MethodResult| {
+        let mut v = serde_json::to_value(r).unwrap();
+        let o = v.as_object_mut().unwrap();
+        o.remove("runtime_ms");
+        o.remove("method");
+        v
+    };
+    assert!(a[0].windows >= 3, "{} windows", a[0].windows);
+    for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+        assert_eq!(metrics(x), metrics(y), "following {:?}", follows[i]);
+    }
+    // The followings differ (else the test could not tell the rows apart).
+    assert_ne!(metrics(&a[0]), metrics(&a[1]));
+    // Out of order: the second row alone on a window.
+    let mut out_of_order: Vec<Box<dyn Method>> = follow_rows(method(), &follows)
+        .into_iter()
+        .skip(1)
+        .map(|r| Box::new(r) as Box<dyn Method>)
+        .collect();
+    let e = evaluate(&clips, &settings, &mean, &mut out_of_order, |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("before row 0"), "{e}");
+}

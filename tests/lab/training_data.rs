@@ -401,10 +401,10 @@ fn tracking_covers_every_frame_and_maps_back_to_the_world() {
     });
     assert!(e.contains("observed 0 frames"), "{e}");
     let e = refused(TrackSettings {
-        follow: humanflow::motion::follow::Follow {
+        follow: Some(humanflow::motion::follow::Follow {
             prior: -0.1,
             sigma: 1.5,
-        },
+        }),
         ..settings
     });
     assert!(e.contains("follow prior -0.1"), "{e}");

@@ -137,6 +137,106 @@ fn the_reachable_set_bounds_every_motion_within_the_speed() {
     assert!(tightest.is_finite());
 }
 
+/// The set through the bones: a left arm hidden for 3 s (elbow, wrist) with its shoulder seen
+/// now. For random rigid motions (each bone turned about its parent, the whole body moved)
+/// within the speed bound of every joint's own reach, the true distance is never below the
+/// tighter bound; the bound is tighter than the joints-only one near the hidden arm, and the
+/// same where everything is seen.
+#[test]
+fn the_reachable_set_through_the_bones_bounds_every_rigid_motion() {
+    use humanflow::motion::skeleton::SMPL_PARENTS;
+    let mut rng = common::rng("reachable-bones");
+    let pose = pose_at(0.0, 0.0);
+    let (elbow, wrist) = (18, 20);
+    let mut visible = vec![[true; 22]; 31];
+    for v in visible.iter_mut().skip(1) {
+        v[elbow] = false;
+        v[wrist] = false;
+    }
+    let observed = vec![pose; 31];
+    let joints = ReachableHuman::new(&observed, &visible, 0.1, 1.5).unwrap();
+    let bones = joints.clone().through_bones();
+    assert!((joints.age[wrist] - 3.0).abs() < 1e-9);
+    // The wrist is anchored at the shoulder (seen now), through the upper and lower arm.
+    let shoulder = SMPL_PARENTS[elbow] as usize;
+    let arm = bones.bones[elbow].unwrap() + bones.bones[wrist].unwrap();
+    assert_eq!(bones.anchor[wrist].0, shoulder);
+    assert!(
+        (bones.anchor[wrist].1 - arm).abs() < 1e-9,
+        "{:?}",
+        bones.anchor[wrist]
+    );
+    let rot = |v: [f64; 3], axis: [f64; 3], a: f64| {
+        // Rodrigues: v turned by a about the unit axis.
+        let (c, s) = (a.cos(), a.sin());
+        let d = axis[0] * v[0] + axis[1] * v[1] + axis[2] * v[2];
+        let x = [
+            axis[1] * v[2] - axis[2] * v[1],
+            axis[2] * v[0] - axis[0] * v[2],
+            axis[0] * v[1] - axis[1] * v[0],
+        ];
+        [0, 1, 2].map(|i| v[i] * c + x[i] * s + axis[i] * d * (1.0 - c))
+    };
+    let (mut tried, mut kept, mut tighter) = (0, 0, 0);
+    while kept < 3000 {
+        tried += 1;
+        assert!(tried < 200_000, "too few rigid motions within the bound");
+        let t = 0.1 * (1 + tried % 20) as f64;
+        let shift = [0, 1, 2].map(|_| u(&mut rng, -1.0, 1.0) * 0.5 * bones.speed * t);
+        let mut moved = pose;
+        moved[0] = [0, 1, 2].map(|i| pose[0][i] + shift[i]);
+        for j in 1..22 {
+            let p = SMPL_PARENTS[j] as usize;
+            let axis = {
+                let a = [0, 1, 2].map(|_| u(&mut rng, -1.0, 1.0));
+                let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt().max(1e-9);
+                a.map(|x| x / n)
+            };
+            // The hidden arm may swing far (it had 3 s); the rest a little.
+            let amp = if j == elbow || j == wrist { 2.5 } else { 0.25 };
+            let bone = [0, 1, 2].map(|i| pose[j][i] - pose[p][i]);
+            let turned = rot(bone, axis, u(&mut rng, -amp, amp));
+            moved[j] = [0, 1, 2].map(|i| moved[p][i] + turned[i]);
+        }
+        // Within every joint's own reach (the motions the joints-only set covers).
+        let ok = (0..22).all(|j| {
+            let d = [0, 1, 2].map(|i| moved[j][i] - pose[j][i]);
+            (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() <= joints.speed * (t + joints.age[j])
+        });
+        if !ok {
+            continue;
+        }
+        kept += 1;
+        let p = [
+            u(&mut rng, -2.5, 2.5),
+            u(&mut rng, -2.5, 2.5),
+            u(&mut rng, 0.0, 2.2),
+        ];
+        let (b, j) = (bones.distance(p, t), joints.distance(p, t));
+        let truth = body_distance(p, &moved);
+        assert!(
+            truth >= b - 1e-9,
+            "try {tried}: true distance {truth} below the bound {b}"
+        );
+        assert!(
+            b >= j - 1e-9,
+            "through the bones is never looser: {b} < {j}"
+        );
+        tighter += usize::from(b > j + 0.1);
+    }
+    assert!(
+        tighter > 100,
+        "only {tighter} of {kept} draws tighter by 0.1 m"
+    );
+    // Everything seen: the two sets are the same.
+    let fresh = ReachableHuman::new(&observed, &[], 0.1, 1.5).unwrap();
+    let p = [1.3, 0.2, 1.1];
+    assert_eq!(
+        fresh.distance(p, 0.7),
+        fresh.clone().through_bones().distance(p, 0.7)
+    );
+}
+
 /// A rollout checked against the reachable set needs the clearance plus the distance the
 /// person can cover by each step: a hover about 2.3 m from a standing person passes at 0.5 m/s,
 /// not at 1.5 m/s over 2 s.

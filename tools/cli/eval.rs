@@ -65,12 +65,16 @@ pub(crate) struct Args {
     #[arg(long)]
     pub(crate) bodies: Option<u64>,
     /// How closely the model's output follows the joints it sees: its prior error on a visible
-    /// joint in metres (0: the model's output as it is; see `track --follow-prior`).
-    #[arg(long, default_value_t = humanflow::motion::follow::Follow::default().prior)]
-    pub(crate) follow_prior: f64,
+    /// joint in metres (0: the model's output as it is; see `track --follow-prior`). Default:
+    /// the weights file's own (`motion.follow`), else 0.02. A list (`0.02,0.03,0.04`) gives a
+    /// row per value from one run of the model per window: the sweep that chooses a file's
+    /// `motion.follow` on validation (`tools/export.py --follow-prior`).
+    #[arg(long, value_delimiter = ',')]
+    pub(crate) follow_prior: Vec<f64>,
     /// Width (frames) of the smoothing of the residual to the observation when following it.
-    #[arg(long, default_value_t = humanflow::motion::follow::Follow::default().sigma)]
-    pub(crate) follow_sigma: f64,
+    /// Default: the weights file's own, else 1.5.
+    #[arg(long)]
+    pub(crate) follow_sigma: Option<f64>,
     /// Also run the model without following the observation (its output as it is): the
     /// follow ablation.
     #[arg(long)]
@@ -97,10 +101,8 @@ pub(crate) fn run(a: Args) -> CliResult {
         scene_ablation: a.scene_ablation,
         smooth_sigma: a.smooth_sigma,
         bodies: a.bodies,
-        follow: humanflow::motion::follow::Follow {
-            prior: a.follow_prior,
-            sigma: a.follow_sigma,
-        },
+        follow_prior: &a.follow_prior,
+        follow_sigma: a.follow_sigma,
         follow_ablation: a.follow_ablation,
     })
 }
@@ -123,7 +125,8 @@ pub(crate) struct EvalArgs<'a> {
     pub(crate) scene_ablation: bool,
     pub(crate) smooth_sigma: Option<f64>,
     pub(crate) bodies: Option<u64>,
-    pub(crate) follow: humanflow::motion::follow::Follow,
+    pub(crate) follow_prior: &'a [f64],
+    pub(crate) follow_sigma: Option<f64>,
     pub(crate) follow_ablation: bool,
 }
 
@@ -293,21 +296,53 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
         }));
     }
     let mut adapter = None;
+    // How the model's rows follow the observation: the file's own unless the flags say.
+    let mut follows = Vec::new();
+    let mut follow_from = None;
     if let Some(wf) = &wf {
-        let mm = model_method(wf, samples, 0)?.with_follow(a.follow)?;
+        let mm = model_method(wf, samples, 0)?;
+        let own = mm.follow();
+        let sigma = a.follow_sigma.unwrap_or(own.sigma);
+        follows = if a.follow_prior.is_empty() {
+            vec![humanflow::motion::follow::Follow {
+                prior: own.prior,
+                sigma,
+            }]
+        } else {
+            a.follow_prior
+                .iter()
+                .map(|&prior| humanflow::motion::follow::Follow { prior, sigma })
+                .collect()
+        };
+        for f in &follows {
+            f.check()
+                .map_err(|e| format!("--follow-prior / --follow-sigma: {e}"))?;
+        }
+        follow_from = Some(if a.follow_prior.is_empty() && a.follow_sigma.is_none() {
+            match wf.config().motion.as_ref().and_then(|m| m.follow) {
+                Some(_) => "the weights file (motion.follow)",
+                None => "the engine's default (the weights file has no motion.follow)",
+            }
+        } else {
+            crate::track::FOLLOW_OF_FLAGS
+        });
         adapter = Some(mm.gpu().adapter_name().to_string());
-        methods.push(Box::new(mm));
+        let mut rows = follows.clone();
+        if a.follow_ablation && !rows.iter().any(|f| f.is_off()) {
+            rows.push(humanflow::motion::follow::Follow::OFF);
+        }
+        if rows.len() == 1 {
+            methods.push(Box::new(mm.with_follow(rows[0])?));
+        } else {
+            for row in humanflow_lab::eval::follow_rows(mm, &rows) {
+                methods.push(Box::new(row));
+            }
+        }
         if a.scene_ablation {
             methods.push(Box::new(
                 model_method(wf, samples, 0)?
-                    .with_follow(a.follow)?
+                    .with_follow(follows[0])?
                     .without_scene(),
-            ));
-        }
-        if a.follow_ablation && !a.follow.is_off() {
-            methods.push(Box::new(
-                model_method(wf, samples, 0)?
-                    .with_follow(humanflow::motion::follow::Follow::OFF)?,
             ));
         }
     }
@@ -411,8 +446,9 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
         format!("{:02x}{:02x}{:02x}{:02x}", h[0], h[1], h[2], h[3])
     };
     let mut bodies_tag = a.bodies.map_or(String::new(), |b| format!("-bodies{b}"));
-    if a.follow != humanflow::motion::follow::Follow::default() {
-        bodies_tag += &format!("-follow{}x{}", a.follow.prior, a.follow.sigma);
+    if follow_from == Some(crate::track::FOLLOW_OF_FLAGS) {
+        let priors: Vec<String> = follows.iter().map(|f| f.prior.to_string()).collect();
+        bodies_tag += &format!("-follow{}x{}", priors.join("+"), follows[0].sigma);
     }
     if a.follow_ablation {
         bodies_tag += "-followablation";
@@ -430,7 +466,6 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
         "samples": samples,
         "data": data.display().to_string(),
         "split": split_file.map(|f| serde_json::json!({"path": f.display().to_string(), "sha256": provenance::sha256_file(f)})),
-        "mean_pose_from": if weights.is_some() { "weights" } else { "split" },
         "scenes": a.scenes,
         "rooms": a.rooms.iter().map(|r| r.display().to_string()).collect::<Vec<_>>(),
         "near_obstacles": a.near_obstacles,
@@ -441,7 +476,9 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
             (None, None) => "the width chosen on the shipped split (no --split)",
         },
         "fps_of_joint_arrays_without_a_rate": a.fps,
-        "follow": a.follow,
+        "follow": follows,
+        "follow_from": follow_from,
+        "follow_ablation": a.follow_ablation,
         "bodies": a.bodies.map(|seed| serde_json::json!({
             "seed": seed,
             "ranges": humanflow_lab::body::BodyRanges::OTHER_PROPORTIONS,

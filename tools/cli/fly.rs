@@ -102,6 +102,11 @@ pub(crate) struct Args {
     /// verified part of its last plan.
     #[arg(long, default_value_t = 2.0)]
     pub(crate) verify_horizon: f64,
+    /// The `reachable` check also bounds each joint through its bones: within the lengths of
+    /// the bones (the longest seen) between it and a joint seen more recently, of that joint's
+    /// reach. Tighter around the joints the body hides; sound for rigid bones.
+    #[arg(long)]
+    pub(crate) reach_through_bones: bool,
     /// Keep only episodes in which the person is in the way: drawn as usual (index 0, 1, …),
     /// each kept where the flight that ignores the person (DC-static with the scene only)
     /// would pass within the planners' clearance (0.5 m + --body-buffer) of them, until
@@ -347,6 +352,7 @@ pub(crate) fn run(a: Args) -> CliResult {
         occlusion: a.occlusion,
         human_speed: a.human_speed,
         verify_horizon: verify_steps as usize,
+        reach_through_bones: a.reach_through_bones,
         ..SimSettings::default()
     };
     let settings = EpisodeSettings {
@@ -601,6 +607,13 @@ pub(crate) fn run(a: Args) -> CliResult {
     }
     if sim.verify_horizon != SimSettings::default().verify_horizon {
         stem += &format!("-vh{}", a.verify_horizon);
+    }
+    if sim.reach_through_bones != SimSettings::default().reach_through_bones {
+        stem += if sim.reach_through_bones {
+            "-bones"
+        } else {
+            "-nobones"
+        };
     }
     let json = serde_json::json!({
         "command": provenance::command(),

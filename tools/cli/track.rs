@@ -68,12 +68,14 @@ pub struct Args {
     seed: u64,
     /// How closely the output follows the joints it sees: the model's prior error on a visible
     /// joint in metres, weighed against each joint's observation noise measured in the window
-    /// (0: the model's output as it is; `humanflow::motion::follow`).
-    #[arg(long, default_value_t = humanflow::motion::follow::Follow::default().prior)]
-    follow_prior: f64,
+    /// (0: the model's output as it is; `humanflow::motion::follow`). Default: the weights
+    /// file's own (`motion.follow` of its config), else 0.02.
+    #[arg(long)]
+    follow_prior: Option<f64>,
     /// Width (frames) of the smoothing of the residual to the observation when following it.
-    #[arg(long, default_value_t = humanflow::motion::follow::Follow::default().sigma)]
-    follow_sigma: f64,
+    /// Default: the weights file's own, else 1.5.
+    #[arg(long)]
+    follow_sigma: Option<f64>,
     /// Output folder.
     #[arg(short, long, default_value = "out/track")]
     output: PathBuf,
@@ -240,15 +242,13 @@ fn track_file(a: &Args, job: Job) -> CliResult {
         }
         _ => None,
     };
+    let (follow, follow_from) = follow_setting(a.follow_prior, a.follow_sigma, m.config());
     let settings = TrackSettings {
         stride: a.stride,
         forecast: a.forecast,
         observed: a.observed,
         seed: a.seed,
-        follow: humanflow::motion::follow::Follow {
-            prior: a.follow_prior,
-            sigma: a.follow_sigma,
-        },
+        follow: Some(follow),
     };
     let t0 = std::time::Instant::now();
     let tr = track(
@@ -266,11 +266,21 @@ fn track_file(a: &Args, job: Job) -> CliResult {
     let stem = {
         let base = label;
         format!(
-            "{base}_obs{}_fc{}_s{}_seed{}{}_{weights_tag}",
+            "{base}_obs{}_fc{}_s{}_seed{}{}{}{}_{weights_tag}",
             a.observed.unwrap_or(frames),
             a.forecast,
             a.samples,
             a.seed,
+            if a.stride == TrackSettings::default().stride {
+                String::new()
+            } else {
+                format!("_stride{}", a.stride)
+            },
+            if follow_from == FOLLOW_OF_FLAGS {
+                format!("_follow{}x{}", follow.prior, follow.sigma)
+            } else {
+                String::new()
+            },
             if scene.is_some() { "_scene" } else { "" }
         )
     };
@@ -339,7 +349,8 @@ fn track_file(a: &Args, job: Job) -> CliResult {
         "samples": a.samples,
         "stride": a.stride,
         "seed": a.seed,
-        "follow": settings.follow,
+        "follow": follow,
+        "follow_from": follow_from,
         "windows": tr.windows,
         "seconds": seconds,
         "engine": crate::provenance::engine(gpu),
@@ -398,4 +409,30 @@ fn track_file(a: &Args, job: Job) -> CliResult {
         gif.display()
     );
     Ok(())
+}
+
+/// Where the following came from when a flag gives it.
+pub(crate) const FOLLOW_OF_FLAGS: &str = "--follow-prior / --follow-sigma";
+
+/// The following of `--follow-prior` / `--follow-sigma`, each defaulting to the weights file's
+/// own (`motion.follow`, else [`humanflow::motion::follow::Follow::default`]), and where it came
+/// from (recorded with the result).
+pub(crate) fn follow_setting(
+    prior: Option<f64>,
+    sigma: Option<f64>,
+    cfg: &humanflow::weights::config::MotionConfig,
+) -> (humanflow::motion::follow::Follow, &'static str) {
+    let own = cfg.follow_default();
+    let from = match (prior.is_some() || sigma.is_some(), cfg.follow.is_some()) {
+        (true, _) => FOLLOW_OF_FLAGS,
+        (false, true) => "the weights file (motion.follow)",
+        (false, false) => "the engine's default (the weights file has no motion.follow)",
+    };
+    (
+        humanflow::motion::follow::Follow {
+            prior: prior.unwrap_or(own.prior),
+            sigma: sigma.unwrap_or(own.sigma),
+        },
+        from,
+    )
 }

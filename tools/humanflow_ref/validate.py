@@ -64,6 +64,11 @@ def _out_of_bounds(c, L):
         _bound(p, "motion.latent_tokens", m["latent_tokens"], 1, L["window"])
         if m.get("path") is not None:
             _bound(p, "motion.path.latent_dim", m["path"]["latent_dim"], 1, L["width"])
+        if m.get("follow") is not None:
+            for key, hi in (("prior", 1.0), ("sigma", float(m["window"]))):
+                v = float(m["follow"][key])
+                if not (math.isfinite(v) and 0.0 <= v <= hi):
+                    p.append(f"motion.follow.{key} = {rust_float(v)} is outside 0..={rust_float(hi)}")
         for name in ("encoder", "noisy_encoder"):
             e = m[name]
             _bound(p, f"motion.{name}.in_features", e["in_features"], 1, L["width"])
@@ -223,9 +228,9 @@ def policy_motion_problems(pc, m):
 
 # Keys the engine reads that SPEC's configs do not have (so not in the default config): this
 # project's extensions, off when absent.
-OPTIONAL_KEYS = {"policy.human_position", "policy.conditioning", "motion.path"}
+OPTIONAL_KEYS = {"policy.human_position", "policy.conditioning", "motion.path", "motion.follow"}
 # The keys inside an optional section.
-OPTIONAL_SECTIONS = {"motion.path": {"latent_dim": 0}}
+OPTIONAL_SECTIONS = {"motion.path": {"latent_dim": 0}, "motion.follow": {"prior": 0.0, "sigma": 0.0}}
 
 
 def unknown_keys(c, reference):

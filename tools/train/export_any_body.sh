@@ -4,7 +4,9 @@
 # own record's stages) and this recipe, a golden file, `humanflow verify` on both, then gzip.
 #
 #   tools/train/export_any_body.sh SEED.safetensors.gz WORK OUT_DIR
-#   (writes OUT_DIR/humanflow-default.safetensors.gz and OUT_DIR/golden.safetensors)
+#   (writes OUT_DIR/humanflow-default.safetensors.gz and OUT_DIR/golden.safetensors;
+#   FOLLOW_PRIOR=M writes the model's own following, motion.follow, chosen on validation with
+#   `humanflow eval --follow-prior A,B,...`, and FOLLOW_HOW says how, for the record)
 set -euo pipefail
 seed=$1; work=$2; out=$3
 bin=${HUMANFLOW_BIN:-target/release/humanflow}
@@ -26,8 +28,10 @@ for st in ("ae", "diffusion"):
 # The diffusion run's norm (what --resume-from-export needs).
 ck = torch.load(os.path.join(work, "diffusion", "diffusion.pt"), map_location="cpu", weights_only=True)
 norm = {k: [float(x) for x in v.reshape(-1)] for k, v in ck["norm"].items()}
+follow = os.environ.get("FOLLOW_PRIOR")
 print(json.dumps({
     "trainer": "tools/train/train.py",
+    **({"follow": {"prior": float(follow), "chosen": os.environ.get("FOLLOW_HOW", "")}} if follow else {}),
     "recipe": "tools/train/finetune_any_body.sh (augmented material: other bodies, mirror images, speeds)",
     "stages": stages,
     "data": [os.path.abspath(os.path.join(work, "train-data"))],
@@ -42,7 +46,7 @@ print(json.dumps({
 PY
 )
 python3 tools/export.py "$work/diffusion/model.pt" -o "$out/humanflow-default.safetensors" --dtype f16 \
-  --training "$record" --golden "$out/golden.safetensors"
+  --training "$record" --golden "$out/golden.safetensors" ${FOLLOW_PRIOR:+--follow-prior "$FOLLOW_PRIOR"}
 "$bin" verify "$out/humanflow-default.safetensors" "$out/golden.safetensors"
 gzip -9 -f "$out/humanflow-default.safetensors"
 "$bin" verify "$out/humanflow-default.safetensors.gz" "$out/golden.safetensors"

@@ -31,7 +31,7 @@ JOINTS = 22
 FPS = 10.0
 """The model's frame rate; results are at this rate."""
 
-_FOLLOW_PRIOR, _FOLLOW_SIGMA, _HISTORY, _NX = _native.defaults()
+_HISTORY, _NX = _native.defaults()
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -133,6 +133,12 @@ class Model:
         """The GPU adapter's name."""
         return self._m.adapter
 
+    @property
+    def follow(self) -> Tuple[float, float]:
+        """How the output follows the joints it sees unless `track` says otherwise: the weights
+        file's own (prior metres, sigma frames), else the engine's (0.02, 1.5)."""
+        return self._m.follow
+
     def __repr__(self) -> str:
         return f"humanflow.Model({self.path!r} on {self.adapter!r})"
 
@@ -148,8 +154,8 @@ class Model:
         sensor: Sequence[float] = (0.0, 0.0, 0.0),
         observed: Optional[int] = None,
         stride: int = 24,
-        follow_prior: float = _FOLLOW_PRIOR,
-        follow_sigma: float = _FOLLOW_SIGMA,
+        follow_prior: Optional[float] = None,
+        follow_sigma: Optional[float] = None,
     ) -> TrackResult:
         """Track (and forecast) a clip.
 
@@ -159,7 +165,8 @@ class Model:
         seed: the sampler's seed (window k uses seed + k). fps: the rate of `joints`, which are
         resampled to 10 fps when it is another. observed: only the first `observed` frames (at
         10 fps) are seen, the rest forecast. stride: frames between windows (1..48).
-        follow_prior / follow_sigma: how the output follows the joints it sees (0 / 0: off).
+        follow_prior / follow_sigma: how the output follows the joints it sees (metres, frames;
+        0: off). None: the weights file's own (`Model.follow`).
         """
         j = _float_array("joints", joints, (None, JOINTS, 3), allow_nan=True)
         if np.isnan(j).any(axis=2).all():
@@ -176,8 +183,8 @@ class Model:
             _count("seed", seed, 0, 2**64 - 1),
             None if observed is None else _count("observed", observed, 1),
             _count("stride", stride, 1, 48),
-            _real("follow_prior", follow_prior, 0.0),
-            _real("follow_sigma", follow_sigma, 0.0),
+            None if follow_prior is None else _real("follow_prior", follow_prior, 0.0),
+            None if follow_sigma is None else _real("follow_sigma", follow_sigma, 0.0),
         )
         smp, mean, spread, obs, windows = out
         return TrackResult(mean=mean, samples=smp, spread=spread, observed=obs, windows=list(windows), weights=self.path)
@@ -221,8 +228,8 @@ class Tracker:
         samples: int = 10,
         seed: int = 0,
         *,
-        follow_prior: float = _FOLLOW_PRIOR,
-        follow_sigma: float = _FOLLOW_SIGMA,
+        follow_prior: Optional[float] = None,
+        follow_sigma: Optional[float] = None,
     ):
         if not isinstance(model, Model):
             raise TypeError(f"model: expected a humanflow.Model, got {type(model).__name__}")
@@ -231,8 +238,8 @@ class Tracker:
             _count("history", history, 1, 47),
             _count("samples", samples, 1),
             _count("seed", seed, 0, 2**64 - 1),
-            _real("follow_prior", follow_prior, 0.0),
-            _real("follow_sigma", follow_sigma, 0.0),
+            None if follow_prior is None else _real("follow_prior", follow_prior, 0.0),
+            None if follow_sigma is None else _real("follow_sigma", follow_sigma, 0.0),
         )
 
     def push(self, joints) -> Estimate:

@@ -7,7 +7,7 @@ import numpy.typing as npt
 
 __version__: str
 
-def defaults() -> Tuple[float, float, int, int]: ...
+def defaults() -> Tuple[int, int]: ...
 def load(path: Optional[str] = None) -> NativeModel: ...
 
 class NativeModel:
@@ -15,6 +15,8 @@ class NativeModel:
     def path(self) -> str: ...
     @property
     def adapter(self) -> str: ...
+    @property
+    def follow(self) -> Tuple[float, float]: ...
     def track(
         self,
         joints: npt.NDArray[np.float32],
@@ -26,8 +28,8 @@ class NativeModel:
         seed: int,
         observed: Optional[int],
         stride: int,
-        follow_prior: float,
-        follow_sigma: float,
+        follow_prior: Optional[float],
+        follow_sigma: Optional[float],
     ) -> Tuple[
         npt.NDArray[np.float32],
         npt.NDArray[np.float32],
@@ -43,8 +45,8 @@ class NativeTracker:
         history: int,
         samples: int,
         seed: int,
-        follow_prior: float,
-        follow_sigma: float,
+        follow_prior: Optional[float],
+        follow_sigma: Optional[float],
     ) -> None: ...
     def push(
         self, joints: npt.NDArray[np.float32]
