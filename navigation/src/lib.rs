@@ -5,15 +5,17 @@
 //!
 //! - [`mav`]: the linear MAV model with exact zero-order-hold discretisation.
 //! - [`mpc`]: the scenario MPC on Clarabel; [`esdf`]: the scene's signed distance field.
-//! - [`planners`]: the DC baselines (static, constant-velocity, reachable), the scenario MPC on
-//!   HumanFlow futures, and the learned policy with its safety layer; [`policy_frame`]: what
-//!   the policy sees.
+//! - [`planners`]: the scenario MPC on HumanFlow futures and the learned policy with its
+//!   safety layer ([`safety`]: its checks, the reachable set and the fallbacks); [`dc`]: the
+//!   DC baselines (static, constant-velocity, reachable); [`policy_frame`]: what the policy
+//!   sees.
 //! - [`Policy`]: the shipped policy and its safety layer, one call per control step.
 //! - [`sim`], [`episodes`]: the closed-loop simulator and the paper's episodes in scenes;
 //!   [`picture`]: flights as PNGs.
 //! - [`policy_data`], [`dagger`]: the expert's training data for the policy.
 
 pub mod dagger;
+pub mod dc;
 pub mod episodes;
 pub mod error;
 pub mod esdf;
@@ -24,6 +26,7 @@ pub mod planners;
 pub mod policy;
 pub mod policy_data;
 pub mod policy_frame;
+pub mod safety;
 pub mod sim;
 
 pub use error::{Error, Result};
