@@ -6,7 +6,8 @@
 //! - [`protocol`]: the paper's corruption protocols (pose noise, occlusion of 10 % of the
 //!   frames, of the lower body, forecasting).
 //! - [`metrics`], [`baselines`], [`eval`]: SPEC §6's metrics, the interpolating and smoothing
-//!   baselines, and the evaluation of the paper's Table I over a set of clips.
+//!   baselines, and the evaluation of the paper's Table I over a set of clips;
+//!   [`follow_sweep`]: rows of the model at several followings from one run.
 //! - [`split`]: a data split by clip or by held-out style, with the training clips' mean pose.
 //! - [`body`]: other bodies, mirror images and speeds of a clip's motion, through forward
 //!   kinematics.
@@ -18,6 +19,7 @@ pub mod baselines;
 pub mod body;
 pub mod error;
 pub mod eval;
+pub mod follow_sweep;
 pub mod metrics;
 pub mod protocol;
 pub mod render;
