@@ -1,5 +1,5 @@
 """The engine's config checks, on the Python side: what `Config::problems()` in
-engine/weights/config.rs refuses, with the same messages, so that the exporter never writes a
+engine/weights/config/checks.rs refuses, with the same messages, so that the exporter never writes a
 file the engine would refuse. The size limits come from the one file both sides read,
 engine/weights/limits.json. tests/cli/export_tool.rs feeds the same hostile configs to both sides
 and compares the messages.
