@@ -3,6 +3,7 @@
 mod context;
 mod pipelines;
 mod program;
+pub mod reflect;
 mod tensor;
 
 pub use context::{AdapterReport, F16Weights, Gpu, GpuOptions};

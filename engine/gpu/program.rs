@@ -18,12 +18,15 @@ use crate::error::{Error, Result};
 
 enum Bound {
     Tensor(Tensor),
-    Uniform(wgpu::Buffer),
+    /// The buffer and the block's length before padding.
+    Uniform(wgpu::Buffer, usize),
     Unused,
 }
 
 struct Dispatch {
     label: String,
+    /// The shader and entry point (for [`Program::layout_problems`]).
+    kernel: (&'static str, &'static str),
     pipeline: Arc<wgpu::ComputePipeline>,
     bindings: Vec<Bound>,
     workgroups: [u32; 3],
@@ -85,6 +88,7 @@ impl Timings {
 }
 
 /// Argument of [`Program::dispatch`]: a tensor bound as storage, or a small uniform block.
+#[derive(Clone, Copy)]
 pub enum Binding<'a> {
     /// A storage buffer (read-only or read-write, as the shader declares it).
     Tensor(&'a Tensor),
@@ -159,6 +163,7 @@ impl Program {
                 "the program has already been finished (run); record into a new program",
             ));
         }
+        let kernel = (key.shader, key.entry);
         let pipeline = gpu.pipeline(key);
         let bindings = bindings
             .iter()
@@ -167,13 +172,15 @@ impl Program {
                 Binding::Uniform(bytes) => {
                     let mut padded = bytes.to_vec();
                     padded.resize(bytes.len().next_multiple_of(16).max(16), 0);
-                    Bound::Uniform(gpu.device.create_buffer_init(
-                        &wgpu::util::BufferInitDescriptor {
-                            label: Some(&label),
-                            contents: &padded,
-                            usage: wgpu::BufferUsages::UNIFORM,
-                        },
-                    ))
+                    Bound::Uniform(
+                        gpu.device
+                            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                                label: Some(&label),
+                                contents: &padded,
+                                usage: wgpu::BufferUsages::UNIFORM,
+                            }),
+                        bytes.len(),
+                    )
                 }
                 Binding::Unused => Bound::Unused,
             })
@@ -183,11 +190,61 @@ impl Program {
         }
         self.dispatches.push(Dispatch {
             label,
+            kernel,
             pipeline,
             bindings,
             workgroups,
         });
         Ok(())
+    }
+
+    /// Every recorded dispatch against its kernel's entry point as naga reads the WGSL
+    /// ([`super::reflect::entry_slots`]): each slot the entry point uses gets a binding of its
+    /// kind (a tensor for a storage array, a uniform block at least as long as the shader's
+    /// struct, a tensor of at least one element), and nothing is bound where it uses none. One
+    /// line per problem, naming the dispatch, the kernel and the binding; empty when all agree.
+    pub fn layout_problems(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        for (i, d) in self.dispatches.iter().enumerate() {
+            let (shader, entry) = d.kernel;
+            let at = format!("dispatch {i} ({}, {shader}::{entry})", d.label);
+            let slots = match super::reflect::entry_slots(shader, entry) {
+                Ok(s) => s,
+                Err(e) => {
+                    out.push(format!("{at}: {e}"));
+                    continue;
+                }
+            };
+            for (b, slot) in &slots {
+                let given = d.bindings.get(*b as usize);
+                let problem = match (slot, given) {
+                    (_, None) => Some("not given".to_string()),
+                    (_, Some(Bound::Unused)) => Some("given as unused".to_string()),
+                    (super::reflect::Slot::Uniform { size }, Some(Bound::Uniform(_, len))) => {
+                        (*len < *size as usize).then(|| format!("a uniform block of {len} bytes"))
+                    }
+                    (super::reflect::Slot::Storage { stride, .. }, Some(Bound::Tensor(t))) => {
+                        (t.bytes() < u64::from(*stride))
+                            .then(|| format!("tensor {} of {} bytes", t.name(), t.bytes()))
+                    }
+                    (_, Some(Bound::Tensor(t))) => Some(format!("tensor {}", t.name())),
+                    (_, Some(Bound::Uniform(_, len))) => {
+                        Some(format!("a uniform block of {len} bytes"))
+                    }
+                };
+                if let Some(p) = problem {
+                    out.push(format!("{at}: binding {b} wants {slot}, got {p}"));
+                }
+            }
+            for (b, bound) in d.bindings.iter().enumerate() {
+                if !matches!(bound, Bound::Unused) && !slots.iter().any(|(s, _)| *s as usize == b) {
+                    out.push(format!(
+                        "{at}: binding {b} is given but the entry point does not use it"
+                    ));
+                }
+            }
+        }
+        out
     }
 
     /// Keep a scratch tensor live to the end of the program and readable afterwards (a plan's
@@ -339,7 +396,7 @@ impl Program {
                                     })
                                 }
                             },
-                            Bound::Uniform(u) => u.as_entire_binding(),
+                            Bound::Uniform(u, _) => u.as_entire_binding(),
                             Bound::Unused => return None,
                         };
                         Some(wgpu::BindGroupEntry {

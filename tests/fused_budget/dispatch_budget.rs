@@ -32,6 +32,9 @@ fn paper_size_track_forecast_fits_the_dispatch_and_scratch_budget() {
     eprintln!("track+forecast, 10 samples: {} dispatches", p.len());
     assert_eq!(fused_steps, steps, "one dispatch per denoising step");
     assert!(p.len() <= 150, "{} dispatches", p.len());
+    // The fused kernels bind what their WGSL declares (naga's reflection).
+    let problems = p.layout_problems();
+    assert!(problems.is_empty(), "{}", problems.join("\n"));
     let weight_bytes: u64 = w
         .config()
         .expected_tensors()
