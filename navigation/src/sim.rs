@@ -56,7 +56,8 @@ pub struct SimSettings {
     /// Whether the sound safety layer's reachable set also bounds a joint through its bones
     /// ([`crate::planners::ReachableHuman::through_bones`]: within the lengths of the bones
     /// between it and a joint seen more recently, of that joint's reach), which tightens it
-    /// around joints the body hides. It adds an assumption to the promise: rigid bones.
+    /// around joints the body hides (on by default). It adds an assumption to the promise:
+    /// rigid bones, no longer than the longest seen.
     pub reach_through_bones: bool,
     /// Whether the human's own body hides joints from the MAV (a hidden joint keeps its last
     /// seen position in what the planner observes).
@@ -75,7 +76,7 @@ impl Default for SimSettings {
             goal_radius: 0.3,
             human_speed: 1.5,
             verify_horizon: 20,
-            reach_through_bones: false,
+            reach_through_bones: true,
             occlusion: false,
         }
     }

@@ -104,8 +104,9 @@ pub(crate) struct Args {
     pub(crate) verify_horizon: f64,
     /// The `reachable` check also bounds each joint through its bones: within the lengths of
     /// the bones (the longest seen) between it and a joint seen more recently, of that joint's
-    /// reach. Tighter around the joints the body hides; sound for rigid bones.
-    #[arg(long)]
+    /// reach. Tighter around the joints the body hides; sound for rigid bones (`false`: each
+    /// joint only within its own reach, grown by its age).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub(crate) reach_through_bones: bool,
     /// Keep only episodes in which the person is in the way: drawn as usual (index 0, 1, …),
     /// each kept where the flight that ignores the person (DC-static with the scene only)
