@@ -423,6 +423,16 @@ impl Planner for PolicyPlanner {
                 s.human_speed,
             )
             .map(|r| {
+                let r = if s.observed_speed_margin > 0.0 {
+                    r.at_least_observed_speed(
+                        input.observed,
+                        input.visible,
+                        model.params.dt,
+                        s.observed_speed_margin,
+                    )
+                } else {
+                    r
+                };
                 if s.reach_through_bones {
                     r.through_bones()
                 } else {

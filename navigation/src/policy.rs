@@ -13,7 +13,7 @@ use crate::{Error, Result};
 /// latents it was trained on.
 pub const DEFAULT_POLICY_FILES: (&str, &str) = (
     "weights/humanflow-policy.safetensors.gz",
-    "weights/humanflow-policy-motion.safetensors.gz",
+    "weights/humanflow-default.safetensors.gz",
 );
 
 /// What the policy sees at one control step.
@@ -50,8 +50,8 @@ impl<'a> PolicyInput<'a> {
 
 /// The MAV's flow-matching policy (SPEC §4) with its safety layer, as `fly` flies it: E_B and
 /// E_S of the motion model it was trained on, act() drawing `samples` control sequences, and
-/// the draw whose rollout keeps clear of the person kept, else the DC-CV MPC, a brake or an
-/// escape ([`crate::planners::PolicyPlanner`]). One draw is the paper's policy alone.
+/// the draw (or the reachable MPC's plan, competing on cost) whose rollout keeps clear of the
+/// person's reachable set kept, else a brake or an escape ([`crate::planners::PolicyPlanner`]). One draw is the paper's policy alone.
 ///
 /// `Policy` is `Send` (a control thread owns it) but not `Sync`: `act` takes `&mut self`, as
 /// the draws' seeds and the MPC's warm start move on from one step to the next.
@@ -64,7 +64,8 @@ pub struct Policy {
 impl Policy {
     /// The shipped policy ([`DEFAULT_POLICY_FILES`], under the working directory or this
     /// crate's source tree) with 16 draws, checked on the person's reachable set, and the
-    /// reachable MPC as its first fallback, on the default adapter.
+    /// reachable MPC planning at every step and competing with the draws, on the default
+    /// adapter.
     pub fn open_default() -> Result<Self> {
         let (p, m) = DEFAULT_POLICY_FILES;
         Self::open(shipped_file(p), shipped_file(m), 16)
@@ -86,7 +87,7 @@ impl Policy {
         let mean = m.motion()?.mean_frame();
         let planner = PolicyPlanner::best_of(gpu, &m, &p, mean, 0, samples)?;
         let planner = if samples > 1 {
-            planner.with_mpc_fallback()
+            planner.with_competing_mpc()
         } else {
             planner
         };

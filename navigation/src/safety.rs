@@ -191,6 +191,38 @@ impl ReachableHuman {
         })
     }
 
+    /// The same set with its speed bound raised to `margin` times the fastest a joint was
+    /// seen to move over the last (up to) 0.5 s, where that is above the bound: a person
+    /// running faster than [`crate::sim::SimSettings::human_speed`] is covered at their own
+    /// pace. Each joint's speed is its displacement between the newest frame and the one up to
+    /// five frames before in which it was also seen, over that time; a joint seen in only one
+    /// of them is left out.
+    pub fn at_least_observed_speed(
+        mut self,
+        observed: &[Joints],
+        visible: &[[bool; J]],
+        dt: f64,
+        margin: f64,
+    ) -> Self {
+        let seen = |k: usize, j: usize| visible.get(k).is_none_or(|v| v[j]);
+        let Some(now) = observed.len().checked_sub(1) else {
+            return self;
+        };
+        let back = now.saturating_sub(5);
+        let mut fastest = 0.0f64;
+        for j in 0..J {
+            if now == back || !seen(now, j) {
+                continue;
+            }
+            if let Some(k) = (back..now).find(|&k| seen(k, j)) {
+                let v = dist(observed[now][j], observed[k][j]) / ((now - k) as f64 * dt);
+                fastest = fastest.max(v);
+            }
+        }
+        self.speed = self.speed.max(margin * fastest);
+        self
+    }
+
     /// The tighter set, still sound if the bones are rigid (a joint centre keeps its distance
     /// to its parent's, as a skeleton's do): a joint lies within the bones' lengths of any
     /// other joint, so a hidden joint can be no farther from where a more recently seen joint

@@ -59,6 +59,13 @@ pub struct SimSettings {
     /// around joints the body hides (on by default). It adds an assumption to the promise:
     /// rigid bones, no longer than the longest seen.
     pub reach_through_bones: bool,
+    /// Where above 0, the reachable set's speed bound is at least this many times the fastest
+    /// a joint was seen to move over the last 0.5 s
+    /// ([`crate::planners::ReachableHuman::at_least_observed_speed`]), so a person running
+    /// faster than `human_speed` is bounded at their own pace (0, the default: the fixed bound
+    /// alone). Measured on the card's episodes at 1.2 it does worse: near a runner the wider set
+    /// verifies nothing, the layer runs out of verified plan, and it collides more, not less.
+    pub observed_speed_margin: f64,
     /// Whether the human's own body hides joints from the MAV (a hidden joint keeps its last
     /// seen position in what the planner observes).
     pub occlusion: bool,
@@ -77,6 +84,7 @@ impl Default for SimSettings {
             human_speed: 1.5,
             verify_horizon: 20,
             reach_through_bones: true,
+            observed_speed_margin: 0.0,
             occlusion: false,
         }
     }

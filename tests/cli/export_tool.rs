@@ -282,7 +282,7 @@ fn the_published_config_schema_matches_the_engine_and_the_exporter() {
 
 /// One tensor list on each side, and the two agree: the engine's `Config::expected_tensors()`
 /// (what validation and the loaders use) against the Python reference's, which is derived from
-/// its modules' state dict, for the paper, small and shipped (cpu preset, both policies) configs.
+/// its modules' state dict, for the paper, small and shipped configs and the policy's extensions.
 #[test]
 fn engine_and_reference_tensor_lists_agree() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -293,10 +293,22 @@ fn engine_and_reference_tensor_lists_agree() {
         "tests/fixtures/path/model.safetensors",
         "weights/humanflow-default.safetensors.gz",
         "weights/humanflow-policy.safetensors.gz",
-        "weights/humanflow-policy-human-position.safetensors.gz",
     ] {
         let w = Weights::load(root.join(f)).unwrap();
         configs.push(serde_json::from_str(w.metadata("config").unwrap()).unwrap());
+    }
+    // The shipped policy's config with this project's extensions: told where the human is, and
+    // reading past joints instead of latents.
+    for (key, value) in [
+        ("human_position", serde_json::json!(true)),
+        ("conditioning", serde_json::json!("past_joints")),
+    ] {
+        let mut c = configs[4].clone();
+        c["policy"][key] = value;
+        if key == "conditioning" {
+            c["policy"]["latent_dim"] = 96.into();
+        }
+        configs.push(c);
     }
     let file = std::env::temp_dir().join(format!("humanflow-tensors-{}.json", std::process::id()));
     std::fs::write(&file, serde_json::to_string(&configs).unwrap()).unwrap();

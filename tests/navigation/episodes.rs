@@ -504,7 +504,7 @@ fn every_planner_flies_the_same_episodes() {
 }
 
 /// The shipped motion model, whose latents the shipped policy was trained on.
-const SHIPPED_MOTION: &str = "weights/humanflow-policy-motion.safetensors.gz";
+const SHIPPED_MOTION: &str = "weights/humanflow-default.safetensors.gz";
 const SHIPPED_POLICY: &str = "weights/humanflow-policy.safetensors.gz";
 
 /// The shipped policy drawing `samples` per step on the shipped motion weights' encoders,

@@ -36,10 +36,10 @@ fn u(rng: &mut humanflow::rng::Rng, lo: f64, hi: f64) -> f64 {
     f64::from(rng.uniform(lo as f32, hi as f32))
 }
 
-/// The shipped policy, best of 16, on the shipped policy-motion model's latents.
+/// The shipped policy, best of 16, on the default motion model's latents (its training data's).
 fn layer(check: HumanCheck, mpc: bool) -> PolicyPlanner {
     let gpu = humanflow::gpu::Gpu::new().unwrap();
-    let motion = common::shipped(&gpu, "weights/humanflow-policy-motion.safetensors.gz");
+    let motion = common::shipped(&gpu, "weights/humanflow-default.safetensors.gz");
     let policy = common::shipped(&gpu, "weights/humanflow-policy.safetensors.gz");
     let mean = motion.motion().unwrap().mean_frame();
     let p = PolicyPlanner::best_of(gpu, &motion, &policy, mean, 1, 16)
@@ -235,6 +235,53 @@ fn the_reachable_set_through_the_bones_bounds_every_rigid_motion() {
         fresh.distance(p, 0.7),
         fresh.clone().through_bones().distance(p, 0.7)
     );
+}
+
+/// A person seen running faster than the bound is bounded at their own pace (times the
+/// margin): the set's speed follows the fastest joint of the last 0.5 s, a walker's stays at
+/// the bound, a margin of 0 leaves it, and a joint seen in only one of the frames counts for
+/// nothing.
+#[test]
+fn the_reachable_set_follows_a_person_faster_than_the_bound() {
+    let run: Vec<Joints> = (0..8).map(|k| pose_at(0.26 * k as f64, 0.0)).collect();
+    let walk: Vec<Joints> = (0..8).map(|k| pose_at(0.1 * k as f64, 0.0)).collect();
+    let at = |frames: &[Joints], vis: &[[bool; 22]], margin: f64| {
+        ReachableHuman::new(frames, vis, 0.1, 1.5)
+            .unwrap()
+            .at_least_observed_speed(frames, vis, 0.1, margin)
+            .speed
+    };
+    assert!(
+        (at(&run, &[], 1.2) - 1.2 * 2.6).abs() < 1e-9,
+        "{}",
+        at(&run, &[], 1.2)
+    );
+    assert_eq!(at(&walk, &[], 1.2), 1.5);
+    assert_eq!(at(&run, &[], 0.0), 1.5);
+    // Only the wrist seen in the newest frame: it has no earlier sighting, so nothing moves.
+    let mut vis = vec![[true; 22]; 8];
+    for v in vis.iter_mut().take(7) {
+        *v = [false; 22];
+    }
+    assert_eq!(at(&run, &vis, 1.2), 1.5);
+    // A hover 2.6 m ahead of the runner, checked over 1 s: at their own pace the set leaves it
+    // less clearance than the fixed bound does.
+    let model = MavModel::new(MavParams::default());
+    let mut x = vec![0.0; humanflow_navigation::mav::NX];
+    x[0] = 0.26 * 7.0 + 2.6;
+    x[2] = 1.0;
+    let hover = humanflow_navigation::planners::brake_sequence(&model, &x, 20);
+    let clear = Clearances {
+        body: 0.7,
+        scene: 0.4,
+    };
+    let fixed = ReachableHuman::new(&run, &[], 0.1, 1.5)
+        .unwrap()
+        .within(1.0);
+    let own = fixed.clone().at_least_observed_speed(&run, &[], 0.1, 1.2);
+    let a = check_sample_reachable(&model, &x, &hover, &fixed, GOAL, None, clear);
+    let b = check_sample_reachable(&model, &x, &hover, &own, GOAL, None, clear);
+    assert!(b.body < a.body, "{a:?} {b:?}");
 }
 
 /// A rollout checked against the reachable set needs the clearance plus the distance the

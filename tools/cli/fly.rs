@@ -82,9 +82,9 @@ pub(crate) struct Args {
     /// The fallbacks of the best-of-K rows, comma-separated, one row each: `mpc` (the DC MPC
     /// on the human the check uses, the reachable set or the constant-velocity person, then a
     /// brake to hover or an escape manoeuvre), `escape` (the brake and escapes alone),
-    /// `compete` (as `mpc`, the MPC planning at every step and its plan competing with the
-    /// draws on cost).
-    #[arg(long, default_value = "mpc")]
+    /// `compete` (the default: as `mpc`, the MPC planning at every step and its plan competing
+    /// with the draws on cost; faster to the goal on the card's episodes, as safe).
+    #[arg(long, default_value = "compete")]
     pub(crate) policy_fallback: String,
     /// What the best-of-K rows check candidates against, comma-separated, one row each:
     /// `reachable` (sound: every place the person's body can reach at --human-speed over the
@@ -108,6 +108,12 @@ pub(crate) struct Args {
     /// joint only within its own reach, grown by its age).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub(crate) reach_through_bones: bool,
+    /// The `reachable` check's speed bound is at least this many times the fastest a joint
+    /// was seen to move over the last 0.5 s (a person running faster than --human-speed is
+    /// bounded at their own pace); 0 (the default): --human-speed alone. At 1.2 the card's
+    /// episodes fare worse (docs/experiments/2026-12-22-safety-layer.md).
+    #[arg(long, default_value_t = humanflow_navigation::sim::SimSettings::default().observed_speed_margin)]
+    pub(crate) observed_speed_margin: f64,
     /// Keep only episodes in which the person is in the way: drawn as usual (index 0, 1, …),
     /// each kept where the flight that ignores the person (DC-static with the scene only)
     /// would pass within the planners' clearance (0.5 m + --body-buffer) of them, until
@@ -250,7 +256,7 @@ pub(crate) fn run(a: Args) -> CliResult {
         &a.policy_fallback,
         &["escape", "mpc", "compete"],
     )?;
-    if policy_fallback != ["mpc"] && !best_of {
+    if policy_fallback != ["compete"] && !best_of {
         return Err(no_best_of(
             "--policy-fallback",
             &a.policy_fallback,
@@ -269,6 +275,13 @@ pub(crate) fn run(a: Args) -> CliResult {
     }
     if !(a.human_speed.is_finite() && a.human_speed > 0.0) {
         return Err(format!("--human-speed {}: m/s > 0", a.human_speed).into());
+    }
+    if !(a.observed_speed_margin.is_finite() && a.observed_speed_margin >= 0.0) {
+        return Err(format!(
+            "--observed-speed-margin {}: must be finite and ≥ 0",
+            a.observed_speed_margin
+        )
+        .into());
     }
     let (horizon, dt) = (
         SimSettings::default().horizon,
@@ -354,6 +367,7 @@ pub(crate) fn run(a: Args) -> CliResult {
         human_speed: a.human_speed,
         verify_horizon: verify_steps as usize,
         reach_through_bones: a.reach_through_bones,
+        observed_speed_margin: a.observed_speed_margin,
         ..SimSettings::default()
     };
     let settings = EpisodeSettings {
@@ -595,8 +609,8 @@ pub(crate) fn run(a: Args) -> CliResult {
             let k: Vec<String> = policy_samples.iter().map(|k| k.to_string()).collect();
             stem += &format!("-k{}", k.join("+"));
         }
-        // (Checked above: a fallback other than mpc comes with a best-of-K row.)
-        if policy_fallback != ["mpc"] {
+        // (Checked above: a fallback other than the default comes with a best-of-K row.)
+        if policy_fallback != ["compete"] {
             stem += &format!("-fb{}", policy_fallback.join("+"));
         }
         if policy_check != ["reachable"] {
@@ -608,6 +622,9 @@ pub(crate) fn run(a: Args) -> CliResult {
     }
     if sim.verify_horizon != SimSettings::default().verify_horizon {
         stem += &format!("-vh{}", a.verify_horizon);
+    }
+    if sim.observed_speed_margin != SimSettings::default().observed_speed_margin {
+        stem += &format!("-osm{}", sim.observed_speed_margin);
     }
     if sim.reach_through_bones != SimSettings::default().reach_through_bones {
         stem += if sim.reach_through_bones {

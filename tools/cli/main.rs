@@ -26,9 +26,8 @@ pub const DEFAULT_WEIGHTS: &str = "weights/humanflow-default.safetensors.gz";
 /// The shipped policy weights (the flow-matching MAV policy).
 pub const DEFAULT_POLICY: &str = "weights/humanflow-policy.safetensors.gz";
 /// The motion model whose latents the shipped policy was trained on (`fly`'s default motion
-/// weights): the policy reads its E_B and E_S, so it flies on this file until it is retrained on
-/// the default's latents.
-pub const DEFAULT_POLICY_MOTION: &str = "weights/humanflow-policy-motion.safetensors.gz";
+/// weights): the policy reads its E_B and E_S. Since 2026-12-22 the default itself.
+pub const DEFAULT_POLICY_MOTION: &str = DEFAULT_WEIGHTS;
 
 /// Load a weights file; say on stderr when it carries no training record (test fixtures with
 /// random weights), so that nobody reads its numbers as a model's.
@@ -36,7 +35,7 @@ pub fn load_weights(path: &std::path::Path) -> CliResult<humanflow::weights::Wei
     // The default path is relative to the repository; from elsewhere, look beside the crate.
     let fallback = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
     let path = if !path.exists()
-        && [DEFAULT_WEIGHTS, DEFAULT_POLICY, DEFAULT_POLICY_MOTION]
+        && [DEFAULT_WEIGHTS, DEFAULT_POLICY]
             .iter()
             .any(|d| path == std::path::Path::new(d))
         && fallback.exists()

@@ -16,6 +16,7 @@
 #   the sound check on the person's reachable set, or cv, the person moving on at constant velocity)
 #   SPLIT=weights/splits/bandai.json (its validation clips are replayed)
 #   IN_THE_WAY=no (yes: only episodes in which the person is in the way, `fly --in-the-way`)
+#   WEIGHTS=the motion model the policies read (fly's default --weights when unset)
 set -euo pipefail
 policy_flags=(); IFS=, read -ra policies <<< "$1"
 for p in "${policies[@]}"; do policy_flags+=(--policy "$p"); done
@@ -30,6 +31,7 @@ policy_fallback=${POLICY_FALLBACK:-mpc}
 policy_check=${POLICY_CHECK:-reachable}
 split=${SPLIT:-weights/splits/bandai.json}
 in_the_way=""; [ "${IN_THE_WAY:-no}" = yes ] && in_the_way=--in-the-way
+weights=(); [ -n "${WEIGHTS:-}" ] && weights=(--weights "$WEIGHTS")
 mkdir -p "$out"
 for noise in ${NOISE:-0 5}; do
   for o in ${OCCLUSION:-no yes}; do
@@ -38,6 +40,6 @@ for noise in ${NOISE:-0 5}; do
     "$bin" fly --planner "$planners" --episodes "$episodes" --seed "$seed" --noise "$noise" $occ $in_the_way \
       --body-buffer "$buffer" --policy-samples "$policy_samples" --policy-fallback "$policy_fallback" \
       --policy-check "$policy_check" --data "$data" --split "$split" --room "$data/scenes/room_scan1.pcd" --room "$data/scenes/room_scan2.pcd" \
-      "${policy_flags[@]}" --draw first,failed -o "$out" | tee -a "$out/tables.log"
+      "${policy_flags[@]}" "${weights[@]}" --draw first,failed -o "$out" | tee -a "$out/tables.log"
   done
 done
