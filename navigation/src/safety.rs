@@ -210,12 +210,12 @@ impl ReachableHuman {
         };
         let back = now.saturating_sub(5);
         let mut fastest = 0.0f64;
-        for j in 0..J {
+        for (j, &p) in observed[now].iter().enumerate() {
             if now == back || !seen(now, j) {
                 continue;
             }
             if let Some(k) = (back..now).find(|&k| seen(k, j)) {
-                let v = dist(observed[now][j], observed[k][j]) / ((now - k) as f64 * dt);
+                let v = dist(p, observed[k][j]) / ((now - k) as f64 * dt);
                 fastest = fastest.max(v);
             }
         }
