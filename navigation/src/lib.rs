@@ -10,15 +10,17 @@
 //!   DC baselines (static, constant-velocity, reachable); [`policy_frame`]: what the policy
 //!   sees.
 //! - [`Policy`]: the shipped policy and its safety layer, one call per control step.
-//! - [`sim`], [`episodes`]: the closed-loop simulator and the paper's episodes in scenes;
+//! - [`sim`], [`episodes`], [`summary`]: the closed-loop simulator, the paper's episodes in
+//!   scenes and their table rows;
 //!   [`picture`]: flights as PNGs.
-//! - [`policy_data`], [`dagger`]: the expert's training data for the policy.
+//! - [`policy_data`], [`dagger`], [`expert`]: the expert's training data for the policy.
 
 pub mod dagger;
 pub mod dc;
 pub mod episodes;
 pub mod error;
 pub mod esdf;
+pub mod expert;
 pub mod mav;
 pub mod mpc;
 pub mod picture;
@@ -28,6 +30,7 @@ pub mod policy_data;
 pub mod policy_frame;
 pub mod safety;
 pub mod sim;
+pub mod summary;
 
 pub use error::{Error, Result};
 pub use policy::{Policy, PolicyInput, DEFAULT_POLICY_FILES};

@@ -12,23 +12,24 @@
 //! [`PolicyDataGenerator::set_in_the_way`], a share of them drawn with the human in the way
 //! instead, as the closed-loop episodes meet it; and the scenario MPC's certified controls for
 //! every scenario (the expert). Everything the policy reads is in
-//! its [`PolicyFrame`]: z_noisy of the window seen from the MAV, z_S of the window's grid, the
+//! its [`crate::policy_frame::PolicyFrame`]: z_noisy of the window seen from the MAV, z_S of the window's grid, the
 //! state, and the controls.
 
 use std::path::Path;
 
+pub use crate::expert::{forecast_window, ExpertContext, WindowForecast};
+
 use super::episodes::esdf_around;
 use super::mav::{MavModel, MavParams, NX};
-use super::mpc::{body_distance, solve, Joints, MpcSettings, ScenarioProblem};
-use super::policy_frame::{PolicyEncoders, PolicyFrame};
+use super::mpc::body_distance;
+use super::policy_frame::PolicyEncoders;
 use super::sim::{visible_joints, SimSettings};
-use crate::esdf::Esdf;
 use crate::Result;
 use humanflow::gpu::Gpu;
 use humanflow::models::humanflow::MotionModel;
 use humanflow::motion::clip::{MotionError, SkeletalClip};
 use humanflow::motion::skeleton::J;
-use humanflow::motion::window::{build_observation, Frame, Observation, WINDOW};
+use humanflow::motion::window::{build_observation, Frame, WINDOW};
 use humanflow::rng::hashed_uniform as uniform;
 use humanflow::sampling::ddpm::TrackForecastPlan;
 use humanflow::weights::config::PAST_JOINT_FEATURES;
@@ -48,10 +49,10 @@ pub struct PolicyItem {
     /// E_B of the window in its own canonical frame `[T', d]` (for a policy told where the
     /// human is by `to_human`).
     pub z_canonical: Vec<f32>,
-    /// [`PolicyFrame::to_human`]: from the MAV to the window's canonical origin on the floor.
+    /// [`crate::policy_frame::PolicyFrame::to_human`]: from the MAV to the window's canonical origin on the floor.
     pub to_human: [f32; 3],
     /// The window's observed joints in the policy's frame `[T', 88]`
-    /// ([`PolicyFrame::past_joint_tokens`], unpadded: [`PAST_JOINT_FEATURES`] values per
+    /// ([`crate::policy_frame::PolicyFrame::past_joint_tokens`], unpadded: [`PAST_JOINT_FEATURES`] values per
     /// token), for the paper's "past joints" ablation.
     pub past_joints: Vec<f32>,
     /// E_S of the window's grid `[d_S]`.
@@ -60,146 +61,6 @@ pub struct PolicyItem {
     pub state: [f32; 8],
     /// The scenario MPC's controls `[S, horizon, 3]`.
     pub controls: Vec<f32>,
-}
-
-/// One observed window through the motion model, as the expert needs it: E_S of its grid of
-/// `scan` (sensor, points), E_B of the window in its canonical frame, and HumanFlow's futures
-/// of the horizon's steps in the world frame (`plan` run with `seed`).
-pub struct WindowForecast {
-    /// E_S of the window's grid.
-    pub z_scene: Vec<f32>,
-    /// E_B of the window in its canonical frame.
-    pub z_canonical: Vec<f32>,
-    /// S futures `[horizon]` of joints.
-    pub futures: Vec<Vec<Joints>>,
-}
-
-/// Make the [`WindowForecast`] of `obs` (see there).
-pub fn forecast_window(
-    gpu: &Gpu,
-    plan: &TrackForecastPlan,
-    encoders: &PolicyEncoders,
-    obs: &Observation,
-    scan: Option<([f64; 3], &[[f64; 3]])>,
-    seed: u64,
-) -> Result<WindowForecast> {
-    let t_obs = WINDOW - HORIZON;
-    let grid = encoders.grid(obs, scan);
-    let z_scene = encoders.z_scene(gpu, &grid)?;
-    let z_canonical = encoders.z_canonical(gpu, obs)?;
-    let motion = plan.run(gpu, &obs.encoder_input(), &grid, seed)?;
-    let futures = obs
-        .transform
-        .motions_to_world(&motion, plan.samples())
-        .into_iter()
-        .map(|f| f[t_obs..].to_vec())
-        .collect();
-    Ok(WindowForecast {
-        z_scene,
-        z_canonical,
-        futures,
-    })
-}
-
-/// What the expert labels a MAV state against: one window's observation, HumanFlow's futures
-/// of it (world frame, the horizon's steps), the scene's distance field, and the window's
-/// latents. Shared by the generator and by the labelling of the policy's own flights
-/// ([`super::dagger`]), so both make items the same way.
-pub struct ExpertContext<'c> {
-    /// The adapter.
-    pub gpu: &'c Gpu,
-    /// E_B and E_S, planned.
-    pub encoders: &'c PolicyEncoders,
-    /// The MAV model.
-    pub mav: &'c MavModel,
-    /// Margins and the body buffer the expert keeps.
-    pub sim: &'c SimSettings,
-    /// The window as observed.
-    pub obs: &'c Observation,
-    /// S futures `[horizon]` of joints.
-    pub futures: &'c [Vec<Joints>],
-    /// The scene's distance field, if any.
-    pub esdf: Option<&'c Esdf>,
-    /// E_B of the window in its canonical frame.
-    pub z_canonical: &'c [f32],
-    /// E_S of the window's grid.
-    pub z_scene: &'c [f32],
-    /// Let the expert come back from outside the speed and tilt bounds
-    /// ([`MpcSettings::recover`]): on for the policy's own flights.
-    pub recover: bool,
-    /// One control sequence that avoids every future ([`MpcSettings::full_avoidance`], the
-    /// paper's ablation) instead of one per future with u₀ shared.
-    pub full_avoidance: bool,
-}
-
-impl ExpertContext<'_> {
-    /// The scenario MPC from `x0` to `goal`: `Ok(Ok(item))` with certified controls, `Ok(Err)`
-    /// with the reason where it found none; `Err` is an engine failure.
-    pub fn label(
-        &self,
-        item: usize,
-        x0: [f64; NX],
-        goal: [f64; 3],
-    ) -> Result<std::result::Result<PolicyItem, (usize, String)>> {
-        let s = self.sim;
-        let problem = ScenarioProblem {
-            model: self.mav,
-            x0,
-            goal,
-            horizon: HORIZON,
-            humans: self.futures,
-            esdf: self.esdf,
-            margin: s.margin + s.body_buffer,
-            scene_margin: s.scene_margin + s.scene_buffer,
-            growth: &[],
-            warm_start: &[],
-        };
-        let p = [x0[0], x0[1], x0[2]];
-        let settings = MpcSettings {
-            recover: self.recover,
-            full_avoidance: self.full_avoidance,
-            ..MpcSettings::default()
-        };
-        Ok(match solve(&problem, &settings) {
-            Ok(sol) if sol.certified => {
-                let frame = PolicyFrame::new(self.obs, p);
-                let controls = sol
-                    .controls
-                    .iter()
-                    .flat_map(|c| {
-                        c.chunks_exact(3)
-                            .flat_map(|u| frame.control([u[0], u[1], u[2]]))
-                            .collect::<Vec<_>>()
-                    })
-                    .map(|v| v as f32)
-                    .collect();
-                let z_noisy = self.encoders.z_noisy(self.gpu, self.obs, &frame)?;
-                Ok(PolicyItem {
-                    item,
-                    past_joints: frame.past_joint_tokens(
-                        self.obs,
-                        WINDOW - HORIZON,
-                        self.encoders.latent_tokens(),
-                        PAST_JOINT_FEATURES,
-                    )?,
-                    z_noisy,
-                    z_canonical: self.z_canonical.to_vec(),
-                    to_human: frame.to_human(p[2]),
-                    z_scene: self.z_scene.to_vec(),
-                    state: frame.state(&x0, goal),
-                    controls,
-                })
-            }
-            Ok(sol) => Err((
-                item,
-                format!(
-                    "not certified: min body distance {:.3} m, scene {:.3} m",
-                    sol.min_body_distance, sol.min_scene_distance
-                ),
-            )),
-            Err(e) => Err((item, e.to_string())),
-        })
-    }
 }
 
 /// Makes [`PolicyItem`]s from training clips with one planned HumanFlow call and planned
@@ -257,7 +118,7 @@ impl<'a> PolicyDataGenerator<'a> {
     }
 
     /// Label with one control sequence that avoids every future (the paper's "full
-    /// avoidance" ablation, [`MpcSettings::full_avoidance`]) instead of the scenario MPC's one
+    /// avoidance" ablation, [`crate::mpc::MpcSettings::full_avoidance`]) instead of the scenario MPC's one
     /// per future with u₀ shared; off by default.
     pub fn set_full_avoidance(&mut self, on: bool) {
         self.full_avoidance = on;
