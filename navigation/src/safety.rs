@@ -146,7 +146,8 @@ pub struct ReachableHuman {
     /// seen with both ends in one frame): the longest seen.
     pub bones: [Option<f64>; J],
     /// The joint each joint's reach is measured from (itself, or through the bones a joint
-    /// seen more recently) and how far beyond `speed` × t it reaches from there.
+    /// seen more recently) and the length of the bones between them: joint j reaches
+    /// `speed` × (t + age of its anchor) + that length from where its anchor was last seen.
     pub anchor: [(usize, f64); J],
 }
 
@@ -187,7 +188,7 @@ impl ReachableHuman {
             speed,
             horizon: f64::INFINITY,
             bones,
-            anchor: std::array::from_fn(|j| (j, speed * age[j])),
+            anchor: std::array::from_fn(|j| (j, 0.0)),
         })
     }
 
@@ -231,7 +232,10 @@ impl ReachableHuman {
     /// least. Without it, a joint hidden for a while reaches `speed` × its age however near a
     /// seen neighbour is.
     pub fn through_bones(mut self) -> Self {
-        let mut anchor: [(usize, f64); J] = std::array::from_fn(|j| (j, self.speed * self.age[j]));
+        // Each joint's reach beyond `speed` × t through its anchor: the anchor's age at the
+        // current speed bound plus the bones between them.
+        let slack = |(k, bones): (usize, f64)| self.speed * self.age[k] + bones;
+        let mut anchor: [(usize, f64); J] = std::array::from_fn(|j| (j, 0.0));
         // Shortest paths over the skeleton's tree (21 bones): relax every bone both ways
         // until nothing changes (at most J rounds).
         for _ in 0..J {
@@ -240,8 +244,9 @@ impl ReachableHuman {
                 let Some(len) = self.bones[j] else { continue };
                 let p = parent as usize;
                 for (a, b) in [(j, p), (p, j)] {
-                    if anchor[b].1 + len < anchor[a].1 - 1e-12 {
-                        anchor[a] = (anchor[b].0, anchor[b].1 + len);
+                    let through = (anchor[b].0, anchor[b].1 + len);
+                    if slack(through) < slack(anchor[a]) - 1e-12 {
+                        anchor[a] = through;
                         changed = true;
                     }
                 }
@@ -261,7 +266,10 @@ impl ReachableHuman {
     /// larger reach of the segment between the anchors (a convex combination of the ends).
     pub fn distance(&self, p: [f64; 3], t: f64) -> f64 {
         let centre = |j: usize| self.pose[self.anchor[j].0];
-        let reach = |j: usize| self.speed * t + self.anchor[j].1;
+        let reach = |j: usize| {
+            let (k, bones) = self.anchor[j];
+            self.speed * (t + self.age[k]) + bones
+        };
         let mut best = dist(p, centre(PELVIS)) - reach(PELVIS);
         for (j, &parent) in SMPL_PARENTS.iter().enumerate().skip(1) {
             let parent = parent as usize;

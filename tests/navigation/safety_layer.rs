@@ -264,6 +264,18 @@ fn the_reachable_set_follows_a_person_faster_than_the_bound() {
         *v = [false; 22];
     }
     assert_eq!(at(&run, &vis, 1.2), 1.5);
+    // A joint hidden for 0.3 s reaches at the raised bound too: at its last seen place, the
+    // bound at t = 0 is at most −(raised speed × its age).
+    let mut hidden = vec![[true; 22]; 8];
+    for v in hidden.iter_mut().skip(5) {
+        v[20] = false;
+    }
+    let raised = ReachableHuman::new(&run, &hidden, 0.1, 1.5)
+        .unwrap()
+        .at_least_observed_speed(&run, &hidden, 0.1, 1.2);
+    assert!((raised.speed - 1.2 * 2.6).abs() < 1e-9 && (raised.age[20] - 0.3).abs() < 1e-9);
+    let d = raised.distance(run[7][20], 0.0);
+    assert!(d <= -raised.speed * 0.3 + 1e-9, "{d}");
     // A hover 2.6 m ahead of the runner, checked over 1 s: at their own pace the set leaves it
     // less clearance than the fixed bound does.
     let model = MavModel::new(MavParams::default());
