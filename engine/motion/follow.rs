@@ -56,6 +56,15 @@ impl Follow {
         sigma: 0.0,
     };
 
+    /// This following with the values given in its place (a flag or an argument left out keeps
+    /// this one's): how a caller's settings go over a weights file's own.
+    pub fn with_given(self, prior: Option<f64>, sigma: Option<f64>) -> Follow {
+        Follow {
+            prior: prior.unwrap_or(self.prior),
+            sigma: sigma.unwrap_or(self.sigma),
+        }
+    }
+
     /// Whether it changes anything.
     pub fn is_off(&self) -> bool {
         self.prior == 0.0

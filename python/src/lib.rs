@@ -173,11 +173,9 @@ fn follow_of(
     if prior.is_none() && sigma.is_none() {
         return Ok(None);
     }
-    let own = model.follow().map_err(to_py)?;
-    Ok(Some(Follow {
-        prior: prior.unwrap_or(own.prior),
-        sigma: sigma.unwrap_or(own.sigma),
-    }))
+    Ok(Some(
+        model.follow().map_err(to_py)?.with_given(prior, sigma),
+    ))
 }
 
 /// A motion model on its adapter (`humanflow.Model` wraps it).

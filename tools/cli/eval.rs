@@ -302,30 +302,27 @@ pub(crate) fn eval(a: EvalArgs) -> CliResult {
     if let Some(wf) = &wf {
         let mm = model_method(wf, samples, 0)?;
         let own = mm.follow();
-        let sigma = a.follow_sigma.unwrap_or(own.sigma);
         follows = if a.follow_prior.is_empty() {
-            vec![humanflow::motion::follow::Follow {
-                prior: own.prior,
-                sigma,
-            }]
+            vec![own.with_given(None, a.follow_sigma)]
         } else {
             a.follow_prior
                 .iter()
-                .map(|&prior| humanflow::motion::follow::Follow { prior, sigma })
+                .map(|&prior| own.with_given(Some(prior), a.follow_sigma))
                 .collect()
         };
         for f in &follows {
             f.check()
                 .map_err(|e| format!("--follow-prior / --follow-sigma: {e}"))?;
         }
-        follow_from = Some(if a.follow_prior.is_empty() && a.follow_sigma.is_none() {
-            match wf.config().motion.as_ref().and_then(|m| m.follow) {
-                Some(_) => "the weights file (motion.follow)",
-                None => "the engine's default (the weights file has no motion.follow)",
-            }
-        } else {
-            crate::track::FOLLOW_OF_FLAGS
-        });
+        let cfg = wf
+            .config()
+            .motion
+            .as_ref()
+            .ok_or("--weights: the file has no motion model")?;
+        follow_from = Some(crate::track::follow_source(
+            !a.follow_prior.is_empty() || a.follow_sigma.is_some(),
+            cfg,
+        ));
         adapter = Some(mm.gpu().adapter_name().to_string());
         let mut rows = follows.clone();
         if a.follow_ablation && !rows.iter().any(|f| f.is_off()) {

@@ -422,17 +422,21 @@ pub(crate) fn follow_setting(
     sigma: Option<f64>,
     cfg: &humanflow::weights::config::MotionConfig,
 ) -> (humanflow::motion::follow::Follow, &'static str) {
-    let own = cfg.follow_default();
-    let from = match (prior.is_some() || sigma.is_some(), cfg.follow.is_some()) {
+    (
+        cfg.follow_default().with_given(prior, sigma),
+        follow_source(prior.is_some() || sigma.is_some(), cfg),
+    )
+}
+
+/// Where a command's following came from, as its result records it: the flags where one was
+/// given, else the weights file's `motion.follow`, else the engine's default.
+pub(crate) fn follow_source(
+    flags_given: bool,
+    cfg: &humanflow::weights::config::MotionConfig,
+) -> &'static str {
+    match (flags_given, cfg.follow.is_some()) {
         (true, _) => FOLLOW_OF_FLAGS,
         (false, true) => "the weights file (motion.follow)",
         (false, false) => "the engine's default (the weights file has no motion.follow)",
-    };
-    (
-        humanflow::motion::follow::Follow {
-            prior: prior.unwrap_or(own.prior),
-            sigma: sigma.unwrap_or(own.sigma),
-        },
-        from,
-    )
+    }
 }
