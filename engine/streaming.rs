@@ -116,11 +116,9 @@ impl<'g> Tracker<'g> {
     }
 
     fn with_gpu(gpu: GpuRef<'g>, model: &MotionModel, settings: TrackerSettings) -> Result<Self> {
-        let mut settings = settings;
         let follow = settings
             .follow
             .unwrap_or_else(|| model.config().follow_default());
-        settings.follow = Some(follow);
         follow.check().map_err(|problem| Error::Input {
             call: "Tracker::new".into(),
             problem,
@@ -167,6 +165,11 @@ impl<'g> Tracker<'g> {
     /// The settings.
     pub fn settings(&self) -> &TrackerSettings {
         &self.settings
+    }
+
+    /// How it follows the joints it sees: the settings', else the weights file's own.
+    pub fn follow(&self) -> Follow {
+        self.follow
     }
 
     /// The planned call (its program, for dispatch counts and timings).

@@ -62,6 +62,9 @@ fn each_push_is_the_offline_window_ending_at_it() {
     ];
     let mut r = rng("streaming");
     let frames = stream(14, &mut r);
+    // The settings leave the following to the weights file, and the tracker takes the file's.
+    assert!(settings.follow.is_none());
+    assert_eq!(tracker.follow(), m.config().follow_default());
     let dispatches = tracker.plan().program().len();
     for (k, (f, v)) in frames.iter().enumerate() {
         let e = tracker.push(f, v).unwrap();
