@@ -10,11 +10,9 @@ A file that tracks worse than another while its D(E(x)) is as good has lost it i
 denoiser; one whose D(E(x)) is worse has lost it in the autoencoder. Nothing is written.
 """
 import argparse
-import gzip
 import json
 import os
 import sys
-import tempfile
 
 import torch
 
@@ -26,15 +24,7 @@ import train as T  # noqa: E402
 
 def load_engine_file(path):
     """The trainer's model and normalisation from an engine file with a training record."""
-    from safetensors import safe_open
-    if path.endswith(".gz"):
-        tmp = tempfile.NamedTemporaryFile(suffix=".safetensors", delete=False)
-        tmp.write(gzip.open(path).read())
-        tmp.close()
-        path = tmp.name
-    with safe_open(path, "pt") as f:
-        meta = f.metadata()
-        sd = {k: f.get_tensor(k).float() for k in f.keys()}
+    meta, sd = T.read_engine_file(path)
     rec = json.loads(meta.get("training", "null") or "null")
     if not rec or "norm" not in rec:
         raise SystemExit(f"{path}: no training record with normalisation statistics")

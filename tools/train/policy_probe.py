@@ -21,11 +21,9 @@ Prints one table per rung, and a JSON line with every number.
 """
 
 import argparse
-import gzip
 import json
 import os
 import sys
-import tempfile
 
 import numpy as np
 import torch
@@ -35,6 +33,7 @@ sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(HERE, ".."))
 
 from humanflow_ref import HumanFlow, policy_act  # noqa: E402
+from train import read_engine_file  # noqa: E402
 from train_policy import load_shards  # noqa: E402
 
 
@@ -43,16 +42,8 @@ def load_policy(path):
         ck = torch.load(path, map_location="cpu", weights_only=False)
         cfg, sd = ck["config"], ck.get("state_dict", ck.get("model"))
     else:
-        from safetensors import safe_open
-        name = path
-        if path.endswith(".gz"):
-            tmp = tempfile.NamedTemporaryFile(suffix=".safetensors", delete=False)
-            tmp.write(gzip.open(path).read())
-            tmp.close()
-            name = tmp.name
-        with safe_open(name, "pt") as f:
-            cfg = json.loads(f.metadata()["config"])
-            sd = {k: f.get_tensor(k).float() for k in f.keys()}
+        meta, sd = read_engine_file(path)
+        cfg = json.loads(meta["config"])
     model = HumanFlow(cfg)
     model.load_state_dict(sd, strict=False)
     return model.eval(), cfg

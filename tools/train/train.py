@@ -841,21 +841,21 @@ def main(argv=None):
         torch.distributed.destroy_process_group()
 
 
+def read_engine_file(path):
+    """(metadata, tensors in f32) of an engine file, `.safetensors` or `.safetensors.gz`."""
+    from safetensors.torch import load
+    import gzip
+    raw = gzip.open(path).read() if path.endswith(".gz") else open(path, "rb").read()
+    n = int.from_bytes(raw[:8], "little")
+    meta = json.loads(raw[8:8 + n]).get("__metadata__", {})
+    return meta, {k: v.float() for k, v in load(raw).items()}
+
+
 def seed_run_from_export(path, run, cfg):
     """Turn an exported engine file (with its training record) back into the run folder's
     checkpoints, so that training goes on where it stopped on another machine: the folding of
     the normalisation is undone (it is invertible), the optimizer starts afresh."""
-    from safetensors import safe_open
-    import gzip
-    import tempfile
-    if path.endswith(".gz"):
-        tmp = tempfile.NamedTemporaryFile(suffix=".safetensors", delete=False)
-        tmp.write(gzip.open(path).read())
-        tmp.close()
-        path = tmp.name
-    with safe_open(path, "pt") as f:
-        meta = f.metadata()
-        sd = {k: f.get_tensor(k).float() for k in f.keys()}
+    meta, sd = read_engine_file(path)
     if json.loads(meta["config"]) != cfg:
         raise SystemExit(f"{path}: its config differs from {run}/config.json")
     rec = json.loads(meta.get("training", "null") or "null")
