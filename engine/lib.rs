@@ -37,7 +37,7 @@ pub mod tracking;
 pub mod verify;
 pub mod weights;
 
-pub use api::{shipped_file, Model};
+pub use api::{shipped_file, source_tree, Model};
 pub use error::{Error, Result};
 pub use gpu::{Gpu, Program, Tensor};
 pub use model::HumanFlow;

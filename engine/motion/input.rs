@@ -25,10 +25,42 @@ pub struct MotionInput {
     pub fps_assumed: Option<f64>,
 }
 
+/// The motion file formats every command and call reads, by file-name ending: skeletal clips
+/// (BVH, plain or gzipped) and joint arrays. The one list of them.
+pub const MOTION_FORMATS: [&str; 4] = [".bvh", ".bvh.gz", ".npy", ".npz"];
+
+/// The endings of [`MOTION_FORMATS`] that are skeletal clips (BVH).
+pub const SKELETAL_FORMATS: [&str; 2] = [".bvh", ".bvh.gz"];
+
+/// [`MOTION_FORMATS`] for a message: `.bvh, .bvh.gz, .npy, .npz`.
+pub fn motion_formats() -> String {
+    MOTION_FORMATS.join(", ")
+}
+
+fn ends_with_any(path: &Path, endings: &[&str]) -> bool {
+    let n = path.to_string_lossy().to_ascii_lowercase();
+    endings.iter().any(|e| n.ends_with(e))
+}
+
 /// Whether a path names a motion file this crate reads.
 pub fn is_motion_file(path: &Path) -> bool {
-    let n = path.to_string_lossy().to_ascii_lowercase();
-    n.ends_with(".bvh") || n.ends_with(".bvh.gz") || n.ends_with(".npy") || n.ends_with(".npz")
+    ends_with_any(path, &MOTION_FORMATS)
+}
+
+/// Whether a path names a skeletal clip (BVH, plain or gzipped).
+pub fn is_skeletal_file(path: &Path) -> bool {
+    ends_with_any(path, &SKELETAL_FORMATS)
+}
+
+/// `name` without its motion-format ending (the longest that matches), if it has one.
+pub fn strip_motion_format(name: &str) -> &str {
+    let lower = name.to_ascii_lowercase();
+    let mut endings = MOTION_FORMATS;
+    endings.sort_by_key(|e| std::cmp::Reverse(e.len()));
+    endings
+        .iter()
+        .find(|e| lower.ends_with(*e))
+        .map_or(name, |e| &name[..name.len() - e.len()])
 }
 
 /// Every motion file under `dir` (recursively), or `dir` itself when it is a file; sorted.
@@ -43,7 +75,7 @@ pub fn find_motion_files(path: &Path) -> Result<Vec<PathBuf>, MotionError> {
         } else {
             Err(fail(
                 path,
-                "not a motion file (.bvh, .bvh.gz, .npy or .npz)".into(),
+                format!("not a motion file ({})", motion_formats()),
             ))
         };
     }
@@ -78,8 +110,7 @@ pub fn load_motion(path: &Path, map: &JointMap, fps: f64) -> Result<MotionInput,
         file: file.clone(),
         message,
     };
-    let lower = file.to_ascii_lowercase();
-    if lower.ends_with(".npy") || lower.ends_with(".npz") {
+    if is_motion_file(path) && !is_skeletal_file(path) {
         let jf = JointsFile::load(path)?;
         let rate = jf.fps.unwrap_or(fps);
         use super::joints_file::{MAX_FPS, MIN_FPS};
@@ -104,10 +135,8 @@ pub fn load_motion(path: &Path, map: &JointMap, fps: f64) -> Result<MotionInput,
             fps_assumed: jf.fps.is_none().then_some(rate),
         });
     }
-    if !(lower.ends_with(".bvh") || lower.ends_with(".bvh.gz")) {
-        return Err(fail(
-            "not a motion file (.bvh, .bvh.gz, .npy or .npz)".into(),
-        ));
+    if !is_skeletal_file(path) {
+        return Err(fail(format!("not a motion file ({})", motion_formats())));
     }
     let clip = SkeletalClip::load(path, map)?;
     let frames = clip.joints(None)?;

@@ -19,6 +19,10 @@ pub enum Error {
         /// What is wrong, naming the argument.
         problem: String,
     },
+    /// A job's setting refused, named as its command-line flag (`--stride 0: …`), or an input
+    /// it cannot use, named by its file.
+    #[error("{0}")]
+    Setting(String),
     /// Reading or writing a file failed.
     #[error("{file}: {source}")]
     Io {

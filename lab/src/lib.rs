@@ -14,15 +14,22 @@
 //! - [`synth`]: scenes built around a motion (boxes, room scans) and the training material of
 //!   the motion model ([`training`], `make-train-data`'s shards).
 //! - [`render`]: truth, observation and prediction as PNG strips and GIFs.
+//! - [`jobs`]: the whole jobs of `eval`, `track`, `render`, `split` and `make-train-data`, on
+//!   [`inputs`] (the one loader of weights, motion files, split clips and scans), with
+//!   [`provenance`] (what produced a result) and [`report`] (progress and notes).
 
 pub mod baselines;
 pub mod body;
 pub mod error;
 pub mod eval;
 pub mod follow_sweep;
+pub mod inputs;
+pub mod jobs;
 pub mod metrics;
 pub mod protocol;
+pub mod provenance;
 pub mod render;
+pub mod report;
 pub mod split;
 pub mod synth;
 pub mod training;

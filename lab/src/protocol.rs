@@ -35,6 +35,42 @@ impl Protocol {
         }
     }
 
+    /// The protocol of `eval` and `render`, checked with the noise level and sample count
+    /// they take: each bad value is an error naming its flag and range.
+    pub fn checked(name: &str, observed: usize, noise: f64, samples: usize) -> crate::Result<Self> {
+        use humanflow::motion::window::WINDOW;
+        let bad = |s: String| crate::Error::Setting(s);
+        let p = Protocol::parse(name, observed).ok_or_else(|| {
+            bad(format!(
+                "unknown protocol {name:?} (occ-l, occ-10, forecast)"
+            ))
+        })?;
+        if matches!(p, Protocol::Forecast { .. }) && !(1..WINDOW).contains(&observed) {
+            return Err(bad(format!(
+                "--observed {observed}: the forecast protocol observes 1..={} of the {WINDOW} frames of a window",
+                WINDOW - 1
+            )));
+        }
+        if !(0.0..=10.0).contains(&noise) {
+            return Err(bad(format!(
+                "--noise {noise}: the noise level must be in 0..=10"
+            )));
+        }
+        if samples == 0 {
+            return Err(bad("--samples must be ≥ 1".into()));
+        }
+        Ok(p)
+    }
+
+    /// Its name in file names: `occ-l`, `occ-10`, `forecast24`.
+    pub fn tag(&self) -> String {
+        match self {
+            Protocol::OccL => "occ-l".into(),
+            Protocol::Occ10 => "occ-10".into(),
+            Protocol::Forecast { observed } => format!("forecast{observed}"),
+        }
+    }
+
     /// Name as in tables.
     pub fn name(&self) -> String {
         match self {

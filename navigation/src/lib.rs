@@ -21,6 +21,7 @@ pub mod episodes;
 pub mod error;
 pub mod esdf;
 pub mod expert;
+pub mod jobs;
 pub mod mav;
 pub mod mpc;
 pub mod picture;

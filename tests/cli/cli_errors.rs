@@ -99,11 +99,11 @@ fn bad_arguments_are_named_errors() {
         ),
         (
             vec!["fly", "--policy-samples", "1,0"],
-            "--policy-samples \"1,0\": \"0\" is not a count",
+            "--policy-samples 0: a count in 1..=256",
         ),
         (
             vec!["fly", "--policy-samples", "16,16"],
-            "\"16\" is not a count in 1..=256 (each once)",
+            "--policy-samples: 16 is given twice (each once)",
         ),
         (
             vec!["fly", "--policy-samples", "1", "--policy-fallback", "escape"],
@@ -115,7 +115,15 @@ fn bad_arguments_are_named_errors() {
         ),
         (
             vec!["fly", "--policy-check", "reachable,sometimes"],
-            "--policy-check \"reachable,sometimes\": \"sometimes\" is not reachable or cv (each once)",
+            "invalid value 'sometimes' for '--policy-check <POLICY_CHECK>'",
+        ),
+        (
+            vec!["fly", "--policy-fallback", "mpc,mpc"],
+            "--policy-fallback: mpc is given twice (each once)",
+        ),
+        (
+            vec!["fly", "--planner", "dc-static,bogus"],
+            "invalid value 'bogus' for '--planner <PLANNER>'",
         ),
         (
             vec!["fly", "--human-speed", "0"],
@@ -137,7 +145,7 @@ fn bad_arguments_are_named_errors() {
                 "--policy-fallback",
                 "escape,brake",
             ],
-            "--policy-fallback \"escape,brake\": \"brake\" is not escape, mpc, compete (each once)",
+            "invalid value 'brake' for '--policy-fallback <POLICY_FALLBACK>'",
         ),
         (
             vec![

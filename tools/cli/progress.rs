@@ -1,76 +1,57 @@
-//! Progress on stderr: a bar on a terminal, a plain line every few seconds when piped.
+//! The command line's [`Report`]: a bar per stage on a terminal, plain lines when piped (the
+//! lab's [`Lines`]); notes on stderr, above any bar.
 
 use std::io::IsTerminal;
-use std::sync::Mutex;
-use std::time::{Duration, Instant};
 
-/// A progress report of `len` units.
-pub struct Progress {
-    bar: Option<indicatif::ProgressBar>,
-    len: u64,
-    what: String,
-    start: Instant,
-    last: Mutex<Instant>,
-    done: std::sync::atomic::AtomicU64,
+use humanflow_lab::report::{Lines, Report, Stage};
+
+/// Bars on a terminal, else lines.
+pub struct Bars {
+    terminal: bool,
 }
 
-impl Progress {
-    /// Start one.
-    pub fn new(len: u64, what: &str) -> Self {
-        let bar = std::io::stderr().is_terminal().then(|| {
-            let b = indicatif::ProgressBar::new(len).with_message(what.to_string());
-            b.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "{msg} {bar:40} {pos}/{len} [{elapsed}<{eta}]",
-                )
-                .expect("valid template"),
-            );
-            b
-        });
-        Progress {
-            bar,
-            len,
-            what: what.into(),
-            start: Instant::now(),
-            last: Mutex::new(Instant::now()),
-            done: std::sync::atomic::AtomicU64::new(0),
+impl Bars {
+    /// For stderr as it is.
+    pub fn new() -> Self {
+        Bars {
+            terminal: std::io::stderr().is_terminal(),
         }
     }
-    /// `n` more units are finished.
-    pub fn inc(&self, n: u64) {
-        let done = self.done.fetch_add(n, std::sync::atomic::Ordering::Relaxed) + n;
-        self.set(done);
+}
+
+struct Bar(indicatif::ProgressBar);
+
+impl Stage for Bar {
+    fn set(&self, done: u64) {
+        self.0.set_position(done);
     }
-    /// `done` units are finished.
-    pub fn set(&self, done: u64) {
-        self.done.store(done, std::sync::atomic::Ordering::Relaxed);
-        match &self.bar {
-            Some(b) => b.set_position(done),
-            None => {
-                let mut last = self.last.lock().unwrap();
-                if last.elapsed() >= Duration::from_secs(10) || done == self.len {
-                    *last = Instant::now();
-                    eprintln!(
-                        "{}: {done}/{} after {:.0} s",
-                        self.what,
-                        self.len,
-                        self.start.elapsed().as_secs_f64()
-                    );
-                }
-            }
-        }
+    fn inc(&self, n: u64) {
+        self.0.inc(n);
     }
-    /// Print a line without breaking the bar.
-    pub fn suspend(&self, f: impl FnOnce()) {
-        match &self.bar {
-            Some(b) => b.suspend(f),
-            None => f(),
-        }
+    fn say(&self, line: &str) {
+        self.0.suspend(|| eprintln!("{line}"));
     }
-    /// Done.
-    pub fn finish(&self) {
-        if let Some(b) = &self.bar {
-            b.finish_and_clear();
+}
+
+impl Drop for Bar {
+    fn drop(&mut self) {
+        self.0.finish_and_clear();
+    }
+}
+
+impl Report for Bars {
+    fn stage(&self, what: &str, len: u64) -> Box<dyn Stage + '_> {
+        if !self.terminal {
+            return Lines.stage(what, len);
         }
+        let b = indicatif::ProgressBar::new(len).with_message(what.to_string());
+        let style =
+            indicatif::ProgressStyle::with_template("{msg} {bar:40} {pos}/{len} [{elapsed}<{eta}]")
+                .expect("a valid template");
+        b.set_style(style);
+        Box::new(Bar(b))
+    }
+    fn say(&self, line: &str) {
+        eprintln!("{line}");
     }
 }

@@ -1,4 +1,6 @@
-//! What produced a result: recorded in every JSON a command writes.
+//! What produced a result: the digests of weights and data files, the engine and the command
+//! line, recorded in every JSON a job writes; and the check that a policy flies on the motion
+//! model it was trained on.
 
 use std::path::Path;
 
@@ -143,14 +145,15 @@ pub fn check_policy_motion_record(
     policy: &humanflow::weights::Weights,
     policy_path: &Path,
     motion: &MotionDigests,
+    report: &dyn crate::report::Report,
 ) -> Result<(), String> {
     let Some((content, file, latent_inputs)) = policy_motion_digests(policy) else {
-        eprintln!(
+        report.say(&format!(
             "note: {} does not say which motion weights its training data came from, so it is not \
              checked against {} beyond the latents' shapes",
             policy_path.display(),
             motion.path.display()
-        );
+        ));
         return Ok(());
     };
     if file.is_some() && file == motion.file {
@@ -161,25 +164,25 @@ pub fn check_policy_motion_record(
         _ if latent_inputs.is_some() && latent_inputs == motion.latent_inputs => {
             // Another motion model whose E_B, E_S and mean pose are the policy's: the policy
             // reads the same latents (the experts of its data planned on the other's futures).
-            eprintln!(
+            report.say(&format!(
                 "note: {} was trained on data of other motion weights than {}, with the same \
                  latent inputs (E_B, E_S and the mean pose), so it reads the same latents",
                 policy_path.display(),
                 motion.path.display()
-            );
+            ));
             return Ok(());
         }
         (Some(_), Some(_)) => {}
         _ => {
             // Only the file digest is recorded: another file may hold the same weights (say,
             // decompressed), so say so and go on.
-            eprintln!(
+            report.say(&format!(
                 "warning: {} was trained on data of the motion weights file with SHA-256 {}, and {} \
                  is another file; its content cannot be compared (the record has no content digest)",
                 policy_path.display(),
                 file.as_deref().unwrap_or("?"),
                 motion.path.display()
-            );
+            ));
             return Ok(());
         }
     }
@@ -234,4 +237,34 @@ pub fn engine(gpu: &humanflow::Gpu) -> serde_json::Value {
 /// The command line.
 pub fn command() -> Vec<String> {
     std::env::args().collect()
+}
+
+/// Where the following came from when a flag gives it.
+pub const FOLLOW_OF_FLAGS: &str = "--follow-prior / --follow-sigma";
+
+/// The following of `--follow-prior` / `--follow-sigma`, each defaulting to the weights file's
+/// own (`motion.follow`, else [`humanflow::motion::follow::Follow::default`]), and where it came
+/// from (recorded with the result).
+pub fn follow_setting(
+    prior: Option<f64>,
+    sigma: Option<f64>,
+    cfg: &humanflow::weights::config::MotionConfig,
+) -> (humanflow::motion::follow::Follow, &'static str) {
+    (
+        cfg.follow_default().with_given(prior, sigma),
+        follow_source(prior.is_some() || sigma.is_some(), cfg),
+    )
+}
+
+/// Where a job's following came from, as its result records it: the flags where one was
+/// given, else the weights file's `motion.follow`, else the engine's default.
+pub fn follow_source(
+    flags_given: bool,
+    cfg: &humanflow::weights::config::MotionConfig,
+) -> &'static str {
+    match (flags_given, cfg.follow.is_some()) {
+        (true, _) => FOLLOW_OF_FLAGS,
+        (false, true) => "the weights file (motion.follow)",
+        (false, false) => "the engine's default (the weights file has no motion.follow)",
+    }
 }

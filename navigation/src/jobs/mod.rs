@@ -1,0 +1,9 @@
+//! Navigation's whole jobs, one per command of the `humanflow` tool: an options struct whose
+//! fields are the command's flags, and one call that flies or labels and returns what the
+//! command prints. Errors name the flag or the file at fault.
+
+pub mod fly;
+pub mod policy_data;
+
+pub use fly::{Check, DrawSet, Fallback, FlyJob, FlyRun, PlannerKind};
+pub use policy_data::{parse_shard, PolicyDataJob, PolicyDataRun};
