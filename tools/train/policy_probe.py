@@ -33,7 +33,7 @@ sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(HERE, ".."))
 
 from humanflow_ref import HumanFlow, policy_act  # noqa: E402
-from train import read_engine_file  # noqa: E402
+from motion_train.engine_files import read_engine_file  # noqa: E402
 from train_policy import load_shards  # noqa: E402
 
 

@@ -40,7 +40,8 @@ from humanflow_ref import HumanFlow, policy_act  # noqa: E402
 from humanflow_ref.config import FORMAT_VERSION, default_config, small_config  # noqa: E402
 
 sys.path.insert(0, HERE)
-from train import draw_loss_log, export  # noqa: E402  (the same export step as the motion model's)
+from motion_train.engine_files import export  # noqa: E402  (the same export step as the motion model's)
+from motion_train.plots import draw_loss_log  # noqa: E402
 
 
 def presets():
