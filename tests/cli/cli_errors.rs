@@ -264,3 +264,62 @@ fn the_malformed_corpus_through_the_cli_under_a_memory_cap() {
     assert!(tried >= 25);
     std::fs::remove_dir_all(&out).ok();
 }
+
+/// A split whose training clips (every fifth, as `eval` tunes on) are all shorter than a
+/// window leaves nothing to choose the smoothing width on: an error saying so and naming the
+/// flag that gives the width, not a width chosen on no data.
+#[test]
+fn a_smoothing_width_chosen_on_no_window_is_refused() {
+    let Some(data) = crate::common::data_dir() else {
+        return;
+    };
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let shipped: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(root.join("weights/splits/bandai.json")).unwrap(),
+    )
+    .unwrap();
+    let (train, val) = (
+        shipped["train"].as_array().unwrap(),
+        shipped["val"].as_array().unwrap(),
+    );
+    // The training clips eval tunes on are every fifth: keep only short ones there.
+    let short: Vec<serde_json::Value> = train
+        .iter()
+        .filter(|n| {
+            let clip = humanflow::motion::clip::SkeletalClip::load(
+                data.join(n.as_str().unwrap()),
+                &humanflow::motion::skeleton::JointMap::bandai(),
+            );
+            clip.is_ok_and(|c| c.frames() < humanflow::motion::window::WINDOW)
+        })
+        .take(2)
+        .cloned()
+        .collect();
+    assert_eq!(
+        short.len(),
+        2,
+        "the shipped split has no two short training clips"
+    );
+    let dir = std::env::temp_dir().join(format!("humanflow-short-split-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let split = dir.join("split.json");
+    let mut s = shipped.clone();
+    s["train"] = serde_json::json!(short);
+    s["val"] = serde_json::json!(val[..1]);
+    std::fs::write(&split, s.to_string()).unwrap();
+    let (ok, err) = run(&[
+        "eval",
+        "--data",
+        data.to_str().unwrap(),
+        "--split",
+        split.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(!ok, "eval chose a smoothing width on no window");
+    assert!(
+        err.contains("to choose the smoothing width on") && err.contains("--smooth-sigma"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -14,6 +14,7 @@ mod fused;
 mod fuzz;
 mod hostile_gpu;
 mod kernels;
+mod linear;
 mod memory_plan;
 mod parity;
 mod policy_act;

@@ -8,6 +8,7 @@ mod common;
 mod episodes;
 mod mav;
 mod mpc;
+mod policy_flights;
 mod policy_frame;
 mod safety_layer;
 mod scene;
