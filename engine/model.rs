@@ -6,7 +6,7 @@
 use crate::error::{Error, Result};
 use crate::gpu::{Gpu, Program, Tensor};
 use crate::models::autoencoder::MotionEncoder;
-use crate::models::humanflow::MotionModel;
+use crate::models::motion::MotionModel;
 use crate::models::policy::Policy;
 use crate::models::scope::Scope;
 use crate::sampling::ddpm::{NoiseSource, SamplingPlan};

@@ -11,7 +11,7 @@
 use std::collections::VecDeque;
 
 use crate::gpu::Gpu;
-use crate::models::humanflow::MotionModel;
+use crate::models::motion::MotionModel;
 use crate::motion::follow::Follow;
 use crate::motion::skeleton::J;
 use crate::motion::window::{build_observation, Frame, WINDOW};

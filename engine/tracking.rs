@@ -9,7 +9,7 @@
 //! its neighbours.
 
 use crate::gpu::Gpu;
-use crate::models::humanflow::MotionModel;
+use crate::models::motion::MotionModel;
 use crate::motion::follow::Follow;
 use crate::motion::skeleton::J;
 use crate::motion::window::{build_observation, Frame, WINDOW};

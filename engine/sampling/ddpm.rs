@@ -2,7 +2,7 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{Gpu, Program, Tensor};
-use crate::models::humanflow::MotionModel;
+use crate::models::motion::MotionModel;
 use crate::ops::{elementwise, random, sampler};
 use crate::weights::config::StartRule;
 

@@ -14,7 +14,7 @@ use super::policy_frame::PolicyEncoders;
 use super::sim::{Plan, PlanInput, Planner, SimSettings};
 use crate::Result;
 use humanflow::gpu::Gpu;
-use humanflow::models::humanflow::MotionModel;
+use humanflow::models::motion::MotionModel;
 use humanflow::motion::window::{Frame, WINDOW};
 use humanflow::sampling::ddpm::TrackForecastPlan;
 

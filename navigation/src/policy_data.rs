@@ -26,7 +26,7 @@ use super::policy_frame::PolicyEncoders;
 use super::sim::{visible_joints, SimSettings};
 use crate::Result;
 use humanflow::gpu::Gpu;
-use humanflow::models::humanflow::MotionModel;
+use humanflow::models::motion::MotionModel;
 use humanflow::motion::clip::{MotionError, SkeletalClip};
 use humanflow::motion::skeleton::J;
 use humanflow::motion::window::{build_observation, Frame, WINDOW};

@@ -18,7 +18,7 @@
 use super::mav::NX;
 use crate::Result;
 use humanflow::gpu::{Gpu, Program, Tensor};
-use humanflow::models::humanflow::MotionModel;
+use humanflow::models::motion::MotionModel;
 use humanflow::motion::skeleton::J;
 use humanflow::motion::window::{CanonicalTransform, Observation};
 use humanflow::scene::occupancy::human_centric_grid;

@@ -114,7 +114,7 @@ struct Shared<'a> {
     map: JointMap,
     raw_scene: Option<Vec<[f32; 3]>>,
     gpu: &'a Gpu,
-    m: &'a humanflow::models::humanflow::MotionModel,
+    m: &'a humanflow::models::motion::MotionModel,
     plan: TrackForecastPlan,
 }
 
