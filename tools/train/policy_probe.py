@@ -34,7 +34,7 @@ sys.path.insert(0, os.path.join(HERE, ".."))
 
 from humanflow_ref import HumanFlow, policy_act  # noqa: E402
 from motion_train.engine_files import read_engine_file  # noqa: E402
-from train_policy import load_shards  # noqa: E402
+from policy_items import in_the_way, load_shards  # noqa: E402
 
 
 def load_policy(path):
@@ -85,12 +85,7 @@ def main(argv=None):
     tr_idx, va_idx = torch.nonzero(~val).squeeze(1), torch.nonzero(val).squeeze(1)
     st, hum = data["state"].float(), data["to_human"].float()
     goal = st[:, :3]
-    # In the way: the pelvis within 1 m of the segment MAV -> goal, between the two (horizontal).
-    g2, h2 = goal[:, :2], hum[:, :2]
-    glen = g2.norm(dim=1).clamp(min=1e-6)
-    along = (h2 * g2).sum(1) / glen
-    across = (h2[:, 0] * g2[:, 1] - h2[:, 1] * g2[:, 0]).abs() / glen
-    in_way = (along > 0.3) & (along < glen - 0.3) & (across < 1.0)
+    in_way = in_the_way(goal, hum)
     expert = data["controls"].float()  # [n, S, T, 3]
     expert_turn = turn(expert, goal[:, None, :]).mean(1)
     out = {"items": len(st), "train": len(tr_idx), "validation": len(va_idx), "shards": len(files)}

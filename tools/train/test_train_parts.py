@@ -178,6 +178,27 @@ def policy_part(binary, data, out, motion_file, split_path):
     check("a policy restart resumes from the checkpoint", ck["step"] == 210, f"step {ck['step']}")
     export_and_verify(binary, prun, pfile, os.path.join(out, "tiny_policy"), "policy")
 
+    # Items with the person in the way weigh more in the loss (--in-the-way-weight): the
+    # definition on hand-made items, the flag's refusal, and a weighted run that trains and
+    # records its weight.
+    import policy_items
+    goal = torch.tensor([[4.0, 0.0, 0.0]] * 4)
+    person = torch.tensor([[2.0, 0.5, 0.0], [2.0, 1.5, 0.0], [5.0, 0.0, 0.0], [0.1, 0.0, 0.0]])
+    way = policy_items.in_the_way(goal, person).tolist()
+    check("in the way: on the path between the ends, not beside it, beyond the goal or at the MAV",
+          way == [True, False, False, False], str(way))
+    wrun = prun + "-weighted"
+    msg = refusal(lambda: train_policy.main(["--steps", "10", "--in-the-way-weight", "0"] + common_in(wrun)))
+    check("--in-the-way-weight 0 is refused, naming the flag", "--in-the-way-weight 0" in msg, msg)
+    items = policy_items.load_shards([pdata], to_human=True)[0]
+    n_way = int(policy_items.in_the_way(items["state"][:, :3], items["to_human"]).sum())
+    train_policy.main(["--steps", "20", "--in-the-way-weight", "4"] + common_in(wrun))
+    wrows = [json.loads(x) for x in open(os.path.join(wrun, "log.jsonl")) if x.strip()]
+    wck = torch.load(os.path.join(wrun, "policy.pt"), weights_only=False)
+    check("a run with --in-the-way-weight trains, finite loss, the weight in its checkpoint's args",
+          wrows and all(r["loss"] == r["loss"] for r in wrows) and wck["args"]["in_the_way_weight"] == 4.0,
+          f"{n_way} items in the way; losses {[round(r['loss'], 3) for r in wrows]}")
+
     # The export names the motion model its data came from (the manifests' digests), a rerun at
     # the last step writes the export again, and the engine refuses to fly the policy on other
     # motion weights; data of two motion models is refused at training.

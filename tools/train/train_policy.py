@@ -34,7 +34,6 @@ sys.path.insert(0, os.path.dirname(HERE))
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from safetensors import safe_open  # noqa: E402
 
 from humanflow_ref import HumanFlow, policy_act  # noqa: E402
 from humanflow_ref.config import FORMAT_VERSION, default_config, small_config  # noqa: E402
@@ -42,72 +41,12 @@ from humanflow_ref.config import FORMAT_VERSION, default_config, small_config  #
 sys.path.insert(0, HERE)
 from motion_train.engine_files import export  # noqa: E402  (the same export step as the motion model's)
 from motion_train.plots import draw_loss_log  # noqa: E402
+from policy_items import in_the_way, load_shards  # noqa: E402
 
 
 def presets():
     """Policy configs by name: `paper` (SPEC §4) and `tiny` (for tests)."""
     return {"paper": default_config()["policy"], "tiny": small_config()["policy"]}
-
-
-def load_shards(folders, human_position=False, past_joints=False):
-    """Every shard of every folder (runs of make-policy-data, e.g. with other seeds, or the
-    labelled flights of `--dagger`); item indices of later folders are offset so that windows
-    stay apart, and `window` numbers the windows over all folders (items of one window share a
-    human and a scene: `states` of them in a folder's shards, a whole flight for --dagger).
-    With `human_position`, also E_B of the canonical window (`z_canonical`) and the vector to
-    the human (`to_human`)."""
-    keys = ("z_noisy", "z_scene", "state", "controls", "item")
-    if human_position:
-        keys += ("z_canonical", "to_human")
-    if past_joints:
-        keys += ("past_joints",)
-    parts = {k: [] for k in keys}
-    windows = []
-    meta, files, offset, window_offset = None, [], 0, 0
-    for folder in folders:
-        folder_meta = None
-        names = sorted(f for f in os.listdir(folder) if f.startswith("policy-data") and f.endswith(".safetensors"))
-        if not names:
-            raise SystemExit(f"{folder}: no policy-data shards (run `humanflow make-policy-data`)")
-        top = 0
-        for f in names:
-            files.append(os.path.join(folder, f))
-            with safe_open(os.path.join(folder, f), "np") as st:
-                m = st.metadata() or {}
-                if m.get("format") != "humanflow-policy-data":
-                    raise SystemExit(f"{folder}/{f}: not a humanflow-policy-data shard (format {m.get('format')!r})")
-                if meta is not None and m.get("samples") != meta.get("samples"):
-                    raise SystemExit(f"{folder}/{f}: {m.get('samples')} scenarios per item, "
-                                     f"the first shard has {meta.get('samples')}")
-                if folder_meta is not None and m.get("states") != folder_meta.get("states"):
-                    raise SystemExit(f"{folder}/{f}: {m.get('states')} items per window, this folder's "
-                                     f"first shard has {folder_meta.get('states')}")
-                if "states" not in m:
-                    raise SystemExit(f"{folder}/{f}: the metadata does not say how many items share a window")
-                meta = meta or m
-                folder_meta = folder_meta or m
-                if len(st.keys()) == 0 or st.get_tensor("item").shape[0] == 0:
-                    continue
-                for k in parts:
-                    if k not in st.keys():
-                        raise SystemExit(f"{folder}/{f}: no {k!r} tensor (z_canonical and to_human are written by "
-                                         "make-policy-data since the human_position policy, past_joints since the "
-                                         "past-joints ablation; --human-position and --past-joints need them)")
-                    v = st.get_tensor(k)
-                    if k == "item":
-                        top = max(top, int(v.max()) + 1)
-                        windows.append(v // int(m["states"]) + window_offset)
-                        v = v + offset
-                    parts[k].append(v)
-        # Whole windows: the next folder's items and windows come after this folder's.
-        states = int(folder_meta["states"]) if folder_meta else 1
-        offset += -(-top // states) * states
-        window_offset += -(-top // states)
-    if not parts["item"]:
-        raise SystemExit(f"{folder}: {len(files)} shard(s) but no item in them")
-    out = {k: torch.from_numpy(np.concatenate(v)) for k, v in parts.items()}
-    out["window"] = torch.from_numpy(np.concatenate(windows))
-    return out, files, meta
 
 
 def motion_weights_of(folders):
@@ -224,6 +163,9 @@ def main(argv=None):
                     help="widths of the velocity MLP's hidden layers (default: the preset's; SPEC §4: 256,128,64)")
     ap.add_argument("--token-mlp", metavar="W,W,…",
                     help="widths of the token MLP's layers, the last one per token (default: the preset's; SPEC §4: 64,32,8)")
+    ap.add_argument("--in-the-way-weight", type=float, default=1.0, metavar="W",
+                    help="weight of the training items with the person in the way (policy_items.in_the_way) "
+                         "in the flow-matching loss, against 1 for the others; validation stays unweighted")
     ap.add_argument("--steps", type=int, default=40000)
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--lr", type=float, default=4e-4)
@@ -245,10 +187,19 @@ def main(argv=None):
     # Flags are checked before the run folder is made and the data read.
     hidden = widths("--hidden", a.hidden) if a.hidden is not None else None
     token_mlp = widths("--token-mlp", a.token_mlp) if a.token_mlp is not None else None
+    if not (math.isfinite(a.in_the_way_weight) and a.in_the_way_weight > 0):
+        raise SystemExit(f"--in-the-way-weight {a.in_the_way_weight}: a weight > 0")
     os.makedirs(a.run, exist_ok=True)
     if a.human_position and a.past_joints:
         raise SystemExit("--human-position and --past-joints exclude each other (past joints already say where the human is)")
-    data, files, meta = load_shards(a.data, a.human_position, a.past_joints)
+    weighted = a.in_the_way_weight != 1.0
+    data, files, meta = load_shards(a.data, a.human_position, a.past_joints, to_human=weighted)
+    if weighted:
+        # Computed before --human-position moves to_human into the state.
+        way = in_the_way(data["state"][:, :3], data["to_human"])
+        item_weight = torch.where(way, a.in_the_way_weight, 1.0)
+        if not a.human_position:
+            data.pop("to_human")
     motion_weights = motion_weights_of(a.data)
     if a.human_position:
         data["z_noisy"] = data.pop("z_canonical")
@@ -309,7 +260,7 @@ def main(argv=None):
     def cond_of(idx):
         return model.policy.condition(*inputs(idx), to_human(idx))
 
-    def fm_loss(idx, g):
+    def fm_loss(idx, g, train=True):
         c = cond_of(idx)
         pick = torch.randint(0, n_s, (len(idx),), generator=g).to(dev)
         y1 = y_all[idx, pick]
@@ -317,7 +268,11 @@ def main(argv=None):
         t = torch.rand(len(idx), generator=g).to(dev)
         yt = (1 - t[:, None]) * y0 + t[:, None] * y1
         v = model.policy(c, yt, t)
-        return (v - (y1 - y0)).pow(2).mean()
+        err = (v - (y1 - y0)).pow(2).mean(dim=1)
+        if not weighted or not train:
+            return err.mean()
+        w = item_weight[idx].to(dev)
+        return (w * err).sum() / w.sum()
 
     @torch.no_grad()
     def validate():
@@ -325,7 +280,7 @@ def main(argv=None):
         g = torch.Generator(device="cpu").manual_seed(12345)
         losses = []
         for i in range(0, len(val_idx), 512):
-            losses.append(float(fm_loss(val_idx[i:i + 512], g)))
+            losses.append(float(fm_loss(val_idx[i:i + 512], g, train=False)))
         # The engine's sampler: 10 Euler steps from y(0) ~ N(0, I), de-normalised.
         idx = val_idx[:512]
         y0 = torch.randn((len(idx), p["controls"] * p["horizon"]), generator=g).to(dev)
