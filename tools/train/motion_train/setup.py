@@ -37,13 +37,19 @@ def processes(a):
     return distributed, rank, world
 
 
-def run_config(a, rank):
+def write_json(obj, path):
+    """`obj` as JSON at `path`, atomically (another rank never reads half a file)."""
+    json.dump(obj, open(path + ".tmp", "w"), indent=1)
+    os.replace(path + ".tmp", path)
+
+
+def run_config(a, rank, distributed):
     """The run's config: its config.json, else the preset with the flags' path and down blocks
-    (written at the first start); a --beta-end change is written into it."""
+    (written by rank 0 at the first start; every rank reads it after a barrier, so that none
+    reads it while rank 0 writes); a --beta-end change is written into it."""
     cfg_path = os.path.join(a.run, "config.json")
-    if os.path.exists(cfg_path):
-        cfg = json.load(open(cfg_path))
-    else:
+    if not os.path.exists(cfg_path):
+        # Every rank builds it (so that a bad flag stops every rank alike), rank 0 writes it.
         cfg = presets()[a.preset]
         cfg.pop("policy", None)
         if a.path:
@@ -54,14 +60,17 @@ def run_config(a, rank):
             except ValueError as e:
                 raise SystemExit(f"--down-blocks: {e}")
         if rank == 0:
-            json.dump(cfg, open(cfg_path, "w"), indent=1)
+            write_json(cfg, cfg_path)
+    if distributed:
+        torch.distributed.barrier()
+    cfg = json.load(open(cfg_path))
     if a.beta_end is not None and cfg["motion"]["diffusion"]["beta_end"] != a.beta_end:
         # A schedule change is a config change: it goes into config.json, hence into every
         # checkpoint and engine file from now on (the engine runs the file's ᾱ table).
         print(f"diffusion beta_end {cfg['motion']['diffusion']['beta_end']} → {a.beta_end}", flush=True)
         cfg["motion"]["diffusion"]["beta_end"] = a.beta_end
         if rank == 0:
-            json.dump(cfg, open(cfg_path, "w"), indent=1)
+            write_json(cfg, cfg_path)
     if cfg["motion"]["joints"] != J:
         raise SystemExit(f"{cfg_path}: motion.joints {cfg['motion']['joints']}, but the trainer's skeleton "
                          f"(SPEC §1) has {J} joints")
@@ -183,7 +192,7 @@ def setup(a):
     distributed, rank, world = processes(a)
     dev = torch.device(a.device)
     os.makedirs(a.run, exist_ok=True)
-    cfg, cfg_path = run_config(a, rank)
+    cfg, cfg_path = run_config(a, rank, distributed)
     window = cfg["motion"]["window"]
     path = path_width(cfg["motion"]) > 0
     ckpt_path = os.path.join(a.run, f"{a.stage}.pt")
