@@ -206,14 +206,18 @@ pub fn baseline_methods(mean_pose: Frame) -> Vec<Box<dyn Method>> {
         .collect()
 }
 
+/// A chosen smoothing width (frames) and every candidate's (width, GMPJPE-all in mm).
+pub type Chosen = (f64, Vec<(f64, f64)>);
+
 /// The smoothing width (frames) among `candidates` with the lowest GMPJPE-all on `clips` (the
-/// training clips) under `settings`; returns it with every candidate's error (mm).
+/// training clips) under `settings`; returns it with every candidate's error (mm), or `None`
+/// where no window of `clips` was evaluated (nothing to choose on).
 pub fn choose_smoothing(
     clips: &[EvalClip],
     settings: &EvalSettings,
     mean_pose: &Frame,
     candidates: &[f64],
-) -> Result<(f64, Vec<(f64, f64)>), MotionError> {
+) -> Result<Option<Chosen>, MotionError> {
     let mut methods: Vec<Box<dyn Method>> = candidates
         .iter()
         .map(|&sigma| {
@@ -224,6 +228,9 @@ pub fn choose_smoothing(
         })
         .collect();
     let (results, _) = evaluate(clips, settings, mean_pose, &mut methods, |_| {})?;
+    if results.iter().all(|r| r.gmpjpe_all.is_none()) {
+        return Ok(None);
+    }
     let scored: Vec<(f64, f64)> = candidates
         .iter()
         .zip(&results)
@@ -234,7 +241,7 @@ pub fn choose_smoothing(
         .copied()
         .min_by(|a, b| a.1.total_cmp(&b.1))
         .map_or(0.0, |b| b.0);
-    Ok((best, scored))
+    Ok(Some((best, scored)))
 }
 
 /// Averages of one method over the evaluated windows (None where a metric had no data).

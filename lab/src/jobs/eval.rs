@@ -209,14 +209,12 @@ impl EvalJob {
                     ..*settings
                 };
                 let (best, scored) =
-                    choose_smoothing(&train, &tune, mean, &[0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0])?;
-                if scored.iter().all(|(_, e)| !e.is_finite()) {
-                    return Err(bad(format!(
-                        "no window of the {} training clips of {} that load (every fifth) to choose the smoothing width on: each is shorter than a 48-frame window; give --smooth-sigma",
-                        train.len(),
-                        self.split.as_ref().map_or(String::new(), |f| f.display().to_string())
-                    )));
-                }
+                    choose_smoothing(&train, &tune, mean, &[0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0])?
+                        .ok_or_else(|| bad(format!(
+                            "no window of the {} training clips of {} that load (every fifth) to choose the smoothing width on: each is shorter than a 48-frame window; give --smooth-sigma",
+                            train.len(),
+                            self.split.as_ref().map_or(String::new(), |f| f.display().to_string())
+                        )))?;
                 report.say(&format!(
                     "smoothing width chosen on {} training clips: σ = {best} frames (GMPJPE-all {})",
                     train.len(),

@@ -178,6 +178,14 @@ impl TrackJob {
         })
     }
 
+    /// Where --scene-yaw and --scene-offset put the scan.
+    fn given_placement(&self) -> ScanPlacement {
+        ScanPlacement {
+            yaw: self.scene_yaw.to_radians(),
+            offset: self.scene_offset,
+        }
+    }
+
     /// The scan in the motion's world frame, placed as the flags say (or found around the
     /// motion); the placement found, if searched.
     fn place(
@@ -186,10 +194,7 @@ impl TrackJob {
         motion: &humanflow::motion::input::MotionInput,
         raw: &[[f32; 3]],
     ) -> Result<(ScanPlacement, bool)> {
-        let given = ScanPlacement {
-            yaw: self.scene_yaw.to_radians(),
-            offset: self.scene_offset,
-        };
+        let given = self.given_placement();
         let (Some(seed), Some(p)) = (self.place_scene, &self.scene) else {
             return Ok((given, false));
         };
@@ -239,13 +244,7 @@ impl TrackJob {
         }
         let (placement, searched) = match &sh.raw_scene {
             Some(raw) => self.place(input, &motion, raw)?,
-            None => (
-                ScanPlacement {
-                    yaw: self.scene_yaw.to_radians(),
-                    offset: self.scene_offset,
-                },
-                false,
-            ),
+            None => (self.given_placement(), false),
         };
         // load_scan_points has left out (and said) the non-finite points.
         let scene = sh.raw_scene.as_ref().map(|raw| SceneScan {

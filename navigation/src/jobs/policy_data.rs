@@ -13,12 +13,9 @@ use humanflow_lab::provenance::{self, MotionDigests};
 use humanflow_lab::report::Report;
 use humanflow_lab::synth::RoomScan;
 
+use super::bad;
 use crate::policy_data::{write_shard, PolicyDataGenerator};
-use crate::{Error, Result};
-
-fn bad(problem: impl Into<String>) -> Error {
-    Error::Lab(humanflow_lab::Error::Setting(problem.into()))
-}
+use crate::Result;
 
 /// What to label; the fields are `make-policy-data`'s flags.
 #[derive(Debug, Clone)]

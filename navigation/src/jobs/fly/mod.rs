@@ -10,22 +10,19 @@ use humanflow_lab::inputs::{self, load_weights, weights_mean_pose};
 use humanflow_lab::provenance::MotionDigests;
 use humanflow_lab::report::Report;
 
+use super::bad;
 use crate::episodes::{
     draw_episodes, draw_episodes_in_the_way, fly, EpisodeSettings, EpisodeSetup, PairedTime,
     Scenes, Summary,
 };
 use crate::mav::{MavModel, MavParams};
 use crate::sim::{Episode, SimSettings};
-use crate::{Error, Result};
+use crate::Result;
 
 mod choices;
 mod record;
 
 pub use choices::{Check, DrawSet, Fallback, PlannerKind};
-
-fn bad(problem: impl Into<String>) -> Error {
-    Error::Lab(humanflow_lab::Error::Setting(problem.into()))
-}
 
 /// What to fly; the fields are `fly`'s flags.
 #[derive(Debug, Clone)]
@@ -382,7 +379,6 @@ impl FlyJob {
             paired,
             drawn,
             setups,
-            indices,
             dt: model.params.dt,
         })
     }

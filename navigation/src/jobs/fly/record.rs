@@ -22,7 +22,6 @@ pub(super) struct Flown {
     pub(super) paired: Vec<PairedTime>,
     pub(super) drawn: usize,
     pub(super) setups: Vec<EpisodeSetup>,
-    pub(super) indices: Vec<usize>,
     pub(super) dt: f64,
 }
 
@@ -38,9 +37,9 @@ impl FlyJob {
             paired,
             drawn,
             setups,
-            indices,
             dt,
         } = f;
+        let first = setups.first().map_or(0, |s| s.index);
         std::fs::create_dir_all(&self.output)
             .map_err(|e| bad(format!("{}: {e}", self.output.display())))?;
         let stem = self.stem(&clips_used, &sim);
@@ -101,7 +100,7 @@ impl FlyJob {
             }
             for (setup, ep) in setups.iter().zip(episodes) {
                 let failed = ep.outcome != Outcome::GoalReached;
-                if !self.draw.wants(setup.index, indices[0], failed) {
+                if !self.draw.wants(setup.index, first, failed) {
                     continue;
                 }
                 let img = crate::picture::episode_picture(setup, ep, full, dt).map_err(bad)?;
