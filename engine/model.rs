@@ -8,7 +8,6 @@ use crate::gpu::{Gpu, Program, Tensor};
 use crate::models::autoencoder::MotionEncoder;
 use crate::models::motion::MotionModel;
 use crate::models::policy::Policy;
-use crate::models::scope::Scope;
 use crate::sampling::ddpm::{NoiseSource, SamplingPlan};
 use crate::sampling::flow::ActPlan;
 use crate::weights::Weights;
@@ -52,14 +51,8 @@ impl HumanFlow {
             policy: c
                 .policy
                 .as_ref()
-                .map(|p| {
-                    Policy::load(
-                        gpu,
-                        &Scope::new(w, "policy"),
-                        &Scope::new(w, "policy_norm"),
-                        p,
-                    )
-                })
+                .zip(c.manifest().policy)
+                .map(|(p, spec)| Policy::load(gpu, w, &spec, p))
                 .transpose()?,
         })
     }

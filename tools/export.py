@@ -26,12 +26,16 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import torch  # noqa: E402
 from safetensors.torch import save_file  # noqa: E402
 
-from humanflow_ref import HumanFlow, expected_tensors, policy_act, sample_latent  # noqa: E402
-from humanflow_ref import infer, validate  # noqa: E402
+from humanflow_ref import HumanFlow, policy_act, sample_latent  # noqa: E402
+from humanflow_ref import infer  # noqa: E402
 from humanflow_ref.config import FORMAT_VERSION, default_config  # noqa: E402
 
-ROOTS = {"encoder", "noisy_encoder", "decoder", "path_encoder", "noisy_path_encoder", "path_decoder",
-         "scene_encoder", "denoiser", "schedule", "mean_pose", "policy", "policy_norm"}
+# The engine's own checks of a config and its tensor manifest (engine/weights/manifest.rs), from
+# the humanflow package: the exporter keeps no list or check of its own.
+try:
+    from humanflow import manifest as engine  # noqa: E402
+except ImportError as _e:  # reported when a checkpoint is read
+    engine, ENGINE_MISSING = None, str(_e)
 
 
 class ExportError(Exception):
@@ -41,10 +45,10 @@ class ExportError(Exception):
 
 
 def _strip(key):
-    """(prefix, name) with name starting at a known root, or (None, key)."""
+    """(prefix, name) with name starting at one of the engine's roots, or (None, key)."""
     parts = key.split(".")
     for i in range(len(parts)):
-        if parts[i] in ROOTS:
+        if parts[i] in engine.ROOTS:
             return ".".join(parts[:i]), ".".join(parts[i:])
     return None, key
 
@@ -81,6 +85,9 @@ def read_checkpoint(path, user_config=None):
     otherwise (another training code's names, or none) it is inferred from the tensor shapes, with
     SPEC's defaults for what shapes cannot tell. `user_config` (--config FILE.json, this project's
     keys) is laid over either; an unknown key, or one the shapes contradict, is an error."""
+    if engine is None:
+        raise ExportError(path, ["the engine's config checks and tensor manifest come from the humanflow "
+                                 f"package, which does not import ({ENGINE_MISSING}): pip install ./python"])
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # noqa: BLE001 - report any unreadable file the same way
@@ -150,28 +157,15 @@ def read_checkpoint(path, user_config=None):
         problems.append("no `config` dict (nor hyper_parameters.config), and no tensors to infer one from")
         config = {}
 
-    # The engine's own checks (tools/humanflow_ref/validate.py mirrors Config::problems(), with
-    # the limits of engine/weights/limits.json): the exporter never writes a file the engine
-    # refuses. Sizes out of bounds stop here, before the tensor list is built from them.
-    config_ok = bool(config)
+    # The engine's own checks and manifest (the humanflow package): the exporter never writes a
+    # file the engine refuses. Sizes out of bounds stop here, before the tensor list is built.
+    expected = {}
     if config:
-        unknown = validate.unknown_keys(config, reference)
-        problems += [f"unknown config key {k!r} (the engine refuses unknown keys)" for k in unknown]
-        if not unknown:
-            try:
-                engine = validate.problems(config)
-            except (KeyError, TypeError) as e:
-                engine = [f"config is missing {e}"]
-            problems += engine
-            config_ok = not engine
-        else:
-            config_ok = False
-    if config_ok:
-        try:
-            expected = expected_tensors(config)
-        except (KeyError, TypeError) as e:
-            problems.append(f"config is missing {e}")
-            expected = {}
+        engine_problems = engine.config_problems(config)
+        problems += engine_problems
+        if not engine_problems:
+            expected = {t["name"]: t["shape"] for t in engine.tensor_manifest(config)["tensors"]}
+    if expected:
         for name, shape in expected.items():
             if name not in mapped:
                 problems.append(f"missing tensor {name} {shape}")
@@ -191,13 +185,15 @@ def read_checkpoint(path, user_config=None):
     return mapped, config, notes
 
 
-# Kept in f32 whatever --dtype says: the sampler's ᾱ table, the mean pose (millimetres) and the
-# policy's normalisation are small and precision-critical.
-F32_ALWAYS = ("schedule.", "mean_pose", "policy_norm.")
+def keep_f32(config):
+    """The tensors kept in f32 whatever --dtype says (the manifest's `keep_f32`: the sampler's ᾱ
+    table, the mean pose and the policy's normalisation, small and precision-critical)."""
+    return {t["name"] for t in engine.tensor_manifest(config)["tensors"] if t["keep_f32"]}
 
 
 def write_engine_file(state, config, out, training=None, dtype=torch.float32):
-    tensors = {k: v.detach().to(torch.float32 if k.startswith(F32_ALWAYS) else dtype).contiguous()
+    f32 = keep_f32(config)
+    tensors = {k: v.detach().to(torch.float32 if k in f32 else dtype).contiguous()
                for k, v in state.items()}
     meta = {"format": "humanflow", "format_version": str(FORMAT_VERSION), "config": json.dumps(config)}
     if training is not None:
@@ -311,7 +307,7 @@ def main(argv=None):
             print("error: --follow-prior: the checkpoint has no motion model", file=sys.stderr)
             return 2
         config["motion"]["follow"] = {"prior": args.follow_prior, "sigma": args.follow_sigma}
-        bad = validate.problems(config)
+        bad = engine.config_problems(config)
         if bad:
             print(f"error: --follow-prior / --follow-sigma: {'; '.join(bad)}", file=sys.stderr)
             return 2
@@ -321,7 +317,8 @@ def main(argv=None):
         if big:
             print(f"error: --dtype f16: {', '.join(big)} exceed the f16 range", file=sys.stderr)
             return 2
-        state = {k: v if k.startswith(F32_ALWAYS) else v.to(torch.float16).to(torch.float32)
+        f32 = keep_f32(config)
+        state = {k: v if k in f32 else v.to(torch.float16).to(torch.float32)
                  for k, v in state.items()}
     write_engine_file(state, config, args.output, args.training, dtype)
     print(f"wrote {args.output}: {len(state)} tensors, {sum(v.numel() for v in state.values()):,} values")

@@ -97,7 +97,7 @@ def main(out):
         ("NaN weights", lambda sd, c: sd["denoiser.out.bias"].fill_(float("nan")),
          "denoiser.out.bias holds a non-finite value (nan) at flat index 0"),
         ("an unknown config key", lambda sd, c: c["motion"].update(shiny=True),
-         "unknown config key 'motion.shiny'"),
+         "config key 'motion.shiny'"),
         ("heads not dividing d_model", lambda sd, c: c["motion"]["denoiser"]["transformer"].update(heads=7),
          "does not divide into 7 heads"),
         ("layers 10^9", lambda sd, c: c["motion"]["encoder"]["transformer"].update(layers=10**9),

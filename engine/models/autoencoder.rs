@@ -5,13 +5,15 @@
 
 use crate::error::Result;
 use crate::gpu::{Gpu, Program, Tensor};
-use crate::models::scope::Scope;
+use crate::models::load;
 use crate::models::transformer::EncoderLayer;
 use crate::ops::{conv1d::Conv1d, elementwise, embedding, upsample, Activation};
 use crate::weights::config::{DecoderConfig, EncoderConfig};
+use crate::weights::manifest::{BlockSpec, DecoderSpec, EncoderSpec};
+use crate::weights::Weights;
 
-/// A path module's scope and width, where the file has a trajectory path.
-pub type PathPart<'a, 'b> = Option<(&'b Scope<'a>, usize)>;
+/// A path module's tensors and width, where the file has a trajectory path.
+pub type PathPart<'a, T> = Option<(&'a T, usize)>;
 
 /// Run a stack of encoder layers on `x` `[rows, d]`; returns the last output.
 pub(crate) fn record_stack(
@@ -43,53 +45,49 @@ pub struct MotionEncoder {
     path: Option<Box<MotionEncoder>>,
 }
 
-fn down_blocks(
+/// A module's convolution blocks: `c1` (kernel 3, the given stride and padding) then `c2`
+/// (kernel 1).
+fn blocks(
     gpu: &Gpu,
-    scope: &Scope,
-    in_features: usize,
-    count: usize,
-    width: usize,
+    w: &Weights,
+    specs: &[BlockSpec],
+    stride: usize,
 ) -> Result<Vec<(Conv1d, Conv1d)>> {
-    let mut blocks = Vec::new();
-    let mut i = in_features;
-    for b in 0..count {
-        let blk = scope.sub(&format!("down.{b}"));
-        blocks.push((
-            blk.conv1d(gpu, "c1", i, width, 3, 2, 1, Activation::Relu)?,
-            blk.conv1d(gpu, "c2", width, width, 1, 1, 0, Activation::Relu)?,
-        ));
-        i = width;
-    }
-    Ok(blocks)
+    specs
+        .iter()
+        .map(|b| {
+            Ok((
+                load::conv1d(gpu, w, &b.c1, stride, 1, Activation::Relu)?,
+                load::conv1d(gpu, w, &b.c2, 1, 0, Activation::Relu)?,
+            ))
+        })
+        .collect()
 }
 
 impl MotionEncoder {
-    /// Load `encoder` or `noisy_encoder` of width `latent_dim`, and with `path` its path module
+    /// Load E or E_B (`spec`) of width `latent_dim`, and with `path` its path module
     /// (`path_encoder` or `noisy_path_encoder`) of the given width.
     pub fn load(
         gpu: &Gpu,
-        scope: &Scope,
-        path: PathPart,
+        w: &Weights,
+        spec: &EncoderSpec,
+        path: PathPart<EncoderSpec>,
         cfg: &EncoderConfig,
         latent_dim: usize,
     ) -> Result<Self> {
-        let own = |s: &Scope, width: usize, layers: Vec<EncoderLayer>| -> Result<MotionEncoder> {
+        let own = |s: &EncoderSpec, width: usize| -> Result<MotionEncoder> {
             Ok(MotionEncoder {
-                name: s.name(""),
+                name: format!("{}.", s.name),
                 in_features: cfg.in_features,
                 latent_dim: width,
-                blocks: down_blocks(gpu, s, cfg.in_features, cfg.down_blocks, width)?,
-                layers,
+                blocks: blocks(gpu, w, &s.down, 2)?,
+                layers: load::transformer(gpu, w, &s.layers, &cfg.transformer)?,
                 path: None,
             })
         };
-        let mut e = own(
-            scope,
-            latent_dim,
-            scope.transformer(gpu, "tf.layers", &cfg.transformer)?,
-        )?;
+        let mut e = own(spec, latent_dim)?;
         if let Some((ps, width)) = path {
-            e.path = Some(Box::new(own(ps, width, Vec::new())?));
+            e.path = Some(Box::new(own(ps, width)?));
         }
         Ok(e)
     }
@@ -208,60 +206,31 @@ pub struct MotionDecoder {
     path: Option<Box<MotionDecoder>>,
 }
 
-fn up_blocks(
-    gpu: &Gpu,
-    scope: &Scope,
-    count: usize,
-    width: usize,
-) -> Result<Vec<(Conv1d, Conv1d)>> {
-    let mut blocks = Vec::new();
-    for b in 0..count {
-        let blk = scope.sub(&format!("up.{b}"));
-        blocks.push((
-            blk.conv1d(gpu, "c1", width, width, 3, 1, 1, Activation::Relu)?,
-            blk.conv1d(gpu, "c2", width, width, 1, 1, 0, Activation::Relu)?,
-        ));
-    }
-    Ok(blocks)
-}
-
 impl MotionDecoder {
-    /// Load `decoder` of width `latent_dim`, and with `path` its path module (`path_decoder`)
+    /// Load D (`spec`) of width `latent_dim`, and with `path` its path module (`path_decoder`)
     /// of the given width.
     pub fn load(
         gpu: &Gpu,
-        scope: &Scope,
-        path: PathPart,
+        w: &Weights,
+        spec: &DecoderSpec,
+        path: PathPart<DecoderSpec>,
         cfg: &DecoderConfig,
         latent_dim: usize,
     ) -> Result<Self> {
-        let own = |s: &Scope, width: usize, layers: Vec<EncoderLayer>| -> Result<MotionDecoder> {
+        let own = |s: &DecoderSpec, width: usize| -> Result<MotionDecoder> {
             Ok(MotionDecoder {
-                name: s.name(""),
+                name: format!("{}.", s.name),
                 latent_dim: width,
                 out_features: cfg.out_features,
-                layers,
-                blocks: up_blocks(gpu, s, cfg.up_blocks, width)?,
-                proj: s.conv1d(
-                    gpu,
-                    "proj",
-                    width,
-                    cfg.out_features,
-                    1,
-                    1,
-                    0,
-                    Activation::None,
-                )?,
+                layers: load::transformer(gpu, w, &s.layers, &cfg.transformer)?,
+                blocks: blocks(gpu, w, &s.up, 1)?,
+                proj: load::conv1d(gpu, w, &s.proj, 1, 0, Activation::None)?,
                 path: None,
             })
         };
-        let mut d = own(
-            scope,
-            latent_dim,
-            scope.transformer(gpu, "tf.layers", &cfg.transformer)?,
-        )?;
+        let mut d = own(spec, latent_dim)?;
         if let Some((ps, width)) = path {
-            d.path = Some(Box::new(own(ps, width, Vec::new())?));
+            d.path = Some(Box::new(own(ps, width)?));
         }
         Ok(d)
     }

@@ -8,13 +8,14 @@
 use crate::error::{Error, Result};
 use crate::gpu::{Gpu, Program, Tensor};
 use crate::models::denoiser_fused::{FusedDenoiser, HeadAddends};
-use crate::models::scope::Scope;
+use crate::models::load;
 use crate::models::transformer::EncoderLayer;
 use crate::models::transformer_fused::fusion_wanted;
 use crate::ops::linear::{Epilogue, Linear};
 use crate::ops::sampler::{self, DdpmStep};
 use crate::ops::{columns, elementwise, embedding, Activation};
-use crate::weights::MotionConfig;
+use crate::weights::manifest::DenoiserSpec;
+use crate::weights::{MotionConfig, Weights};
 
 /// The denoiser's weights on the GPU.
 pub struct Denoiser {
@@ -53,19 +54,29 @@ pub struct Conditioning {
 impl Denoiser {
     /// Load `denoiser`, with the whole step as one fused dispatch where
     /// [`fusion_wanted`] says so and the kernel covers it.
-    pub fn load(gpu: &Gpu, scope: &Scope, m: &MotionConfig) -> Result<Self> {
-        Self::load_with(gpu, scope, m, fusion_wanted(gpu)?)
+    pub fn load(gpu: &Gpu, w: &Weights, spec: &DenoiserSpec, m: &MotionConfig) -> Result<Self> {
+        Self::load_with(gpu, w, spec, m, fusion_wanted(gpu)?)
     }
 
     /// Load `denoiser` with the whole step as one fused dispatch, on any adapter, where the
     /// kernel covers it.
-    pub fn load_fused(gpu: &Gpu, scope: &Scope, m: &MotionConfig) -> Result<Self> {
-        Self::load_with(gpu, scope, m, true)
+    pub fn load_fused(
+        gpu: &Gpu,
+        w: &Weights,
+        spec: &DenoiserSpec,
+        m: &MotionConfig,
+    ) -> Result<Self> {
+        Self::load_with(gpu, w, spec, m, true)
     }
 
     /// Load `denoiser` kernel by kernel (the fused step's reference).
-    pub fn load_unfused(gpu: &Gpu, scope: &Scope, m: &MotionConfig) -> Result<Self> {
-        Self::load_with(gpu, scope, m, false)
+    pub fn load_unfused(
+        gpu: &Gpu,
+        w: &Weights,
+        spec: &DenoiserSpec,
+        m: &MotionConfig,
+    ) -> Result<Self> {
+        Self::load_with(gpu, w, spec, m, false)
     }
 
     /// Whether a step runs as one fused dispatch.
@@ -73,37 +84,37 @@ impl Denoiser {
         matches!(self.body, Body::Fused(_))
     }
 
-    fn load_with(gpu: &Gpu, scope: &Scope, m: &MotionConfig, fuse: bool) -> Result<Self> {
+    fn load_with(
+        gpu: &Gpu,
+        w: &Weights,
+        spec: &DenoiserSpec,
+        m: &MotionConfig,
+        fuse: bool,
+    ) -> Result<Self> {
         let den = &m.denoiser;
         let (d, dm) = (m.latent_dim, den.transformer.d_model);
-        let w = scope.get("inp.weight")?;
-        let b = scope.get("inp.bias")?;
+        let (inp, b) = load::affine(w, &spec.inp)?;
         let inp_z = Linear::new(
             gpu,
             "denoiser.inp[z_noisy]",
-            &columns(w, dm, 2 * d, d, 2 * d),
+            &columns(inp, dm, 2 * d, d, 2 * d),
             Some(b),
             d,
             dm,
             Activation::None,
         )?;
-        let layers = den.transformer.layers;
-        let film_names: Vec<String> = if den.film {
-            (0..layers).map(|i| format!("film.{i}")).collect()
-        } else {
-            Vec::new()
-        };
+        let t = &den.transformer;
         let ds = m.scene_encoder.out_features;
         let fused = if fuse {
-            let parts = (0..layers)
-                .map(|i| scope.encoder_layer_weights(&format!("layers.{i}"), &den.transformer))
-                .collect::<Result<Vec<_>>>()?;
-            let film = film_names
+            let parts = spec
+                .layers
                 .iter()
-                .map(|f| {
-                    let s = scope.sub(f);
-                    Ok((s.get("weight")?, s.get("bias")?))
-                })
+                .map(|l| load::encoder_layer_weights(w, l, t))
+                .collect::<Result<Vec<_>>>()?;
+            let film = spec
+                .film
+                .iter()
+                .map(|f| load::affine(w, f))
                 .collect::<Result<Vec<_>>>()?;
             let (cfgs, weights): (Vec<_>, Vec<_>) = parts.into_iter().unzip();
             match cfgs.first() {
@@ -112,8 +123,8 @@ impl Denoiser {
                     *cfg,
                     &weights,
                     d,
-                    &columns(w, dm, 2 * d, 0, d),
-                    (scope.get("out.weight")?, scope.get("out.bias")?),
+                    &columns(inp, dm, 2 * d, 0, d),
+                    load::affine(w, &spec.out)?,
                     &film,
                     ds,
                 )?,
@@ -128,28 +139,29 @@ impl Denoiser {
                 inp_x: Linear::new(
                     gpu,
                     "denoiser.inp[x_t]",
-                    &columns(w, dm, 2 * d, 0, d),
+                    &columns(inp, dm, 2 * d, 0, d),
                     None,
                     d,
                     dm,
                     Activation::None,
                 )?,
                 layers: if fuse {
-                    scope.transformer(gpu, "layers", &den.transformer)?
+                    load::transformer(gpu, w, &spec.layers, t)?
                 } else {
-                    (0..layers)
-                        .map(|i| {
-                            let name = format!("layers.{i}");
-                            let (cfg, w) = scope.encoder_layer_weights(&name, &den.transformer)?;
-                            EncoderLayer::unfused(gpu, &scope.name(&name), cfg, &w)
+                    spec.layers
+                        .iter()
+                        .map(|l| {
+                            let (cfg, lw) = load::encoder_layer_weights(w, l, t)?;
+                            EncoderLayer::unfused(gpu, &l.name, cfg, &lw)
                         })
                         .collect::<Result<_>>()?
                 },
-                film: film_names
+                film: spec
+                    .film
                     .iter()
-                    .map(|f| scope.linear(gpu, f, ds, 2 * dm, Activation::None))
+                    .map(|f| load::linear(gpu, w, f, Activation::None))
                     .collect::<Result<_>>()?,
-                out: scope.linear(gpu, "out", dm, d, Activation::None)?,
+                out: load::linear(gpu, w, &spec.out, Activation::None)?,
             })),
         };
         let steps = m.diffusion.train_steps;
@@ -160,13 +172,13 @@ impl Denoiser {
             inp_z,
             t_emb: Tensor::from_f32(
                 gpu,
-                "denoiser.t_emb.weight",
+                &spec.t_emb.name,
                 &[steps, den.t_embed_dim],
-                scope.get("t_emb.weight")?,
+                load::values(w, &spec.t_emb)?,
             )?,
             t_embed_dim: den.t_embed_dim,
-            t_mlp0: scope.linear(gpu, "t_mlp.0", den.t_embed_dim, dm, Activation::Silu)?,
-            t_mlp2: scope.linear(gpu, "t_mlp.2", dm, dm, Activation::None)?,
+            t_mlp0: load::linear(gpu, w, &spec.t_mlp0, Activation::Silu)?,
+            t_mlp2: load::linear(gpu, w, &spec.t_mlp2, Activation::None)?,
             body,
         })
     }

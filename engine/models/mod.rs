@@ -10,11 +10,11 @@ pub mod motion;
 /// The motion model's module by its earlier name.
 #[doc(hidden)]
 pub use motion as humanflow;
+pub mod load;
 pub mod policy;
 pub mod policy_fused;
 pub mod policy_weights;
 pub mod scene_encoder;
-pub mod scope;
 pub mod transformer;
 pub mod transformer_fused;
 pub mod transformer_weights;

@@ -6,8 +6,8 @@ use crate::error::{Error, Result};
 use crate::gpu::Gpu;
 use crate::models::autoencoder::{MotionDecoder, MotionEncoder};
 use crate::models::denoiser::Denoiser;
+use crate::models::load;
 use crate::models::scene_encoder::SceneEncoder;
-use crate::models::scope::Scope;
 use crate::weights::{MotionConfig, Weights};
 
 /// The motion model on the GPU.
@@ -30,46 +30,44 @@ impl MotionModel {
             problems: vec!["the file holds no motion model (config has no `motion`)".into()],
         })?;
         let d = cfg.pose_dim();
-        let (pe, pn, pd) = (
-            Scope::new(w, "path_encoder"),
-            Scope::new(w, "noisy_path_encoder"),
-            Scope::new(w, "path_decoder"),
-        );
-        let path = |scope| cfg.path.as_ref().map(|p| (scope, p.latent_dim));
+        let spec = w.config().manifest().motion.ok_or_else(|| Error::Weights {
+            file: w.file().into(),
+            problems: vec!["the file's manifest holds no motion model".into()],
+        })?;
+        let width = cfg.path.as_ref().map(|p| p.latent_dim);
+        let path = spec.path.as_ref();
         Ok(MotionModel {
             encoder: MotionEncoder::load(
                 gpu,
-                &Scope::new(w, "encoder"),
-                path(&pe),
+                w,
+                &spec.encoder,
+                path.zip(width).map(|(p, n)| (&p.encoder, n)),
                 &cfg.encoder,
                 d,
             )?,
             noisy_encoder: MotionEncoder::load(
                 gpu,
-                &Scope::new(w, "noisy_encoder"),
-                path(&pn),
+                w,
+                &spec.noisy_encoder,
+                path.zip(width).map(|(p, n)| (&p.noisy_encoder, n)),
                 &cfg.noisy_encoder,
                 d,
             )?,
             decoder: MotionDecoder::load(
                 gpu,
-                &Scope::new(w, "decoder"),
-                path(&pd),
+                w,
+                &spec.decoder,
+                path.zip(width).map(|(p, n)| (&p.decoder, n)),
                 &cfg.decoder,
                 d,
             )?,
-            scene_encoder: SceneEncoder::load(
-                gpu,
-                &Scope::new(w, "scene_encoder"),
-                &cfg.scene_encoder,
-            )?,
-            denoiser: Denoiser::load(gpu, &Scope::new(w, "denoiser"), &cfg)?,
-            alphas_cumprod: w
-                .get("schedule.alphas_cumprod")?
+            scene_encoder: SceneEncoder::load(gpu, w, &spec.scene_encoder, &cfg.scene_encoder)?,
+            denoiser: Denoiser::load(gpu, w, &spec.denoiser, &cfg)?,
+            alphas_cumprod: load::values(w, &spec.alphas_cumprod)?
                 .iter()
                 .map(|&v| v as f64)
                 .collect(),
-            mean_pose: w.get("mean_pose")?.to_vec(),
+            mean_pose: load::values(w, &spec.mean_pose)?.to_vec(),
             cfg,
         })
     }

@@ -8,9 +8,9 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{Gpu, Program, Tensor};
-use crate::models::scope::Scope;
 use crate::ops::{columns, elementwise, film, linear::Linear, Activation};
-use crate::weights::PolicyConfig;
+use crate::weights::manifest::PolicySpec;
+use crate::weights::{PolicyConfig, Weights};
 
 pub use crate::models::policy_fused::{FusedPolicy, FUSED_MAX_LAYERS, FUSED_SCRATCH_FLOATS};
 use crate::models::policy_weights::{first_columns, rest_activation, rest_dims, token_activation};
@@ -57,9 +57,9 @@ fn token_mlp(gpu: &Gpu, name: &str, mlp: &[DenseWeights], p: &PolicyConfig) -> R
 }
 
 impl Policy {
-    /// Load `policy` and `policy_norm`.
-    pub fn load(gpu: &Gpu, scope: &Scope, norm: &Scope, p: &PolicyConfig) -> Result<Self> {
-        Self::new(gpu, p, &PolicyWeights::read(scope, norm, p)?)
+    /// Load the policy's tensors (`spec`) from `w`.
+    pub fn load(gpu: &Gpu, w: &Weights, spec: &PolicySpec, p: &PolicyConfig) -> Result<Self> {
+        Self::new(gpu, p, &PolicyWeights::read(w, spec)?)
     }
 
     /// Upload host weights for `p`.

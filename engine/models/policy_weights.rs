@@ -3,9 +3,10 @@
 //! the first layer's input columns, the widths after it, and each layer's activation.
 
 use crate::error::{Error, Result};
-use crate::models::scope::Scope;
+use crate::models::load;
 use crate::ops::Activation;
-use crate::weights::PolicyConfig;
+use crate::weights::manifest::{Affine, PolicySpec};
+use crate::weights::{PolicyConfig, Weights};
 
 /// A linear layer's host weights in PyTorch's layout: weight `[out, in]`, bias `[out]`.
 #[derive(Debug, Clone)]
@@ -33,39 +34,38 @@ pub struct PolicyWeights {
 }
 
 impl PolicyWeights {
-    /// Read `policy` (scope) and `policy_norm` (norm) for `p`.
-    pub fn read(scope: &Scope, norm: &Scope, p: &PolicyConfig) -> Result<Self> {
-        let dense = |name: String| -> Result<DenseWeights> {
-            let s = scope.sub(&name);
+    /// Read the policy's tensors (`spec`) from `w`.
+    pub fn read(w: &Weights, spec: &PolicySpec) -> Result<Self> {
+        let dense = |a: &Affine| -> Result<DenseWeights> {
+            let (weight, bias) = load::affine(w, a)?;
             Ok(DenseWeights {
-                weight: s.get("weight")?.to_vec(),
-                bias: s.get("bias")?.to_vec(),
+                weight: weight.to_vec(),
+                bias: bias.to_vec(),
             })
         };
-        let tokens = |name: &str| -> Result<Vec<DenseWeights>> {
-            (0..p.token_mlp.len())
-                .map(|k| dense(format!("{name}.{}", 2 * k)))
-                .collect()
-        };
+        let mlp = |layers: &[Affine]| layers.iter().map(dense).collect::<Result<Vec<_>>>();
         Ok(PolicyWeights {
-            cm: tokens("cm")?,
-            cs: tokens("cs")?,
-            net: (0..=p.hidden.len())
-                .map(|k| dense(format!("net.{}", 2 * k)))
-                .collect::<Result<_>>()?,
-            y_mean: norm.get("y_mean")?.to_vec(),
-            y_std: norm.get("y_std")?.to_vec(),
+            cm: mlp(&spec.cm)?,
+            cs: mlp(&spec.cs)?,
+            net: mlp(&spec.net)?,
+            y_mean: load::values(w, &spec.y_mean)?.to_vec(),
+            y_std: load::values(w, &spec.y_std)?.to_vec(),
         })
     }
 
-    /// Check every shape against `p`, naming the first layer that does not fit.
+    /// Check every shape against `p` (its manifest, [`PolicySpec::of`]), naming the first
+    /// tensor that does not fit.
     pub fn check(&self, p: &PolicyConfig) -> Result<()> {
-        let fit = |name: String, w: &DenseWeights, i: usize, o: usize| -> Result<()> {
-            if w.weight.len() != i * o || w.bias.len() != o {
+        let spec = PolicySpec::of(p);
+        let fit = |a: &Affine, w: &DenseWeights| -> Result<()> {
+            if w.weight.len() != a.weight.numel() || w.bias.len() != a.bias.numel() {
                 return Err(Error::shape(
                     "policy",
                     format!(
-                        "{name} must be [{o}, {i}] with bias [{o}], got {} and {} values",
+                        "{} must be {:?} with bias {:?}, got {} and {} values",
+                        a.name,
+                        a.weight.shape,
+                        a.bias.shape,
                         w.weight.len(),
                         w.bias.len()
                     ),
@@ -73,45 +73,32 @@ impl PolicyWeights {
             }
             Ok(())
         };
-        for (name, mlp) in [("cm", &self.cm), ("cs", &self.cs)] {
-            if mlp.len() != p.token_mlp.len() {
+        for (specs, mlp) in [
+            (&spec.cm, &self.cm),
+            (&spec.cs, &self.cs),
+            (&spec.net, &self.net),
+        ] {
+            if mlp.len() != specs.len() {
+                let name = specs.first().map_or("policy", |a| a.name.as_str());
                 return Err(Error::shape(
                     "policy",
                     format!(
-                        "{name} has {} layers, the config {}",
+                        "{} has {} layers, the config {}",
+                        name.trim_end_matches(|c: char| c.is_ascii_digit() || c == '.'),
                         mlp.len(),
-                        p.token_mlp.len()
+                        specs.len()
                     ),
                 ));
             }
-            let mut i = p.latent_dim;
-            for (k, (w, &o)) in mlp.iter().zip(&p.token_mlp).enumerate() {
-                fit(format!("{name}.{}", 2 * k), w, i, o)?;
-                i = o;
+            for (a, w) in specs.iter().zip(mlp) {
+                fit(a, w)?;
             }
         }
-        let dims: Vec<usize> = std::iter::once(p.input_features())
-            .chain(p.hidden.iter().copied())
-            .chain(std::iter::once(p.y_len()))
-            .collect();
-        if self.net.len() + 1 != dims.len() {
-            return Err(Error::shape(
-                "policy",
-                format!(
-                    "net has {} layers, the config {}",
-                    self.net.len(),
-                    dims.len() - 1
-                ),
-            ));
-        }
-        for (k, w) in self.net.iter().enumerate() {
-            fit(format!("net.{}", 2 * k), w, dims[k], dims[k + 1])?;
-        }
-        for (name, v) in [("y_mean", &self.y_mean), ("y_std", &self.y_std)] {
-            if v.len() != p.y_len() {
+        for (t, v) in [(&spec.y_mean, &self.y_mean), (&spec.y_std, &self.y_std)] {
+            if v.len() != t.numel() {
                 return Err(Error::shape(
                     "policy_norm",
-                    format!("{name} must hold {} values, got {}", p.y_len(), v.len()),
+                    format!("{} must hold {} values, got {}", t.name, t.numel(), v.len()),
                 ));
             }
         }

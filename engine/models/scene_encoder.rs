@@ -3,9 +3,11 @@
 
 use crate::error::Result;
 use crate::gpu::{Gpu, Program, Tensor};
-use crate::models::scope::Scope;
+use crate::models::load;
 use crate::ops::{conv3d::Conv3d, linear::Linear, pool, Activation};
 use crate::weights::config::SceneConfig;
+use crate::weights::manifest::SceneSpec;
+use crate::weights::Weights;
 
 /// E_S.
 pub struct SceneEncoder {
@@ -16,18 +18,16 @@ pub struct SceneEncoder {
 }
 
 impl SceneEncoder {
-    /// Load `scene_encoder`.
-    pub fn load(gpu: &Gpu, scope: &Scope, cfg: &SceneConfig) -> Result<Self> {
-        let mut convs = Vec::new();
-        let mut i = 1;
-        for (n, &c) in cfg.channels.iter().enumerate() {
-            convs.push(scope.conv3d(gpu, &format!("net.{}", 2 * n), i, c, Activation::Relu)?);
-            i = c;
-        }
+    /// Load E_S (`spec`).
+    pub fn load(gpu: &Gpu, w: &Weights, spec: &SceneSpec, cfg: &SceneConfig) -> Result<Self> {
         Ok(SceneEncoder {
             grid: cfg.grid,
-            convs,
-            fc: scope.linear(gpu, "fc", i, cfg.out_features, Activation::None)?,
+            convs: spec
+                .convs
+                .iter()
+                .map(|c| load::conv3d(gpu, w, c, Activation::Relu))
+                .collect::<Result<_>>()?,
+            fc: load::linear(gpu, w, &spec.fc, Activation::None)?,
             out_features: cfg.out_features,
         })
     }

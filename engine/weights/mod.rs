@@ -3,6 +3,7 @@
 //! dtype and shape against the configuration — and reports every problem at once.
 
 pub mod config;
+pub mod manifest;
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -10,6 +11,7 @@ use std::path::Path;
 use safetensors::{Dtype, SafeTensors};
 
 pub use config::{Config, MotionConfig, PolicyConfig, TransformerConfig};
+pub use manifest::{Affine, Manifest, TensorSpec};
 
 use crate::error::{Error, Result};
 

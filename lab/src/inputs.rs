@@ -46,7 +46,13 @@ pub fn load_weights(path: &Path, report: &dyn Report) -> Result<Weights> {
 
 /// The mean pose a weights file holds (SPEC §1), as a frame; `path` names the file in errors.
 pub fn weights_mean_pose(w: &Weights, path: &Path) -> Result<Frame> {
-    let m = w.get("mean_pose")?.to_vec();
+    let spec = w.config().manifest().motion.ok_or_else(|| {
+        bad(format!(
+            "{}: the file holds no motion model, so no mean pose",
+            path.display()
+        ))
+    })?;
+    let m = w.get(&spec.mean_pose.name)?.to_vec();
     if m.len() != 3 * J {
         return Err(bad(format!(
             "{}: mean_pose holds {} values, not {}",

@@ -28,15 +28,6 @@ pub fn sha256_content(path: &Path) -> Option<String> {
         .map(|b| hex(&Sha256::digest(&b)))
 }
 
-/// Tensor prefixes of the modules that make the latents a policy reads: z_noisy (E_B and its
-/// path) and z_S (E_S), and the mean pose that fills unobserved joints of E_B's input (SPEC §1).
-const LATENT_INPUT_TENSORS: [&str; 4] = [
-    "noisy_encoder.",
-    "noisy_path_encoder.",
-    "scene_encoder.",
-    "mean_pose",
-];
-
 /// The entries of the config's `motion` section that shape those modules.
 const LATENT_INPUT_CONFIG: [&str; 7] = [
     "joints",
@@ -63,12 +54,14 @@ pub fn latent_inputs_sha256(w: &humanflow::weights::Weights) -> Option<String> {
     let mut h = Sha256::new();
     let head = serde_json::json!({ "joint_order": cfg.get("joint_order"), "motion": picked });
     h.update(head.to_string().as_bytes());
-    let mut names: Vec<String> = w
-        .config()
-        .expected_tensors()
+    // The tensors that make the latents a policy reads (the manifest's latent inputs): z_noisy
+    // (E_B and its path), z_S (E_S), and the mean pose that fills unobserved joints of E_B's
+    // input (SPEC §1).
+    let manifest = w.config().manifest().motion?;
+    let mut names: Vec<String> = manifest
+        .latent_inputs()
         .into_iter()
-        .map(|(n, _)| n)
-        .filter(|n| LATENT_INPUT_TENSORS.iter().any(|p| n.starts_with(p)))
+        .map(|t| t.name.clone())
         .collect();
     names.sort();
     for name in names {

@@ -506,10 +506,39 @@ fn defaults() -> (usize, usize) {
     (t.history, humanflow_navigation::mav::NX)
 }
 
+/// The engine's checks of a config (JSON text), as it reads an engine file's: every problem,
+/// none where the engine accepts it. The exporter (tools/export.py) calls this instead of
+/// keeping checks of its own.
+#[pyfunction]
+fn config_problems(config_json: &str) -> Vec<String> {
+    humanflow::weights::Config::from_json_checked(config_json)
+        .err()
+        .unwrap_or_default()
+}
+
+/// The tensor manifest (JSON text) of a config the engine accepts: every tensor's name, shape,
+/// whether it stays f32, and whether it is a latent input; and the names' roots. A config the
+/// engine refuses is a ValueError listing its problems.
+#[pyfunction]
+fn tensor_manifest(config_json: &str) -> PyResult<String> {
+    let cfg = humanflow::weights::Config::from_json_checked(config_json)
+        .map_err(|p| PyValueError::new_err(format!("config: {}", p.join("; "))))?;
+    Ok(cfg.manifest().to_json().to_string())
+}
+
+/// The first part of every tensor name an engine file may hold.
+#[pyfunction]
+fn tensor_roots() -> Vec<&'static str> {
+    humanflow::weights::manifest::ROOTS.to_vec()
+}
+
 #[pymodule]
 fn _humanflow(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(load, m)?)?;
     m.add_function(wrap_pyfunction!(defaults, m)?)?;
+    m.add_function(wrap_pyfunction!(config_problems, m)?)?;
+    m.add_function(wrap_pyfunction!(tensor_manifest, m)?)?;
+    m.add_function(wrap_pyfunction!(tensor_roots, m)?)?;
     m.add_class::<NativeModel>()?;
     m.add_class::<NativeTracker>()?;
     m.add_class::<NativePolicy>()?;

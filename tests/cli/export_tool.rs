@@ -31,11 +31,12 @@ fn export_tool_round_trips_the_fixtures_and_parity_holds_on_a_fresh_golden() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-/// The exporter's config checks (tools/humanflow_ref/validate.py) and the engine's
-/// (`Config::problems`) give the same messages on the same hostile configs, so the exporter
-/// never writes a file the engine refuses.
+/// The exporter refuses the configs the engine refuses, with the engine's words: it asks the
+/// engine (`Config::from_json_checked`, through the Python package) and keeps no checks of its
+/// own, so it never writes a file the engine refuses. Each hostile config is saved with the
+/// small fixture's tensors as a checkpoint and read by tools/export.py.
 #[test]
-fn exporter_and_engine_refuse_the_same_configs_with_the_same_words() {
+fn the_exporter_refuses_what_the_engine_refuses_in_its_words() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let w = Weights::load(root.join("tests/fixtures/small/model.safetensors")).unwrap();
     let base: serde_json::Value = serde_json::from_str(w.metadata("config").unwrap()).unwrap();
@@ -85,6 +86,10 @@ fn exporter_and_engine_refuse_the_same_configs_with_the_same_words() {
         |c| c["motion"]["follow"] = serde_json::json!({"prior": 2.0, "sigma": 1.5}),
         |c| c["motion"]["follow"] = serde_json::json!({"prior": 0.04, "sigma": -1.0}),
         |c| c["motion"]["follow"] = serde_json::json!({"prior": 0.04, "sigma": 100.0}),
+        // Keys the engine does not read, and a value of the wrong type: refused by its parser,
+        // the key named by its path.
+        |c| c["motion"]["decoder"]["shiny"] = true.into(),
+        |c| c["motion"]["window"] = "long".into(),
     ];
     let configs: Vec<serde_json::Value> = edits
         .iter()
@@ -97,20 +102,26 @@ fn exporter_and_engine_refuse_the_same_configs_with_the_same_words() {
     let engine: Vec<Vec<String>> = configs
         .iter()
         .map(|c| {
-            serde_json::from_value::<humanflow::weights::config::Config>(c.clone())
-                .unwrap()
-                .problems()
+            humanflow::weights::Config::from_json_checked(&c.to_string())
+                .err()
+                .unwrap_or_default()
         })
         .collect();
     let file = std::env::temp_dir().join(format!("humanflow-configs-{}.json", std::process::id()));
     std::fs::write(&file, serde_json::to_string(&configs).unwrap()).unwrap();
-    let out = common::run_python("tools/humanflow_ref/validate.py", &[file.as_os_str()]);
+    let fixture = root.join("tests/fixtures/small/model.safetensors");
+    let out = common::run_python(
+        "tests/cli/exporter_checks.py",
+        &["problems".as_ref(), fixture.as_os_str(), file.as_os_str()],
+    );
     std::fs::remove_file(&file).ok();
     let python: Vec<Vec<String>> = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(python.len(), configs.len());
     assert!(
-        engine[0].is_empty(),
-        "the fixture's config: {:?}",
-        engine[0]
+        engine[0].is_empty() && python[0].is_empty(),
+        "the fixture's config: {:?} / {:?}",
+        engine[0],
+        python[0]
     );
     for (i, (e, p)) in engine.iter().zip(&python).enumerate() {
         assert_eq!(e, p, "config {i}: engine vs exporter");
@@ -118,6 +129,12 @@ fn exporter_and_engine_refuse_the_same_configs_with_the_same_words() {
             assert!(!e.is_empty(), "config {i} was accepted");
         }
     }
+    let shiny = &engine[engine.len() - 2];
+    assert!(
+        shiny.len() == 1
+            && shiny[0].starts_with("config key 'motion.decoder.shiny': unknown field"),
+        "{shiny:?}"
+    );
 }
 
 /// Key paths of a config (objects walked, arrays and scalars are leaves).
@@ -190,11 +207,7 @@ fn the_published_config_schema_matches_the_engine_and_the_exporter() {
     let w = Weights::load(root.join("tests/fixtures/small/model.safetensors")).unwrap();
     let rust_cfg: serde_json::Value = serde_json::from_str(w.metadata("config").unwrap()).unwrap();
     let py_cfg: serde_json::Value = serde_json::from_str(
-        common::run_python(
-            "tools/humanflow_ref/validate.py",
-            &[std::ffi::OsStr::new("--default")],
-        )
-        .trim(),
+        common::run_python("tests/cli/exporter_checks.py", &["default".as_ref()]).trim(),
     )
     .unwrap();
     for (side, cfg) in [("engine fixture", &rust_cfg), ("Python reference", &py_cfg)] {
@@ -280,11 +293,12 @@ fn the_published_config_schema_matches_the_engine_and_the_exporter() {
     }
 }
 
-/// One tensor list on each side, and the two agree: the engine's `Config::expected_tensors()`
-/// (what validation and the loaders use) against the Python reference's, which is derived from
-/// its modules' state dict, for the paper, small and shipped configs and the policy's extensions.
+/// One tensor list, and the Python side reads it: the engine's manifest (`Config::manifest`,
+/// what validation and the loaders use), as the exporter reads it through the Python package,
+/// equals the engine's own, and the Python reference's modules hold exactly those tensors
+/// (their state dict), for the paper, small and shipped configs and the policy's extensions.
 #[test]
-fn engine_and_reference_tensor_lists_agree() {
+fn the_reference_modules_hold_the_manifest_the_exporter_reads() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut configs: Vec<serde_json::Value> = Vec::new();
     for f in [
@@ -298,7 +312,7 @@ fn engine_and_reference_tensor_lists_agree() {
         configs.push(serde_json::from_str(w.metadata("config").unwrap()).unwrap());
     }
     // The shipped policy's config with this project's extensions: told where the human is, and
-    // reading past joints instead of latents.
+    // reading past joints instead of latents; and the small fixture with FiLM switched.
     for (key, value) in [
         ("human_position", serde_json::json!(true)),
         ("conditioning", serde_json::json!("past_joints")),
@@ -310,20 +324,32 @@ fn engine_and_reference_tensor_lists_agree() {
         }
         configs.push(c);
     }
+    let mut c = configs[0].clone();
+    let film = c["motion"]["denoiser"]["film"].as_bool().unwrap();
+    c["motion"]["denoiser"]["film"] = (!film).into();
+    configs.push(c);
     let file = std::env::temp_dir().join(format!("humanflow-tensors-{}.json", std::process::id()));
     std::fs::write(&file, serde_json::to_string(&configs).unwrap()).unwrap();
     let out = common::run_python(
-        "tools/humanflow_ref/validate.py",
-        &[std::ffi::OsStr::new("--tensors"), file.as_os_str()],
+        "tests/cli/exporter_checks.py",
+        &["tensors".as_ref(), file.as_os_str()],
     );
     std::fs::remove_file(&file).ok();
-    let python: Vec<std::collections::BTreeMap<String, Vec<usize>>> =
-        serde_json::from_str(out.trim()).unwrap();
+    type Lists = std::collections::BTreeMap<String, std::collections::BTreeMap<String, Vec<usize>>>;
+    let python: Vec<Lists> = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(python.len(), configs.len());
     for (c, py) in configs.iter().zip(&python) {
         let cfg: humanflow::weights::config::Config = serde_json::from_value(c.clone()).unwrap();
         let rust: std::collections::BTreeMap<String, Vec<usize>> =
             cfg.expected_tensors().into_iter().collect();
         assert!(rust.len() > 20, "{} tensors", rust.len());
-        assert_eq!(&rust, py, "engine vs reference tensor lists");
+        assert_eq!(
+            &rust, &py["manifest"],
+            "the engine's manifest vs what the exporter reads"
+        );
+        assert_eq!(
+            &rust, &py["reference"],
+            "the manifest vs the reference's modules"
+        );
     }
 }

@@ -289,7 +289,6 @@ fn planned_denoiser_step_matches_the_per_sample_step() {
 #[test]
 fn fused_denoiser_step_matches_the_per_layer_step() {
     use humanflow::models::denoiser::Denoiser;
-    use humanflow::models::scope::Scope;
     use humanflow::ops::sampler::DdpmStep;
     let g = gpu();
     let mut r = rng("fused denoiser step");
@@ -298,9 +297,10 @@ fn fused_denoiser_step_matches_the_per_layer_step() {
         let model = humanflow::HumanFlow::load(g, &w).unwrap();
         let m = model.motion().unwrap();
         let c = m.config();
-        let fused = &Denoiser::load_fused(g, &Scope::new(&w, "denoiser"), c).unwrap();
+        let spec = w.config().manifest().motion.unwrap().denoiser;
+        let fused = &Denoiser::load_fused(g, &w, &spec, c).unwrap();
         assert!(fused.is_fused(), "{fixture}: the kernel covers the fixture");
-        let layers = Denoiser::load_unfused(g, &Scope::new(&w, "denoiser"), c).unwrap();
+        let layers = Denoiser::load_unfused(g, &w, &spec, c).unwrap();
         assert!(!layers.is_fused());
         let (batch, tok, d) = (3, c.latent_tokens, c.latent_dim);
         let ds = c.scene_encoder.out_features;

@@ -15,6 +15,7 @@ mod fuzz;
 mod hostile_gpu;
 mod kernels;
 mod linear;
+mod manifest;
 mod memory_plan;
 mod parity;
 mod policy_act;

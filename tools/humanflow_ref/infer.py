@@ -14,7 +14,12 @@ import copy
 import math
 
 from .config import policy_state_features
-from .validate import OPTIONAL_KEYS, OPTIONAL_SECTIONS
+
+# Keys the engine reads that SPEC's configs do not have (so not in the default config): this
+# project's extensions, off when absent.
+OPTIONAL_KEYS = {"policy.human_position", "policy.conditioning", "motion.path", "motion.follow"}
+# The keys inside an optional section.
+OPTIONAL_SECTIONS = {"motion.path": {"latent_dim": 0}, "motion.follow": {"prior": 0.0, "sigma": 0.0}}
 
 
 def _count(state, fmt):

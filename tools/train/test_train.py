@@ -165,8 +165,9 @@ def main():
     from safetensors.torch import save_file
     import export as exporter
     seed16 = os.path.join(out, "tiny-f16.safetensors")
+    f32 = exporter.keep_f32(cfg)
     with safe_open(engine_file, "pt") as f:
-        save_file({k: f.get_tensor(k) if k.startswith(exporter.F32_ALWAYS) else f.get_tensor(k).half()
+        save_file({k: f.get_tensor(k) if k in f32 else f.get_tensor(k).half()
                    for k in f.keys()}, seed16, metadata=f.metadata())
     common4 = [x if x != run else run4 for x in common]
     train.main(["--stage", "diffusion", "--steps", "45", "--train-decoder", "--resume-from-export", seed16,

@@ -1,5 +1,5 @@
 //! What the engine checks of a config before it plans anything: every size within
-//! [`Limits`] (`engine/weights/limits.json`, shared with the exporter), and the relations
+//! [`Limits`] (`engine/weights/limits.json`), and the relations
 //! between sizes ([`Config::problems`]), every problem at once.
 
 use super::*;
@@ -30,8 +30,8 @@ fn check_transformer(problems: &mut Vec<String>, at: &str, t: &TransformerConfig
 }
 
 /// The largest value of each size the engine plans (bounds that keep every derived size, buffer
-/// and loop finite before anything is allocated), from `engine/weights/limits.json` — the file
-/// the exporter (`tools/humanflow_ref/validate.py`) reads too.
+/// and loop finite before anything is allocated), from `engine/weights/limits.json`. The
+/// exporter asks the engine ([`Config::from_json_checked`], through the Python package).
 #[derive(Debug, Clone, Deserialize)]
 pub struct Limits {
     /// Transformer layers per stack.
@@ -303,6 +303,33 @@ impl Config {
             }
         }
         p
+    }
+
+    /// A config given as JSON text (what an exporter holds), read and checked as an engine
+    /// file's is: the config where the engine accepts it, or every problem (a key the engine
+    /// does not read, a value out of bounds, an inconsistency), in the words the engine uses.
+    pub fn from_json_checked(json: &str) -> std::result::Result<Config, Vec<String>> {
+        let mut de = serde_json::Deserializer::from_str(json);
+        let cfg: Config = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+            let at = e.path().to_string();
+            // The position is in a JSON text the user did not write (the exporter's dump).
+            let text = e.into_inner().to_string();
+            let inner = match text.rfind(" at line ") {
+                Some(i) => &text[..i],
+                None => &text,
+            };
+            if at.is_empty() || at == "." {
+                vec![format!("config does not parse: {inner}")]
+            } else {
+                vec![format!("config key '{at}': {inner}")]
+            }
+        })?;
+        let p = cfg.problems();
+        if p.is_empty() {
+            Ok(cfg)
+        } else {
+            Err(p)
+        }
     }
 
     /// Whether every size is within [`limits()`] (so that the tensor list and every plan are

@@ -428,8 +428,7 @@ impl PolicyConfig {
     /// (empty: it can): z_noisy's tokens and width against E_B's output (not with the
     /// past-joints ablation, whose tokens are the joints themselves), and z_S's width against
     /// E_S's output. The one check for a policy and a motion model, in one file
-    /// ([`Config::problems`]) or two (`humanflow_navigation::planners::check_policy_motion`);
-    /// `tools/humanflow_ref/validate.py` words it the same.
+    /// ([`Config::problems`]) or two (`humanflow_navigation::planners::check_policy_motion`).
     pub fn motion_problems(&self, m: &MotionConfig) -> Vec<String> {
         let mut p = Vec::new();
         if self.conditioning == PolicyConditioning::Latent
@@ -451,6 +450,5 @@ impl PolicyConfig {
 }
 
 mod checks;
-mod tensors;
 
 pub use checks::{limits, Limits};
