@@ -13,10 +13,13 @@
 6. --follow-prior writes the model's own following (motion.follow) and refuses one out of range.
 """
 
+import contextlib
+import io
 import json
 import os
 import subprocess
 import sys
+import types
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
@@ -53,8 +56,18 @@ def same_engine_files(a, b):
     return True, ""
 
 
-def run_export(*args):
-    return subprocess.run([sys.executable, os.path.join(HERE, "export.py"), *args], capture_output=True, text=True)
+def run_export(*args, process=False):
+    """export.py on `args`: its exit status, stdout and stderr. In this process (`export.main`,
+    so that torch is imported once), or with `process` as its own process, as a user runs it."""
+    if process:
+        return subprocess.run([sys.executable, os.path.join(HERE, "export.py"), *args], capture_output=True, text=True)
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = export.main(list(args))
+        except SystemExit as e:  # argparse's errors
+            code = e.code if isinstance(e.code, int) else 2
+    return types.SimpleNamespace(returncode=code, stdout=out.getvalue(), stderr=err.getvalue())
 
 
 def main(out):
@@ -62,7 +75,8 @@ def main(out):
     small_ckpt = os.path.join(FIXTURES, "small", "checkpoint.pt")
 
     mine = os.path.join(out, "small.safetensors")
-    r = run_export(small_ckpt, "-o", mine, "--golden", os.path.join(out, "small_golden.safetensors"), "--seed", "5")
+    r = run_export(small_ckpt, "-o", mine, "--golden", os.path.join(out, "small_golden.safetensors"), "--seed", "5",
+                   process=True)
     check(r.returncode == 0, f"export of the small checkpoint exits 0 ({r.stderr.strip()[-300:]})")
     ok, why = same_engine_files(mine, os.path.join(FIXTURES, "small", "model.safetensors"))
     check(ok, f"small checkpoint → committed engine file {why}")
@@ -84,7 +98,7 @@ def main(out):
     bpath = os.path.join(out, "bad.pt")
     torch.save({"state_dict": bad, "config": ck["config"]}, bpath)
     target = os.path.join(out, "bad.safetensors")
-    r = run_export(bpath, "-o", target)
+    r = run_export(bpath, "-o", target, process=True)
     check(r.returncode == 2, f"a malformed checkpoint exits 2 (got {r.returncode})")
     for needle in ("missing tensor denoiser.out.bias", "shape mismatch for encoder.down.0.c1.weight",
                    "unexpected entry 'encoder.mystery'", "3 problem(s)"):

@@ -347,13 +347,17 @@ fn turner(turn: Option<(usize, [f64; 2])>) -> Vec<Joints> {
     frames
 }
 
-/// Makes a fresh planner.
-type MakePlanner = Box<dyn Fn() -> Box<dyn Planner>>;
+/// Makes a fresh planner (from any thread).
+type MakePlanner = Box<dyn Fn() -> Box<dyn Planner> + Sync>;
 
-/// The adversary for one planner: its flight past the walking person, then the same person
-/// turning on the place of that flight's closest pass `lead` steps before it, at the bound.
-fn adversary(make: &dyn Fn() -> Box<dyn Planner>, lead: usize) -> (Vec<Joints>, Episode) {
-    let calm = fly(&mut *make(), &turner(None));
+/// The adversary for one planner: given its flight past the walking person (`calm`), the same
+/// person turning on the place of that flight's closest pass `lead` steps before it, at the
+/// bound; and the planner's flight against them.
+fn adversary(
+    make: &dyn Fn() -> Box<dyn Planner>,
+    calm: &Episode,
+    lead: usize,
+) -> (Vec<Joints>, Episode) {
     let k = calm.min_distance_step;
     let target = calm.path[k + 1];
     let human = turner(Some((k.saturating_sub(lead), [target[0], target[1]])));
@@ -370,8 +374,9 @@ fn adversary(make: &dyn Fn() -> Box<dyn Planner>, lead: usize) -> (Vec<Joints>, 
 fn a_person_who_turns_on_the_mav_is_survived_only_by_a_sound_check() {
     let s = settings();
     let dc_cv = || -> Box<dyn Planner> { Box::new(DcPlanner::new(DcBaseline::ConstantVelocity)) };
+    let calm = fly(&mut *dc_cv(), &turner(None));
     let caught = (1..=6).any(|lead| {
-        let (_, ep) = adversary(&dc_cv, lead);
+        let (_, ep) = adversary(&dc_cv, &calm, lead);
         eprintln!("DC-CV, lead {lead}: {:?} {:?}", ep.outcome, ep.collision);
         ep.outcome == Outcome::HumanCollision
     });
@@ -397,14 +402,31 @@ fn a_person_who_turns_on_the_mav_is_survived_only_by_a_sound_check() {
             Box::new(|| Box::new(DcPlanner::new(DcBaseline::Reachable))),
         ),
     ];
-    for (name, make) in &sound {
-        let leads: &[usize] = if name.starts_with("layer") {
-            &[1, 4]
-        } else {
-            &[1, 3, 6]
-        };
-        for &lead in leads {
-            let (_, ep) = adversary(make.as_ref(), lead);
+    // Each planner's calm flight once, and its adversaries after it; the planners on threads
+    // of their own (each flight is sequential).
+    let flights: Vec<Vec<(usize, Episode)>> = std::thread::scope(|scope| {
+        let runs: Vec<_> = sound
+            .iter()
+            .map(|(name, make)| {
+                scope.spawn(move || {
+                    let leads: &[usize] = if name.starts_with("layer") {
+                        &[1, 4]
+                    } else {
+                        &[1, 3, 6]
+                    };
+                    let calm = fly(&mut *make(), &turner(None));
+                    leads
+                        .iter()
+                        .map(|&lead| (lead, adversary(make.as_ref(), &calm, lead).1))
+                        .collect()
+                })
+            })
+            .collect();
+        runs.into_iter().map(|r| r.join().unwrap()).collect()
+    });
+    for ((name, _), eps) in sound.iter().zip(&flights) {
+        for (lead, ep) in eps {
+            let lead = *lead;
             eprintln!(
                 "{name}, lead {lead}: {:?}, closest {:.3} m, {} fallback and {} unverified of {} steps",
                 ep.outcome,

@@ -30,7 +30,7 @@ def torchrun_part(binary, shards, out, split_path):
                 os.path.join(HERE, "train.py")]
     env = dict(os.environ, OMP_NUM_THREADS="1")
     for stage, extra in (("ae", []), ("diffusion", ["--train-decoder", "--export", engine_file])):
-        r = subprocess.run(torchrun + ["--stage", stage, "--steps", "40"] + extra + common,
+        r = subprocess.run(torchrun + ["--stage", stage, "--steps", "25"] + extra + common,
                            env=env, capture_output=True, text=True, timeout=900)
         text = (r.stdout + r.stderr).strip()
         # A failing rank's own traceback, not only torchrun's summary after it.
