@@ -5,6 +5,7 @@
 #[path = "../common/mod.rs"]
 mod common;
 
+mod build_sharing;
 mod cli_defaults;
 mod cli_errors;
 mod export_tool;
