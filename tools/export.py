@@ -30,7 +30,7 @@ from humanflow_ref import HumanFlow, policy_act, sample_latent  # noqa: E402
 from humanflow_ref import infer  # noqa: E402
 from humanflow_ref.config import FORMAT_VERSION, default_config  # noqa: E402
 
-# The engine's own checks of a config and its tensor manifest (engine/weights/manifest.rs), from
+# The engine's own checks of a config and its tensor manifest (engine/weights/manifest/mod.rs), from
 # the humanflow package: the exporter keeps no list or check of its own.
 try:
     from humanflow import manifest as engine  # noqa: E402

@@ -1,4 +1,4 @@
-//! The tensor manifest (engine/weights/manifest.rs) is the one place a tensor name is written:
+//! The tensor manifest (engine/weights/manifest/mod.rs) is the one place a tensor name is written:
 //! no other source file of the workspace spells one as a string literal, the manifest lists what
 //! validation expects, and its JSON (what the exporter reads) says the same.
 
@@ -8,7 +8,7 @@ use humanflow::weights::config::Config;
 use humanflow::weights::manifest::ROOTS;
 use humanflow::weights::Weights;
 
-const MANIFEST_FILE: &str = "engine/weights/manifest.rs";
+const MANIFEST_FILE: &str = "engine/weights/manifest/mod.rs";
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
