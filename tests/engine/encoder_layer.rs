@@ -101,9 +101,9 @@ fn awkward_sizes() {
     case(3, 13, 20, 5, 36, false, Activation::Gelu);
     case(2, 7, 24, 2, 44, true, Activation::Gelu);
     case(4, 1, 8, 2, 12, false, Activation::Relu);
-    // The small fixture's post-norm shape.
-    case(1, 12, 64, 4, 96, false, Activation::Relu);
-    case(1, 3, 8, 2, 12, true, Activation::Relu);
+    // (The small fixture's post-norm shape runs in the parity tests, on its own weights, and
+    // pre-norm ReLU in pre_norm_relu_motion_encoder_size: each case here is one more fused
+    // shader to compile, a minute's part of a cold run.)
 }
 
 #[test]

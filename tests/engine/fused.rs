@@ -284,8 +284,9 @@ fn planned_denoiser_step_matches_the_per_sample_step() {
 
 /// The whole denoising step as one dispatch (input projection, every layer with its FiLM,
 /// output projection, DDPM posterior) against the per-layer path on the same weights, on both
-/// fixtures: x̂0 and the next x_t, with noise, without, and the last step without an update;
-/// and the per-sample-timestep step.
+/// fixtures: x̂0 and the next x_t, with noise, without, and the last step without an update
+/// (the paper fixture: with noise, for a batch of scene rows); and the per-sample-timestep
+/// step.
 #[test]
 fn fused_denoiser_step_matches_the_per_layer_step() {
     use humanflow::models::denoiser::Denoiser;
@@ -311,7 +312,12 @@ fn fused_denoiser_step_matches_the_per_layer_step() {
         );
         let x = upload("x_t", &[batch, tok, d], &r.vec(batch * tok * d, -1.5, 1.5));
         let eps = upload("eps", &[batch, tok, d], &r.vec(batch * tok * d, -2.0, 2.0));
-        for scene_rows in [1, batch] {
+        // The branches (one scene row for the batch, no noise, no update) on the small fixture;
+        // the paper fixture checks the kernel at its size on the main path (a batch of scene
+        // rows, with noise), each other variant of it being one more shader to compile.
+        let full = fixture == FIXTURES[0];
+        let scene_rows_cases: &[usize] = if full { &[1, batch] } else { &[batch] };
+        for &scene_rows in scene_rows_cases {
             let zs = upload(
                 "z_scene",
                 &[scene_rows, ds],
@@ -330,7 +336,10 @@ fn fused_denoiser_step_matches_the_per_layer_step() {
                     Some((DdpmStep::new(ab[t], ab[t_s], false), None)),
                 ),
                 ("no update", None),
-            ] {
+            ]
+            .into_iter()
+            .take(if full { 3 } else { 1 })
+            {
                 let mut outs = Vec::new();
                 for den in [fused, &layers] {
                     let mut p = Program::new();
