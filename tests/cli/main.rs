@@ -8,6 +8,7 @@ mod common;
 mod build_sharing;
 mod cli_defaults;
 mod cli_errors;
+mod doc_commands;
 mod export_tool;
 mod policy_data;
 mod python_package;

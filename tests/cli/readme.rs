@@ -49,7 +49,7 @@ fn readme_main_command_uses_an_existing_subcommand() {
 
 /// The shell lines of every ```sh block in README.md and the guides under docs/ (not the
 /// experiment notes, which record what was run then), with the file they come from.
-fn documented_commands() -> Vec<(String, String)> {
+pub(crate) fn documented_commands() -> Vec<(String, String)> {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut files = vec![root.join("README.md")];
     let mut guides: Vec<_> = std::fs::read_dir(root.join("docs"))
@@ -80,7 +80,7 @@ fn documented_commands() -> Vec<(String, String)> {
 }
 
 /// Words of a shell line: whitespace-separated, with "double" and 'single' quotes.
-fn words(line: &str) -> Vec<String> {
+pub(crate) fn words(line: &str) -> Vec<String> {
     let (mut out, mut cur, mut quote, mut any) = (Vec::new(), String::new(), None, false);
     for c in line.chars() {
         match (quote, c) {

@@ -165,9 +165,9 @@ pub struct Args {
     /// --episodes are kept. Without it most episodes ask no planner to go round anybody.
     #[arg(long)]
     in_the_way: bool,
-    /// Episodes to draw: indices, `first` (the first flown), `failed`, `all` or `none`,
-    /// comma-separated.
-    #[arg(long, default_value = "0,failed")]
+    /// Episodes to draw: indices, `first` (the first flown: episode 0, or with --in-the-way the
+    /// first kept), `failed`, `all` or `none`, comma-separated.
+    #[arg(long, default_value = "first,failed")]
     draw: String,
     /// Output folder.
     #[arg(short, long, default_value = "out")]
