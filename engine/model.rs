@@ -51,8 +51,8 @@ impl HumanFlow {
             policy: c
                 .policy
                 .as_ref()
-                .zip(c.manifest().policy)
-                .map(|(p, spec)| Policy::load(gpu, w, &spec, p))
+                .zip(w.manifest().policy.as_ref())
+                .map(|(p, spec)| Policy::load(gpu, w, spec, p))
                 .transpose()?,
         })
     }

@@ -30,7 +30,7 @@ impl MotionModel {
             problems: vec!["the file holds no motion model (config has no `motion`)".into()],
         })?;
         let d = cfg.pose_dim();
-        let spec = w.config().manifest().motion.ok_or_else(|| Error::Weights {
+        let spec = w.manifest().motion.as_ref().ok_or_else(|| Error::Weights {
             file: w.file().into(),
             problems: vec!["the file's manifest holds no motion model".into()],
         })?;

@@ -32,6 +32,7 @@ pub struct HostTensor {
 pub struct Weights {
     file: String,
     config: Config,
+    manifest: Manifest,
     tensors: BTreeMap<String, HostTensor>,
     metadata: BTreeMap<String, String>,
 }
@@ -103,14 +104,18 @@ impl Weights {
             },
         };
         let mut tensors = BTreeMap::new();
+        let mut manifest = None;
         if let Some(cfg) = &config {
             problems.extend(cfg.problems());
             // Sizes out of bounds would make the tensor list itself unbounded.
-            let expected = if cfg.within_limits() {
-                cfg.expected_tensors()
-            } else {
-                Vec::new()
-            };
+            if cfg.within_limits() {
+                manifest = Some(cfg.manifest());
+            }
+            let expected: Vec<(String, Vec<usize>)> = manifest
+                .iter()
+                .flat_map(|m| m.tensors())
+                .map(|t| (t.name.clone(), t.shape.clone()))
+                .collect();
             let names: std::collections::HashSet<&str> =
                 expected.iter().map(|(n, _)| n.as_str()).collect();
             for (name, shape) in &expected {
@@ -176,6 +181,7 @@ impl Weights {
         Ok(Weights {
             file: file.into(),
             config: config.expect("config parsed"),
+            manifest: manifest.expect("a config within limits"),
             tensors,
             metadata: meta.into_iter().collect(),
         })
@@ -200,6 +206,11 @@ impl Weights {
     /// The configuration.
     pub fn config(&self) -> &Config {
         &self.config
+    }
+
+    /// The tensors the file holds, by part ([`Config::manifest`], built once when it was read).
+    pub fn manifest(&self) -> &Manifest {
+        &self.manifest
     }
 
     /// A tensor's values (validated at load, so a missing name is a bug of the caller).

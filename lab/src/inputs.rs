@@ -46,7 +46,7 @@ pub fn load_weights(path: &Path, report: &dyn Report) -> Result<Weights> {
 
 /// The mean pose a weights file holds (SPEC §1), as a frame; `path` names the file in errors.
 pub fn weights_mean_pose(w: &Weights, path: &Path) -> Result<Frame> {
-    let spec = w.config().manifest().motion.ok_or_else(|| {
+    let spec = w.manifest().motion.as_ref().ok_or_else(|| {
         bad(format!(
             "{}: the file holds no motion model, so no mean pose",
             path.display()

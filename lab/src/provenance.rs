@@ -57,7 +57,7 @@ pub fn latent_inputs_sha256(w: &humanflow::weights::Weights) -> Option<String> {
     // The tensors that make the latents a policy reads (the manifest's latent inputs): z_noisy
     // (E_B and its path), z_S (E_S), and the mean pose that fills unobserved joints of E_B's
     // input (SPEC §1).
-    let manifest = w.config().manifest().motion?;
+    let manifest = w.manifest().motion.as_ref()?;
     let mut names: Vec<String> = manifest
         .latent_inputs()
         .into_iter()

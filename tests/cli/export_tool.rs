@@ -301,13 +301,7 @@ fn the_published_config_schema_matches_the_engine_and_the_exporter() {
 fn the_reference_modules_hold_the_manifest_the_exporter_reads() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut configs: Vec<serde_json::Value> = Vec::new();
-    for f in [
-        "tests/fixtures/small/model.safetensors",
-        "tests/fixtures/paper/model.safetensors.gz",
-        "tests/fixtures/path/model.safetensors",
-        "weights/humanflow-default.safetensors.gz",
-        "weights/humanflow-policy.safetensors.gz",
-    ] {
+    for f in crate::common::ENGINE_FILES {
         let w = Weights::load(root.join(f)).unwrap();
         configs.push(serde_json::from_str(w.metadata("config").unwrap()).unwrap());
     }

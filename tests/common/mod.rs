@@ -118,6 +118,15 @@ pub fn run_python(script: &str, args: &[&std::ffi::OsStr]) -> String {
     stdout
 }
 
+/// Every engine file the repository commits: the test fixtures and the shipped weights.
+pub const ENGINE_FILES: [&str; 5] = [
+    "tests/fixtures/small/model.safetensors",
+    "tests/fixtures/paper/model.safetensors.gz",
+    "tests/fixtures/path/model.safetensors",
+    "weights/humanflow-default.safetensors.gz",
+    "weights/humanflow-policy.safetensors.gz",
+];
+
 /// A weights file of the repository (shipped or a fixture) loaded on `gpu`.
 pub fn shipped(gpu: &Gpu, file: &str) -> humanflow::HumanFlow {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));

@@ -298,10 +298,10 @@ fn fused_denoiser_step_matches_the_per_layer_step() {
         let model = humanflow::HumanFlow::load(g, &w).unwrap();
         let m = model.motion().unwrap();
         let c = m.config();
-        let spec = w.config().manifest().motion.unwrap().denoiser;
-        let fused = &Denoiser::load_fused(g, &w, &spec, c).unwrap();
+        let spec = &w.manifest().motion.as_ref().unwrap().denoiser;
+        let fused = &Denoiser::load_fused(g, &w, spec, c).unwrap();
         assert!(fused.is_fused(), "{fixture}: the kernel covers the fixture");
-        let layers = Denoiser::load_unfused(g, &w, &spec, c).unwrap();
+        let layers = Denoiser::load_unfused(g, &w, spec, c).unwrap();
         assert!(!layers.is_fused());
         let (batch, tok, d) = (3, c.latent_tokens, c.latent_dim);
         let ds = c.scene_encoder.out_features;

@@ -17,13 +17,7 @@ fn root() -> &'static Path {
 /// The configs of every committed engine file, and the policy's extensions.
 fn configs() -> Vec<Config> {
     let mut out = Vec::new();
-    for f in [
-        "tests/fixtures/small/model.safetensors",
-        "tests/fixtures/paper/model.safetensors.gz",
-        "tests/fixtures/path/model.safetensors",
-        "weights/humanflow-default.safetensors.gz",
-        "weights/humanflow-policy.safetensors.gz",
-    ] {
+    for f in crate::common::ENGINE_FILES {
         out.push(Weights::load(root().join(f)).unwrap().config().clone());
     }
     let mut film = out[0].clone();
