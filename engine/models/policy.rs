@@ -30,6 +30,8 @@ pub struct Policy {
     t_rows: Vec<Tensor>,
     rest: Vec<Linear>,
     denormalise: Tensor,
+    y_mean: Vec<f32>,
+    y_std: Vec<f32>,
     fused: Option<FusedPolicy>,
 }
 
@@ -146,6 +148,8 @@ impl Policy {
             t_rows,
             rest,
             denormalise: Tensor::from_f32(gpu, "policy_norm", &[1, 2 * p.y_len()], &gb)?,
+            y_mean: w.y_mean.clone(),
+            y_std: w.y_std.clone(),
             fused: FusedPolicy::new(gpu, p, w)?,
         })
     }
@@ -153,6 +157,13 @@ impl Policy {
     /// The fused one-dispatch act(), where this policy's activations fit one workgroup's memory.
     pub fn fused(&self) -> Option<&FusedPolicy> {
         self.fused.as_ref()
+    }
+
+    /// The normalisation of y (`policy_norm`): act() returns controls y·std + mean, each
+    /// `[horizon · controls]` (step-major). A caller that gives its own y(0) in control units
+    /// (a warm start from an earlier plan) normalises it with these: (u − mean) / std.
+    pub fn y_norm(&self) -> (&[f32], &[f32]) {
+        (&self.y_mean, &self.y_std)
     }
 
     /// The configuration.

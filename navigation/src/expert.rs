@@ -142,6 +142,9 @@ impl ExpertContext<'_> {
                     z_scene: self.z_scene.to_vec(),
                     state: frame.state(&x0, goal),
                     controls,
+                    frame_yaw: frame.world_yaw(),
+                    future: Vec::new(),
+                    pelvis: Vec::new(),
                 })
             }
             Ok(sol) => Err((

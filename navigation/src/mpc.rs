@@ -67,6 +67,45 @@ pub fn braking_envelope(m: &MavModel, x0: &[f64; NX], t: usize) -> Vec<[f64; 5]>
         .collect()
 }
 
+/// The round limits' bounds at steps 1..=t from `x0` ([`MpcSettings::round_limits`]): per
+/// step (horizontal speed radius, tilt radius). The speed and tilt limits, except where braking
+/// within the disc (full tilt against the horizontal motion, full thrust against the climb,
+/// from `x0`) still leaves them: there that braking's value plus a slack,
+/// so that a start outside the disc (a flight at the box's corners) has a feasible plan.
+pub fn disc_envelope(m: &MavModel, x0: &[f64; NX], t: usize) -> Vec<[f64; 2]> {
+    let p = &m.params;
+    let mut x = x0.to_vec();
+    let bound = |v: f64, limit: f64| {
+        if v > limit + ENVELOPE_SLACK {
+            v + ENVELOPE_SLACK
+        } else {
+            limit
+        }
+    };
+    (0..t)
+        .map(|_| {
+            // ẍ = gθ − c ẋ, ÿ = −gφ − c ẏ: the tilt (θ, −φ) points against (ẋ, ẏ).
+            let speed = x[3].hypot(x[4]);
+            let (ux, uy) = if speed > 1e-12 {
+                (-x[3] / speed, -x[4] / speed)
+            } else {
+                (0.0, 0.0)
+            };
+            let climb = p.thrust[1].min(-p.thrust[0]);
+            let u = [
+                if x[5] > 0.0 { -climb } else { climb },
+                p.max_tilt * ux,
+                -p.max_tilt * uy,
+            ];
+            x = m.step(&x, &u);
+            [
+                bound(x[3].hypot(x[4]), p.max_speed),
+                bound(x[6].hypot(x[7]), p.max_tilt),
+            ]
+        })
+        .collect()
+}
+
 /// Joint positions of one human frame, metres, world frame.
 pub type Joints = [[f64; 3]; 22];
 
@@ -112,6 +151,13 @@ pub struct MpcSettings {
     /// control is shared, so the one trajectory keeps d from all the futures. Off: only u₀ is
     /// shared (the paper's expert).
     pub full_avoidance: bool,
+    /// Plan the tilt (command and state) and the horizontal velocity within the discs inscribed
+    /// in the vehicle's per-axis box (|(θ, φ)| ≤ the tilt limit, |(ẋ, ẏ)| ≤ the speed limit,
+    /// second-order cones): a plan is then the same in every yaw. Off: the per-axis box, whose
+    /// corners a minimum-time plan rides (both tilts at the limit, a diagonal at √2 times the
+    /// speed limit), so the plan depends on how the world's axes lie. With `recover` the box is
+    /// kept (its braking envelope is per axis).
+    pub round_limits: bool,
 }
 
 impl Default for MpcSettings {
@@ -122,6 +168,7 @@ impl Default for MpcSettings {
             regularisation: 1e-3,
             recover: false,
             full_avoidance: false,
+            round_limits: true,
         }
     }
 }
@@ -367,8 +414,18 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
     } else {
         vec![envelope; t]
     };
-    // Fixed inequalities (G z ≤ h): input and state bounds, one variable each.
+    // Fixed inequalities (G z ≤ h): input and state bounds, one variable each; with round
+    // limits the commanded tilt pair goes to a second-order cone instead, and the state's tilt
+    // and horizontal-velocity pairs to cones as well.
+    let round = settings.round_limits && !settings.recover;
+    let disc_bounds = if round {
+        disc_envelope(m, &problem.x0, t)
+    } else {
+        Vec::new()
+    };
     let mut fixed: Vec<(Vec<(usize, f64)>, f64)> = Vec::new();
+    // Each cone: (radius, first column, second column), ‖(z_a, z_b)‖ ≤ radius.
+    let mut discs: Vec<(f64, usize, usize)> = Vec::new();
     for i in 0..s {
         for step in 0..t {
             if (step == 0 || sequences == 1) && i > 0 {
@@ -377,12 +434,23 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
             let base = step * NU;
             fixed.push((vec![(col(i, base), 1.0)], p.thrust[1]));
             fixed.push((vec![(col(i, base), -1.0)], -p.thrust[0]));
-            for c in 1..3 {
-                fixed.push((vec![(col(i, base + c), 1.0)], p.max_tilt));
-                fixed.push((vec![(col(i, base + c), -1.0)], p.max_tilt));
+            if round {
+                discs.push((p.max_tilt, col(i, base + 1), col(i, base + 2)));
+            } else {
+                for c in 1..3 {
+                    fixed.push((vec![(col(i, base + c), 1.0)], p.max_tilt));
+                    fixed.push((vec![(col(i, base + c), -1.0)], p.max_tilt));
+                }
             }
         }
         for k in 1..=t {
+            if round {
+                // The discs, and the box's bounds below as well: a start beyond the box has
+                // no plan without `recover`, one in the box beyond the disc brakes into it.
+                let [speed, tilt] = disc_bounds[k - 1];
+                discs.push((speed, xcol(i, k, 3), xcol(i, k, 4)));
+                discs.push((tilt, xcol(i, k, 6), xcol(i, k, 7)));
+            }
             for (j, r) in (3..8).enumerate() {
                 let bound = bounds[k - 1][j];
                 fixed.push((vec![(xcol(i, k, r), 1.0)], bound));
@@ -463,12 +531,20 @@ pub fn solve(problem: &ScenarioProblem, settings: &MpcSettings) -> Result<MpcSol
                 }
             }
         }
+        let linear = rows.len();
+        // A cone's rows: s = h − A z = (radius, z_a, z_b).
+        for &(radius, a, b) in &discs {
+            rows.push((Vec::new(), radius));
+            rows.push((vec![(a, -1.0)], 0.0));
+            rows.push((vec![(b, -1.0)], 0.0));
+        }
         let a = csc_rows(&rows, n);
         let hv: Vec<f64> = rows.iter().map(|r| r.1).collect();
-        let cones = [
+        let mut cones = vec![
             SupportedConeT::ZeroConeT(eq.len()),
-            SupportedConeT::NonnegativeConeT(rows.len() - eq.len()),
+            SupportedConeT::NonnegativeConeT(linear - eq.len()),
         ];
+        cones.extend(discs.iter().map(|_| SupportedConeT::SecondOrderConeT(3)));
         let settings_qp = DefaultSettings {
             verbose: false,
             ..DefaultSettings::default()

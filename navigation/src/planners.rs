@@ -187,6 +187,73 @@ pub struct PolicyPlanner {
     /// With [`PolicyPlanner::with_competing_mpc`], the MPC plans at every step and its plan
     /// competes with the draws on cost.
     mpc_competes: bool,
+    /// How the policy alone replans ([`PolicyPlanner::alone`]).
+    replan: Replan,
+    /// The last plan's controls in the world, for [`Replan::Commit`] and
+    /// [`Replan::WarmStart`]; its first is flown, and it is shifted by one at every step
+    /// flown without planning.
+    last: Vec<[f64; 3]>,
+    /// Steps flown from `last` since it was planned.
+    flown: usize,
+    /// y's normalisation (mean, std), for [`Replan::WarmStart`].
+    y_norm: (Vec<f32>, Vec<f32>),
+}
+
+/// How the policy alone (one draw a step, no safety layer) replans: SPEC §4's policy plans
+/// afresh at every step from fresh noise ([`Replan::Every`]). A generative policy may then switch
+/// between going left and going right from one step to the next and fly between them; the two
+/// others commit (issue 36, part A, rung 5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Replan {
+    /// Plan at every step from fresh noise (SPEC §4).
+    Every,
+    /// Fly the first k controls of each plan before planning again (Diffusion Policy's
+    /// receding horizon); `Commit(1)` is [`Replan::Every`].
+    Commit(usize),
+    /// Plan at every step, from y(0) = the previous plan shifted by one step (its last control
+    /// repeated) in this step's policy frame, normalised as y is; the first step from noise.
+    WarmStart,
+}
+
+impl Replan {
+    /// The name in tables and flags: `every`, `commit{k}`, `warm`.
+    pub fn name(&self) -> String {
+        match self {
+            Replan::Every => "every".into(),
+            Replan::Commit(k) => format!("commit{k}"),
+            Replan::WarmStart => "warm".into(),
+        }
+    }
+
+    /// From [`Replan::name`]'s text; an error naming the text otherwise (k in 1..=20, the
+    /// plan's horizon).
+    pub fn parse(text: &str) -> Result<Self> {
+        let bad = || crate::Error::Input {
+            call: "Replan::parse".into(),
+            problem: format!(
+                "{text:?}: `every`, `commit<k>` (k = 1..=20 controls of each plan flown) or `warm`"
+            ),
+        };
+        match text {
+            "every" => Ok(Replan::Every),
+            "warm" => Ok(Replan::WarmStart),
+            t => {
+                let k: usize = t
+                    .strip_prefix("commit")
+                    .and_then(|k| k.parse().ok())
+                    .ok_or_else(bad)?;
+                if (1..=crate::policy_data::HORIZON).contains(&k) {
+                    Ok(if k == 1 {
+                        Replan::Every
+                    } else {
+                        Replan::Commit(k)
+                    })
+                } else {
+                    Err(bad())
+                }
+            }
+        }
+    }
 }
 
 /// The person as one step's check mode sees them (one a step, on the stack, so the variants'
@@ -226,6 +293,31 @@ impl PolicyPlanner {
         seed: u64,
         samples: usize,
     ) -> Result<Self> {
+        Self::build(gpu, motion, policy, mean, seed, samples, Replan::Every)
+    }
+
+    /// The policy alone, one draw a step, replanning as `replan` says ([`Replan::Every`] is
+    /// [`PolicyPlanner::new`]).
+    pub fn alone(
+        gpu: Gpu,
+        motion: &HumanFlow,
+        policy: &HumanFlow,
+        mean: Frame,
+        seed: u64,
+        replan: Replan,
+    ) -> Result<Self> {
+        Self::build(gpu, motion, policy, mean, seed, 1, replan)
+    }
+
+    fn build(
+        gpu: Gpu,
+        motion: &HumanFlow,
+        policy: &HumanFlow,
+        mean: Frame,
+        seed: u64,
+        samples: usize,
+        replan: Replan,
+    ) -> Result<Self> {
         if samples == 0 {
             return Err(crate::Error::Input {
                 call: "PolicyPlanner::best_of".into(),
@@ -236,8 +328,9 @@ impl PolicyPlanner {
         let p = policy.policy()?;
         check_policy_motion(p.config(), m.config())?;
         let encoders = PolicyEncoders::new(&gpu, m)?;
-        let act = ActPlan::new(&gpu, p, samples, true)?;
+        let act = ActPlan::new(&gpu, p, samples, replan != Replan::WarmStart)?;
         gpu.check_errors("planning the policy planner")?;
+        let (ym, ys) = p.y_norm();
         Ok(PolicyPlanner {
             gpu,
             encoders,
@@ -253,6 +346,10 @@ impl PolicyPlanner {
             check: HumanCheck::Reachable,
             committed: Vec::new(),
             mpc_competes: false,
+            replan,
+            last: Vec::new(),
+            flown: 0,
+            y_norm: (ym.to_vec(), ys.to_vec()),
         })
     }
 
@@ -334,6 +431,8 @@ impl Planner for PolicyPlanner {
             dc.reset();
         }
         self.committed.clear();
+        self.last.clear();
+        self.flown = 0;
     }
 
     fn name(&self) -> String {
@@ -364,12 +463,29 @@ impl Planner for PolicyPlanner {
             };
             format!("{base}, best of {} + {fallbacks}, {check}", self.samples)
         } else {
-            base.into()
+            match self.replan {
+                Replan::Every => base.into(),
+                Replan::Commit(k) => format!("{base}, {k} controls of each plan flown"),
+                Replan::WarmStart => format!("{base}, warm-started from its last plan"),
+            }
         }
     }
 
     fn plan(&mut self, input: &PlanInput, model: &MavModel, s: &SimSettings) -> Result<Plan> {
         let t0 = Instant::now();
+        if let Replan::Commit(k) = self.replan {
+            if self.flown > 0 && self.flown < k && self.last.len() > 1 {
+                // Fly on the plan: its next control.
+                self.last.remove(0);
+                self.flown += 1;
+                return Ok(Plan {
+                    controls: self.last.clone(),
+                    seconds: t0.elapsed().as_secs_f64(),
+                    fallback: false,
+                    unverified: false,
+                });
+            }
+        }
         self.calls += 1;
         let t_obs = WINDOW - s.horizon;
         let obs = observation_window(input.observed, input.visible, t_obs, &self.mean)?;
@@ -395,12 +511,13 @@ impl Planner for PolicyPlanner {
         }
         // Every row of the batch sees the same conditioning and draws its own y(0).
         let k = self.samples;
+        let y0 = (self.replan == Replan::WarmStart).then(|| self.warm_y0(&frame));
         self.act.write_inputs(
             &self.gpu,
             &z.repeat(k),
             &z_scene.repeat(k),
             &state.repeat(k),
-            None,
+            y0.as_deref(),
             self.seed.wrapping_add(self.calls),
         )?;
         let controls = self.act.run(&self.gpu)?;
@@ -534,9 +651,37 @@ impl Planner for PolicyPlanner {
                 dc.reset();
             }
         }
+        if self.replan != Replan::Every {
+            self.last = plan.controls.clone();
+            self.flown = 1;
+        }
         Ok(Plan {
             seconds: t0.elapsed().as_secs_f64(),
             ..plan
         })
+    }
+}
+
+impl PolicyPlanner {
+    /// [`Replan::WarmStart`]'s y(0): the last plan shifted by one step (its last control
+    /// repeated), in `frame`, normalised; standard normal draws (seeded by the call) where there
+    /// is none yet.
+    fn warm_y0(&self, frame: &PolicyFrame) -> Vec<f32> {
+        let (mean, std) = (&self.y_norm.0, &self.y_norm.1);
+        let n = mean.len();
+        if self.last.is_empty() {
+            return (0..n)
+                .map(|i| humanflow::rng::hashed_normal(self.seed, self.calls, i as u64, 0) as f32)
+                .collect();
+        }
+        let steps = n / 3;
+        (0..n)
+            .map(|i| {
+                let (k, c) = (i / 3, i % 3);
+                let from = (k + 1).min(self.last.len() - 1).min(steps);
+                let u = frame.control(self.last[from]);
+                ((u[c] as f32) - mean[i]) / std[i].max(1e-6)
+            })
+            .collect()
     }
 }

@@ -22,7 +22,7 @@ pub use crate::expert::{forecast_window, ExpertContext, WindowForecast};
 use super::episodes::esdf_around;
 use super::mav::{MavModel, MavParams, NX};
 use super::mpc::body_distance;
-use super::policy_frame::PolicyEncoders;
+use super::policy_frame::{PolicyEncoders, PolicyFrame};
 use super::sim::{visible_joints, SimSettings};
 use crate::Result;
 use humanflow::gpu::Gpu;
@@ -61,6 +61,20 @@ pub struct PolicyItem {
     pub state: [f32; 8],
     /// The scenario MPC's controls `[S, horizon, 3]`.
     pub controls: Vec<f32>,
+    /// The person's true joints over the horizon's frames `[horizon, 22, 3]`, from the MAV, in
+    /// the policy's frame (the frame of control k is the future's frame k, as the expert's
+    /// scenarios are); empty where the future is not known (the policy's own flights). For
+    /// replaying the expert's controls against what the person did
+    /// ([`replay_item`]).
+    pub future: Vec<f32>,
+    /// The policy frame's yaw in the world, (cos ψ, sin ψ)
+    /// ([`crate::policy_frame::PolicyFrame::world_yaw`]): the vehicle's limits are per world
+    /// axis, so in the policy frame they turn with it.
+    pub frame_yaw: [f32; 2],
+    /// The person's true pelvis at the last observed frame, from the MAV, and its velocity
+    /// (m/s, from the frame before), both in the policy's frame `[6]`: what a privileged policy
+    /// is told; empty where not known.
+    pub pelvis: Vec<f32>,
 }
 
 /// Makes [`PolicyItem`]s from training clips with one planned HumanFlow call and planned
@@ -141,6 +155,23 @@ impl<'a> PolicyDataGenerator<'a> {
             });
         }
         self.in_the_way = p;
+        Ok(())
+    }
+
+    /// Make the expert fly at most `speed` m/s on each axis ([`MavParams::max_speed`]; 3 by
+    /// default), and draw the flying states at up to it. An error for a speed that is not a
+    /// positive number.
+    pub fn set_max_speed(&mut self, speed: f64) -> Result<()> {
+        if !(speed.is_finite() && speed > 0.0) {
+            return Err(crate::Error::Input {
+                call: "PolicyDataGenerator::set_max_speed".into(),
+                problem: format!("speed {speed}: the expert's speed bound is m/s > 0"),
+            });
+        }
+        self.mav = MavModel::new(MavParams {
+            max_speed: speed,
+            ..MavParams::default()
+        });
         Ok(())
     }
 
@@ -338,10 +369,118 @@ impl<'a> PolicyDataGenerator<'a> {
                 recover: false,
                 full_avoidance: self.full_avoidance,
             };
-            out.push(ctx.label(item, x0, goal)?);
+            let mut answer = ctx.label(item, x0, goal)?;
+            if let Ok(it) = &mut answer {
+                let frame = PolicyFrame::new(&obs, p);
+                let from_mav = |q: [f64; 3]| frame.vector([q[0] - p[0], q[1] - p[1], q[2] - p[2]]);
+                it.future = truth[t_obs..]
+                    .iter()
+                    .flat_map(|f| f.iter().flat_map(|&q| from_mav(q)))
+                    .map(|v| v as f32)
+                    .collect();
+                let before = truth[t_obs - 2][0];
+                let dt = self.mav.params.dt;
+                let vel = frame.vector([
+                    (pelvis[0] - before[0]) / dt,
+                    (pelvis[1] - before[1]) / dt,
+                    (pelvis[2] - before[2]) / dt,
+                ]);
+                it.pelvis = from_mav(pelvis)
+                    .into_iter()
+                    .chain(vel)
+                    .map(|v| v as f32)
+                    .collect();
+            }
+            out.push(answer);
         }
         Ok(out)
     }
+}
+
+/// One item's expert controls flown open-loop ([`replay_item`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Replay {
+    /// Per scenario, the closest the flight comes to the person's true body (m).
+    pub min_body: Vec<f64>,
+    /// Per scenario, the distance to the goal after the horizon (m).
+    pub goal_after: Vec<f64>,
+    /// The distance to the goal at the start (m).
+    pub goal_before: f64,
+    /// Per scenario, the fastest speed on one axis along the flight (m/s).
+    pub top_speed: Vec<f64>,
+}
+
+/// Fly one stored item's expert controls open-loop, from its stored state, against the
+/// person's stored true future: `state` `[8]` (goal − position, velocity, pitch, roll, in the
+/// policy frame), `controls` `[S, horizon, 3]` and `future` `[horizon, 22, 3]` as
+/// [`write_shard`] stores them. The MAV starts at the frame's origin with its attitude rates at
+/// zero (as the generator draws it), each control is flown as given (the expert's are within
+/// the limits it was solved with), and position k + 1 is checked against future frame k, as the
+/// expert's scenarios are. The dynamics are the same in every yaw (the drag and the attitude
+/// loops are alike on both horizontal axes), so the flight in the policy frame is the flight in
+/// the world rotated. An error for lengths that do not fit those shapes.
+pub fn replay_item(
+    mav: &MavModel,
+    state: &[f32],
+    controls: &[f32],
+    future: &[f32],
+) -> Result<Replay> {
+    let per = HORIZON * 3;
+    let frames = future.len() / (J * 3);
+    if state.len() != 8
+        || controls.is_empty()
+        || !controls.len().is_multiple_of(per)
+        || future.len() != frames * J * 3
+        || frames < HORIZON
+    {
+        return Err(crate::Error::Input {
+            call: "replay_item".into(),
+            problem: format!(
+                "state of {} values (8), controls of {} ({} per scenario), future of {} ({} per frame, {HORIZON} frames)",
+                state.len(),
+                controls.len(),
+                per,
+                future.len(),
+                J * 3
+            ),
+        });
+    }
+    let goal = [state[0] as f64, state[1] as f64, state[2] as f64];
+    let frame = |k: usize| -> super::mpc::Joints {
+        let mut j = [[0.0; 3]; J];
+        for (i, q) in j.iter_mut().enumerate() {
+            for c in 0..3 {
+                q[c] = future[(k * J + i) * 3 + c] as f64;
+            }
+        }
+        j
+    };
+    let norm = |a: [f64; 3], b: &[f64]| {
+        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+    };
+    let mut out = Replay {
+        min_body: Vec::new(),
+        goal_after: Vec::new(),
+        goal_before: norm(goal, &[0.0, 0.0, 0.0]),
+        top_speed: Vec::new(),
+    };
+    for seq in controls.chunks_exact(per) {
+        let mut x = vec![0.0; NX];
+        for c in 0..5 {
+            x[3 + c] = state[3 + c] as f64;
+        }
+        let (mut near, mut fast) = (f64::INFINITY, 0.0f64);
+        for (k, u) in seq.chunks_exact(3).enumerate() {
+            let u: Vec<f64> = u.iter().map(|&v| v as f64).collect();
+            x = mav.step(&x, &u);
+            near = near.min(body_distance([x[0], x[1], x[2]], &frame(k)));
+            fast = fast.max(x[3].abs()).max(x[4].abs()).max(x[5].abs());
+        }
+        out.min_body.push(near);
+        out.goal_after.push(norm(goal, &x[..3]));
+        out.top_speed.push(fast);
+    }
+    Ok(out)
 }
 
 /// Write `items` (latents `[T', d]` each) as one shard at `file`, atomically (a `.partial` file
@@ -363,7 +502,7 @@ pub fn write_shard(
     };
     let zs_len = items.first().map_or(0, |i| i.z_scene.len());
     let ids: Vec<i64> = items.iter().map(|i| i.item as i64).collect();
-    let tensors = [
+    let mut tensors = vec![
         OutTensor::f32(
             "z_noisy",
             vec![n, tokens, latent_dim],
@@ -387,8 +526,22 @@ pub fn write_shard(
             vec![n, samples, HORIZON, 3],
             &cat(&|i| &i.controls),
         ),
+        OutTensor::f32("frame_yaw", vec![n, 2], &cat(&|i| &i.frame_yaw)),
         OutTensor::i64("item", vec![n], &ids),
     ];
+    // The true future and pelvis where every item knows them (not the policy's own flights).
+    let known = n > 0
+        && items
+            .iter()
+            .all(|i| !i.future.is_empty() && i.pelvis.len() == 6);
+    if known {
+        tensors.push(OutTensor::f32(
+            "future",
+            vec![n, HORIZON, J, 3],
+            &cat(&|i| &i.future),
+        ));
+        tensors.push(OutTensor::f32("pelvis", vec![n, 6], &cat(&|i| &i.pelvis)));
+    }
     let failures: Vec<serde_json::Value> = failures
         .iter()
         .map(|(i, r)| serde_json::json!({"item": i, "reason": r}))
@@ -406,6 +559,14 @@ pub fn write_shard(
         (
             "past_joints".to_string(),
             "observed frames at a stride of 2 ending at the last observed one, each the 22 joints' coordinates in the policy frame then their mask (1 seen); the past-joints ablation's tokens before zero-padding to the latent width".to_string(),
+        ),
+        (
+            "future".to_string(),
+            "the person's true joints over the horizon's frames, from the MAV, in the policy frame (frame k is where control k lands); pelvis: the true pelvis at the last observed frame from the MAV, then its velocity in m/s, in the policy frame; both absent from the policy's own flights".to_string(),
+        ),
+        (
+            "frame_yaw".to_string(),
+            "(cos, sin) of the policy frame's yaw in the world: the vehicle's tilt and speed limits are per world axis".to_string(),
         ),
         ("samples".to_string(), samples.to_string()),
         ("states".to_string(), states.to_string()),
@@ -441,11 +602,11 @@ fn state_in_the_way(
 }
 
 /// A MAV state's velocity. Flying (half the states): towards the goal (±30° in heading) at
-/// up to the top speed on each horizontal axis, as in flight, where the MPCs and the policy
-/// fly diagonals at up to √2 · 3 m/s; climbing or sinking towards the goal's height at 0.5–1.5
-/// times the vertical speed that reaches it along the way. Drifting: any heading at up to
-/// 1.5 m/s, ±0.15 m/s vertically. `r` holds three uniform numbers in [0, 1) (speed, heading,
-/// vertical); `top` is the per-axis speed bound.
+/// up to the speed the MPCs plan within horizontally (the disc of the speed bound,
+/// [`crate::mpc::MpcSettings::round_limits`]), as in flight; climbing or
+/// sinking towards the goal's height at 0.5–1.5 times the vertical speed that reaches it along
+/// the way. Drifting: any heading at up to 1.5 m/s, ±0.15 m/s vertically. `r` holds three
+/// uniform numbers in [0, 1) (speed, heading, vertical); `top` is the speed bound.
 fn start_velocity(top: f64, p: [f64; 3], goal: [f64; 3], flying: bool, r: [f64; 3]) -> [f64; 3] {
     let [rv, rd, rt] = r;
     if !flying {
@@ -454,13 +615,9 @@ fn start_velocity(top: f64, p: [f64; 3], goal: [f64; 3], flying: bool, r: [f64; 
     }
     let to_goal = (goal[1] - p[1]).atan2(goal[0] - p[0]);
     let dir = to_goal + (rd - 0.5) * std::f64::consts::FRAC_PI_3;
-    let speed = std::f64::consts::SQRT_2 * top * rv;
+    // Within the disc the planners keep to, in every heading.
+    let speed = top * rv;
     let mut v = [speed * dir.cos(), speed * dir.sin(), 0.0];
-    // Within the per-axis bound, the heading kept.
-    let over = v[0].abs().max(v[1].abs()) / top;
-    if over > 1.0 {
-        v = v.map(|c| c / over);
-    }
     let horizontal = ((goal[0] - p[0]).powi(2) + (goal[1] - p[1]).powi(2)).sqrt();
     let rate = (goal[2] - p[2]) / horizontal.max(0.1);
     let h = (v[0] * v[0] + v[1] * v[1]).sqrt();
@@ -471,7 +628,88 @@ fn start_velocity(top: f64, p: [f64; 3], goal: [f64; 3], flying: bool, r: [f64; 
 
 #[cfg(test)]
 mod tests {
-    use super::{start_velocity, state_in_the_way};
+    use super::{replay_item, start_velocity, state_in_the_way, HORIZON};
+    use crate::mav::{MavModel, MavParams};
+    use humanflow::motion::skeleton::J;
+
+    /// A body whose 22 joints all sit at `p` for every frame of the horizon.
+    fn point_body(p: [f32; 3]) -> Vec<f32> {
+        (0..HORIZON * J).flat_map(|_| p).collect()
+    }
+
+    #[test]
+    fn a_replayed_hover_keeps_its_distance_and_a_flight_into_the_body_meets_it() {
+        let mav = MavModel::new(MavParams::default());
+        let hover = vec![0.0f32; 2 * HORIZON * 3];
+        let state = [3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let r = replay_item(&mav, &state, &hover, &point_body([0.0, 1.0, 0.0])).unwrap();
+        assert_eq!(r.min_body.len(), 2, "one result per scenario");
+        for d in &r.min_body {
+            assert!((d - 1.0).abs() < 1e-9, "{d}");
+        }
+        assert!((r.goal_after[0] - 3.0).abs() < 1e-9 && (r.goal_before - 3.0).abs() < 1e-9);
+        // At 2 m/s along x with no command, drag slows it but it covers 3 m in the 2 s.
+        let moving = [3.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 0.0];
+        let r = replay_item(&mav, &moving, &hover, &point_body([1.0, 0.0, 0.0])).unwrap();
+        assert!(r.min_body[0] < 0.2, "{:?}", r.min_body);
+        assert!(r.goal_after[0] < 3.0 && r.top_speed[0] > 1.9);
+    }
+
+    #[test]
+    fn a_replay_is_the_same_in_every_yaw() {
+        // Random controls and a body, and the same rotated about z by 0.7 rad: positions and
+        // velocities rotate as vectors, the tilt (θ, −φ) as the horizontal acceleration it asks.
+        let mav = MavModel::new(MavParams::default());
+        let u = |k: u64| humanflow::rng::hashed_uniform(3, k, 0, 0) as f32 - 0.5;
+        let controls: Vec<f32> = (0..HORIZON as u64 * 3).map(|k| 0.6 * u(k)).collect();
+        let body: Vec<f32> = (0..(HORIZON * J * 3) as u64)
+            .map(|k| 2.0 * u(1000 + k) + 1.0)
+            .collect();
+        let state = [2.0, -1.0, 0.3, 1.0, 0.5, 0.1, 0.05, -0.08];
+        let (s, c) = 0.7f32.sin_cos();
+        let rot = |x: f32, y: f32| [c * x - s * y, s * x + c * y];
+        let tilt = |p: f32, r: f32| {
+            let v = rot(p, -r);
+            [v[0], -v[1]]
+        };
+        let mut state2 = state;
+        [state2[0], state2[1]] = rot(state[0], state[1]);
+        [state2[3], state2[4]] = rot(state[3], state[4]);
+        [state2[6], state2[7]] = tilt(state[6], state[7]);
+        let mut controls2 = controls.clone();
+        for k in controls2.chunks_exact_mut(3) {
+            [k[1], k[2]] = tilt(k[1], k[2]);
+        }
+        let mut body2 = body.clone();
+        for q in body2.chunks_exact_mut(3) {
+            [q[0], q[1]] = rot(q[0], q[1]);
+        }
+        let a = replay_item(&mav, &state, &controls, &body).unwrap();
+        let b = replay_item(&mav, &state2, &controls2, &body2).unwrap();
+        assert!((a.min_body[0] - b.min_body[0]).abs() < 1e-5, "{a:?} {b:?}");
+        assert!(
+            (a.goal_after[0] - b.goal_after[0]).abs() < 1e-5,
+            "{a:?} {b:?}"
+        );
+    }
+
+    #[test]
+    fn a_replay_of_the_wrong_shapes_is_refused_by_length() {
+        let mav = MavModel::new(MavParams::default());
+        let hover = vec![0.0f32; HORIZON * 3];
+        let body = point_body([1.0, 0.0, 0.0]);
+        for (state, controls, future) in [
+            (&[0.0f32; 7][..], &hover[..], &body[..]),
+            (&[0.0; 8][..], &hover[..HORIZON * 3 - 1], &body[..]),
+            (&[0.0; 8][..], &[][..], &body[..]),
+            (&[0.0; 8][..], &hover[..], &body[..J * 3 * 5]),
+        ] {
+            let e = replay_item(&mav, state, controls, future)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("state of") && e.contains("future of"), "{e}");
+        }
+    }
 
     #[test]
     fn states_in_the_way_put_the_body_on_the_straight_flight() {
@@ -508,7 +746,7 @@ mod tests {
     }
 
     #[test]
-    fn flying_states_reach_the_diagonal_top_speed_within_the_axis_bounds() {
+    fn flying_states_reach_the_planners_top_speed_in_any_heading() {
         let (p, goal) = ([0.0, 0.0, 1.0], [3.0, 3.0, 1.8]);
         let mut fastest: f64 = 0.0;
         for i in 0..200 {
@@ -526,8 +764,12 @@ mod tests {
             }
             fastest = fastest.max(v[0].hypot(v[1]));
         }
-        // Towards a diagonal goal the MAV flies faster than the bound of one axis, as in flight.
-        assert!(fastest > 3.9, "fastest {fastest}");
+        // Up to the edge of the disc the planners keep within, in any heading.
+        let cap = 3.0;
+        assert!(
+            fastest <= cap + 1e-9 && fastest > 0.9 * cap,
+            "fastest {fastest}"
+        );
         let drift = start_velocity(3.0, p, goal, false, [0.99, 0.3, 0.9]);
         assert!(drift[0].hypot(drift[1]) <= 1.5 && drift[2].abs() <= 0.15);
     }

@@ -45,6 +45,13 @@ impl PolicyFrame {
         }
     }
 
+    /// The frame's yaw in the world as (cos ψ, sin ψ): where the vehicle's per-axis limits
+    /// (world axes) lie in this frame, which a policy does not otherwise see.
+    pub fn world_yaw(&self) -> [f32; 2] {
+        let (s, c) = self.transform.yaw.sin_cos();
+        [c as f32, s as f32]
+    }
+
     /// A world vector (no translation) in this frame.
     pub fn vector(&self, v: [f64; 3]) -> [f64; 3] {
         let (s, c) = self.transform.yaw.sin_cos();

@@ -270,6 +270,9 @@ pub struct Episode {
     /// Steps whose command left the vehicle's limits and was saturated
     /// ([`MavModel::saturate`]).
     pub saturated_steps: usize,
+    /// Every step's command as the planner gave it `[τ, θʳ, φʳ]` in the world, before the
+    /// vehicle's limits saturated it.
+    pub commands: Vec<[f64; 3]>,
     /// Steps that flew a safety layer's fallback ([`Plan::fallback`]).
     pub fallback_steps: usize,
     /// Steps that flew a safety layer's unverified controls ([`Plan::unverified`]).
@@ -376,6 +379,7 @@ pub fn run_episode(
         planning_seconds: Vec::new(),
         planner_failures: Vec::new(),
         saturated_steps: 0,
+        commands: Vec::new(),
         fallback_steps: 0,
         unverified_steps: 0,
         path: vec![start],
@@ -449,6 +453,7 @@ pub fn run_episode(
         };
         // The vehicle takes commands within its limits only (the MPCs plan within them; a
         // policy's may leave them): saturated, and counted.
+        ep.commands.push(u);
         let applied = model.saturate(&u);
         if applied
             .iter()

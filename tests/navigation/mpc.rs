@@ -433,3 +433,113 @@ fn full_avoidance_flies_one_sequence_clear_of_every_future() {
         cost(&one)
     );
 }
+
+/// Round limits (issue 36): the same problem turned about the vertical gives the same plan,
+/// turned, within the solver's tolerance, where the per-axis box gives another (its corners
+/// lie along the world's diagonals); every planned step keeps |(θ, φ)| ≤ 25° and the flown
+/// horizontal speed ≤ 3 m/s. A start at the box's corner (3 m/s on both axes, both tilts at the
+/// limit) brakes into the disc within the bounds of [`disc_envelope`].
+#[test]
+fn round_limits_plan_the_same_in_every_yaw_and_brake_a_corner_start_into_the_disc() {
+    use humanflow_navigation::mpc::disc_envelope;
+    let model = MavModel::new(MavParams::default());
+    let p = model.params;
+    let t = 20;
+    let turn = |a: f64, v: [f64; 2]| {
+        [
+            a.cos() * v[0] - a.sin() * v[1],
+            a.sin() * v[0] + a.cos() * v[1],
+        ]
+    };
+    // u₀'s horizontal acceleration (θ, −φ), of the problem turned by `a` and turned back.
+    let u0_in = |a: f64, settings: &MpcSettings| {
+        let humans = vec![(1..=t)
+            .map(|_| {
+                let c = turn(a, [0.0, 0.0]);
+                standing(c[0], c[1])
+            })
+            .collect::<Vec<_>>()];
+        let s = turn(a, [-2.5, 0.15]);
+        let g = turn(a, [2.5, 0.0]);
+        let problem = ScenarioProblem {
+            model: &model,
+            x0: state([s[0], s[1], 1.0]),
+            goal: [g[0], g[1], 1.0],
+            horizon: t,
+            humans: &humans,
+            esdf: None,
+            margin: 0.5,
+            scene_margin: 0.3,
+            growth: &[],
+            warm_start: &[],
+        };
+        let sol = solve(&problem, settings).unwrap();
+        assert!(sol.certified, "turned by {a}: {sol:?}");
+        if settings.round_limits {
+            let mut x = problem.x0.to_vec();
+            for u in sol.controls[0].chunks_exact(3) {
+                assert!(u[1].hypot(u[2]) <= p.max_tilt + 1e-6, "{u:?}");
+                x = model.step(&x, u);
+                assert!(x[3].hypot(x[4]) <= p.max_speed + 1e-6, "{x:?}");
+                assert!(x[6].hypot(x[7]) <= p.max_tilt + 1e-6, "{x:?}");
+            }
+        }
+        let back = turn(-a, [sol.u0[1], -sol.u0[2]]);
+        [sol.u0[0], back[0], back[1]]
+    };
+    let spread = |settings: &MpcSettings| {
+        let base = u0_in(0.0, settings);
+        [0.4f64, 0.8, 2.0, 3.5]
+            .iter()
+            .map(|&a| {
+                let u = u0_in(a, settings);
+                (0..3).map(|c| (u[c] - base[c]).abs()).fold(0.0, f64::max)
+            })
+            .fold(0.0, f64::max)
+    };
+    let round = spread(&MpcSettings::default());
+    let boxed = spread(&MpcSettings {
+        round_limits: false,
+        ..MpcSettings::default()
+    });
+    eprintln!("u0 spread over yaw: round {round:.2e}, box {boxed:.2e}");
+    assert!(round < 2e-3, "round limits: {round}");
+    assert!(boxed > 20.0 * round.max(1e-4), "the box: {boxed}");
+
+    // A corner start: beyond the disc, within the box (both tilts at the limit, braking).
+    let mut x0 = state([-4.0, -4.0, 1.2]);
+    [x0[3], x0[4], x0[6], x0[7]] = [p.max_speed, p.max_speed, -p.max_tilt, p.max_tilt];
+    let bounds = disc_envelope(&model, &x0, t);
+    assert!(bounds[0][0] > p.max_speed, "{:?}", bounds[0]);
+    assert!(bounds.windows(2).all(|w| w[1][0] <= w[0][0] + 1e-12));
+    assert_eq!(bounds[t - 1], [p.max_speed, p.max_tilt]);
+    // At rest the bounds are the limits.
+    assert!(disc_envelope(&model, &state([0.0, 0.0, 1.0]), t)
+        .iter()
+        .all(|b| *b == [p.max_speed, p.max_tilt]));
+    let humans = vec![vec![standing(10.0, -10.0); t]];
+    let problem = ScenarioProblem {
+        model: &model,
+        x0,
+        goal: [4.0, 4.0, 1.2],
+        horizon: t,
+        humans: &humans,
+        esdf: None,
+        margin: 0.5,
+        scene_margin: 0.3,
+        growth: &[],
+        warm_start: &[],
+    };
+    let sol = solve(&problem, &MpcSettings::default()).unwrap();
+    let mut x = x0.to_vec();
+    for (k, u) in sol.controls[0].chunks_exact(3).enumerate() {
+        assert!(u[1].hypot(u[2]) <= p.max_tilt + 1e-6, "step {k}: {u:?}");
+        x = model.step(&x, u);
+        assert!(x[3].hypot(x[4]) <= bounds[k][0] + 1e-5, "step {k}: {x:?}");
+        assert!(x[6].hypot(x[7]) <= bounds[k][1] + 1e-5, "step {k}: {x:?}");
+        assert!(
+            x[3].abs().max(x[4].abs()) <= p.max_speed + 1e-5,
+            "the box: {x:?}"
+        );
+    }
+}

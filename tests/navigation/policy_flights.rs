@@ -577,6 +577,91 @@ fn a_past_joints_policy_reads_the_joints_instead_of_the_latents() {
     );
 }
 
+/// The policy alone replanning otherwise (issue 36, rung 5): `commit3` flies the rest of one
+/// plan for two steps and plans afresh on the third; `every` plans afresh at every step; `warm`
+/// starts each act() from the last plan (a plan that differs from the fresh-noise one on the
+/// same draws and input), and the names parse and print back.
+#[test]
+fn the_policy_alone_commits_to_its_plan_or_warm_starts_from_it() {
+    use humanflow_navigation::planners::Replan;
+    for (text, r) in [
+        ("every", Replan::Every),
+        ("commit1", Replan::Every),
+        ("commit7", Replan::Commit(7)),
+        ("warm", Replan::WarmStart),
+    ] {
+        assert_eq!(Replan::parse(text).unwrap(), r, "{text}");
+    }
+    for bad in ["commit0", "commit21", "commit", "cold", "commit-2"] {
+        let e = Replan::parse(bad).unwrap_err().to_string();
+        assert!(e.contains(bad), "{bad}: {e}");
+    }
+    // Each on a device of its own, as the models are loaded onto the planner's device.
+    let planner = |r| {
+        let gpu = humanflow::gpu::Gpu::new().unwrap();
+        let (motion, policy) = (
+            common::shipped(&gpu, SHIPPED_MOTION),
+            common::shipped(&gpu, SHIPPED_POLICY),
+        );
+        let mean = motion.motion().unwrap().mean_frame();
+        PolicyPlanner::alone(gpu, &motion, &policy, mean, 1, r).unwrap()
+    };
+    let mut human: Vec<Joints> = clip().joints(None).unwrap()[..30].to_vec();
+    let p0 = human[0][0];
+    for f in human.iter_mut() {
+        for j in f.iter_mut() {
+            j[0] += 2.0 - p0[0];
+            j[1] += 0.3 - p0[1];
+        }
+    }
+    let visible = [[true; 22]; 30];
+    let mut x = [0.0; humanflow_navigation::mav::NX];
+    x[2] = 1.5;
+    let input = PlanInput {
+        x,
+        goal: [4.0, 0.0, 1.5],
+        observed: &human,
+        visible: &visible,
+        scene: None,
+    };
+    let model = MavModel::new(MavParams::default());
+    let s = SimSettings::default();
+    let run = |p: &mut PolicyPlanner| -> Vec<Vec<[f64; 3]>> {
+        (0..4)
+            .map(|_| p.plan(&input, &model, &s).unwrap().controls)
+            .collect()
+    };
+    let mut commit = planner(Replan::Commit(3));
+    assert!(
+        commit.name().contains("3 controls of each plan"),
+        "{}",
+        commit.name()
+    );
+    let c = run(&mut commit);
+    assert_eq!(c[1], c[0][1..].to_vec(), "step 2 flies on the plan");
+    assert_eq!(c[2], c[0][2..].to_vec(), "step 3 flies on the plan");
+    assert_eq!(c[3].len(), s.horizon, "step 4 plans afresh");
+    assert_ne!(
+        c[3][..3],
+        c[0][3..6],
+        "a fresh plan, not the old one's rest"
+    );
+    let mut every = planner(Replan::Every);
+    let e = run(&mut every);
+    assert!(e.iter().all(|p| p.len() == s.horizon));
+    assert_eq!(e[0], c[0], "the first plan is the same draw");
+    assert_ne!(e[1][..5], e[0][1..6], "every step plans afresh");
+    let mut warm = planner(Replan::WarmStart);
+    assert!(warm.name().contains("warm-started"), "{}", warm.name());
+    let w = run(&mut warm);
+    assert!(w.iter().flatten().flatten().all(|v| v.is_finite()));
+    assert!(w.iter().all(|p| p.len() == s.horizon));
+    assert_ne!(
+        w[1], e[1],
+        "the second plan starts from the first, not from fresh noise"
+    );
+}
+
 /// An episode's picture: the stated size, and drawn on (not blank).
 #[test]
 fn an_episode_picture_is_drawn() {

@@ -49,12 +49,19 @@ def load_policy(path):
     return model.eval(), cfg
 
 
+def horizontal(controls):
+    """The horizontal acceleration a command asks for, over g: (θʳ, −φʳ) of [τ, θʳ, φʳ]
+    (ẍ = gθ, ÿ = −gφ in navigation/src/mav.rs), `[..., 2]`."""
+    return torch.stack([controls[..., 1], -controls[..., 2]], dim=-1)
+
+
 def turn(controls, goal):
-    """Mean over the first 10 steps of the control component across the goal's horizontal
-    bearing (controls [..., T, 3] in the policy frame; goal [..., 3])."""
+    """Mean over the first 10 steps of the commanded horizontal acceleration (over g) across
+    the goal's horizontal bearing (controls [..., T, 3] = [τ, θʳ, φʳ] in the policy frame;
+    goal [..., 3])."""
     g = goal[..., :2] / goal[..., :2].norm(dim=-1, keepdim=True).clamp(min=1e-6)
     across = torch.stack([-g[..., 1], g[..., 0]], dim=-1)
-    return (controls[..., :10, :2] * across[..., None, :]).sum(-1).abs().mean(-1)
+    return (horizontal(controls[..., :10, :]) * across[..., None, :]).sum(-1).abs().mean(-1)
 
 
 def ridge_r2(x_tr, y_tr, x_va, y_va, lam=10.0):

@@ -10,5 +10,5 @@ pub(crate) fn bad(problem: impl Into<String>) -> crate::Error {
 pub mod fly;
 pub mod policy_data;
 
-pub use fly::{Check, DrawSet, Fallback, FlyJob, FlyRun, PlannerKind};
-pub use policy_data::{parse_shard, PolicyDataJob, PolicyDataRun};
+pub use fly::{Check, DrawSet, Fallback, FlyJob, FlyRun, PlannerKind, Replan};
+pub use policy_data::{parse_shard, replay, PolicyDataJob, PolicyDataRun, ReplayReport};

@@ -14,7 +14,8 @@ use humanflow_lab::report::Report;
 use humanflow_lab::synth::RoomScan;
 
 use super::bad;
-use crate::policy_data::{write_shard, PolicyDataGenerator};
+use crate::mav::{MavModel, MavParams};
+use crate::policy_data::{replay_item, write_shard, PolicyDataGenerator};
 use crate::Result;
 
 /// What to label; the fields are `make-policy-data`'s flags.
@@ -54,6 +55,8 @@ pub struct PolicyDataJob {
     pub full_avoidance: bool,
     /// Share of states drawn with the person in the way.
     pub in_the_way: f64,
+    /// The expert's speed bound on each axis, m/s (the vehicle's, 3, by default).
+    pub max_speed: f64,
     /// Output folder.
     pub output: PathBuf,
 }
@@ -104,6 +107,17 @@ impl PolicyDataJob {
                 self.in_the_way
             )));
         }
+        if !(self.max_speed.is_finite() && self.max_speed > 0.0) {
+            return Err(bad(format!(
+                "--max-speed {}: the expert's speed bound is m/s > 0",
+                self.max_speed
+            )));
+        }
+        if self.dagger.is_some() && self.max_speed != MavParams::default().max_speed {
+            return Err(bad(
+                "--max-speed with --dagger: the policy's own flights keep the vehicle's bound",
+            ));
+        }
         if self.items == 0 {
             return Err(bad(
                 "--items 0: a run that writes no item is an error (≥ 1)",
@@ -141,6 +155,14 @@ impl PolicyDataJob {
             "every": self.dagger.as_ref().map(|_| self.every),
             "rooms": self.rooms.iter().map(|r| provenance::sha256_file(r)).collect::<Vec<_>>(),
             "clips": clips,
+            // The expert's limits (issue 36): data labelled within the per-axis box, before
+            // this key, is not resumed into. The policy's own flights are labelled with
+            // `recover`, which keeps the box.
+            "planner_limits": if self.dagger.is_some() {
+                "box".to_string()
+            } else {
+                "disc".to_string()
+            },
         });
         if self.full_avoidance {
             // Only where on, so that the manifests of earlier runs still match their reruns.
@@ -149,6 +171,10 @@ impl PolicyDataJob {
         if self.in_the_way > 0.0 {
             // Likewise only where drawn.
             manifest["in_the_way"] = serde_json::json!(self.in_the_way);
+        }
+        if self.max_speed != MavParams::default().max_speed {
+            // Likewise only where not the vehicle's.
+            manifest["max_speed"] = serde_json::json!(self.max_speed);
         }
         let path = self.output.join(format!("run-{si}of{sn}.json"));
         let io = |e: &dyn std::fmt::Display| bad(format!("{}: {e}", path.display()));
@@ -233,6 +259,7 @@ impl PolicyDataJob {
         generator.set_body_buffer(self.body_buffer);
         generator.set_full_avoidance(self.full_avoidance);
         generator.set_in_the_way(self.in_the_way)?;
+        generator.set_max_speed(self.max_speed)?;
         let (si, sn) = self.shard;
         let windows = self.items.div_ceil(self.states);
         let mine: Vec<usize> = (0..windows).filter(|w| w % sn == si).collect();
@@ -417,4 +444,173 @@ impl PolicyDataJob {
         }
         Ok(run)
     }
+}
+
+/// What [`replay`] found: the items of a folder's shards flown open-loop.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ReplayReport {
+    /// The shards read.
+    pub shards: usize,
+    /// Items flown (each with all its scenarios).
+    pub items: usize,
+    /// Scenario sequences flown.
+    pub sequences: usize,
+    /// Sequences that come within the 0.5 m collision distance of the person's true body.
+    pub collide: usize,
+    /// Sequences that come within the collision distance plus the body buffer (the expert's
+    /// clearance against its own scenarios).
+    pub within_buffer: usize,
+    /// Items none of whose sequences comes within the collision distance.
+    pub items_clear: usize,
+    /// Percentiles 5, 50, 95 of the sequences' closest approach to the true body (m).
+    pub min_body_p5_p50_p95: [f64; 3],
+    /// The share of sequences that end nearer the goal than they start.
+    pub towards_goal: f64,
+    /// The median of (distance to the goal after the horizon) / (before).
+    pub goal_ratio_p50: f64,
+    /// The fastest speed on one axis of any sequence (m/s).
+    pub top_speed: f64,
+    /// The body buffer of the run (from its manifest), m.
+    pub body_buffer: f64,
+}
+
+/// Fly every item of `folder`'s shards open-loop ([`replay_item`]): each scenario's expert
+/// controls, as stored, from the item's stored state against the person's stored true future,
+/// on the vehicle's model. Rung 3 of the policy's ladder (issue 36): if these flights collide,
+/// the data and the simulator disagree. An error for a folder without shards, shards without
+/// the true future (written before it was stored, or by `--dagger`), or no item at all.
+pub fn replay(folder: &Path, report: &dyn Report) -> Result<ReplayReport> {
+    use safetensors::SafeTensors;
+    let mut names: Vec<_> = std::fs::read_dir(folder)
+        .map_err(|e| bad(format!("--replay {}: {e}", folder.display())))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("policy-data") && n.ends_with(".safetensors"))
+        })
+        .collect();
+    names.sort();
+    if names.is_empty() {
+        return Err(bad(format!(
+            "--replay {}: no policy-data shards (run make-policy-data)",
+            folder.display()
+        )));
+    }
+    let body_buffer = std::fs::read_dir(folder)
+        .ok()
+        .and_then(|d| {
+            d.filter_map(|e| e.ok().map(|e| e.path())).find(|p| {
+                p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.starts_with("run-") && n.ends_with(".json"))
+            })
+        })
+        .and_then(|p| std::fs::read_to_string(p).ok())
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|m| m.get("body_buffer").and_then(|b| b.as_f64()))
+        .unwrap_or(0.0);
+    let mav = MavModel::new(MavParams::default());
+    let margin = crate::sim::SimSettings::default().margin;
+    let stage = report.stage("replaying shards", names.len() as u64);
+    let (mut near, mut ratios) = (Vec::new(), Vec::new());
+    let mut r = ReplayReport {
+        shards: names.len(),
+        items: 0,
+        sequences: 0,
+        collide: 0,
+        within_buffer: 0,
+        items_clear: 0,
+        min_body_p5_p50_p95: [f64::NAN; 3],
+        towards_goal: f64::NAN,
+        goal_ratio_p50: f64::NAN,
+        top_speed: 0.0,
+        body_buffer,
+    };
+    let mut towards = 0usize;
+    for file in &names {
+        let shown = file.display();
+        let bytes = std::fs::read(file).map_err(|e| bad(format!("{shown}: {e}")))?;
+        let st = SafeTensors::deserialize(&bytes).map_err(|e| bad(format!("{shown}: {e}")))?;
+        if st.names().is_empty() {
+            stage.inc(1);
+            continue;
+        }
+        let get = |name: &str| -> Result<Vec<f32>> {
+            let t = st.tensor(name).map_err(|_| {
+                bad(format!(
+                    "{shown}: no {name:?} tensor (make-policy-data stores the true future since issue 36's replay; not for --dagger flights)"
+                ))
+            })?;
+            if t.dtype() != safetensors::Dtype::F32 {
+                return Err(bad(format!(
+                    "{shown}: {name:?} is {:?}, not F32",
+                    t.dtype()
+                )));
+            }
+            Ok(t.data()
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect())
+        };
+        let (state, controls, future) = (get("state")?, get("controls")?, get("future")?);
+        let n = state.len() / 8;
+        if n == 0 || controls.len() % n != 0 || future.len() % n != 0 {
+            return Err(bad(format!(
+                "{shown}: {} states, {} control values and {} future values do not split into items",
+                n,
+                controls.len(),
+                future.len()
+            )));
+        }
+        let (cl, fl) = (controls.len() / n, future.len() / n);
+        for i in 0..n {
+            let rep = replay_item(
+                &mav,
+                &state[8 * i..8 * i + 8],
+                &controls[cl * i..cl * (i + 1)],
+                &future[fl * i..fl * (i + 1)],
+            )
+            .map_err(|e| bad(format!("{shown}: item {i}: {e}")))?;
+            r.items += 1;
+            let mut clear = true;
+            for (k, &d) in rep.min_body.iter().enumerate() {
+                r.sequences += 1;
+                if d < margin {
+                    r.collide += 1;
+                    clear = false;
+                }
+                if d < margin + body_buffer - 1e-6 {
+                    r.within_buffer += 1;
+                }
+                near.push(d);
+                let ratio = rep.goal_after[k] / rep.goal_before.max(1e-9);
+                towards += usize::from(ratio < 1.0);
+                ratios.push(ratio);
+                r.top_speed = r.top_speed.max(rep.top_speed[k]);
+            }
+            r.items_clear += usize::from(clear);
+        }
+        stage.inc(1);
+    }
+    drop(stage);
+    if r.items == 0 {
+        return Err(bad(format!(
+            "--replay {}: no item in {} shard(s)",
+            folder.display(),
+            names.len()
+        )));
+    }
+    let pct = |v: &mut Vec<f64>, q: f64| {
+        v.sort_by(f64::total_cmp);
+        v[((v.len() - 1) as f64 * q).round() as usize]
+    };
+    r.min_body_p5_p50_p95 = [
+        pct(&mut near, 0.05),
+        pct(&mut near, 0.5),
+        pct(&mut near, 0.95),
+    ];
+    r.goal_ratio_p50 = pct(&mut ratios, 0.5);
+    r.towards_goal = towards as f64 / r.sequences as f64;
+    Ok(r)
 }

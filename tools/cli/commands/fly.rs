@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use humanflow_lab::report::Report;
-use humanflow_navigation::jobs::{Check, DrawSet, Fallback, FlyJob, PlannerKind};
+use humanflow_navigation::jobs::{Check, DrawSet, Fallback, FlyJob, PlannerKind, Replan};
 use humanflow_navigation::sim::SimSettings;
 
 use crate::CliResult;
@@ -124,6 +124,12 @@ pub struct Args {
     /// on fallbacks, and those flown unverified).
     #[arg(long, value_delimiter = ',', default_value = "16")]
     policy_samples: Vec<usize>,
+    /// How the one-draw rows (the policy alone, `--policy-samples 1`) replan,
+    /// comma-separated, one row each: `every` (SPEC §4: afresh at every step from fresh
+    /// noise), `commit<k>` (fly k controls of each plan, 2 ≤ k ≤ 20, then plan again), `warm`
+    /// (plan at every step from y(0) = the previous plan shifted by one step).
+    #[arg(long, value_delimiter = ',', default_value = "every", value_parser = parse_replan)]
+    policy_replan: Vec<Replan>,
     /// The fallbacks of the best-of-K rows, comma-separated, one row each: `mpc` (the DC MPC
     /// on the human the check uses, the reachable set or the constant-velocity person, then a
     /// brake to hover or an escape manoeuvre), `escape` (the brake and escapes alone),
@@ -220,6 +226,7 @@ pub fn run(a: Args, report: &dyn Report) -> CliResult {
         policy: a.policy,
         samples: a.samples,
         policy_samples: a.policy_samples,
+        policy_replan: a.policy_replan,
         policy_fallback: a.policy_fallback.iter().map(fallback).collect(),
         policy_check: a.policy_check.iter().map(check).collect(),
         human_speed: a.human_speed,
@@ -242,4 +249,8 @@ pub fn run(a: Args, report: &dyn Report) -> CliResult {
         );
     }
     Ok(())
+}
+
+fn parse_replan(text: &str) -> Result<Replan, String> {
+    Replan::parse(text).map_err(|e| e.to_string())
 }

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use humanflow_lab::report::Report;
-use humanflow_navigation::jobs::{parse_shard, PolicyDataJob};
+use humanflow_navigation::jobs::{parse_shard, replay, PolicyDataJob};
 
 use crate::CliResult;
 
@@ -13,8 +13,8 @@ use crate::CliResult;
 pub struct Args {
     /// Folder of clips the split's names are relative to (for example the Bandai Namco
     /// clips).
-    #[arg(long)]
-    data: PathBuf,
+    #[arg(long, required_unless_present = "replay")]
+    data: Option<PathBuf>,
     /// Split file: its training clips are used.
     #[arg(long, default_value = "weights/splits/bandai.json")]
     split: PathBuf,
@@ -65,6 +65,15 @@ pub struct Args {
     /// straight flight passing the body (the rest are drawn at any bearing around the human).
     #[arg(long, default_value_t = 0.0, conflicts_with = "dagger")]
     in_the_way: f64,
+    /// The expert's speed bound on each axis, m/s (the vehicle's by default); the flying
+    /// states are drawn at up to it too.
+    #[arg(long, default_value_t = 3.0, conflicts_with = "dagger")]
+    max_speed: f64,
+    /// Write nothing: fly every item of this folder's shards open-loop, each scenario's
+    /// stored expert controls from the stored state against the person's stored true motion,
+    /// and print what they meet (JSON, also written to FOLDER/replay.json).
+    #[arg(long, value_name = "FOLDER", conflicts_with_all = ["dagger", "data"])]
+    replay: Option<PathBuf>,
     /// Output folder.
     #[arg(short, long, default_value = "out/policy-data")]
     output: PathBuf,
@@ -72,8 +81,19 @@ pub struct Args {
 
 /// Run it.
 pub fn run(a: Args, report: &dyn Report) -> CliResult {
+    if let Some(folder) = &a.replay {
+        let r = replay(folder, report)?;
+        let text = serde_json::to_string_pretty(&r)?;
+        let out = folder.join("replay.json");
+        std::fs::write(&out, &text).map_err(|e| format!("{}: {e}", out.display()))?;
+        println!("{text}");
+        return Ok(());
+    }
+    let Some(data) = a.data else {
+        return Err("--data is needed unless --replay is given".into());
+    };
     let job = PolicyDataJob {
-        data: a.data,
+        data,
         split: a.split,
         weights: a.weights,
         items: a.items,
@@ -90,6 +110,7 @@ pub fn run(a: Args, report: &dyn Report) -> CliResult {
         body_buffer: a.body_buffer,
         full_avoidance: a.full_avoidance,
         in_the_way: a.in_the_way,
+        max_speed: a.max_speed,
         output: a.output,
     };
     let (si, sn) = job.shard;

@@ -9,7 +9,7 @@ use humanflow_lab::provenance::{self, MotionDigests};
 use humanflow_lab::report::Report;
 
 use super::{bad, FlyJob, Motion};
-use crate::planners::{DcBaseline, DcPlanner, ForecastPlanner, HumanCheck, PolicyPlanner};
+use crate::planners::{DcBaseline, DcPlanner, ForecastPlanner, HumanCheck, PolicyPlanner, Replan};
 use crate::sim::Planner;
 use crate::Result;
 
@@ -193,6 +193,7 @@ pub(super) struct Row<'a> {
     pub(super) draws: usize,
     pub(super) fallback: Fallback,
     pub(super) check: HumanCheck,
+    pub(super) replan: Replan,
 }
 
 impl FlyJob {
@@ -208,6 +209,7 @@ impl FlyJob {
                     draws: 1,
                     fallback: Fallback::Escape,
                     check: HumanCheck::Reachable,
+                    replan: Replan::Every,
                 });
                 continue;
             }
@@ -219,14 +221,20 @@ impl FlyJob {
                 };
                 for &k in &self.policy_samples {
                     if k == 1 {
-                        rows.push(Row {
-                            label: base.clone(),
-                            kind,
-                            policy: Some(f),
-                            draws: 1,
-                            fallback: Fallback::Escape,
-                            check: HumanCheck::Reachable,
-                        });
+                        for &replan in &self.policy_replan {
+                            rows.push(Row {
+                                label: match replan {
+                                    Replan::Every => base.clone(),
+                                    r => format!("{base}-{}", r.name()),
+                                },
+                                kind,
+                                policy: Some(f),
+                                draws: 1,
+                                fallback: Fallback::Escape,
+                                check: HumanCheck::Reachable,
+                                replan,
+                            });
+                        }
                         continue;
                     }
                     for &fallback in &self.policy_fallback {
@@ -246,6 +254,7 @@ impl FlyJob {
                                 draws: k,
                                 fallback,
                                 check,
+                                replan: Replan::Every,
                             });
                         }
                     }
@@ -290,14 +299,25 @@ impl FlyJob {
                     .map_err(bad)?;
                 let policy = HumanFlow::load(&gpu, &policy_weights)
                     .map_err(|e| bad(format!("--policy {}: {e}", file.display())))?;
-                let planner = PolicyPlanner::best_of(
-                    gpu,
-                    &motion_model,
-                    &policy,
-                    m.mean,
-                    self.seed,
-                    row.draws,
-                )?
+                let planner = if row.draws == 1 {
+                    PolicyPlanner::alone(
+                        gpu,
+                        &motion_model,
+                        &policy,
+                        m.mean,
+                        self.seed,
+                        row.replan,
+                    )?
+                } else {
+                    PolicyPlanner::best_of(
+                        gpu,
+                        &motion_model,
+                        &policy,
+                        m.mean,
+                        self.seed,
+                        row.draws,
+                    )?
+                }
                 .with_check(row.check);
                 Box::new(match row.fallback {
                     Fallback::Mpc => planner.with_mpc_fallback(),

@@ -16,6 +16,7 @@ use crate::episodes::{
     Scenes, Summary,
 };
 use crate::mav::{MavModel, MavParams};
+pub use crate::planners::Replan;
 use crate::sim::{Episode, SimSettings};
 use crate::Result;
 
@@ -59,6 +60,8 @@ pub struct FlyJob {
     pub samples: usize,
     /// Control sequences the policy draws per step, one row each.
     pub policy_samples: Vec<usize>,
+    /// How the one-draw rows (the policy alone) replan, one row each.
+    pub policy_replan: Vec<Replan>,
     /// Fallbacks of the best-of-K rows, one row each.
     pub policy_fallback: Vec<Fallback>,
     /// Checks of the best-of-K rows, one row each.
@@ -150,6 +153,14 @@ impl FlyJob {
         if let Some(k) = self.policy_samples.iter().find(|k| !(1..=256).contains(*k)) {
             return Err(bad(format!("--policy-samples {k}: a count in 1..=256")));
         }
+        each_once("--policy-replan", &self.policy_replan, |r| r.name())?;
+        if self.policy_replan != [Replan::Every] && !self.policy_samples.contains(&1) {
+            return Err(bad(format!(
+                "--policy-replan {:?}: only the policy alone (one draw) replans otherwise; add 1 to --policy-samples (now {:?})",
+                self.replan_names().join(","),
+                self.samples_text()
+            )));
+        }
         each_once("--policy-fallback", &self.policy_fallback, |f| {
             f.name().into()
         })?;
@@ -202,6 +213,9 @@ impl FlyJob {
     fn samples_text(&self) -> String {
         let k: Vec<String> = self.policy_samples.iter().map(|k| k.to_string()).collect();
         k.join(",")
+    }
+    fn replan_names(&self) -> Vec<String> {
+        self.policy_replan.iter().map(|r| r.name()).collect()
     }
     fn fallback_names(&self) -> Vec<&'static str> {
         self.policy_fallback.iter().map(|f| f.name()).collect()

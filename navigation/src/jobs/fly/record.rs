@@ -6,7 +6,7 @@ use std::path::Path;
 use humanflow_lab::inputs;
 use humanflow_lab::provenance;
 
-use super::{bad, Check, Fallback, FlyJob, FlyRun, PlannerKind};
+use super::{bad, Check, Fallback, FlyJob, FlyRun, PlannerKind, Replan};
 use crate::episodes::{EpisodeSetup, PairedTime, Summary};
 use crate::sim::{Episode, Outcome, SimSettings};
 use crate::Result;
@@ -62,6 +62,7 @@ impl FlyJob {
             "samples": self.samples,
             "policy_samples": self.has(PlannerKind::Policy).then_some(&self.policy_samples),
             "policy_fallback": self.has(PlannerKind::Policy).then(|| self.fallback_names()),
+            "policy_replan": self.has(PlannerKind::Policy).then(|| self.replan_names()),
             "policy_check": self.has(PlannerKind::Policy).then(|| self.check_names()),
             "weights": self.needs_motion().then(|| provenance::weights(&self.weights)),
             "policy": self.has(PlannerKind::Policy).then(|| self.policy.iter().map(|f| provenance::weights(f)).collect::<Vec<_>>()),
@@ -162,6 +163,9 @@ impl FlyJob {
             if self.policy_samples != [1] {
                 let k: Vec<String> = self.policy_samples.iter().map(|k| k.to_string()).collect();
                 stem += &format!("-k{}", k.join("+"));
+            }
+            if self.policy_replan != [Replan::Every] {
+                stem += &format!("-rp{}", self.replan_names().join("+"));
             }
             // (Checked: a fallback other than the default comes with a best-of-K row.)
             if self.policy_fallback != [Fallback::Compete] {
