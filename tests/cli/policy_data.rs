@@ -71,6 +71,14 @@ fn policy_data_is_written_in_chunks_and_resumes() {
         assert_eq!(st.tensor("z_scene").unwrap().shape(), [n, 64]);
         assert_eq!(st.tensor("state").unwrap().shape(), [n, 8]);
         assert_eq!(st.tensor("controls").unwrap().shape(), [n, 2, 20, 3]);
+        // What the ladder's probes and --replay read: the person's true future joints and
+        // pelvis in the policy frame, and that frame's yaw as a unit (cos, sin).
+        assert_eq!(st.tensor("future").unwrap().shape(), [n, 20, 22, 3]);
+        assert_eq!(st.tensor("pelvis").unwrap().shape(), [n, 6]);
+        assert_eq!(st.tensor("frame_yaw").unwrap().shape(), [n, 2]);
+        for cs in f32s(&st, "frame_yaw").chunks_exact(2) {
+            assert!((cs[0].hypot(cs[1]) - 1.0).abs() < 1e-5, "{cs:?}");
+        }
         let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
         let meta = header.metadata().clone().unwrap();
         assert_eq!(meta.get("states").map(String::as_str), Some("2"));
@@ -181,9 +189,48 @@ fn policy_data_is_written_in_chunks_and_resumes() {
     misses.sort_by(f64::total_cmp);
     let median = misses[misses.len() / 2];
     assert!(median < 0.6, "the flights miss the human by {misses:?} m");
+    // The planners' limits are named in the manifest (issue 36: the disc).
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run-0of1.json")).unwrap())
+            .unwrap();
+    assert_eq!(manifest["planner_limits"], serde_json::json!("disc"));
+    // --replay flies every stored item's sequences open loop against the true future: all of
+    // them, within the disc's speed, and written beside the shards.
+    let replay = Command::new(env!("CARGO_BIN_EXE_humanflow"))
+        .current_dir(root)
+        .args(["make-policy-data", "--replay"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        replay.status.success(),
+        "{}",
+        String::from_utf8_lossy(&replay.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("replay.json")).unwrap()).unwrap();
+    assert_eq!(report["items"], serde_json::json!(items), "{report}");
+    assert_eq!(report["sequences"], serde_json::json!(2 * items), "{report}");
+    assert!(report["top_speed"].as_f64().unwrap() <= 3.0 + 1e-3, "{report}");
+    // A folder without shards is an error that names it.
+    let empty = out.with_extension("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let none = Command::new(env!("CARGO_BIN_EXE_humanflow"))
+        .current_dir(root)
+        .args(["make-policy-data", "--replay"])
+        .arg(&empty)
+        .output()
+        .unwrap();
+    assert!(!none.status.success());
+    assert!(
+        String::from_utf8_lossy(&none.stderr).contains(&*empty.to_string_lossy()),
+        "{}",
+        String::from_utf8_lossy(&none.stderr)
+    );
     let _ = std::fs::remove_dir_all(&out);
     let _ = std::fs::remove_dir_all(&out_full);
     let _ = std::fs::remove_dir_all(&out_way);
+    let _ = std::fs::remove_dir_all(&empty);
 }
 
 #[test]
