@@ -408,6 +408,10 @@ pub struct Replay {
     pub goal_before: f64,
     /// Per scenario, the fastest speed on one axis along the flight (m/s).
     pub top_speed: Vec<f64>,
+    /// Per scenario, the closest the same pace flown along the straight line to the goal
+    /// comes to the true body (m): position k put on the line at its distance along it. Where
+    /// this keeps the clearance, the person did not decide the item's label.
+    pub straight_min_body: Vec<f64>,
 }
 
 /// Fly one stored item's expert controls open-loop, from its stored state, against the
@@ -463,20 +467,27 @@ pub fn replay_item(
         goal_after: Vec::new(),
         goal_before: norm(goal, &[0.0, 0.0, 0.0]),
         top_speed: Vec::new(),
+        straight_min_body: Vec::new(),
     };
+    let g_len = out.goal_before.max(1e-9);
+    let dir = goal.map(|v| v / g_len);
     for seq in controls.chunks_exact(per) {
         let mut x = vec![0.0; NX];
         for c in 0..5 {
             x[3 + c] = state[3 + c] as f64;
         }
-        let (mut near, mut fast) = (f64::INFINITY, 0.0f64);
+        let (mut near, mut fast, mut straight) = (f64::INFINITY, 0.0f64, f64::INFINITY);
         for (k, u) in seq.chunks_exact(3).enumerate() {
             let u: Vec<f64> = u.iter().map(|&v| v as f64).collect();
             x = mav.step(&x, &u);
-            near = near.min(body_distance([x[0], x[1], x[2]], &frame(k)));
+            let f = frame(k);
+            near = near.min(body_distance([x[0], x[1], x[2]], &f));
             fast = fast.max(x[3].abs()).max(x[4].abs()).max(x[5].abs());
+            let along = x[0] * dir[0] + x[1] * dir[1] + x[2] * dir[2];
+            straight = straight.min(body_distance(dir.map(|d| d * along), &f));
         }
         out.min_body.push(near);
+        out.straight_min_body.push(straight);
         out.goal_after.push(norm(goal, &x[..3]));
         out.top_speed.push(fast);
     }
@@ -653,6 +664,15 @@ mod tests {
         let r = replay_item(&mav, &moving, &hover, &point_body([1.0, 0.0, 0.0])).unwrap();
         assert!(r.min_body[0] < 0.2, "{:?}", r.min_body);
         assert!(r.goal_after[0] < 3.0 && r.top_speed[0] > 1.9);
+        // Flown along the line to the goal, the straight flight is the flight itself.
+        assert!((r.straight_min_body[0] - r.min_body[0]).abs() < 1e-9);
+        // Drifting sideways at 2 m/s past a body 1 m ahead on the line to the goal: the
+        // flight misses it, the straight flight at its pace (its distance along the line)
+        // meets it.
+        let sideways = [3.0, 0.0, 0.0, 0.6, 2.0, 0.0, 0.0, 0.0];
+        let r = replay_item(&mav, &sideways, &hover, &point_body([1.0, 0.0, 0.0])).unwrap();
+        assert!(r.min_body[0] > 0.9, "{:?}", r.min_body);
+        assert!(r.straight_min_body[0] < 0.15, "{:?}", r.straight_min_body);
     }
 
     #[test]

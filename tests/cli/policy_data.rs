@@ -191,8 +191,7 @@ fn policy_data_is_written_in_chunks_and_resumes() {
     assert!(median < 0.6, "the flights miss the human by {misses:?} m");
     // The planners' limits are named in the manifest (issue 36: the disc).
     let manifest: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("run-0of1.json")).unwrap())
-            .unwrap();
+        serde_json::from_str(&std::fs::read_to_string(out.join("run-0of1.json")).unwrap()).unwrap();
     assert_eq!(manifest["planner_limits"], serde_json::json!("disc"));
     // --replay flies every stored item's sequences open loop against the true future: all of
     // them, within the disc's speed, and written beside the shards.
@@ -210,8 +209,28 @@ fn policy_data_is_written_in_chunks_and_resumes() {
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("replay.json")).unwrap()).unwrap();
     assert_eq!(report["items"], serde_json::json!(items), "{report}");
-    assert_eq!(report["sequences"], serde_json::json!(2 * items), "{report}");
-    assert!(report["top_speed"].as_f64().unwrap() <= 3.0 + 1e-3, "{report}");
+    assert_eq!(
+        report["sequences"],
+        serde_json::json!(2 * items),
+        "{report}"
+    );
+    assert!(
+        report["top_speed"].as_f64().unwrap() <= 3.0 + 1e-3,
+        "{report}"
+    );
+    // The items whose label the person decides, counted and listed by shard.
+    let listed: usize = report["person_decides_items"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_array().unwrap().len())
+        .sum();
+    assert_eq!(
+        report["person_decides"],
+        serde_json::json!(listed),
+        "{report}"
+    );
+    assert!(listed <= items);
     // A folder without shards is an error that names it.
     let empty = out.with_extension("empty");
     std::fs::create_dir_all(&empty).unwrap();

@@ -19,13 +19,15 @@ def in_the_way(goal, to_human):
     return (along > 0.3) & (along < glen - 0.3) & (across < 1.0)
 
 
-def load_shards(folders, human_position=False, past_joints=False, to_human=False):
+def load_shards(folders, human_position=False, past_joints=False, to_human=False, origins=False):
     """Every shard of every folder (runs of make-policy-data, e.g. with other seeds, or the
     labelled flights of `--dagger`); item indices of later folders are offset so that windows
     stay apart, and `window` numbers the windows over all folders (items of one window share a
     human and a scene: `states` of them in a folder's shards, a whole flight for --dagger).
     With `human_position`, also E_B of the canonical window (`z_canonical`) and the vector to
-    the human (`to_human`); with `to_human` alone, that vector only."""
+    the human (`to_human`); with `to_human` alone, that vector only. With `origins`, also each
+    item's folder (its index in `folders`, `folder`) and its item number as stored
+    (`stored_item`)."""
     keys = ("z_noisy", "z_scene", "state", "controls", "item")
     if human_position:
         keys += ("z_canonical", "to_human")
@@ -34,9 +36,9 @@ def load_shards(folders, human_position=False, past_joints=False, to_human=False
     if past_joints:
         keys += ("past_joints",)
     parts = {k: [] for k in keys}
-    windows = []
+    windows, folder_of, stored = [], [], []
     meta, files, offset, window_offset = None, [], 0, 0
-    for folder in folders:
+    for fi, folder in enumerate(folders):
         folder_meta = None
         names = sorted(f for f in os.listdir(folder) if f.startswith("policy-data") and f.endswith(".safetensors"))
         if not names:
@@ -69,6 +71,8 @@ def load_shards(folders, human_position=False, past_joints=False, to_human=False
                     if k == "item":
                         top = max(top, int(v.max()) + 1)
                         windows.append(v // int(m["states"]) + window_offset)
+                        folder_of.append(np.full(len(v), fi))
+                        stored.append(v.copy())
                         v = v + offset
                     parts[k].append(v)
         # Whole windows: the next folder's items and windows come after this folder's.
@@ -79,4 +83,31 @@ def load_shards(folders, human_position=False, past_joints=False, to_human=False
         raise SystemExit(f"{folder}: {len(files)} shard(s) but no item in them")
     out = {k: torch.from_numpy(np.concatenate(v)) for k, v in parts.items()}
     out["window"] = torch.from_numpy(np.concatenate(windows))
+    if origins:
+        out["folder"] = torch.from_numpy(np.concatenate(folder_of))
+        out["stored_item"] = torch.from_numpy(np.concatenate(stored))
     return out, files, meta
+
+
+def person_decides(folders, data):
+    """Which items' labels the person decides, by `humanflow make-policy-data --replay`: each
+    folder's `replay.json` lists the items whose straight flight at the expert's pace comes
+    within the collision distance plus the body buffer of the person's true body. `data` is
+    load_shards(..., origins=True)'s; a folder without replay.json is an error naming it."""
+    import json
+    decided = torch.zeros(len(data["item"]), dtype=torch.bool)
+    for fi, folder in enumerate(folders):
+        path = os.path.join(folder, "replay.json")
+        if not os.path.exists(path):
+            raise SystemExit(f"{path}: missing (run `humanflow make-policy-data --replay {folder}` first)")
+        with open(path) as f:
+            report = json.load(f)
+        if "person_decides_items" not in report:
+            raise SystemExit(f"{path}: no person_decides_items (rerun make-policy-data --replay)")
+        ids = {int(i) for items in report["person_decides_items"].values() for i in items}
+        here = data["folder"] == fi
+        listed = torch.tensor([int(i) in ids for i in data["stored_item"][here].tolist()], dtype=torch.bool)
+        if int(listed.sum()) != len(ids):
+            raise SystemExit(f"{path}: lists {len(ids)} items, {int(listed.sum())} of them are in {folder}'s shards")
+        decided[here] = listed
+    return decided

@@ -41,7 +41,7 @@ from humanflow_ref.config import FORMAT_VERSION, default_config, small_config  #
 sys.path.insert(0, HERE)
 from motion_train.engine_files import export  # noqa: E402  (the same export step as the motion model's)
 from motion_train.plots import draw_loss_log  # noqa: E402
-from policy_items import in_the_way, load_shards  # noqa: E402
+from policy_items import in_the_way, load_shards, person_decides  # noqa: E402
 
 
 def presets():
@@ -163,6 +163,10 @@ def main(argv=None):
                     help="widths of the velocity MLP's hidden layers (default: the preset's; SPEC §4: 256,128,64)")
     ap.add_argument("--token-mlp", metavar="W,W,…",
                     help="widths of the token MLP's layers, the last one per token (default: the preset's; SPEC §4: 64,32,8)")
+    ap.add_argument("--decides-weight", type=float, default=1.0, metavar="W",
+                    help="weight of the training items whose label the person decides (each data folder's "
+                         "replay.json from `make-policy-data --replay`: the straight flight at the expert's pace "
+                         "would come within the clearance), against 1 for the others; validation stays unweighted")
     ap.add_argument("--in-the-way-weight", type=float, default=1.0, metavar="W",
                     help="weight of the training items with the person in the way (policy_items.in_the_way) "
                          "in the flow-matching loss, against 1 for the others; validation stays unweighted")
@@ -189,12 +193,26 @@ def main(argv=None):
     token_mlp = widths("--token-mlp", a.token_mlp) if a.token_mlp is not None else None
     if not (math.isfinite(a.in_the_way_weight) and a.in_the_way_weight > 0):
         raise SystemExit(f"--in-the-way-weight {a.in_the_way_weight}: a weight > 0")
+    if not (math.isfinite(a.decides_weight) and a.decides_weight > 0):
+        raise SystemExit(f"--decides-weight {a.decides_weight}: a weight > 0")
+    if a.decides_weight != 1.0 and a.in_the_way_weight != 1.0:
+        raise SystemExit("--decides-weight and --in-the-way-weight exclude each other (one weighting a run)")
     os.makedirs(a.run, exist_ok=True)
     if a.human_position and a.past_joints:
         raise SystemExit("--human-position and --past-joints exclude each other (past joints already say where the human is)")
-    weighted = a.in_the_way_weight != 1.0
-    data, files, meta = load_shards(a.data, a.human_position, a.past_joints, to_human=weighted)
-    if weighted:
+    weighted = a.in_the_way_weight != 1.0 or a.decides_weight != 1.0
+    data, files, meta = load_shards(a.data, a.human_position, a.past_joints, to_human=weighted,
+                                    origins=a.decides_weight != 1.0)
+    if a.decides_weight != 1.0:
+        decided = person_decides(a.data, data)
+        print(f"the person decides the label of {int(decided.sum())} of {len(decided)} items "
+              f"(weight {a.decides_weight})")
+        item_weight = torch.where(decided, a.decides_weight, 1.0)
+        data.pop("folder")
+        data.pop("stored_item")
+        if not a.human_position:
+            data.pop("to_human")
+    elif weighted:
         # Computed before --human-position moves to_human into the state.
         way = in_the_way(data["state"][:, :3], data["to_human"])
         item_weight = torch.where(way, a.in_the_way_weight, 1.0)

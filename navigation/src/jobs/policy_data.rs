@@ -472,6 +472,13 @@ pub struct ReplayReport {
     pub top_speed: f64,
     /// The body buffer of the run (from its manifest), m.
     pub body_buffer: f64,
+    /// Items whose straight flight at the expert's pace ([`Replay::straight_min_body`], the
+    /// closest of its scenarios) comes within the collision distance plus the body buffer:
+    /// those whose label the person decides.
+    pub person_decides: usize,
+    /// Their `item` numbers (as stored), by shard file name: what `train_policy.py
+    /// --decides-weight` weights.
+    pub person_decides_items: std::collections::BTreeMap<String, Vec<u64>>,
 }
 
 /// Fly every item of `folder`'s shards open-loop ([`replay_item`]): each scenario's expert
@@ -526,6 +533,8 @@ pub fn replay(folder: &Path, report: &dyn Report) -> Result<ReplayReport> {
         goal_ratio_p50: f64::NAN,
         top_speed: 0.0,
         body_buffer,
+        person_decides: 0,
+        person_decides_items: Default::default(),
     };
     let mut towards = 0usize;
     for file in &names {
@@ -554,6 +563,17 @@ pub fn replay(folder: &Path, report: &dyn Report) -> Result<ReplayReport> {
                 .collect())
         };
         let (state, controls, future) = (get("state")?, get("controls")?, get("future")?);
+        let ids: Vec<u64> = st
+            .tensor("item")
+            .ok()
+            .filter(|t| t.dtype() == safetensors::Dtype::I64)
+            .map(|t| {
+                t.data()
+                    .chunks_exact(8)
+                    .map(|b| i64::from_le_bytes(b.try_into().expect("8 bytes")) as u64)
+                    .collect()
+            })
+            .ok_or_else(|| bad(format!("{shown}: no I64 \"item\" tensor")))?;
         let n = state.len() / 8;
         if n == 0 || controls.len() % n != 0 || future.len() % n != 0 {
             return Err(bad(format!(
@@ -590,6 +610,21 @@ pub fn replay(folder: &Path, report: &dyn Report) -> Result<ReplayReport> {
                 r.top_speed = r.top_speed.max(rep.top_speed[k]);
             }
             r.items_clear += usize::from(clear);
+            let straight = rep
+                .straight_min_body
+                .iter()
+                .fold(f64::INFINITY, |a, &b| a.min(b));
+            if straight < margin + body_buffer - 1e-6 {
+                r.person_decides += 1;
+                let name = file
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                let id = ids.get(i).copied().ok_or_else(|| {
+                    bad(format!("{shown}: {} item numbers for {n} items", ids.len()))
+                })?;
+                r.person_decides_items.entry(name).or_default().push(id);
+            }
         }
         stage.inc(1);
     }
