@@ -472,7 +472,7 @@ pub struct ReplayReport {
     pub top_speed: f64,
     /// The body buffer of the run (from its manifest), m.
     pub body_buffer: f64,
-    /// Items whose straight flight at the expert's pace ([`Replay::straight_min_body`], the
+    /// Items whose straight flight at the expert's pace ([`crate::policy_data::Replay::straight_min_body`], the
     /// closest of its scenarios) comes within the collision distance plus the body buffer:
     /// those whose label the person decides.
     pub person_decides: usize,
