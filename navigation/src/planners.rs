@@ -674,14 +674,11 @@ impl PolicyPlanner {
                 .map(|i| humanflow::rng::hashed_normal(self.seed, self.calls, i as u64, 0) as f32)
                 .collect();
         }
-        let steps = n / 3;
-        (0..n)
-            .map(|i| {
-                let (k, c) = (i / 3, i % 3);
-                let from = (k + 1).min(self.last.len() - 1).min(steps);
-                let u = frame.control(self.last[from]);
-                ((u[c] as f32) - mean[i]) / std[i].max(1e-6)
-            })
+        // Step k of y(0) is the last plan's step k + 1 (its last one repeated), in this frame.
+        (0..n / 3)
+            .flat_map(|k| frame.control(self.last[(k + 1).min(self.last.len() - 1)]))
+            .zip(mean.iter().zip(std))
+            .map(|(u, (m, s))| ((u as f32) - m) / s.max(1e-6))
             .collect()
     }
 }

@@ -195,12 +195,15 @@ fn policy_data_is_written_in_chunks_and_resumes() {
     assert_eq!(manifest["planner_limits"], serde_json::json!("disc"));
     // --replay flies every stored item's sequences open loop against the true future: all of
     // them, within the disc's speed, and written beside the shards.
-    let replay = Command::new(env!("CARGO_BIN_EXE_humanflow"))
-        .current_dir(root)
-        .args(["make-policy-data", "--replay"])
-        .arg(&out)
-        .output()
-        .unwrap();
+    let replay_of = |folder: &std::path::Path| {
+        Command::new(env!("CARGO_BIN_EXE_humanflow"))
+            .current_dir(root)
+            .args(["make-policy-data", "--replay"])
+            .arg(folder)
+            .output()
+            .unwrap()
+    };
+    let replay = replay_of(&out);
     assert!(
         replay.status.success(),
         "{}",
@@ -234,12 +237,7 @@ fn policy_data_is_written_in_chunks_and_resumes() {
     // A folder without shards is an error that names it.
     let empty = out.with_extension("empty");
     std::fs::create_dir_all(&empty).unwrap();
-    let none = Command::new(env!("CARGO_BIN_EXE_humanflow"))
-        .current_dir(root)
-        .args(["make-policy-data", "--replay"])
-        .arg(&empty)
-        .output()
-        .unwrap();
+    let none = replay_of(&empty);
     assert!(!none.status.success());
     assert!(
         String::from_utf8_lossy(&none.stderr).contains(&*empty.to_string_lossy()),

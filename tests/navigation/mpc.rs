@@ -462,16 +462,9 @@ fn round_limits_plan_the_same_in_every_yaw_and_brake_a_corner_start_into_the_dis
         let s = turn(a, [-2.5, 0.15]);
         let g = turn(a, [2.5, 0.0]);
         let problem = ScenarioProblem {
-            model: &model,
             x0: state([s[0], s[1], 1.0]),
             goal: [g[0], g[1], 1.0],
-            horizon: t,
-            humans: &humans,
-            esdf: None,
-            margin: 0.5,
-            scene_margin: 0.3,
-            growth: &[],
-            warm_start: &[],
+            ..across(&model, &humans, t)
         };
         let sol = solve(&problem, settings).unwrap();
         assert!(sol.certified, "turned by {a}: {sol:?}");
@@ -519,16 +512,9 @@ fn round_limits_plan_the_same_in_every_yaw_and_brake_a_corner_start_into_the_dis
         .all(|b| *b == [p.max_speed, p.max_tilt]));
     let humans = vec![vec![standing(10.0, -10.0); t]];
     let problem = ScenarioProblem {
-        model: &model,
         x0,
         goal: [4.0, 4.0, 1.2],
-        horizon: t,
-        humans: &humans,
-        esdf: None,
-        margin: 0.5,
-        scene_margin: 0.3,
-        growth: &[],
-        warm_start: &[],
+        ..across(&model, &humans, t)
     };
     let sol = solve(&problem, &MpcSettings::default()).unwrap();
     let mut x = x0.to_vec();

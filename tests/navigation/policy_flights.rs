@@ -537,15 +537,7 @@ fn a_past_joints_policy_reads_the_joints_instead_of_the_latents() {
     let mut b = PolicyPlanner::new(gpu, &motion, &joints, mean, 1).unwrap();
     assert!(b.name().contains("past joints"), "{}", b.name());
     assert!(!a.name().contains("past joints"));
-    // 30 frames of the bundled walk, its first pelvis moved to (2, 0.3).
-    let mut human: Vec<Joints> = clip().joints(None).unwrap()[..30].to_vec();
-    let p0 = human[0][0];
-    for f in human.iter_mut() {
-        for j in f.iter_mut() {
-            j[0] += 2.0 - p0[0];
-            j[1] += 0.3 - p0[1];
-        }
-    }
+    let human = walk_ahead();
     let visible = [[true; 22]; 30];
     let mut x = [0.0; humanflow_navigation::mav::NX];
     x[2] = 1.5;
@@ -577,6 +569,20 @@ fn a_past_joints_policy_reads_the_joints_instead_of_the_latents() {
     );
 }
 
+/// 30 frames of the bundled walk, its first pelvis moved to (2, 0.3): ahead of a MAV at the
+/// origin flying to (4, 0).
+fn walk_ahead() -> Vec<Joints> {
+    let mut human: Vec<Joints> = clip().joints(None).unwrap()[..30].to_vec();
+    let p0 = human[0][0];
+    for f in human.iter_mut() {
+        for j in f.iter_mut() {
+            j[0] += 2.0 - p0[0];
+            j[1] += 0.3 - p0[1];
+        }
+    }
+    human
+}
+
 /// The policy alone replanning otherwise (issue 36, rung 5): `commit3` flies the rest of one
 /// plan for two steps and plans afresh on the third; `every` plans afresh at every step; `warm`
 /// starts each act() from the last plan (a plan that differs from the fresh-noise one on the
@@ -606,14 +612,7 @@ fn the_policy_alone_commits_to_its_plan_or_warm_starts_from_it() {
         let mean = motion.motion().unwrap().mean_frame();
         PolicyPlanner::alone(gpu, &motion, &policy, mean, 1, r).unwrap()
     };
-    let mut human: Vec<Joints> = clip().joints(None).unwrap()[..30].to_vec();
-    let p0 = human[0][0];
-    for f in human.iter_mut() {
-        for j in f.iter_mut() {
-            j[0] += 2.0 - p0[0];
-            j[1] += 0.3 - p0[1];
-        }
-    }
+    let human = walk_ahead();
     let visible = [[true; 22]; 30];
     let mut x = [0.0; humanflow_navigation::mav::NX];
     x[2] = 1.5;

@@ -488,31 +488,30 @@ pub struct ReplayReport {
 /// the true future (written before it was stored, or by `--dagger`), or no item at all.
 pub fn replay(folder: &Path, report: &dyn Report) -> Result<ReplayReport> {
     use safetensors::SafeTensors;
-    let mut names: Vec<_> = std::fs::read_dir(folder)
+    // The folder listed once: its shards, and a run manifest for the body buffer.
+    let mut paths: Vec<_> = std::fs::read_dir(folder)
         .map_err(|e| bad(format!("--replay {}: {e}", folder.display())))?
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.file_name()
-                .and_then(|n| n.to_str())
-                .is_some_and(|n| n.starts_with("policy-data") && n.ends_with(".safetensors"))
-        })
         .collect();
-    names.sort();
+    paths.sort();
+    let named = |p: &Path, prefix: &str, suffix: &str| {
+        p.file_name()
+            .and_then(|n| n.to_str())
+            .is_some_and(|n| n.starts_with(prefix) && n.ends_with(suffix))
+    };
+    let names: Vec<_> = paths
+        .iter()
+        .filter(|p| named(p, "policy-data", ".safetensors"))
+        .collect();
     if names.is_empty() {
         return Err(bad(format!(
             "--replay {}: no policy-data shards (run make-policy-data)",
             folder.display()
         )));
     }
-    let body_buffer = std::fs::read_dir(folder)
-        .ok()
-        .and_then(|d| {
-            d.filter_map(|e| e.ok().map(|e| e.path())).find(|p| {
-                p.file_name()
-                    .and_then(|n| n.to_str())
-                    .is_some_and(|n| n.starts_with("run-") && n.ends_with(".json"))
-            })
-        })
+    let body_buffer = paths
+        .iter()
+        .find(|p| named(p, "run-", ".json"))
         .and_then(|p| std::fs::read_to_string(p).ok())
         .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
         .and_then(|m| m.get("body_buffer").and_then(|b| b.as_f64()))
